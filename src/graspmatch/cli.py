@@ -1,0 +1,50 @@
+"""The ``graspmatch`` command line (typer).
+
+Each command lives in its own module under :mod:`graspmatch.commands` and exposes
+``register(app)``.  Every :class:`~graspmatch.errors.GraspmatchError` is printed as one clear line
+on stderr with exit code 2; no traceback reaches the user.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import typer
+
+from graspmatch.errors import GraspmatchError
+
+app = typer.Typer(
+    name="graspmatch",
+    help="Synthesise natural whole-hand human grasps for 3-D objects (Li, Fu & Pollard 2007).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+#: Command modules, in help order.
+COMMAND_MODULES = ("synthesize", "quality", "match", "db", "render", "experiments", "view")
+
+
+def _register_all() -> None:
+    for name in COMMAND_MODULES:
+        modname = f"graspmatch.commands.{name}"
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as e:  # a command not built yet; any other import error raises
+            if e.name == modname:
+                continue
+            raise
+        mod.register(app)
+
+
+_register_all()
+
+
+def main() -> None:
+    """Console-script entry point."""
+    try:
+        app()
+    except GraspmatchError as e:
+        typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
+        sys.exit(2)
