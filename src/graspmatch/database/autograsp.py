@@ -1,0 +1,267 @@
+"""Make a grasp by placing the hand and closing the fingers until they touch (GraspIt!-style).
+
+This is how the built-in database is authored (we have no motion capture): an animator gives a
+wrist placement (where the palm faces, where the thumb points, which part of the palm meets the
+object) and a preshape; :func:`auto_grasp` then
+
+1. moves the hand along its palmar direction (+y) until the first skin point touches the
+   surface (bisection to 0.1 mm), optionally stopping ``standoff_m`` short;
+2. closes every digit's joints with fixed velocities.  When a segment touches, the joints that
+   move it (the segment's own and all proximal joints of that digit) stop, and the distal joints go
+   on closing, as GraspIt!'s auto-grasp does.  Each touch is found by bisection, so no skin point
+   goes deeper than ``touch_tol_m`` (default 1 mm; the database asks for <= 2 mm);
+3. reads the contacts: the potential contact points within ``contact_tol_m`` of the surface,
+   with the object's outward normal at the closest surface point (the paper takes normals from the
+   closest object point).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from graspmatch.hand.geometry import surface_samples
+from graspmatch.hand.model import DIGITS, JOINT_INDEX, SEGMENT_NAMES, FloatArray, HandModel
+
+#: (n,3) object-frame points -> (signed distance (n,) positive outside, closest (n,3), normal (n,3))
+SignedDistanceFn = Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]]
+
+#: Default closing velocities (relative rates) of each digit's joints, GraspIt!-like: the
+#: fingers curl with the PIP a little faster than the MCP; the thumb flexes and adducts.
+DEFAULT_CLOSING: dict[str, float] = {
+    **{f"{f}_mcp_flex": 1.0 for f in ("index", "middle", "ring", "little")},
+    **{f"{f}_pip_flex": 1.1 for f in ("index", "middle", "ring", "little")},
+    **{f"{f}_dip_flex": 0.8 for f in ("index", "middle", "ring", "little")},
+    "thumb_cmc_flex": 0.6,
+    "thumb_mcp_flex": 0.6,
+    "thumb_ip_flex": 0.6,
+}
+
+
+def frame_from_axes(palm_direction: FloatArray, thumb_direction: FloatArray) -> FloatArray:
+    """Rotation ``R_object_hand`` whose hand +y (palmar) is ``palm_direction`` and +z (radial)
+    is ``thumb_direction`` made orthogonal to it."""
+    y = np.asarray(palm_direction, float)
+    y = y / np.linalg.norm(y)
+    z = np.asarray(thumb_direction, float)
+    z = z - y * (y @ z)
+    z = z / np.linalg.norm(z)
+    return np.column_stack([np.cross(y, z), y, z])
+
+
+@dataclass(frozen=True)
+class GraspSpec:
+    """An authored wrist placement and preshape.
+
+    Attributes:
+        target: (3,) object point inside the object that the palm line aims at (e.g. on its
+            axis) [m].
+        palm_direction: (3,) object-frame direction the palm faces (hand +y), toward the object.
+        thumb_direction: (3,) object-frame direction of the hand's radial axis (hand +z).
+        palm_point: (3,) hand-frame point placed on the approach line through ``target`` [m].
+        preshape: joint angles [rad] by name before closing (others 0).
+        closing: closing velocity per joint name (relative); joints not named do not move.
+        standoff_m: stop the approach this far before the first touch [m].
+        roll_deg: turn the hand about its palm normal by this angle (a power grasp holds a
+            cylinder obliquely across the palm) [deg].
+    """
+
+    target: tuple[float, float, float]
+    palm_direction: tuple[float, float, float]
+    thumb_direction: tuple[float, float, float]
+    palm_point: tuple[float, float, float] = (0.062, 0.0, 0.0)
+    preshape: Mapping[str, float] = field(default_factory=dict)
+    closing: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_CLOSING))
+    standoff_m: float = 0.0
+    roll_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class AutoGrasp:
+    """Result of :func:`auto_grasp`.
+
+    Attributes:
+        T_object_hand: (4, 4) wrist pose [m].
+        q: (21,) joint angles [rad].
+        contact_ids: (m,) potential contact points that touch.
+        contact_positions: (m, 3) their object-frame positions [m].
+        contact_normals: (m, 3) outward object normals at the closest surface points.
+        contact_distances: (m,) signed distances of the contact points [m].
+        max_penetration_m: deepest skin point inside the object (>= 0) [m].
+    """
+
+    T_object_hand: FloatArray
+    q: FloatArray
+    contact_ids: np.ndarray
+    contact_positions: FloatArray
+    contact_normals: FloatArray
+    contact_distances: FloatArray
+    max_penetration_m: float
+
+
+def _chain_segments(hand: HandModel) -> dict[str, list[int]]:
+    out: dict[str, list[int]] = {d: [] for d in DIGITS}
+    for i, name in enumerate(SEGMENT_NAMES):
+        for d in DIGITS:
+            if name.startswith(d + "_"):
+                out[d].append(i)
+    return out
+
+
+def auto_grasp(
+    hand: HandModel,
+    sdf: SignedDistanceFn,
+    spec: GraspSpec,
+    *,
+    touch_tol_m: float = 1e-3,
+    contact_tol_m: float = 4e-3,
+    step_rad: float = 0.03,
+    max_steps: int = 200,
+) -> AutoGrasp:
+    """Place the hand by ``spec`` and close it on the object (see the module docstring)."""
+    skin = surface_samples(hand)
+    q = hand.clip(hand.angles_from_dict(dict(spec.preshape)))
+    R = frame_from_axes(np.asarray(spec.palm_direction), np.asarray(spec.thumb_direction))
+    a = np.deg2rad(spec.roll_deg)
+    R = R @ np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+    y = R[:, 1]
+    target = np.asarray(spec.target, float)
+    palm_pt = np.asarray(spec.palm_point, float)
+
+    def T_at(s: float) -> FloatArray:
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = target - y * s - R @ palm_pt
+        return T
+
+    def skin_sd(q_: FloatArray, T: FloatArray, mask: np.ndarray | None = None) -> FloatArray:
+        kin = hand.forward(q_)
+        seg, loc = skin.segment, skin.local
+        if mask is not None:
+            seg, loc = seg[mask], loc[mask]
+        p = hand.points_on_segments(kin, seg, loc)
+        p = p @ T[:3, :3].T + T[:3, 3]
+        return sdf(p)[0]
+
+    # 1. approach along +y with the palm and fingers (the thumb is opened out of the way after)
+    thumb_segs = np.array([i for i, n in enumerate(SEGMENT_NAMES) if n.startswith("thumb")])
+    no_thumb = ~np.isin(skin.segment, thumb_segs)
+    s_far = 0.25
+    while skin_sd(q, T_at(s_far), no_thumb).min() < 0.0:
+        s_far *= 1.5
+        if s_far > 2.0:
+            raise RuntimeError("auto_grasp: the preshaped hand overlaps the object at any approach distance")
+    lo, hi = 0.0, s_far  # the palm point at the target (inside the object) overlaps; hi is clear
+    if skin_sd(q, T_at(lo), no_thumb).min() >= 0.0:
+        raise RuntimeError("auto_grasp: the palm point at the target does not touch the object")
+    while hi - lo > 1e-4:
+        mid = 0.5 * (lo + hi)
+        if skin_sd(q, T_at(mid), no_thumb).min() >= 0.0:
+            hi = mid
+        else:
+            lo = mid
+    T = T_at(hi + spec.standoff_m)
+    # open the thumb (against its closing direction) until it is clear of the object
+    thumb_dofs = np.array([JOINT_INDEX[n] for n in JOINT_INDEX if n.startswith("thumb")])
+    open_dir = np.zeros(len(q))
+    for name, v in spec.closing.items():
+        if name.startswith("thumb"):
+            open_dir[JOINT_INDEX[name]] = -v
+    lim0 = hand.joint_limits
+    q_start = q.copy()
+    i_abd = JOINT_INDEX["thumb_cmc_abd"]
+    for abd in (0.0, -1.0, 1.0):  # open as authored; else abducting; else adducting
+        q = q_start.copy()
+        d = open_dir.copy()
+        d[i_abd] += abd
+        for _ in range(60):
+            if skin_sd(q, T, ~no_thumb).min() >= 0.0:
+                break
+            q[thumb_dofs] = np.clip(q + 0.03 * d, lim0[:, 0], lim0[:, 1])[thumb_dofs]
+        if skin_sd(q, T, ~no_thumb).min() >= 0.0:
+            break
+    else:
+        # the thumb cannot be opened clear: back the whole hand off until nothing touches
+        q = q_start
+        lo, hi = hi, s_far
+        while skin_sd(q, T_at(hi)).min() < 0.0:
+            hi *= 1.5
+        while hi - lo > 1e-4:
+            mid = 0.5 * (lo + hi)
+            if skin_sd(q, T_at(mid)).min() >= 0.0:
+                hi = mid
+            else:
+                lo = mid
+        T = T_at(hi + spec.standoff_m)
+
+    # 2. close the digits
+    vel = np.zeros(len(q))
+    for name, v in spec.closing.items():
+        vel[JOINT_INDEX[name]] = v
+    lim = hand.joint_limits
+    chains = _chain_segments(hand)
+    seg_of_skin = skin.segment
+    active = vel != 0.0
+    # the joints that move each segment within its digit
+    anc = hand.ancestors
+    vmax = np.abs(vel).max() if active.any() else 1.0
+    for _ in range(max_steps):
+        if not active.any():
+            break
+        dq = np.where(active, vel / vmax * step_rad, 0.0)
+        q_try = np.clip(q + dq, lim[:, 0], lim[:, 1])
+        moving = active & (np.abs(q_try - q) > 1e-9)
+        if not moving.any():
+            break
+        sd = skin_sd(q_try, T)
+        for digit, segs in chains.items():
+            dofs = np.zeros(len(q), bool)
+            for s in segs:
+                dofs |= anc[s]
+            dofs &= moving
+            if not dofs.any():
+                continue
+            mask = np.isin(seg_of_skin, segs)
+            if sd[mask].min() >= -touch_tol_m:
+                q[dofs] = q_try[dofs]
+                continue
+            # bisect the step of this digit alone
+            a, b = 0.0, 1.0
+            base = q.copy()
+            for _ in range(12):
+                m = 0.5 * (a + b)
+                qm = base.copy()
+                qm[dofs] = base[dofs] + m * (q_try[dofs] - base[dofs])
+                if skin_sd(qm, T, mask).min() >= -touch_tol_m:
+                    a = m
+                else:
+                    b = m
+            q[dofs] = base[dofs] + a * (q_try[dofs] - base[dofs])
+            # freeze the joints of the most proximal touching segment and everything proximal
+            qb = base.copy()
+            qb[dofs] = base[dofs] + b * (q_try[dofs] - base[dofs])
+            sdb = skin_sd(qb, T, mask)
+            touching = np.unique(seg_of_skin[mask][sdb < -touch_tol_m])
+            for s in touching:
+                active &= ~(anc[s] & dofs)
+        # joints at their limits stop
+        at_lim = ((q <= lim[:, 0] + 1e-9) & (vel < 0)) | ((q >= lim[:, 1] - 1e-9) & (vel > 0))
+        active &= ~at_lim
+
+    # 3. contacts
+    P_hand = hand.contact_positions(q)
+    P = P_hand @ T[:3, :3].T + T[:3, 3]
+    d, closest, normal = sdf(P)
+    ids = np.flatnonzero(np.abs(d) <= contact_tol_m)
+    sd_all = skin_sd(q, T)
+    return AutoGrasp(
+        T_object_hand=T,
+        q=q,
+        contact_ids=ids,
+        contact_positions=P[ids],
+        contact_normals=normal[ids],
+        contact_distances=d[ids],
+        max_penetration_m=float(max(0.0, -sd_all.min(), -d.min())),
+    )

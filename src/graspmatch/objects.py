@@ -1,0 +1,547 @@
+"""Query and database objects: mesh loading, units, up axis, repair and signed distance.
+
+A :class:`GraspObject` is a triangle mesh in **metres** in the *object frame*, which is the file's
+own frame scaled to metres (never recentred, so a region or a pose written against the file keeps
+its meaning).  Its up axis says which object direction points against gravity;
+``R_world_object`` rotates object coordinates into the world frame, where up is +z and gravity
+is -z.
+
+Loading (:func:`load_object`) accepts OBJ, STL, PLY, OFF and glTF/GLB (through trimesh; a scene
+is concatenated into one mesh with its node transforms applied) and runs these steps:
+
+1. read the file; unreadable or empty files, files without triangles and NaN/inf vertices are
+   :class:`~graspmatch.errors.MeshError` naming the file;
+2. units: ``"m"``, ``"cm"``, ``"mm"``, or ``"auto"``, which picks the unit whose reading of the
+   largest bounding-box extent lies in hand scale (1 cm to 60 cm) and is nearest (in ratio) to a
+   typical hand-held object of 10 cm; 1 to 60 file units therefore read as centimetres below
+   31.6 units and millimetres above.  Auto always emits a :class:`UnitsWarning` saying what was
+   assumed (never a silent guess);
+3. safe repairs, each reported in ``GraspObject.repairs``: merge duplicate vertices, drop
+   degenerate and duplicate faces and unreferenced vertices, make the winding consistent and the
+   normals point outward (:mod:`trimesh.repair`; an open mesh is turned outward when its signed
+   volume is negative).  Holes are never filled;
+4. checks: largest extent within hand scale (else a ``MeshError`` suggesting ``--units``), and,
+   with ``require_closed=True``, a closed (watertight) surface (else a ``MeshError`` giving the
+   number of boundary and non-manifold edges).
+
+Signed distance (:meth:`GraspObject.signed_distance`) is exact: the closest point comes from a
+libigl AABB tree built once per object; the sign comes from the angle-weighted pseudonormal test
+(Baerentzen & Aanaes 2005) on closed meshes, evaluated for all points at once in numpy, and from
+libigl's fast generalised winding number on open meshes (robust to holes, about 15 ms more per
+call on 16k faces).  Measured on the 16k-face YCB mustard bottle (one core): 2000 points within
+1 cm of the surface take about 3-8 ms.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import trimesh
+from numpy.typing import NDArray
+
+from graspmatch.errors import MeshError, OptionError
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+#: File extensions read by :func:`load_object`.
+MESH_FORMATS = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
+#: Length units accepted by ``units=`` (metres per unit).
+UNIT_SCALES: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+#: Up axes accepted by ``up=``.
+UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+#: Hand scale: the largest bounding-box extent of a graspable object, metres (1 cm to 60 cm).
+HAND_SCALE_M = (0.01, 0.60)
+#: Size of a typical hand-held object, m; ``units="auto"`` picks the unit nearest to it in ratio.
+TYPICAL_SIZE_M = 0.10
+
+Units = Literal["auto", "m", "cm", "mm"]
+
+
+class UnitsWarning(UserWarning):
+    """Emitted when ``units="auto"`` had to assume the units of a mesh file."""
+
+
+# --------------------------------------------------------------------------------------------
+# units and up axis
+# --------------------------------------------------------------------------------------------
+
+
+def _check_units(units: str) -> str:
+    u = str(units).strip().lower()
+    if u != "auto" and u not in UNIT_SCALES:
+        raise OptionError(f"units {units!r} is not one of auto, m, cm, mm")
+    return u
+
+
+def guess_units(largest_extent: float) -> str | None:
+    """The unit ("m", "cm" or "mm") that puts a largest extent [file units] in hand scale.
+
+    Among the units whose reading lies in :data:`HAND_SCALE_M`, the one nearest in ratio to
+    :data:`TYPICAL_SIZE_M`; ``None`` when no unit gives a hand-scale object.
+    """
+    best: tuple[float, str] | None = None
+    for u, s in UNIT_SCALES.items():
+        size = largest_extent * s
+        if HAND_SCALE_M[0] <= size <= HAND_SCALE_M[1]:
+            score = abs(math.log(size / TYPICAL_SIZE_M))
+            if best is None or score < best[0]:
+                best = (score, u)
+    return None if best is None else best[1]
+
+
+def parse_up(up: str) -> str:
+    """Normalise an up-axis string ("z", "+Z", "-y"...) to one of :data:`UP_AXES`."""
+    u = str(up).strip().lower()
+    if len(u) == 1:
+        u = "+" + u
+    if u not in UP_AXES:
+        raise OptionError(f"up axis {up!r} is not one of {', '.join(UP_AXES)}")
+    return u
+
+
+def rotation_world_object(up: str) -> FloatArray:
+    """R_world_object (3, 3): the proper rotation taking the object's ``up`` axis to world +z.
+
+    +z: identity; +y: +90 deg about x (glTF/Blender convention: y->z, z->-y); -y: -90 deg about
+    x; -z: 180 deg about x; +x: -90 deg about y; -x: +90 deg about y.
+    """
+    u = parse_up(up)
+
+    def rx(a: float) -> FloatArray:
+        c, s = math.cos(a), math.sin(a)
+        return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+    def ry(a: float) -> FloatArray:
+        c, s = math.cos(a), math.sin(a)
+        return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+    R = {
+        "+z": np.eye(3),
+        "-z": rx(math.pi),
+        "+y": rx(math.pi / 2),
+        "-y": rx(-math.pi / 2),
+        "+x": ry(-math.pi / 2),
+        "-x": ry(math.pi / 2),
+    }[u]
+    R = np.where(np.abs(R) < 1e-12, 0.0, R)  # exact zeros for axis-aligned rotations
+    return R
+
+
+# --------------------------------------------------------------------------------------------
+# reading
+# --------------------------------------------------------------------------------------------
+
+
+def _scene_to_mesh(scene: trimesh.Scene) -> trimesh.Trimesh | None:
+    """Concatenate every triangle mesh of a scene, each moved by its node transform."""
+    parts = []
+    for node in scene.graph.nodes_geometry:
+        T, geom_name = scene.graph[node]
+        geom = scene.geometry.get(geom_name)
+        if isinstance(geom, trimesh.Trimesh) and len(geom.faces):
+            g = geom.copy()
+            g.apply_transform(T)
+            parts.append(g)
+    if not parts:
+        return None
+    if len(parts) == 1:
+        return parts[0]
+    return trimesh.util.concatenate(parts)
+
+
+def read_mesh_file(path: str | Path) -> trimesh.Trimesh:
+    """Read a mesh file as one triangle mesh in file units and the file's frame, unprocessed.
+
+    Raises :class:`MeshError` (naming the file) for a missing, empty, unreadable or triangle-free
+    file and for NaN/inf vertices.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise MeshError(p, "file not found")
+    if p.is_dir():
+        raise MeshError(p, "is a folder, not a mesh file")
+    ext = p.suffix.lower()
+    if ext not in MESH_FORMATS:
+        raise MeshError(p, f"unsupported mesh format {ext or '(none)'!r}; use one of "
+                        + ", ".join(MESH_FORMATS))
+    if p.stat().st_size == 0:
+        raise MeshError(p, "file is empty")
+    try:
+        loaded = trimesh.load(str(p), process=False)
+    except Exception as e:  # trimesh raises many types for malformed files
+        raise MeshError(p, f"cannot be read as {ext[1:].upper()}: {type(e).__name__}: {e}") from e
+    if isinstance(loaded, trimesh.Scene):
+        mesh = _scene_to_mesh(loaded)
+    elif isinstance(loaded, trimesh.Trimesh):
+        mesh = loaded
+    else:
+        mesh = None
+    if mesh is None or len(mesh.faces) == 0:
+        what = type(loaded).__name__
+        raise MeshError(p, f"contains no triangles (read as an empty {what}); the file is "
+                        f"corrupt or not a {ext[1:].upper()} triangle mesh")
+    _check_finite(mesh, p)
+    return mesh
+
+
+def _check_finite(mesh: trimesh.Trimesh, where: object) -> None:
+    v = np.asarray(mesh.vertices)
+    bad = ~np.isfinite(v).all(axis=1)
+    if bad.any():
+        first = int(np.flatnonzero(bad)[0])
+        raise MeshError(where, f"{int(bad.sum())} vertices are NaN or infinite (first: vertex "
+                        f"{first} = {v[first].tolist()})")
+
+
+# --------------------------------------------------------------------------------------------
+# repair
+# --------------------------------------------------------------------------------------------
+
+
+def repair_mesh(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, tuple[str, ...]]:
+    """Safe repairs of a copy of ``mesh``; returns it and a description of each change.
+
+    Merges duplicate vertices, drops degenerate and duplicate faces and unreferenced vertices,
+    makes the winding consistent and the normals outward.  Holes are left open.
+    """
+    m = trimesh.Trimesh(vertices=np.asarray(mesh.vertices, dtype=np.float64),
+                        faces=np.asarray(mesh.faces, dtype=np.int64), process=False)
+    done: list[str] = []
+
+    n = len(m.vertices)
+    m.merge_vertices(merge_tex=True, merge_norm=True)
+    if len(m.vertices) < n:
+        done.append(f"merged {n - len(m.vertices)} duplicate vertices")
+
+    keep = m.nondegenerate_faces()
+    if not keep.all():
+        done.append(f"dropped {int((~keep).sum())} degenerate faces")
+        m.update_faces(keep)
+    keep = _unique_oriented_faces(np.asarray(m.faces))
+    if not keep.all():
+        done.append(f"dropped {int((~keep).sum())} duplicate faces")
+        m.update_faces(keep)
+    n = len(m.vertices)
+    m.remove_unreferenced_vertices()
+    if len(m.vertices) < n:
+        done.append(f"removed {n - len(m.vertices)} unreferenced vertices")
+    if len(m.faces) == 0:
+        return m, tuple(done)
+
+    before = m.faces.copy()
+    trimesh.repair.fix_winding(m)
+    changed = int((m.faces != before).any(axis=1).sum())
+    if changed:
+        done.append(f"made the winding consistent ({changed} faces flipped)")
+
+    before = m.faces.copy()
+    trimesh.repair.fix_inversion(m, multibody=True)
+    changed = int((m.faces != before).any(axis=1).sum())
+    if changed:
+        done.append(f"turned {changed} inside-out faces so normals point outward")
+    elif not m.is_watertight and m.is_winding_consistent and m.volume < 0.0:
+        m.invert()
+        done.append("inverted all faces so normals point outward (open mesh, judged from its "
+                    "negative signed volume)")
+    return m, tuple(done)
+
+
+def _unique_oriented_faces(F: IntArray) -> NDArray[np.bool_]:
+    """Mask (F,) of faces to keep after removing duplicates, orientation-aware.
+
+    Faces on the same three vertices are a duplicate group; a face and its reverse cancel (a
+    zero-volume "fin", as left by merging the two ends of a zero-length edge), so a group keeps
+    one face of its majority orientation, or none when both orientations are equally many.
+    """
+    if len(F) == 0:
+        return np.ones(0, dtype=bool)
+    s = np.sort(F, axis=1)
+    rot = np.argmin(F, axis=1)
+    rows = np.arange(len(F))
+    # even permutation of the sorted order <=> after rotating the smallest index first, the
+    # remaining two are increasing
+    positive = F[rows, (rot + 1) % 3] < F[rows, (rot + 2) % 3]
+    _, inv, cnt = np.unique(s, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    if (cnt == 1).all():
+        return np.ones(len(F), dtype=bool)
+    net = np.zeros(len(cnt), dtype=np.int64)
+    np.add.at(net, inv, np.where(positive, 1, -1))
+    # candidate: faces whose orientation agrees with their group's majority; keep the first
+    agree = np.where(net[inv] > 0, positive, ~positive) & (net[inv] != 0)
+    keep = np.zeros(len(F), dtype=bool)
+    cand = np.flatnonzero(agree)
+    _, first = np.unique(inv[cand], return_index=True)
+    keep[cand[first]] = True
+    return keep
+
+
+def _open_edge_counts(mesh: trimesh.Trimesh) -> tuple[int, int]:
+    """(boundary edges used by one face, non-manifold edges used by more than two)."""
+    _, counts = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+    return int((counts == 1).sum()), int((counts > 2).sum())
+
+
+# --------------------------------------------------------------------------------------------
+# the object
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SignedDistance:
+    """Signed distance of query points to an object's surface (object frame, metres).
+
+    ``distance`` (n,) [m] positive outside, negative inside; ``closest`` (n, 3) [m] closest
+    surface points; ``normal`` (n, 3) outward unit normal of the closest face; ``face`` (n,)
+    index of the closest face.
+    """
+
+    distance: FloatArray
+    closest: FloatArray
+    normal: FloatArray
+    face: IntArray
+
+
+class _DistanceField:
+    """AABB tree and pseudonormals of one mesh, built once (see :class:`GraspObject`)."""
+
+    def __init__(self, mesh: trimesh.Trimesh, closed: bool) -> None:
+        import igl
+
+        self.V = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+        self.F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+        self.closed = closed
+        self.tree = igl.AABB()
+        self.tree.init(self.V, self.F)
+        fn = np.asarray(mesh.face_normals, dtype=np.float64)
+        self.FN = fn
+        # angle-weighted vertex pseudonormals
+        vn = np.zeros_like(self.V)
+        ang = np.asarray(mesh.face_angles, dtype=np.float64)
+        for k in range(3):
+            np.add.at(vn, self.F[:, k], fn * ang[:, k : k + 1])
+        self.VN = vn
+        # edge pseudonormals: sum of the adjacent face normals; face edge k joins corner k and
+        # k+1 (trimesh's edge order), so it lies opposite corner k+2
+        self.FE = np.asarray(mesh.faces_unique_edges, dtype=np.int64)
+        en = np.zeros((len(mesh.edges_unique), 3))
+        np.add.at(en, self.FE.ravel(), np.repeat(fn, 3, axis=0))
+        self.EN = en
+
+    def query(self, P: FloatArray, sign: str) -> SignedDistance:
+        import igl
+
+        d2, face, closest = self.tree.squared_distance(self.V, self.F, P)
+        face = np.asarray(face, dtype=np.int64)
+        closest = np.asarray(closest, dtype=np.float64)
+        dist = np.sqrt(np.maximum(d2, 0.0))
+        method = sign if sign != "auto" else ("pseudonormal" if self.closed else "winding")
+        if method == "pseudonormal":
+            s = self._pseudonormal_sign(P, closest, face)
+        elif method == "winding":
+            w = igl.fast_winding_number(self.V, self.F, P)
+            s = np.where(w > 0.5, -1.0, 1.0)
+        else:
+            raise OptionError(f"sign {sign!r} is not one of auto, pseudonormal, winding")
+        return SignedDistance(distance=s * dist, closest=closest, normal=self.FN[face], face=face)
+
+    def _pseudonormal_sign(self, P: FloatArray, C: FloatArray, face: IntArray) -> FloatArray:
+        tri = self.V[self.F[face]]  # (n, 3, 3)
+        bary = trimesh.triangles.points_to_barycentric(tri, C)
+        tol = 1e-7
+        zero = bary <= tol
+        nz = zero.sum(axis=1)
+        n = self.FN[face].copy()
+        on_edge = nz == 1
+        if on_edge.any():
+            k = np.argmax(zero[on_edge], axis=1)  # the corner the point is opposite to
+            edge = self.FE[face[on_edge], (k + 1) % 3]
+            n[on_edge] = self.EN[edge]
+        on_vertex = nz >= 2
+        if on_vertex.any():
+            k = np.argmax(bary[on_vertex], axis=1)
+            n[on_vertex] = self.VN[self.F[face[on_vertex], k]]
+        dot = np.einsum("ij,ij->i", P - C, n)
+        return np.where(dot < 0.0, -1.0, 1.0)
+
+
+@dataclass(frozen=True, eq=False)
+class GraspObject:
+    """A graspable object: a triangle mesh in metres in the object frame, with its metadata.
+
+    ``mesh`` must not be modified (its distance tree and cached properties are built from it).
+    ``R_world_object`` (3, 3) maps object directions to the world (up = +z, gravity = -z).
+    """
+
+    mesh: trimesh.Trimesh
+    name: str
+    path: str | None
+    units: str
+    scale_to_m: float
+    up: str
+    R_world_object: FloatArray
+    repairs: tuple[str, ...] = ()
+    watertight: bool = field(default=False)
+
+    @cached_property
+    def area_m2(self) -> float:
+        """Surface area [m^2]."""
+        return float(self.mesh.area)
+
+    @cached_property
+    def volume_m3(self) -> float:
+        """Enclosed volume [m^3] (meaningful when ``watertight``; signed-volume estimate else)."""
+        return float(abs(self.mesh.volume))
+
+    @cached_property
+    def center_mass(self) -> FloatArray:
+        """Centre of mass (3,) [m, object frame]: solid centroid if closed, else area centroid."""
+        if self.watertight and self.mesh.volume > 0:
+            return np.asarray(self.mesh.center_mass, dtype=np.float64)
+        w = self.mesh.area_faces
+        return np.asarray((self.mesh.triangles_center * w[:, None]).sum(0) / w.sum())
+
+    @cached_property
+    def extents_m(self) -> FloatArray:
+        """Bounding-box extents (3,) [m, object axes]."""
+        return np.asarray(self.mesh.extents, dtype=np.float64)
+
+    @cached_property
+    def _distance_field(self) -> _DistanceField:
+        return _DistanceField(self.mesh, self.watertight)
+
+    def signed_distance(
+        self, p_object: FloatArray | Sequence[Sequence[float]], sign: str = "auto"
+    ) -> SignedDistance:
+        """Exact signed distance of points (n, 3) [m, object frame] to the surface.
+
+        ``sign``: "auto" (pseudonormal test on closed meshes, winding number on open ones),
+        "pseudonormal" or "winding".
+        """
+        P = np.ascontiguousarray(np.asarray(p_object, dtype=np.float64).reshape(-1, 3))
+        if not np.isfinite(P).all():
+            raise ValueError("signed_distance: query points must be finite")
+        if len(P) == 0:
+            e = np.zeros((0, 3))
+            return SignedDistance(np.zeros(0), e, e.copy(), np.zeros(0, dtype=np.int64))
+        return self._distance_field.query(P, sign)
+
+    def __repr__(self) -> str:
+        L = float(self.extents_m.max()) * 100
+        return (f"GraspObject({self.name!r}, {len(self.mesh.faces)} faces, {L:.1f} cm, "
+                f"units={self.units}, up={self.up}, watertight={self.watertight})")
+
+
+def _build(
+    mesh: trimesh.Trimesh,
+    *,
+    where: str,
+    name: str,
+    path: str | None,
+    units: str,
+    up: str,
+    default_up: str,
+    require_closed: bool,
+) -> GraspObject:
+    u = _check_units(units)
+    up_axis = parse_up(default_up if str(up).strip().lower() == "auto" else up)
+    _check_finite(mesh, where)
+    raw_extent = float(np.ptp(np.asarray(mesh.vertices), axis=0).max()) if len(mesh.vertices) else 0.0
+    if u == "auto":
+        guess = guess_units(raw_extent)
+        if guess is None:
+            raise MeshError(where, f"largest extent is {raw_extent:.4g} file units, outside hand "
+                            "scale (1 cm to 60 cm) read as m, cm or mm; the object is too small or "
+                            "too large to grasp (check the file, or pass --units m|cm|mm)")
+        u = guess
+        warnings.warn(
+            f"{where}: units not given; assumed {_UNIT_NAMES[u]} (largest extent "
+            f"{raw_extent:.4g} file units = {raw_extent * UNIT_SCALES[u] * 100:.3g} cm); "
+            "pass --units m|cm|mm to override",
+            UnitsWarning,
+            stacklevel=3,
+        )
+    scale = UNIT_SCALES[u]
+    scaled = trimesh.Trimesh(vertices=np.asarray(mesh.vertices, dtype=np.float64) * scale,
+                             faces=np.asarray(mesh.faces, dtype=np.int64), process=False)
+    repaired, repairs = repair_mesh(scaled)
+    if len(repaired.faces) == 0:
+        raise MeshError(where, "has no non-degenerate triangles")
+    extent = float(repaired.extents.max())
+    if not HAND_SCALE_M[0] <= extent <= HAND_SCALE_M[1]:
+        fits = [
+            f"--units {v} gives {raw_extent * s * 100:.3g} cm"
+            for v, s in UNIT_SCALES.items()
+            if v != u and HAND_SCALE_M[0] <= raw_extent * s <= HAND_SCALE_M[1]
+        ]
+        hint = ("; if the file is in other units: " + ", ".join(fits)) if fits else (
+            "; no unit (m, cm, mm) makes it hand-sized")
+        raise MeshError(where, f"largest extent {extent * 100:.3g} cm (read as {_UNIT_NAMES[u]}) "
+                        f"is outside hand scale (1 cm to 60 cm){hint}")
+    watertight = bool(repaired.is_watertight)
+    if require_closed and not watertight:
+        b, nm = _open_edge_counts(repaired)
+        raise MeshError(where, f"mesh is not closed: {b} boundary edges, {nm} non-manifold "
+                        "edges; a closed (watertight) surface is needed here")
+    return GraspObject(
+        mesh=repaired,
+        name=name,
+        path=path,
+        units=u,
+        scale_to_m=scale,
+        up=up_axis,
+        R_world_object=rotation_world_object(up_axis),
+        repairs=repairs,
+        watertight=watertight,
+    )
+
+
+_UNIT_NAMES = {"m": "metres", "cm": "centimetres", "mm": "millimetres"}
+
+
+def load_object(
+    path: str | Path,
+    units: str = "auto",
+    up: str = "auto",
+    *,
+    name: str | None = None,
+    require_closed: bool = False,
+) -> GraspObject:
+    """Load a mesh file (OBJ, STL, PLY, OFF, GLB/glTF) as a :class:`GraspObject` in metres.
+
+    ``units``: "auto" (judged from size, with a :class:`UnitsWarning`), "m", "cm" or "mm".
+    ``up``: "auto" (+y for glTF/GLB, +z otherwise) or one of :data:`UP_AXES`.
+    ``require_closed``: raise :class:`MeshError` if the repaired mesh is not watertight.
+    Every problem with the file raises :class:`MeshError` naming it.
+    """
+    p = Path(path)
+    raw = read_mesh_file(p)
+    default_up = "+y" if p.suffix.lower() in (".glb", ".gltf") else "+z"
+    return _build(raw, where=str(p), name=name or p.stem, path=str(p), units=units, up=up,
+                  default_up=default_up, require_closed=require_closed)
+
+
+def object_from_mesh(
+    mesh: trimesh.Trimesh,
+    name: str = "object",
+    units: str = "m",
+    up: str = "+z",
+    *,
+    require_closed: bool = False,
+) -> GraspObject:
+    """A :class:`GraspObject` from an in-memory mesh (same checks and repairs as a file).
+
+    The mesh is copied, never modified.  Errors name ``<memory:NAME>``.
+    """
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise MeshError(f"<memory:{name}>", "is not a triangle mesh with at least one face")
+    return _build(mesh, where=f"<memory:{name}>", name=name, path=None, units=units, up=up,
+                  default_up="+z", require_closed=require_closed)

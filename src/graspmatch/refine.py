@@ -1,0 +1,308 @@
+"""Pose refinement (paper Sec. III-C.4): damped least-squares Jacobian IK on the finger joints.
+
+What the paper fixes, and how it is done here
+---------------------------------------------
+* **Targets chosen once.**  Each desired contact point is moved toward its nearest point on the
+  object surface; the nearest points are found once, at the start, and kept fixed ("keeping these
+  points fixed resulted in more natural looking results").  This holds for contacts outside the
+  surface (they are pulled in) and for penetrating contacts (they are pushed out to the surface
+  point nearest to where they started).
+* **Contacts too far outside are not moved.**  A contact farther than
+  ``Params().refine_max_gap_m`` (1 cm, ours) outside the surface at the start gets no target.  Its
+  finger still moves if another contact on the same chain pulls it, or if its skin penetrates.
+* **Joint limits.**  Every step is a bounded damped least-squares solve: joints that would leave
+  their range are fixed at the limit and the rest re-solved (an active-set clamp), so ``q`` never
+  leaves :attr:`HandModel.joint_limits`.  A start pose outside the limits is clipped first.
+* **Collisions removed, other finger geometry kept out (ours, as the paper's aim "to remove
+  collisions").**  A set of skin sample points, each fixed to a segment
+  (:func:`graspmatch.hand.geometry.surface_samples`, about 1500 points 6 mm apart), is checked
+  every iteration; each sample inside the object (negative signed distance) adds a one-sided row
+  that pushes it out along the current surface normal to ``skin_margin_m`` outside.
+* **Joints only.**  As in the paper the wrist pose ``T_object_hand`` is kept as aligned.  With
+  ``optimise_wrist=True`` (ours, off by default) a small rigid correction of the wrist (3
+  translations, 3 rotations about the wrist origin, both heavily damped so that the fingers do the
+  work) joins the unknowns; it is the only way to clear a penetrating palm.
+
+Each iteration solves, for the joint step ``dq`` (and the wrist twist when enabled),
+
+    min  sum_contacts |J_c dq - (target_c - p_c)|^2 + w_skin^2 sum_pen (n^T J_s dq - (m - d))^2
+         + lambda^2 |dq|^2,      lower - q <= dq <= upper - q,
+
+with ``lambda = Params().ik_damping`` (m; Nakamura-Hanafusa / Wampler damped least squares) and
+Jacobians from :meth:`HandModel.point_jacobian` rotated into the object frame.  The step is scaled
+so no joint turns more than ``max_step_rad``.  Iterations stop at ``Params().ik_iterations`` or when
+every moved contact is within ``contact_tol_m`` of its target and nothing penetrates deeper than
+``penetration_tol_m``, or when the step becomes negligible.
+
+Speed: the signed distance is evaluated only for skin samples that could be near the surface.
+A 1-Lipschitz signed distance changes by at most the distance a point has moved, so a sample last
+seen at distance ``d_ref`` and moved by ``s`` since cannot be closer than ``d_ref - s``; samples
+with ``d_ref - s`` above the margin are skipped.  (Signed distances that are not exact distances,
+e.g. scaled, should be exact enough for this bound; all distances the pipeline uses are.)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from graspmatch.hand.model import N_DOF, HandModel, Kinematics
+from graspmatch.params import Params
+from graspmatch.transforms import exp_so3
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+#: A signed distance query in the object frame: points (n, 3) [m] ->
+#: (signed distance (n,) [m], negative inside; closest surface points (n, 3) [m];
+#: outward unit surface normals at those points (n, 3)).
+SignedDistance = Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]]
+
+__all__ = ["Refinement", "SignedDistance", "refine_grasp"]
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """Result of :func:`refine_grasp`; all positions in the object frame [m].
+
+    Attributes:
+        q: (21,) refined joint angles [rad], inside the joint limits.
+        T_object_hand: (4, 4) wrist pose; the input pose unless ``optimise_wrist`` was set.
+        targets: (m, 3) the fixed target of each contact (its nearest surface point at the start).
+        contact_distance_before: (m,) signed distance of each contact at the start [m].
+        contact_distance_after: (m,) signed distance of each contact after refinement [m].
+        moved: (m,) True for the contacts that were given a target (not too far outside).
+        iterations: IK iterations run.
+        converged: True if the tolerances were met before the iteration cap.
+        max_penetration_before_m: deepest penetration of skin samples and contacts at the start [m]
+            (0 if none).
+        max_penetration_m: the same after refinement [m].
+    """
+
+    q: FloatArray
+    T_object_hand: FloatArray
+    targets: FloatArray
+    contact_distance_before: FloatArray
+    contact_distance_after: FloatArray
+    moved: NDArray[np.bool_]
+    iterations: int
+    converged: bool
+    max_penetration_before_m: float
+    max_penetration_m: float
+
+
+def _query(sdf: SignedDistance, p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    if len(p) == 0:
+        return np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
+    d, c, n = sdf(p)
+    d = np.asarray(d, dtype=np.float64).reshape(-1)
+    c = np.asarray(c, dtype=np.float64)
+    n = np.asarray(n, dtype=np.float64)
+    if d.shape != (len(p),) or c.shape != p.shape or n.shape != p.shape:
+        raise ValueError(
+            f"signed_distance must return ((n,), (n, 3), (n, 3)) for n = {len(p)} points, "
+            f"got {d.shape}, {c.shape}, {n.shape}"
+        )
+    return d, c, n
+
+
+def _bounded_dls(
+    A: FloatArray, b: FloatArray, damping2: FloatArray, lo: FloatArray, hi: FloatArray
+) -> FloatArray:
+    """argmin |A x - b|^2 + sum damping2_i x_i^2 with lo <= x <= hi (active-set clamp).
+
+    Variables that leave their bounds are fixed at the bound and the others re-solved, until no
+    free variable is out of bounds.  ``lo <= 0 <= hi`` must hold (it does: the current pose is
+    feasible).
+    """
+    nv = A.shape[1]
+    H = A.T @ A + np.diag(damping2)
+    g = A.T @ b
+    x = np.zeros(nv)
+    fixed = np.zeros(nv, dtype=bool)
+    for _ in range(nv):
+        free = ~fixed
+        rhs = g[free] - H[np.ix_(free, fixed)] @ x[fixed]
+        x[free] = np.linalg.solve(H[np.ix_(free, free)], rhs)
+        out = free & ((x < lo - 1e-12) | (x > hi + 1e-12))
+        if not out.any():
+            break
+        x[out] = np.clip(x[out], lo[out], hi[out])
+        fixed |= out
+    return np.clip(x, lo, hi)
+
+
+def refine_grasp(
+    hand: HandModel,
+    q0: FloatArray,
+    T_object_hand: FloatArray,
+    contact_ids: IntArray,
+    signed_distance: SignedDistance,
+    *,
+    skin_segment: IntArray | None = None,
+    skin_local: FloatArray | None = None,
+    params: Params | None = None,
+    optimise_wrist: bool = False,
+    skin_weight: float = 1.0,
+    skin_margin_m: float = 5e-4,
+    contact_tol_m: float = 5e-4,
+    penetration_tol_m: float = 1e-3,
+    max_step_rad: float = 0.1,
+    wrist_translation_damping: float = 0.25,
+    wrist_rotation_damping_m: float = 0.025,
+    max_wrist_step_m: float = 0.003,
+) -> Refinement:
+    """Refine one grasp by damped least-squares IK (see the module docstring).
+
+    Args:
+        hand: the hand model.
+        q0: (21,) start joint angles [rad].
+        T_object_hand: (4, 4) wrist pose mapping hand-frame points into the object frame [m].
+        contact_ids: (m,) ids of the desired contact points (0..37).
+        signed_distance: object-frame signed distance query (:data:`SignedDistance`), exact
+            (1-Lipschitz) distance, negative inside.
+        skin_segment: (s,) segment index of each skin sample; with ``skin_local`` (s, 3)
+            right-hand segment-frame coordinates [m].  Default: ``surface_samples(hand)``.
+        params: pipeline parameters (``refine_max_gap_m``, ``ik_damping``, ``ik_iterations``).
+        optimise_wrist: also correct the wrist pose (ours; the paper moves joints only).
+        skin_weight: weight of a penetrating skin sample's row relative to a contact's.
+        skin_margin_m: penetrating samples are pushed to this distance outside [m].
+        contact_tol_m: a moved contact within this distance of its target is done [m].
+        penetration_tol_m: penetration below this is tolerated for convergence [m].
+        max_step_rad: largest joint change per iteration [rad].
+        wrist_translation_damping: damping of the wrist translation (residual metres per metre).
+        wrist_rotation_damping_m: damping of the wrist rotation [m/rad].
+        max_wrist_step_m: largest wrist translation per iteration [m].
+
+    Returns:
+        The :class:`Refinement`.
+    """
+    P = params if params is not None else Params()
+    q = np.asarray(q0, dtype=np.float64)
+    if q.shape != (N_DOF,):
+        raise ValueError(f"joint angles must have shape ({N_DOF},), got {q.shape}")
+    T = np.array(T_object_hand, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise ValueError(f"T_object_hand must have shape (4, 4), got {T.shape}")
+    ids = np.asarray(contact_ids, dtype=np.int64).reshape(-1)
+    n_pts = len(hand.contact_points)
+    if np.any((ids < 0) | (ids >= n_pts)):
+        raise ValueError(f"contact ids must be in 0..{n_pts - 1}, got {ids.tolist()}")
+    if skin_segment is None or skin_local is None:
+        from graspmatch.hand.geometry import surface_samples
+
+        ss = surface_samples(hand)
+        seg_s = np.asarray(ss.segment, dtype=np.int64)
+        loc_s = np.asarray(ss.local, dtype=np.float64)
+    else:
+        seg_s = np.asarray(skin_segment, dtype=np.int64).reshape(-1)
+        loc_s = np.asarray(skin_local, dtype=np.float64)
+        if loc_s.shape != (len(seg_s), 3):
+            raise ValueError(f"skin_local must have shape ({len(seg_s)}, 3), got {loc_s.shape}")
+    seg_c = np.array([hand.contact_points[i].segment for i in ids], dtype=np.int64)
+    loc_c = np.array([hand.contact_points[i].local for i in ids], dtype=np.float64).reshape(-1, 3)
+
+    lim = hand.joint_limits
+    q = np.clip(q, lim[:, 0], lim[:, 1])
+    nv = N_DOF + (6 if optimise_wrist else 0)
+    lam2 = np.full(nv, P.ik_damping**2)
+    if optimise_wrist:
+        lam2[N_DOF : N_DOF + 3] = wrist_translation_damping**2
+        lam2[N_DOF + 3 :] = wrist_rotation_damping_m**2
+
+    def pose(q: FloatArray, T: FloatArray) -> tuple[Kinematics, FloatArray, FloatArray, FloatArray]:
+        kin = hand.forward(q)
+        pc_h = hand.points_on_segments(kin, seg_c, loc_c)
+        ps_h = hand.points_on_segments(kin, seg_s, loc_s)
+        R, t = T[:3, :3], T[:3, 3]
+        return kin, pc_h, pc_h @ R.T + t, ps_h @ R.T + t
+
+    kin, pc_h, pc_o, ps_o = pose(q, T)
+    d_c0, targets, _ = _query(signed_distance, pc_o)
+    moved = d_c0 <= P.refine_max_gap_m
+    d_s, _, _ = _query(signed_distance, ps_o)
+    pen_before = float(max(0.0, -min(d_s.min(initial=np.inf), d_c0.min(initial=np.inf))))
+    ref_p, ref_d = ps_o.copy(), d_s.copy()  # last exact look at each skin sample
+
+    mv = np.flatnonzero(moved)
+    iterations = 0
+    converged = False
+    for it in range(P.ik_iterations + 1):
+        R = T[:3, :3]
+        e_c = targets[mv] - pc_o[mv]  # (k, 3)
+        # skin samples that could be inside (Lipschitz bound), then exact distances for those
+        reach = ref_d - np.linalg.norm(ps_o - ref_p, axis=1)
+        cand = np.flatnonzero(reach < skin_margin_m)
+        d, _, nrm = _query(signed_distance, ps_o[cand])
+        ref_p[cand], ref_d[cand] = ps_o[cand], d
+        inside = d < 0.0
+        pen_idx, pen_d, pen_n = cand[inside], d[inside], nrm[inside]
+        err_c = float(np.sqrt(np.einsum("ij,ij->i", e_c, e_c)).max(initial=0.0))
+        depth = float(-pen_d.min(initial=0.0))
+        if err_c <= contact_tol_m and depth <= penetration_tol_m:
+            converged = True
+            break
+        if it == P.ik_iterations:
+            break
+        iterations += 1
+
+        # rows: contacts (3 per moved contact) and penetrating skin samples (1 each)
+        Jc = R @ hand.point_jacobian(kin, seg_c[mv], pc_h[mv])  # (k, 3, 21)
+        ps_h = (ps_o[pen_idx] - T[:3, 3]) @ R  # back to the hand frame
+        Js = R @ hand.point_jacobian(kin, seg_s[pen_idx], ps_h)  # (np, 3, 21)
+        Js_n = np.einsum("ni,nij->nj", pen_n, Js)  # (np, 21)
+        rows = [Jc.reshape(-1, N_DOF), skin_weight * Js_n]
+        if optimise_wrist:
+            # object-frame twist about the wrist origin: dp = dt + dw x (p - t)
+            def wrist_cols(p_o: FloatArray) -> FloatArray:
+                r = p_o - T[:3, 3]
+                out = np.zeros((len(p_o), 3, 6))
+                out[:, :, :3] = np.eye(3)
+                out[:, 0, 4], out[:, 0, 5] = r[:, 2], -r[:, 1]
+                out[:, 1, 3], out[:, 1, 5] = -r[:, 2], r[:, 0]
+                out[:, 2, 3], out[:, 2, 4] = r[:, 1], -r[:, 0]
+                return out
+
+            Wc = wrist_cols(pc_o[mv]).reshape(-1, 6)
+            Ws = skin_weight * np.einsum("ni,nij->nj", pen_n, wrist_cols(ps_o[pen_idx]))
+            rows = [np.hstack([rows[0], Wc]), np.hstack([rows[1], Ws])]
+        A = np.vstack(rows)
+        b = np.concatenate([e_c.ravel(), skin_weight * (skin_margin_m - pen_d)])
+        lo = np.full(nv, -np.inf)
+        hi = np.full(nv, np.inf)
+        lo[:N_DOF], hi[:N_DOF] = lim[:, 0] - q, lim[:, 1] - q
+        dx = _bounded_dls(A, b, lam2, lo, hi)
+        dq = dx[:N_DOF]
+        scale = min(1.0, max_step_rad / max(float(np.abs(dq).max()), 1e-12))
+        if optimise_wrist:
+            scale = min(scale, max_wrist_step_m / max(float(np.linalg.norm(dx[N_DOF : N_DOF + 3])), 1e-12))
+            scale = min(scale, max_step_rad / max(float(np.linalg.norm(dx[N_DOF + 3 :])), 1e-12))
+        dx = dx * scale  # 0 is feasible and the box is convex, so scaling keeps the limits
+        if float(np.abs(dx).max()) < 1e-6:
+            break
+        q = np.clip(q + dx[:N_DOF], lim[:, 0], lim[:, 1])
+        if optimise_wrist:
+            Tn = np.eye(4)
+            Tn[:3, :3] = exp_so3(dx[N_DOF + 3 :]) @ T[:3, :3]
+            Tn[:3, 3] = T[:3, 3] + dx[N_DOF : N_DOF + 3]
+            T = Tn
+        kin, pc_h, pc_o, ps_o = pose(q, T)
+
+    d_c1, _, _ = _query(signed_distance, pc_o)
+    d_s1, _, _ = _query(signed_distance, ps_o)
+    pen_after = float(max(0.0, -min(d_s1.min(initial=np.inf), d_c1.min(initial=np.inf))))
+    return Refinement(
+        q=q,
+        T_object_hand=T,
+        targets=targets,
+        contact_distance_before=d_c0,
+        contact_distance_after=d_c1,
+        moved=moved,
+        iterations=iterations,
+        converged=converged,
+        max_penetration_before_m=pen_before,
+        max_penetration_m=pen_after,
+    )

@@ -1,0 +1,398 @@
+"""Objects: loading, units, up axis, repairs, bad inputs, signed distance."""
+
+from __future__ import annotations
+
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from graspmatch.errors import GraspmatchError, InputFileError, MeshError, OptionError
+from graspmatch.objects import (
+    UP_AXES,
+    UnitsWarning,
+    _unique_oriented_faces,
+    guess_units,
+    load_object,
+    object_from_mesh,
+    rotation_world_object,
+)
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+def need_data(sub: str) -> Path:
+    p = DATA / sub
+    if not p.exists():
+        pytest.skip(f"{p} is absent (the shared real-data folder is not part of a fresh clone)")
+    return p
+
+
+def write_mesh(mesh: trimesh.Trimesh, path: Path) -> Path:
+    path.write_bytes(mesh.export(file_type=path.suffix[1:])) if path.suffix in (
+        ".stl", ".ply", ".glb") else path.write_text(mesh.export(file_type=path.suffix[1:]))
+    return path
+
+
+def box(extent: float = 0.08) -> trimesh.Trimesh:
+    return trimesh.creation.box(extents=[extent, 0.5 * extent, 0.25 * extent])
+
+
+# ---------------------------------------------------------------------------------------------
+# bad inputs: each a clear MeshError naming the file
+# ---------------------------------------------------------------------------------------------
+
+
+def check_error(exc: pytest.ExceptionInfo[MeshError], path: Path, *words: str) -> None:
+    msg = str(exc.value)
+    assert isinstance(exc.value, InputFileError) and isinstance(exc.value, GraspmatchError)
+    assert exc.value.path == str(path)
+    assert msg.startswith(str(path))
+    for w in words:
+        assert w.lower() in msg.lower(), msg
+
+
+@pytest.mark.parametrize("ext", [".obj", ".stl", ".ply", ".off", ".glb"])
+def test_empty_file(tmp_path: Path, ext: str) -> None:
+    p = tmp_path / f"empty{ext}"
+    p.write_bytes(b"")
+    with pytest.raises(MeshError) as e:
+        load_object(p, units="m")
+    check_error(e, p, "empty")
+
+
+@pytest.mark.parametrize("ext", [".stl", ".obj", ".ply", ".glb", ".off"])
+def test_garbage_bytes(tmp_path: Path, ext: str) -> None:
+    p = tmp_path / f"garbage{ext}"
+    p.write_bytes(np.random.default_rng(1).bytes(2000))
+    with pytest.raises(MeshError) as e:
+        load_object(p, units="m")
+    msg = str(e.value)
+    check_error(e, p)
+    assert "cannot be read" in msg or "no triangles" in msg, msg
+
+
+def test_missing_and_unsupported(tmp_path: Path) -> None:
+    with pytest.raises(MeshError) as e:
+        load_object(tmp_path / "nope.obj")
+    check_error(e, tmp_path / "nope.obj", "not found")
+    p = tmp_path / "mesh.xyz"
+    p.write_text("1 2 3\n")
+    with pytest.raises(MeshError) as e:
+        load_object(p)
+    check_error(e, p, "unsupported", ".stl")
+
+
+def test_nan_vertex(tmp_path: Path) -> None:
+    p = tmp_path / "nan.obj"
+    p.write_text("v 0 0 0\nv 0.05 0 0\nv nan 0.05 0\nv 0 0 0.05\n"
+                 "f 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    with pytest.raises(MeshError) as e:
+        load_object(p, units="m")
+    check_error(e, p, "nan", "vertex 2")
+
+
+def test_inf_vertex_in_memory() -> None:
+    m = box()
+    v = m.vertices.copy()
+    v[0, 1] = np.inf
+    bad = trimesh.Trimesh(v, m.faces, process=False)
+    with pytest.raises(MeshError, match=r"<memory:thing>.*infinite"):
+        object_from_mesh(bad, name="thing")
+
+
+def test_two_metre_object(tmp_path: Path) -> None:
+    p = write_mesh(box(2.0), tmp_path / "sofa.stl")
+    with pytest.raises(MeshError) as e:
+        load_object(p, units="m")
+    check_error(e, p, "200 cm", "hand scale", "--units cm")
+
+
+def test_one_millimetre_object(tmp_path: Path) -> None:
+    p = write_mesh(box(0.001), tmp_path / "grain.obj")
+    with pytest.raises(MeshError) as e:  # no unit makes it hand-sized
+        load_object(p)
+    check_error(e, p, "hand scale", "--units")
+    with pytest.raises(MeshError) as e:
+        load_object(p, units="m")
+    check_error(e, p, "0.1 cm", "hand scale")
+
+
+def test_wrong_explicit_units_suggests_the_right_one(tmp_path: Path) -> None:
+    p = write_mesh(box(0.08), tmp_path / "metres.ply")
+    with pytest.raises(MeshError) as e:
+        load_object(p, units="mm")
+    check_error(e, p, "--units m gives 8 cm")
+
+
+def test_open_mesh_require_closed(tmp_path: Path) -> None:
+    m = box()
+    open_box = trimesh.Trimesh(m.vertices, m.faces[1:], process=False)  # one triangle missing
+    p = write_mesh(open_box, tmp_path / "open.off")
+    obj = load_object(p, units="m")
+    assert not obj.watertight
+    with pytest.raises(MeshError) as e:
+        load_object(p, units="m", require_closed=True)
+    check_error(e, p, "not closed", "3 boundary edges")
+    assert load_object(write_mesh(m, tmp_path / "closed.off"), units="m",
+                       require_closed=True).watertight
+
+
+def test_bad_options() -> None:
+    with pytest.raises(OptionError, match="inch"):
+        object_from_mesh(box(), units="inch")
+    with pytest.raises(OptionError, match=r"\+x, -x"):
+        object_from_mesh(box(), up="up")
+
+
+# ---------------------------------------------------------------------------------------------
+# units, up axis, formats
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("unit", "scale"), [("m", 1.0), ("cm", 100.0), ("mm", 1000.0)])
+def test_units_auto(tmp_path: Path, unit: str, scale: float) -> None:
+    ref = trimesh.creation.icosphere(subdivisions=2, radius=0.04)
+    m = ref.copy()
+    m.apply_scale(scale)
+    p = write_mesh(m, tmp_path / f"ball_{unit}.stl")
+    with pytest.warns(UnitsWarning, match=f"assumed {dict(m='metres', cm='centimetres', mm='millimetres')[unit]}"):
+        obj = load_object(p)
+    assert obj.units == unit
+    assert obj.scale_to_m == pytest.approx(1.0 / scale)
+    assert obj.extents_m.max() == pytest.approx(0.08, rel=1e-3)
+    assert obj.area_m2 == pytest.approx(ref.area, rel=1e-4)
+    # explicit units: no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert load_object(p, units=unit).units == unit
+
+
+def test_guess_units_boundaries() -> None:
+    assert guess_units(0.25) == "m"
+    assert guess_units(0.6) == "m"
+    assert guess_units(0.8) is None  # 80 cm or 8 mm: neither is hand scale
+    assert guess_units(20.0) == "cm"  # 20 cm nearer to 10 cm than 2 cm is
+    assert guess_units(40.0) == "mm"  # 4 cm nearer than 40 cm
+    assert guess_units(600.0) == "mm"
+    assert guess_units(5000.0) is None
+
+
+def test_rotation_world_object_all_axes() -> None:
+    axes = {"+x": [1, 0, 0], "-x": [-1, 0, 0], "+y": [0, 1, 0], "-y": [0, -1, 0],
+            "+z": [0, 0, 1], "-z": [0, 0, -1]}
+    for up in UP_AXES:
+        R = rotation_world_object(up)
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        np.testing.assert_allclose(R @ np.array(axes[up], float), [0, 0, 1], atol=1e-12)
+    # glTF +y up: object +z (glTF front) goes to world -y, as Blender imports it
+    np.testing.assert_allclose(rotation_world_object("+y") @ [0, 0, 1], [0, -1, 0], atol=1e-12)
+
+
+def test_gltf_up_axis_and_scene_transforms(tmp_path: Path) -> None:
+    a = trimesh.creation.box(extents=[0.02, 0.1, 0.02])  # tall along glTF's +y
+    b = trimesh.creation.icosphere(subdivisions=1, radius=0.01)
+    scene = trimesh.Scene()
+    scene.add_geometry(a, node_name="a")
+    scene.add_geometry(b, node_name="b",
+                       transform=trimesh.transformations.translation_matrix([0, 0.06, 0]))
+    p = tmp_path / "bottle.glb"
+    p.write_bytes(scene.export(file_type="glb"))
+    obj = load_object(p, units="m")
+    assert obj.up == "+y"
+    np.testing.assert_allclose(obj.R_world_object @ [0, 1, 0], [0, 0, 1], atol=1e-12)
+    # object frame = file frame (not recentred, not rotated); the sphere's node transform applied
+    np.testing.assert_allclose(obj.mesh.bounds, [[-0.01, -0.05, -0.01], [0.01, 0.07, 0.01]],
+                               atol=1e-6)
+    assert len(obj.mesh.faces) == len(a.faces) + len(b.faces)
+    assert load_object(p, units="m", up="+z").up == "+z"
+    np.testing.assert_allclose(load_object(p, units="m", up="z").R_world_object, np.eye(3))
+    # non-glTF files default to +z
+    assert load_object(write_mesh(a, tmp_path / "a.obj"), units="m").up == "+z"
+
+
+@pytest.mark.parametrize("ext", [".obj", ".stl", ".ply", ".off", ".glb"])
+def test_formats_agree(tmp_path: Path, ext: str) -> None:
+    m = box(0.1)
+    obj = load_object(write_mesh(m, tmp_path / f"b{ext}"), units="m", up="+z")
+    assert obj.watertight
+    assert obj.area_m2 == pytest.approx(m.area, rel=1e-6)
+    assert obj.volume_m3 == pytest.approx(m.volume, rel=1e-6)
+    assert obj.name == "b"
+
+
+# ---------------------------------------------------------------------------------------------
+# repairs
+# ---------------------------------------------------------------------------------------------
+
+
+def test_repairs_reported(tmp_path: Path) -> None:
+    m = trimesh.creation.box(extents=[0.1, 0.06, 0.04])
+    soup = m.vertices[m.faces].reshape(-1, 3)  # every face with its own 3 vertices
+    faces = np.arange(len(soup)).reshape(-1, 3)
+    faces[[0, 5]] = faces[[0, 5]][:, ::-1]  # two flipped faces
+    faces = np.vstack([faces, faces[2:3], [[0, 0, 1]]])  # a duplicate and a degenerate face
+    bad = trimesh.Trimesh(soup, faces, process=False)
+    p = tmp_path / "bad.ply"
+    p.write_bytes(bad.export(file_type="ply"))
+    obj = load_object(p, units="m")
+    text = "; ".join(obj.repairs)
+    assert "merged 28 duplicate vertices" in text  # 36 soup vertices -> 8
+    assert "dropped 1 degenerate faces" in text
+    assert "dropped 1 duplicate faces" in text
+    assert "winding" in text
+    assert obj.watertight
+    assert len(obj.mesh.faces) == 12
+    assert obj.mesh.volume == pytest.approx(m.volume, rel=1e-6)  # positive: normals outward
+    c = obj.mesh.triangles_center
+    assert (np.einsum("ij,ij->i", obj.mesh.face_normals, c) > 0).all()
+
+
+def test_inside_out_mesh_turned_outward() -> None:
+    m = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+    inv = trimesh.Trimesh(m.vertices, m.faces[:, ::-1], process=False)
+    faces_before = inv.faces.copy()
+    obj = object_from_mesh(inv)
+    assert any("outward" in r for r in obj.repairs)
+    assert obj.mesh.volume > 0
+    assert obj.volume_m3 == pytest.approx(m.volume, rel=1e-9)
+    np.testing.assert_array_equal(inv.faces, faces_before)  # the input is not modified
+    assert inv.volume < 0
+
+
+def test_unique_oriented_faces_cancels_fins() -> None:
+    F = np.array([[0, 1, 2], [0, 2, 1], [3, 4, 5], [4, 5, 3], [6, 7, 8], [6, 8, 7], [8, 7, 6],
+                  [9, 10, 11]])
+    keep = _unique_oriented_faces(F)
+    # fin (0,1,2)/(0,2,1) cancels; (3,4,5) twice (same orientation) keeps one; group 6-8 has net
+    # orientation -1 (one +, two -), so one face of the majority orientation stays
+    assert keep.tolist() == [False, False, True, False, False, True, False, True]
+
+
+def test_clean_mesh_has_no_repairs() -> None:
+    obj = object_from_mesh(trimesh.creation.icosphere(subdivisions=2, radius=0.05))
+    assert obj.repairs == ()
+    assert obj.units == "m" and obj.up == "+z"
+    np.testing.assert_allclose(obj.R_world_object, np.eye(3))
+
+
+def test_center_mass_volume_and_area_centroid() -> None:
+    m = trimesh.creation.box(extents=[0.1, 0.04, 0.02])
+    m.apply_translation([0.3, -0.1, 0.05])  # never recentred
+    obj = object_from_mesh(m)
+    np.testing.assert_allclose(obj.center_mass, [0.3, -0.1, 0.05], atol=1e-12)
+    # open mesh: a box without its top (two +z faces): area centroid moves down
+    keep = m.face_normals[:, 2] < 0.5
+    opened = object_from_mesh(trimesh.Trimesh(m.vertices, m.faces[keep], process=False))
+    assert not opened.watertight
+    a = 0.1 * 0.04  # bottom area; sides: 2 * (0.1 + 0.04) * 0.02 at z = 0.05
+    sides = 2 * (0.1 + 0.04) * 0.02
+    z = (a * (0.05 - 0.01) + sides * 0.05) / (a + sides)
+    assert opened.center_mass[2] == pytest.approx(z, abs=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------
+# signed distance
+# ---------------------------------------------------------------------------------------------
+
+
+def test_signed_distance_sphere() -> None:
+    R = 0.05
+    obj = object_from_mesh(trimesh.creation.icosphere(subdivisions=4, radius=R), name="ball")
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(3000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    r = rng.uniform(0.02, 0.09, size=3000)
+    res = obj.signed_distance(u * r[:, None])
+    # the icosphere lies inside the sphere, at most R (1 - cos(half an edge)) ~ 0.12 mm below it
+    err = res.distance - (r - R)
+    assert err.min() > -1e-6
+    assert err.max() < 2e-4
+    clear = np.abs(r - R) > 2e-4  # between the icosphere and the sphere the sign may differ
+    assert clear.sum() > 2900
+    assert (np.sign(res.distance[clear]) == np.sign(r - R)[clear]).all()
+    np.testing.assert_allclose(np.linalg.norm(res.closest, axis=1), R, atol=2e-4)
+    assert (np.einsum("ij,ij->i", res.normal, u) > 0.99).all()
+    np.testing.assert_allclose(np.linalg.norm(res.closest - u * r[:, None], axis=1),
+                               np.abs(res.distance), atol=1e-12)
+    assert res.face.shape == (3000,) and res.face.max() < len(obj.mesh.faces)
+    wn = obj.signed_distance(u * r[:, None], sign="winding")
+    np.testing.assert_array_equal(np.sign(wn.distance), np.sign(res.distance))
+
+
+def test_signed_distance_near_surface_and_on_edges() -> None:
+    # points just off vertices, edges and faces of a cube: the pseudonormal sign stays right
+    obj = object_from_mesh(trimesh.creation.box(extents=[0.1, 0.1, 0.1]))
+    corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * 0.05
+    edge_mid = np.array([[0.05, 0.05, 0.0], [0.0, -0.05, 0.05], [-0.05, 0.0, -0.05]])
+    base = np.vstack([corners, edge_mid, [[0.05, 0.01, 0.02]]])
+    for eps in (1e-7, 1e-4):
+        out = base * (1 + eps / 0.05)
+        inside = base * (1 - eps / 0.05)
+        assert (obj.signed_distance(out).distance > 0).all()
+        assert (obj.signed_distance(inside).distance < 0).all()
+
+
+def test_signed_distance_open_mesh_uses_winding() -> None:
+    m = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    keep = m.triangles_center[:, 2] < 0.045  # a small hole at the top
+    obj = object_from_mesh(trimesh.Trimesh(m.vertices, m.faces[keep], process=False))
+    assert not obj.watertight
+    q = np.array([[0, 0, 0], [0.01, 0, -0.02], [0, 0, 0.08], [0.07, 0, 0], [0, 0, -0.04]])
+    s = obj.signed_distance(q).distance
+    assert (s[[0, 1, 4]] < 0).all() and (s[[2, 3]] > 0).all()
+
+
+def test_signed_distance_empty_and_bad_query() -> None:
+    obj = object_from_mesh(box())
+    r = obj.signed_distance(np.zeros((0, 3)))
+    assert r.distance.shape == (0,) and r.closest.shape == (0, 3)
+    with pytest.raises(ValueError):
+        obj.signed_distance([[np.nan, 0, 0]])
+    with pytest.raises(OptionError):
+        obj.signed_distance([[0, 0, 0]], sign="guess")
+
+
+# ---------------------------------------------------------------------------------------------
+# real data
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["006_mustard_bottle", "025_mug", "054_softball"])
+def test_ycb_objects(name: str) -> None:
+    p = need_data("ycb") / f"{name}.ply"
+    with pytest.warns(UnitsWarning, match="metres"):
+        obj = load_object(p)
+    assert obj.units == "m" and obj.up == "+z"
+    assert obj.watertight  # the repair keeps the scans closed (fins are removed in pairs)
+    assert 16370 <= len(obj.mesh.faces) <= 16384
+    assert 0.06 < obj.extents_m.max() < 0.2
+
+
+def test_ycb_signed_distance_speed() -> None:
+    obj = load_object(need_data("ycb") / "006_mustard_bottle.ply", units="m")
+    pts, _ = trimesh.sample.sample_surface(obj.mesh, 2000, seed=0)
+    q = pts + np.random.default_rng(0).normal(size=pts.shape) * 0.003
+    obj.signed_distance(q[:10])  # build the tree
+    t = time.perf_counter()
+    res = obj.signed_distance(q)
+    dt = time.perf_counter() - t
+    assert dt < 0.1, f"{dt:.3f} s for 2000 points"
+    assert np.abs(res.distance).max() < 0.02
+
+
+@pytest.mark.parametrize(("name", "closed"), [("mouse", True), ("lightbulb", True),
+                                              ("phone", False), ("waterbottle", False)])
+def test_grab_objects(name: str, closed: bool) -> None:
+    obj = load_object(need_data("grab_objects") / f"{name}.stl", units="m")
+    assert obj.watertight is closed
+    assert any("merged" in r for r in obj.repairs)  # STL stores every triangle separately
+    # outward normals: the centroid-side test of the signed volume
+    assert obj.mesh.volume > 0
+    if not closed:
+        with pytest.raises(MeshError, match="boundary edges"):
+            load_object(obj.path, units="m", require_closed=True)
