@@ -26,7 +26,6 @@ def _pose() -> np.ndarray:
 
 
 def _q(hand: HandModel) -> np.ndarray:
-    q = np.zeros(21)
     lo, hi = hand.joint_limits.T
     return np.clip(0.35 * (lo + hi) + 0.1, lo, hi)  # a bent, in-limits posture
 
@@ -46,7 +45,13 @@ def written(tmp_path_factory):
     contacts = np.array([[0.03, 0.0, 0.0], [-0.03, 0.01, 0.05]])
     path = tmp_path_factory.mktemp("glb") / "sub" / "grasp_01.glb"
     out = write_grasp_glb(
-        path, box, hand, q, T, contacts, contact_names=["thumb_pad", "index_pad"],
+        path,
+        box,
+        hand,
+        q,
+        T,
+        contacts,
+        contact_names=["thumb_pad", "index_pad"],
         extras={"up": "+z"},
     )
     return out, hand, q, T, box, contacts
@@ -59,7 +64,10 @@ def test_node_names(written):
     hand_nodes = sorted(n for n in nodes if n.startswith("hand"))
     assert "object" in nodes
     assert hand_nodes == sorted(f"hand_{s}" for s in SEGMENT_NAMES)
-    assert {n for n in nodes if n.startswith("contact_")} == {"contact_thumb_pad", "contact_index_pad"}
+    assert {n for n in nodes if n.startswith("contact_")} == {
+        "contact_thumb_pad",
+        "contact_index_pad",
+    }
     assert len(nodes) == 1 + len(SEGMENT_NAMES) + 2
     # glTF node names are stored verbatim in the file
     names = {n["name"] for n in _gltf_json(path)["nodes"]}
@@ -127,14 +135,18 @@ def test_materials_and_extras(written):
 
 def test_no_contacts_and_bad_input(tmp_path):
     hand = HandModel()
-    path = write_grasp_glb(tmp_path / "g.glb", trimesh.creation.icosphere(), hand, np.zeros(21), np.eye(4))
+    path = write_grasp_glb(
+        tmp_path / "g.glb", trimesh.creation.icosphere(), hand, np.zeros(21), np.eye(4)
+    )
     nodes = read_glb_nodes(path)
     assert not any(n.startswith("contact_") for n in nodes)
     with pytest.raises(ValueError, match="4, 4"):
-        write_grasp_glb(tmp_path / "h.glb", trimesh.creation.icosphere(), hand, np.zeros(21), np.eye(3))
-    with pytest.raises(InputFileError, match="missing.glb"):
+        write_grasp_glb(
+            tmp_path / "h.glb", trimesh.creation.icosphere(), hand, np.zeros(21), np.eye(3)
+        )
+    with pytest.raises(InputFileError, match=r"missing\.glb"):
         read_glb_nodes(tmp_path / "missing.glb")
     bad = tmp_path / "bad.glb"
     bad.write_bytes(b"not a glb at all")
-    with pytest.raises(InputFileError, match="bad.glb"):
+    with pytest.raises(InputFileError, match=r"bad\.glb"):
         read_glb_nodes(bad)

@@ -159,7 +159,8 @@ def test_units_auto(tmp_path: Path, unit: str, scale: float) -> None:
     m = ref.copy()
     m.apply_scale(scale)
     p = write_mesh(m, tmp_path / f"ball_{unit}.stl")
-    with pytest.warns(UnitsWarning, match=f"assumed {dict(m='metres', cm='centimetres', mm='millimetres')[unit]}"):
+    word = {"m": "metres", "cm": "centimetres", "mm": "millimetres"}[unit]
+    with pytest.warns(UnitsWarning, match=f"assumed {word}"):
         obj = load_object(p)
     assert obj.units == unit
     assert obj.scale_to_m == pytest.approx(1.0 / scale)

@@ -454,7 +454,8 @@ def _build(
     u = _check_units(units)
     up_axis = parse_up(default_up if str(up).strip().lower() == "auto" else up)
     _check_finite(mesh, where)
-    raw_extent = float(np.ptp(np.asarray(mesh.vertices), axis=0).max()) if len(mesh.vertices) else 0.0
+    V = np.asarray(mesh.vertices)
+    raw_extent = float(np.ptp(V, axis=0).max()) if len(V) else 0.0
     if u == "auto":
         guess = guess_units(raw_extent)
         if guess is None:

@@ -146,7 +146,7 @@ def refine_grasp(
     skin_local: FloatArray | None = None,
     params: Params | None = None,
     optimise_wrist: bool = False,
-    skin_weight: float = 1.0,
+    skin_weight: float = 3.0,
     skin_margin_m: float = 5e-4,
     contact_tol_m: float = 5e-4,
     penetration_tol_m: float = 1e-3,
@@ -154,6 +154,8 @@ def refine_grasp(
     wrist_translation_damping: float = 0.25,
     wrist_rotation_damping_m: float = 0.025,
     max_wrist_step_m: float = 0.003,
+    stall_window: int = 5,
+    stall_fraction: float = 0.02,
 ) -> Refinement:
     """Refine one grasp by damped least-squares IK (see the module docstring).
 
@@ -176,6 +178,8 @@ def refine_grasp(
         wrist_translation_damping: damping of the wrist translation (residual metres per metre).
         wrist_rotation_damping_m: damping of the wrist rotation [m/rad].
         max_wrist_step_m: largest wrist translation per iteration [m].
+        stall_window, stall_fraction: stop when the least-squares cost has fallen by less than
+            ``stall_fraction`` over the last ``stall_window`` iterations (no further progress).
 
     Returns:
         The :class:`Refinement`.
@@ -213,12 +217,16 @@ def refine_grasp(
         lam2[N_DOF : N_DOF + 3] = wrist_translation_damping**2
         lam2[N_DOF + 3 :] = wrist_rotation_damping_m**2
 
+    m = len(ids)
+    seg_all = np.concatenate([seg_c, seg_s])
+    loc_all = np.concatenate([loc_c, loc_s])
+
     def pose(q: FloatArray, T: FloatArray) -> tuple[Kinematics, FloatArray, FloatArray, FloatArray]:
+        """Forward kinematics; contact positions in the hand and object frames, skin in the object frame."""
         kin = hand.forward(q)
-        pc_h = hand.points_on_segments(kin, seg_c, loc_c)
-        ps_h = hand.points_on_segments(kin, seg_s, loc_s)
-        R, t = T[:3, :3], T[:3, 3]
-        return kin, pc_h, pc_h @ R.T + t, ps_h @ R.T + t
+        p_h = hand.points_on_segments(kin, seg_all, loc_all)
+        p_o = p_h @ T[:3, :3].T + T[:3, 3]
+        return kin, p_h[:m], p_o[:m], p_o[m:]
 
     kin, pc_h, pc_o, ps_o = pose(q, T)
     d_c0, targets, _ = _query(signed_distance, pc_o)
@@ -230,6 +238,7 @@ def refine_grasp(
     mv = np.flatnonzero(moved)
     iterations = 0
     converged = False
+    costs: list[float] = []
     for it in range(P.ik_iterations + 1):
         R = T[:3, :3]
         e_c = targets[mv] - pc_o[mv]  # (k, 3)
@@ -245,14 +254,20 @@ def refine_grasp(
         if err_c <= contact_tol_m and depth <= penetration_tol_m:
             converged = True
             break
-        if it == P.ik_iterations:
+        cost = float(np.sum(e_c * e_c) + skin_weight**2 * np.sum((skin_margin_m - pen_d) ** 2))
+        costs.append(cost)
+        if it == P.ik_iterations or (
+            len(costs) > stall_window and cost > (1.0 - stall_fraction) * costs[-1 - stall_window]
+        ):
             break
         iterations += 1
 
         # rows: contacts (3 per moved contact) and penetrating skin samples (1 each)
-        Jc = R @ hand.point_jacobian(kin, seg_c[mv], pc_h[mv])  # (k, 3, 21)
         ps_h = (ps_o[pen_idx] - T[:3, 3]) @ R  # back to the hand frame
-        Js = R @ hand.point_jacobian(kin, seg_s[pen_idx], ps_h)  # (np, 3, 21)
+        J = R @ hand.point_jacobian(
+            kin, np.concatenate([seg_c[mv], seg_s[pen_idx]]), np.concatenate([pc_h[mv], ps_h])
+        )  # (k + np, 3, 21), object frame
+        Jc, Js = J[: len(mv)], J[len(mv) :]
         Js_n = np.einsum("ni,nij->nj", pen_n, Js)  # (np, 21)
         rows = [Jc.reshape(-1, N_DOF), skin_weight * Js_n]
         if optimise_wrist:

@@ -158,7 +158,11 @@ class _Part:
 
 
 def _part(
-    kind: str, mesh: trimesh.Trimesh, index: int = 0, crease_rad: float | None = None, name: str = ""
+    kind: str,
+    mesh: trimesh.Trimesh,
+    index: int = 0,
+    crease_rad: float | None = None,
+    name: str = "",
 ) -> _Part:
     if crease_rad is not None and len(mesh.faces) < 400_000:
         mesh = trimesh.graph.smooth_shade(mesh, angle=crease_rad, facet_minarea=None)
@@ -234,7 +238,9 @@ def _basis(up: FloatArray) -> tuple[FloatArray, FloatArray]:
     return e1, np.cross(up, e1)
 
 
-def _camera_axes(direction: FloatArray, up: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _camera_axes(
+    direction: FloatArray, up: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Right, up and back unit axes of a camera looking along ``-direction``."""
     back = _unit(direction)
     right = np.cross(up, back)
@@ -444,7 +450,9 @@ def _score_views(parts: list[_Part], up: FloatArray, aspect: float) -> list[View
     try:
         for az, el, d in _candidate_directions(up):
             eye, radius = _fit_view(d, up, target, points, aspect)
-            v = View(tuple(map(float, eye)), tuple(map(float, target)), tuple(map(float, up)), az, el)
+            v = View(
+                tuple(map(float, eye)), tuple(map(float, target)), tuple(map(float, up)), az, el
+            )
             ids = frame.ids(_look_at(v, aspect, radius))
             views.append(v)
             counts.append(np.bincount(ids.ravel(), minlength=len(parts) + 1)[1:])
@@ -555,14 +563,19 @@ def _draw_caption(img: Image.Image, caption: str) -> None:
     if not caption:
         return
     draw = ImageDraw.Draw(img, "RGBA")
-    w, h = img.size
-    font = _font(max(12, int(round(h * 0.042))))
+    h = img.size[1]
+    font = _font(max(12, round(h * 0.042)))
     pad = max(6, h // 60)
     box = draw.textbbox((0, 0), caption, font=font)
     tw, th = box[2] - box[0], box[3] - box[1]
     x0, y0 = pad, h - th - 3 * pad
-    draw.rectangle((x0 - pad // 2, y0 - pad // 2, x0 + tw + pad, y0 + th + 1.5 * pad), fill=(255, 255, 255, 200))
-    draw.text((x0 - box[0] + pad // 4, y0 - box[1] + pad // 2), caption, fill=(20, 20, 24, 255), font=font)
+    draw.rectangle(
+        (x0 - pad // 2, y0 - pad // 2, x0 + tw + pad, y0 + th + 1.5 * pad),
+        fill=(255, 255, 255, 200),
+    )
+    draw.text(
+        (x0 - box[0] + pad // 4, y0 - box[1] + pad // 2), caption, fill=(20, 20, 24, 255), font=font
+    )
 
 
 def render_grasp_image(
@@ -637,7 +650,12 @@ def render_grasp_png(
         The path written.
     """
     img, _ = render_grasp_image(
-        object_mesh, hand_meshes, contact_points, caption, up_world, size,
+        object_mesh,
+        hand_meshes,
+        contact_points,
+        caption,
+        up_world,
+        size,
         view=view,
     )
     path = Path(path)

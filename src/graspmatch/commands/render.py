@@ -110,9 +110,7 @@ def _object_spec(path: Path, where: str, obj: Any) -> ObjectSpec:
     return ObjectSpec(mesh_path, units, up)
 
 
-def _grasp(
-    path: Path, index: int, g: Any, default_object: Any, hand_default: Any
-) -> GraspToRender:
+def _grasp(path: Path, index: int, g: Any, default_object: Any, hand_default: Any) -> GraspToRender:
     where = f"grasp {index}"
     if not isinstance(g, Mapping):
         raise _fail(path, where, "is not a JSON object")
@@ -200,8 +198,7 @@ def read_grasps_for_render(path: str | Path) -> list[GraspToRender]:
     if not grasps:
         raise GraspFileError(path, 'the "grasps" list is empty: nothing to render')
     return [
-        _grasp(path, i + 1, g, data.get("object"), data.get("hand"))
-        for i, g in enumerate(grasps)
+        _grasp(path, i + 1, g, data.get("object"), data.get("hand")) for i, g in enumerate(grasps)
     ]
 
 
@@ -265,11 +262,15 @@ def register(app: typer.Typer) -> None:
 
     @app.command("render")
     def render_cmd(
-        grasps: Annotated[Path, typer.Argument(help="grasps.json from synthesize, or one grasp file")],
+        grasps: Annotated[
+            Path, typer.Argument(help="grasps.json from synthesize, or one grasp file")
+        ],
         out: Annotated[
             Path | None, typer.Option("--out", help="output folder (default: beside GRASPS.json)")
         ] = None,
-        size: Annotated[str, typer.Option("--size", help="image size WIDTHxHEIGHT [px]")] = "800x600",
+        size: Annotated[
+            str, typer.Option("--size", help="image size WIDTHxHEIGHT [px]")
+        ] = "800x600",
     ) -> None:
         """Render each grasp (object, posed hand, contacts) as a shaded PNG, headless."""
         written = render_grasps_file(grasps, out, parse_size(size))

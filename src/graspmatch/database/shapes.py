@@ -111,7 +111,7 @@ def _box_region(lo_mm, hi_mm) -> dict[str, Any]:
     return {"box": {"min": [v * MM for v in lo_mm], "max": [v * MM for v in hi_mm]}}
 
 
-WHOLE: dict[str, Any] = {"whole": True}
+WHOLE: dict[str, Any] | None = None
 
 
 # ----------------------------------------------------------------------------- the 17 objects
@@ -242,7 +242,7 @@ class Shape:
     label: str
     index: int
     build: Callable[[], trimesh.Trimesh]
-    region: dict[str, Any]
+    region: dict[str, Any] | None
 
 
 DATABASE_SHAPES: tuple[Shape, ...] = (

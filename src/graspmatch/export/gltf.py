@@ -42,7 +42,7 @@ CONTACT_MARKER_RADIUS_M = 0.004
 def _material(name: str, rgba: tuple[float, float, float, float], roughness: float) -> PBRMaterial:
     return PBRMaterial(
         name=name,
-        baseColorFactor=[int(round(255 * c)) for c in rgba],
+        baseColorFactor=[round(255 * c) for c in rgba],
         metallicFactor=0.0,
         roughnessFactor=roughness,
         doubleSided=True,

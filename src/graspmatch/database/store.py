@@ -1,0 +1,236 @@
+"""A grasp database is a folder: records, meshes, and a cache of features and weights.
+
+Layout::
+
+    DB/
+      database.json        {"format": "graspmatch.database", "version": 1, "name": ...}
+      records/NAME.json    one GraspRecord per grasp
+      meshes/...           the grasped objects (paths in records are relative to DB/)
+      cache/match-<hash>.npz   derived: hand features, isMatch thresholds and weights (Eq. 5)
+
+The cache key is a SHA-256 over every record's JSON, every mesh file's bytes and the matching
+parameters, so editing a record, a mesh or a parameter rebuilds it.  It is written atomically
+(temporary file, then rename).  A read-only database (the built-in one inside an installed
+package) keeps its cache under ``~/.cache/graspmatch`` instead.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from graspmatch.database.record import GraspRecord, load_record
+from graspmatch.errors import DatabaseError
+from graspmatch.features import FeatureSet, hand_features, object_features
+from graspmatch.objects import GraspObject, load_object
+from graspmatch.params import Params
+from graspmatch.sampling import sample_oriented_points
+
+DB_FORMAT = "graspmatch.database"
+CACHE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class PoseFeatures:
+    """Matching data of one database pose.
+
+    Attributes:
+        values: (k, 3) hand features (d [m], theta1, theta2 [rad]).
+        weights: (k,) w_ik of Eq. 5.
+        epsilon: isMatch threshold of Eq. 8 for this pose [m].
+    """
+
+    values: np.ndarray
+    weights: np.ndarray
+    epsilon: float
+
+
+def builtin_database_path() -> Path:
+    """Folder of the database shipped with the package."""
+    return Path(__file__).resolve().parent.parent / "data" / "builtin_db"
+
+
+class Database:
+    """A loaded grasp database (records in name order)."""
+
+    def __init__(self, root: str | Path, records: list[GraspRecord], name: str = "database") -> None:
+        self.root = Path(root)
+        self.records = records
+        self.name = name
+        self._objects: dict[str, GraspObject] = {}
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    @property
+    def names(self) -> list[str]:
+        return [r.name for r in self.records]
+
+    def record(self, name: str) -> GraspRecord:
+        for r in self.records:
+            if r.name == name:
+                return r
+        raise DatabaseError(f"{self.root}: no record named {name!r}; records: {', '.join(self.names)}")
+
+    def mesh_path(self, record: GraspRecord) -> Path:
+        return (self.root / record.object.mesh).resolve()
+
+    def object(self, record: GraspRecord) -> GraspObject:
+        """The record's object, loaded once."""
+        if record.name not in self._objects:
+            p = self.mesh_path(record)
+            if not p.exists():
+                raise DatabaseError(f"{self.root / 'records' / (record.name + '.json')}: mesh {record.object.mesh} not found")
+            self._objects[record.name] = load_object(p, units=record.object.units, up=record.object.up, name=record.name)
+        return self._objects[record.name]
+
+    def region_mask(self, record: GraspRecord) -> np.ndarray | None:
+        if record.region is None:
+            return None
+        from graspmatch.region import Region
+
+        return Region.model_validate(record.region).face_mask(self.object(record), base_dir=self.root)
+
+    # ------------------------------------------------------------------ cache
+    def content_hash(self, params: Params) -> str:
+        h = hashlib.sha256()
+        h.update(f"cache-v{CACHE_VERSION}".encode())
+        keys = (params.points_per_m2, params.features_per_m2, params.alpha_m_per_rad,
+                params.match_epsilon_fraction, params.weight_smoothing, params.seed)
+        h.update(repr(keys).encode())
+        for r in self.records:
+            h.update(r.model_dump_json().encode())
+            h.update(self.mesh_path(r).read_bytes())
+        return h.hexdigest()[:16]
+
+    def _cache_dir(self) -> Path:
+        d = self.root / "cache"
+        try:
+            d.mkdir(exist_ok=True)
+            probe = d / ".write-test"
+            probe.write_text("")
+            probe.unlink()
+            return d
+        except OSError:
+            alt = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "graspmatch"
+            alt.mkdir(parents=True, exist_ok=True)
+            return alt
+
+    def pose_features(self, params: Params = Params()) -> list[PoseFeatures]:
+        """Hand features, thresholds and weights of every pose, from the cache or rebuilt."""
+        key = self.content_hash(params)
+        cache = self._cache_dir() / f"match-{key}.npz"
+        if cache.exists():
+            try:
+                with np.load(cache) as z:
+                    return [PoseFeatures(z[f"v{i}"], z[f"w{i}"], float(z[f"e{i}"])) for i in range(len(self.records))]
+            except (OSError, KeyError, ValueError):
+                pass  # corrupt or stale: rebuild
+        feats = compute_pose_features(self, params)
+        arrays = {}
+        for i, f in enumerate(feats):
+            arrays[f"v{i}"], arrays[f"w{i}"], arrays[f"e{i}"] = f.values, f.weights, np.float64(f.epsilon)
+        fd, tmp = tempfile.mkstemp(dir=cache.parent, suffix=".npz.tmp")
+        os.close(fd)
+        try:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **arrays)
+            os.replace(tmp, cache)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        return feats
+
+
+def record_features(record: GraspRecord) -> FeatureSet:
+    """All-pairs hand features of a record's contacts (Sec. III-A)."""
+    return hand_features(record.contact_positions, record.contact_normals)
+
+
+def pose_epsilon(values: np.ndarray, params: Params) -> float:
+    """isMatch threshold of Eq. 8 (our reading): a fraction of the largest Dist between two
+    features of the pose's own feature set."""
+    from graspmatch.features import scaled
+
+    S = scaled(values, params.alpha_m_per_rad)
+    if len(S) < 2:
+        return float(params.match_epsilon_fraction * np.linalg.norm(S, axis=1).max(initial=0.0))
+    diff = S[:, None, :] - S[None, :, :]
+    return float(params.match_epsilon_fraction * np.sqrt((diff**2).sum(-1)).max())
+
+
+def compute_pose_features(db: Database, params: Params = Params()) -> list[PoseFeatures]:
+    """Eq. 5: w_ik = matchCount(Q_i, P_ik) / (sum_{l != i} matchCount(P_l, P_ik) + smoothing).
+
+    The numerator counts features of pose i's own object *region* (the grasped part, Fig. 16)
+    within epsilon_i of P_ik; the denominator counts features of the other poses.  The
+    smoothing term (``params.weight_smoothing``, one pseudo-match) keeps a feature found in no
+    other pose finite.
+    """
+    from graspmatch.features import scaled
+
+    alpha = params.alpha_m_per_rad
+    hand_vals = [record_features(r).values for r in db.records]
+    eps = [pose_epsilon(v, params) for v in hand_vals]
+    hand_trees = [cKDTree(scaled(v, alpha)) for v in hand_vals]
+    out = []
+    for i, r in enumerate(db.records):
+        obj = db.object(r)
+        mask = db.region_mask(r)
+        pts = sample_oriented_points(obj, params.points_per_m2, seed=params.seed, face_mask=mask)
+        of = object_features(pts, density_per_m2=params.features_per_m2, seed=params.seed + 1)
+        tree = cKDTree(of.scaled(alpha))
+        Pi = scaled(hand_vals[i], alpha)
+        num = tree.query_ball_point(Pi, eps[i], return_length=True).astype(float)
+        den = np.zeros(len(Pi))
+        for l, t in enumerate(hand_trees):
+            if l != i:
+                den += t.query_ball_point(Pi, eps[i], return_length=True)
+        w = num / (den + params.weight_smoothing)
+        out.append(PoseFeatures(hand_vals[i], w, eps[i]))
+    return out
+
+
+def load_database(path: str | Path | None = None) -> Database:
+    """Load a database folder (``None`` or ``"builtin"`` for the shipped one)."""
+    root = builtin_database_path() if path in (None, "builtin") else Path(path)
+    meta_path = root / "database.json"
+    if not meta_path.exists():
+        raise DatabaseError(f"{root}: not a graspmatch database (no database.json); build one with 'graspmatch db build'")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as e:
+        raise DatabaseError(f"{meta_path}: not valid JSON ({e.msg})") from None
+    if meta.get("format") != DB_FORMAT:
+        raise DatabaseError(f"{meta_path}: format is {meta.get('format')!r}, expected {DB_FORMAT!r}")
+    files = sorted((root / "records").glob("*.json"))
+    if not files:
+        raise DatabaseError(f"{root}: the database has no records")
+    records = [load_record(f) for f in files]
+    order = meta.get("order")
+    if order:
+        rank = {n: i for i, n in enumerate(order)}
+        records.sort(key=lambda r: (rank.get(r.name, len(rank)), r.name))
+    return Database(root, records, meta.get("name", root.name))
+
+
+def write_database_meta(root: Path, name: str, order: list[str]) -> None:
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "records").mkdir(exist_ok=True)
+    (root / "meshes").mkdir(exist_ok=True)
+    meta = {"format": DB_FORMAT, "version": 1, "name": name, "order": order}
+    (root / "database.json").write_text(json.dumps(meta, indent=1) + "\n")
+
+
+def feature_tree(values: np.ndarray, params: Params) -> cKDTree:
+    from graspmatch.features import scaled
+
+    return cKDTree(scaled(values, params.alpha_m_per_rad))
