@@ -254,8 +254,9 @@ def test_object_features_of_exact_sphere() -> None:
     d = f.values[:, 0]
     np.testing.assert_allclose(np.cos(f.values[:, 1]), -d / (2 * r), atol=1e-12)
     np.testing.assert_allclose(np.cos(f.values[:, 2]), -d / (2 * r), atol=1e-12)
-    # chord lengths of uniform points on a sphere are uniform in [0, 2r]
-    assert stats.kstest(d / (2 * r), "uniform").pvalue > 1e-3
+    # chord lengths of uniform points on a sphere have density d / 2r^2 on [0, 2r] (Osada's D2
+    # of a sphere), so (d / 2r)^2 is uniform on [0, 1]
+    assert stats.kstest((d / (2 * r)) ** 2, "uniform").pvalue > 1e-3
 
 
 def test_object_features_errors() -> None:

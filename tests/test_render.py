@@ -11,7 +11,7 @@ from PIL import Image
 
 from graspmatch.errors import GraspFileError, InputFileError, MeshError, OptionError
 from graspmatch.hand.geometry import posed_meshes
-from graspmatch.hand.model import JOINT_NAMES, HandModel
+from graspmatch.hand.model import JOINT_NAMES, HandModel, HandParams
 from graspmatch.render import (
     View,
     backend_available,
@@ -307,3 +307,39 @@ def test_read_grasps_fields(grasps_file):
     assert gs[0].object.units == "mm"
     assert gs[1].contacts_object.shape == (3, 3)
     assert gs[0].q.shape == (21,)
+
+
+def test_missing_gl_library_is_a_clear_error():
+    """Without Mesa's EGL the render raises a GraspmatchError naming the Debian packages."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import trimesh\n"
+        "from graspmatch.errors import GraspmatchError\n"
+        "from graspmatch.render import render_grasp_png\n"
+        "try:\n"
+        "    render_grasp_png('x.png', trimesh.creation.box(), {}, None)\n"
+        "except GraspmatchError as e:\n"
+        "    print('ERR', type(e).__name__, e)\n"
+    )
+    env = dict(os.environ, GLCONTEXT_LINUX_LIBEGL="/nonexistent/libEGL.so.1")
+    res = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert res.returncode == 0, res.stderr
+    assert "ERR RenderBackendError" in res.stdout
+    assert "apt-get install -y libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri" in res.stdout
+
+
+@needs_gl
+def test_object_only_and_left_hand(scene):
+    cyl, _, _, T = scene
+    img, _ = render_grasp_image(cyl, {}, None, "", size=SIZE)
+    assert _classes(img)["object"].sum() > 0.05 * SIZE[0] * SIZE[1]
+    assert _classes(img)["skin"].sum() == 0
+    left = HandModel(HandParams(side="left"))
+    _, q, _ = _power_grasp()
+    img, _ = render_grasp_image(cyl, posed_meshes(left, q, T), None, "", size=SIZE)
+    assert _classes(img)["skin"].sum() > 0.03 * SIZE[0] * SIZE[1]

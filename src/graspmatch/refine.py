@@ -30,9 +30,10 @@ Each iteration solves, for the joint step ``dq`` (and the wrist twist when enabl
 
 with ``lambda = Params().ik_damping`` (m; Nakamura-Hanafusa / Wampler damped least squares) and
 Jacobians from :meth:`HandModel.point_jacobian` rotated into the object frame.  The step is scaled
-so no joint turns more than ``max_step_rad``.  Iterations stop at ``Params().ik_iterations`` or when
+so no joint turns more than ``max_step_rad``.  Iterations stop at ``Params().ik_iterations``, when
 every moved contact is within ``contact_tol_m`` of its target and nothing penetrates deeper than
-``penetration_tol_m``, or when the step becomes negligible.
+``penetration_tol_m``, or when progress stalls; the pose with the lowest least-squares cost seen
+is returned.
 
 Speed: the signed distance is evaluated only for skin samples that could be near the surface.
 A 1-Lipschitz signed distance changes by at most the distance a point has moved, so a sample last
@@ -239,6 +240,7 @@ def refine_grasp(
     iterations = 0
     converged = False
     costs: list[float] = []
+    best: tuple[float, FloatArray, FloatArray] = (np.inf, q.copy(), T.copy())
     for it in range(P.ik_iterations + 1):
         R = T[:3, :3]
         e_c = targets[mv] - pc_o[mv]  # (k, 3)
@@ -256,6 +258,8 @@ def refine_grasp(
             break
         cost = float(np.sum(e_c * e_c) + skin_weight**2 * np.sum((skin_margin_m - pen_d) ** 2))
         costs.append(cost)
+        if cost < best[0]:
+            best = (cost, q.copy(), T.copy())
         if it == P.ik_iterations or (
             len(costs) > stall_window and cost > (1.0 - stall_fraction) * costs[-1 - stall_window]
         ):
@@ -306,6 +310,10 @@ def refine_grasp(
             T = Tn
         kin, pc_h, pc_o, ps_o = pose(q, T)
 
+    if not converged and best[0] < costs[-1]:
+        # the iterations ended on a worse pose than one already seen: return the best one
+        q, T = best[1], best[2]
+        kin, pc_h, pc_o, ps_o = pose(q, T)
     d_c1, _, _ = _query(signed_distance, pc_o)
     d_s1, _, _ = _query(signed_distance, ps_o)
     pen_after = float(max(0.0, -min(d_s1.min(initial=np.inf), d_c1.min(initial=np.inf))))
