@@ -12,6 +12,7 @@ import trimesh
 from graspmatch.errors import MeshError
 from graspmatch.objects import GraspObject, load_object, object_from_mesh
 from graspmatch.region import Region, RegionError, load_region
+from graspmatch.sampling import sample_oriented_points
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
@@ -195,3 +196,22 @@ def test_lightbulb_head_part() -> None:
     a = bulb.mesh.area_faces
     assert a[m & socket].sum() < 0.05 * a[m].sum()  # the parts overlap only at the seam
     assert a[m | socket].sum() > 0.99 * bulb.area_m2
+
+
+def test_point_mask_is_finer_than_face_mask_on_coarse_meshes() -> None:
+    coarse = object_from_mesh(trimesh.creation.box(extents=[0.3, 0.2, 0.03]), name="book")
+    r = Region(halfspace={"point": [0.05, 0, 0], "normal": [1, 0, 0]})  # the +x third of it
+    pts = sample_oriented_points(coarse, seed=0)
+    pm = r.point_mask(coarse, pts)
+    np.testing.assert_array_equal(pm, pts.points[:, 0] >= 0.05)
+    kept = pts.subset(pm)
+    # the kept area is the true area of the selected part, within sampling noise
+    true_area = 2 * (0.1 * 0.2 + 0.1 * 0.03) + 0.2 * 0.03
+    assert kept.area_m2 == pytest.approx(true_area, rel=0.02)
+    # whole-face selection on 12 faces: only the +x end cap's two triangles have centroids there
+    fm = r.face_mask(coarse)
+    assert fm.sum() == 2
+    faces = Region(faces=[0, 1])
+    np.testing.assert_array_equal(faces.point_mask(coarse, pts), np.isin(pts.face, [0, 1]))
+    with pytest.raises(RegionError, match="selects none of the"):
+        Region(sphere={"center": [1, 1, 1], "radius": 0.01}).point_mask(coarse, pts)

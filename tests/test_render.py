@@ -343,3 +343,28 @@ def test_object_only_and_left_hand(scene):
     _, q, _ = _power_grasp()
     img, _ = render_grasp_image(cyl, posed_meshes(left, q, T), None, "", size=SIZE)
     assert _classes(img)["skin"].sum() > 0.03 * SIZE[0] * SIZE[1]
+
+
+@needs_gl
+def test_primitive_shape_without_mesh_file(grasps_file, tmp_path):
+    """An object given as a primitive ``shape`` (no mesh file) renders as that primitive."""
+    from graspmatch.commands.render import read_grasps_for_render, render_grasps_file
+
+    data = json.loads(grasps_file.read_text())["grasps"][0]
+    data["object"] = {
+        "path": None,
+        "units": "m",
+        "up_axis": "+z",
+        "shape": {"type": "cylinder", "radius_m": RADIUS, "height_m": 0.12, "axis": "+z"},
+    }
+    single = tmp_path / "shape.json"
+    single.write_text(json.dumps(data))
+    (g,) = read_grasps_for_render(single)
+    assert g.object.path is None and g.object.up == "+z"
+    (png,) = render_grasps_file(single, tmp_path / "out", (160, 120))
+    m = _classes(np.asarray(Image.open(png).convert("RGB")))
+    assert m["object"].sum() > 0.05 * 160 * 120 and m["skin"].sum() > 0.05 * 160 * 120
+    data["object"]["shape"] = {"type": "torus"}
+    single.write_text(json.dumps(data))
+    with pytest.raises(GraspFileError, match="torus"):
+        read_grasps_for_render(single)

@@ -22,6 +22,11 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+@app.callback()
+def _root() -> None:
+    """Synthesise natural whole-hand human grasps for 3-D objects (Li, Fu & Pollard 2007)."""
+
+
 #: Command modules, in help order.
 COMMAND_MODULES = ("synthesize", "quality", "match", "db", "render", "experiments", "view")
 

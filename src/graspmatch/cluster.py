@@ -218,7 +218,7 @@ def krzanowski_lau(within_ss: FloatArray, p: int = P_DIM) -> FloatArray:
 
 
 def project_to_so3(M: FloatArray) -> FloatArray:
-    """Nearest rotation(s) (..., 3, 3) in the Frobenius norm to matrices given as (..., 9) or (..., 3, 3)."""
+    """Nearest rotations (..., 3, 3) in the Frobenius norm to matrices (..., 9) or (..., 3, 3)."""
     M = np.asarray(M, dtype=np.float64)
     M = M.reshape(*M.shape[:-1], 3, 3) if M.shape[-1] == 9 else M
     U, _, Vt = np.linalg.svd(M)

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from graspmatch.database.store import Database
+from graspmatch.database.store import Database, region_points
 from graspmatch.features import FeatureSet, object_features, scaled
 from graspmatch.objects import GraspObject
 from graspmatch.params import Params
-from graspmatch.sampling import OrientedPoints, sample_oriented_points
+from graspmatch.sampling import OrientedPoints
 
 
 @dataclass(frozen=True)
@@ -45,9 +45,9 @@ class PoseScore:
         return {"pose": self.pose, "E": self.E, "Ew": self.Ew}
 
 
-def query_features(obj: GraspObject, face_mask: np.ndarray | None = None, params: Params = Params()) -> QueryFeatures:
-    """Oriented points and pair features of an object (or of the faces ``face_mask`` selects)."""
-    pts = sample_oriented_points(obj, params.points_per_m2, seed=params.seed, face_mask=face_mask)
+def query_features(obj: GraspObject, region=None, params: Params = Params()) -> QueryFeatures:
+    """Oriented points and pair features of an object, or of the part a Region selects."""
+    pts = region_points(obj, region, params)
     feats = object_features(pts, density_per_m2=params.features_per_m2, seed=params.seed + 1)
     return QueryFeatures(pts, feats, cKDTree(feats.scaled(params.alpha_m_per_rad)))
 

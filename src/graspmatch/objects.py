@@ -19,7 +19,9 @@ is concatenated into one mesh with its node transforms applied) and runs these s
 3. safe repairs, each reported in ``GraspObject.repairs``: merge duplicate vertices, drop
    degenerate and duplicate faces and unreferenced vertices, make the winding consistent and the
    normals point outward (:mod:`trimesh.repair`; an open mesh is turned outward when its signed
-   volume is negative).  Holes are never filled;
+   volume is negative).  Duplicate faces are removed orientation-aware: a face and its reverse
+   cancel (the zero-volume "fin" left when merging the two ends of a zero-length edge, found in
+   16 of the YCB scans), so closed scans stay closed.  Holes are never filled;
 4. checks: largest extent within hand scale (else a ``MeshError`` suggesting ``--units``), and,
    with ``require_closed=True``, a closed (watertight) surface (else a ``MeshError`` giving the
    number of boundary and non-manifold edges).
@@ -28,8 +30,9 @@ Signed distance (:meth:`GraspObject.signed_distance`) is exact: the closest poin
 libigl AABB tree built once per object; the sign comes from the angle-weighted pseudonormal test
 (Baerentzen & Aanaes 2005) on closed meshes, evaluated for all points at once in numpy, and from
 libigl's fast generalised winding number on open meshes (robust to holes, about 15 ms more per
-call on 16k faces).  Measured on the 16k-face YCB mustard bottle (one core): 2000 points within
-1 cm of the surface take about 3-8 ms.
+call on 16k faces).  Measured on the 16k-face YCB mustard bottle (one core), 3000 points per
+call: 4 ms on the surface, 6 ms within 2 mm, 13 ms within 1 cm, 24 ms within 5 cm (the tree
+search dominates; the sign test adds about 1 ms).
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import Literal
@@ -354,8 +357,21 @@ class _DistanceField:
         return SignedDistance(distance=s * dist, closest=closest, normal=self.FN[face], face=face)
 
     def _pseudonormal_sign(self, P: FloatArray, C: FloatArray, face: IntArray) -> FloatArray:
-        tri = self.V[self.F[face]]  # (n, 3, 3)
-        bary = trimesh.triangles.points_to_barycentric(tri, C)
+        fv = self.F[face]
+        a = self.V[fv[:, 0]]
+        e1 = self.V[fv[:, 1]] - a
+        e2 = self.V[fv[:, 2]] - a
+        q = C - a
+        d11 = np.einsum("ij,ij->i", e1, e1)
+        d12 = np.einsum("ij,ij->i", e1, e2)
+        d22 = np.einsum("ij,ij->i", e2, e2)
+        q1 = np.einsum("ij,ij->i", q, e1)
+        q2 = np.einsum("ij,ij->i", q, e2)
+        den = d11 * d22 - d12 * d12
+        den = np.where(den > 0.0, den, 1.0)
+        b1 = (d22 * q1 - d12 * q2) / den
+        b2 = (d11 * q2 - d12 * q1) / den
+        bary = np.stack([1.0 - b1 - b2, b1, b2], axis=1)  # barycentric coordinates of C
         tol = 1e-7
         zero = bary <= tol
         nz = zero.sum(axis=1)
@@ -389,7 +405,7 @@ class GraspObject:
     up: str
     R_world_object: FloatArray
     repairs: tuple[str, ...] = ()
-    watertight: bool = field(default=False)
+    watertight: bool = False
 
     @cached_property
     def area_m2(self) -> float:

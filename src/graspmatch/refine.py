@@ -110,6 +110,18 @@ def _query(sdf: SignedDistance, p: FloatArray) -> tuple[FloatArray, FloatArray, 
     return d, c, n
 
 
+def _wrist_columns(p_o: FloatArray, origin: FloatArray) -> FloatArray:
+    """(n, 3, 6) d p / d (translation, rotation vector) of object-frame points (n, 3) under a wrist
+    twist about ``origin`` (3,): ``dp = dt + dw x (p - origin)``."""
+    r = p_o - origin
+    out = np.zeros((len(p_o), 3, 6))
+    out[:, :, :3] = np.eye(3)
+    out[:, 0, 4], out[:, 0, 5] = r[:, 2], -r[:, 1]
+    out[:, 1, 3], out[:, 1, 5] = -r[:, 2], r[:, 0]
+    out[:, 2, 3], out[:, 2, 4] = r[:, 1], -r[:, 0]
+    return out
+
+
 def _bounded_dls(
     A: FloatArray, b: FloatArray, damping2: FloatArray, lo: FloatArray, hi: FloatArray
 ) -> FloatArray:
@@ -223,7 +235,7 @@ def refine_grasp(
     loc_all = np.concatenate([loc_c, loc_s])
 
     def pose(q: FloatArray, T: FloatArray) -> tuple[Kinematics, FloatArray, FloatArray, FloatArray]:
-        """Forward kinematics; contact positions in the hand and object frames, skin in the object frame."""
+        """FK; contacts in the hand and object frames, skin samples in the object frame."""
         kin = hand.forward(q)
         p_h = hand.points_on_segments(kin, seg_all, loc_all)
         p_o = p_h @ T[:3, :3].T + T[:3, 3]
@@ -275,18 +287,9 @@ def refine_grasp(
         Js_n = np.einsum("ni,nij->nj", pen_n, Js)  # (np, 21)
         rows = [Jc.reshape(-1, N_DOF), skin_weight * Js_n]
         if optimise_wrist:
-            # object-frame twist about the wrist origin: dp = dt + dw x (p - t)
-            def wrist_cols(p_o: FloatArray) -> FloatArray:
-                r = p_o - T[:3, 3]
-                out = np.zeros((len(p_o), 3, 6))
-                out[:, :, :3] = np.eye(3)
-                out[:, 0, 4], out[:, 0, 5] = r[:, 2], -r[:, 1]
-                out[:, 1, 3], out[:, 1, 5] = -r[:, 2], r[:, 0]
-                out[:, 2, 3], out[:, 2, 4] = r[:, 1], -r[:, 0]
-                return out
-
-            Wc = wrist_cols(pc_o[mv]).reshape(-1, 6)
-            Ws = skin_weight * np.einsum("ni,nij->nj", pen_n, wrist_cols(ps_o[pen_idx]))
+            Wc = _wrist_columns(pc_o[mv], T[:3, 3]).reshape(-1, 6)
+            Ws = np.einsum("ni,nij->nj", pen_n, _wrist_columns(ps_o[pen_idx], T[:3, 3]))
+            Ws *= skin_weight
             rows = [np.hstack([rows[0], Wc]), np.hstack([rows[1], Ws])]
         A = np.vstack(rows)
         b = np.concatenate([e_c.ravel(), skin_weight * (skin_margin_m - pen_d)])
@@ -297,8 +300,10 @@ def refine_grasp(
         dq = dx[:N_DOF]
         scale = min(1.0, max_step_rad / max(float(np.abs(dq).max()), 1e-12))
         if optimise_wrist:
-            scale = min(scale, max_wrist_step_m / max(float(np.linalg.norm(dx[N_DOF : N_DOF + 3])), 1e-12))
-            scale = min(scale, max_step_rad / max(float(np.linalg.norm(dx[N_DOF + 3 :])), 1e-12))
+            dt_norm = float(np.linalg.norm(dx[N_DOF : N_DOF + 3]))
+            dw_norm = float(np.linalg.norm(dx[N_DOF + 3 :]))
+            scale = min(scale, max_wrist_step_m / max(dt_norm, 1e-12))
+            scale = min(scale, max_step_rad / max(dw_norm, 1e-12))
         dx = dx * scale  # 0 is feasible and the box is convex, so scaling keeps the limits
         if float(np.abs(dx).max()) < 1e-6:
             break

@@ -29,7 +29,12 @@ differ from the file's when :attr:`GraspObject.repairs` dropped faces.
   resolved against the folder of the JSON file the region was loaded from (else the ``base_dir``
   given to :meth:`Region.face_mask`, else the working directory).
 
-A region that selects no face raises :class:`RegionError` naming the region's source.
+:meth:`Region.face_mask` selects whole faces by their centroids (what sampling with
+``face_mask=`` needs); :meth:`Region.point_mask` tests each surface sample's own position, which is
+finer on coarse meshes whose large faces straddle the region's boundary.
+
+A region that selects no face raises :class:`RegionError` naming the region's source; a missing or
+unreadable part mesh raises :class:`~graspmatch.errors.MeshError` naming that file.
 """
 
 from __future__ import annotations
@@ -53,6 +58,7 @@ from pydantic import (
 
 from graspmatch.errors import InputFileError
 from graspmatch.objects import UNIT_SCALES, GraspObject, read_mesh_file
+from graspmatch.sampling import OrientedPoints
 
 Vec3 = tuple[float, float, float]
 
@@ -178,37 +184,13 @@ class Region(BaseModel):
         return self.model_dump_json(exclude_none=True, exclude_defaults=False)
 
     def face_mask(self, obj: GraspObject, base_dir: str | Path | None = None) -> NDArray[np.bool_]:
-        """Faces of ``obj`` the region selects, (F,) bool.
+        """Faces of ``obj`` the region selects (by face centroid), (F,) bool.
 
         Raises :class:`RegionError` if it selects none or a face index is out of range.
         """
         mesh = obj.mesh
-        nf = len(mesh.faces)
-        s = UNIT_SCALES[self.units]
-        mask = np.ones(nf, dtype=bool)
         centroids = np.asarray(mesh.triangles_center, dtype=np.float64)
-        if self.faces is not None:
-            idx = np.asarray(self.faces, dtype=np.int64)
-            if idx.max() >= nf:
-                raise RegionError(self._source, f"face index {int(idx.max())} is out of range: "
-                                  f"object {obj.name!r} has {nf} faces (after repairs)")
-            m = np.zeros(nf, dtype=bool)
-            m[idx] = True
-            mask &= m
-        if self.box is not None:
-            lo = np.asarray(self.box.min) * s
-            hi = np.asarray(self.box.max) * s
-            mask &= ((centroids >= lo) & (centroids <= hi)).all(axis=1)
-        if self.sphere is not None:
-            c = np.asarray(self.sphere.center) * s
-            r = self.sphere.radius * s
-            mask &= np.einsum("ij,ij->i", centroids - c, centroids - c) <= r * r
-        if self.halfspace is not None:
-            p = np.asarray(self.halfspace.point) * s
-            n = np.asarray(self.halfspace.normal)
-            mask &= (centroids - p) @ n >= 0.0
-        if self.mesh is not None:
-            mask &= self._mesh_mask(obj, centroids, base_dir)
+        mask = self._select(obj, centroids, np.arange(len(mesh.faces)), base_dir)
         if not mask.any():
             raise RegionError(self._source, f"region ({' & '.join(self.selectors())}) selects no "
                               f"face of object {obj.name!r} (bounds {_bounds_text(obj)} m); "
@@ -216,7 +198,52 @@ class Region(BaseModel):
                               "says otherwise")
         return mask
 
-    def _mesh_mask(self, obj: GraspObject, centroids: NDArray[np.float64],
+    def point_mask(self, obj: GraspObject, points: OrientedPoints,
+                   base_dir: str | Path | None = None) -> NDArray[np.bool_]:
+        """Samples of ``obj`` the region selects, (n,) bool, testing each point's own position.
+
+        Finer than :meth:`face_mask` on coarse meshes, where a large face is kept or dropped as a
+        whole; ``faces`` still selects by each point's face.  Use ``points.subset(mask)``.
+        Raises :class:`RegionError` if it selects none.
+        """
+        mask = self._select(obj, np.asarray(points.points, dtype=np.float64),
+                            np.asarray(points.face, dtype=np.int64), base_dir)
+        if not mask.any():
+            raise RegionError(self._source, f"region ({' & '.join(self.selectors())}) selects none "
+                              f"of the {len(points)} surface points of object {obj.name!r}")
+        return mask
+
+    def _select(self, obj: GraspObject, X: NDArray[np.float64], face: NDArray[np.int64],
+                base_dir: str | Path | None) -> NDArray[np.bool_]:
+        """Mask (n,) of positions X (n, 3) [m] lying on faces ``face`` (n,) that are selected."""
+        nf = len(obj.mesh.faces)
+        s = UNIT_SCALES[self.units]
+        mask = np.ones(len(X), dtype=bool)
+        if self.faces is not None:
+            idx = np.asarray(self.faces, dtype=np.int64)
+            if idx.max() >= nf:
+                raise RegionError(self._source, f"face index {int(idx.max())} is out of range: "
+                                  f"object {obj.name!r} has {nf} faces (after repairs)")
+            m = np.zeros(nf, dtype=bool)
+            m[idx] = True
+            mask &= m[face]
+        if self.box is not None:
+            lo = np.asarray(self.box.min) * s
+            hi = np.asarray(self.box.max) * s
+            mask &= ((X >= lo) & (X <= hi)).all(axis=1)
+        if self.sphere is not None:
+            c = np.asarray(self.sphere.center) * s
+            r = self.sphere.radius * s
+            mask &= np.einsum("ij,ij->i", X - c, X - c) <= r * r
+        if self.halfspace is not None:
+            p = np.asarray(self.halfspace.point) * s
+            n = np.asarray(self.halfspace.normal)
+            mask &= (X - p) @ n >= 0.0
+        if self.mesh is not None:
+            mask &= self._mesh_mask(obj, X, base_dir)
+        return mask
+
+    def _mesh_mask(self, obj: GraspObject, X: NDArray[np.float64],
                    base_dir: str | Path | None) -> NDArray[np.bool_]:
         import igl
 
@@ -235,7 +262,7 @@ class Region(BaseModel):
                 else DEFAULT_PART_DISTANCE_M)
         tree = igl.AABB()
         tree.init(V, F)
-        d2, _, _ = tree.squared_distance(V, F, np.ascontiguousarray(centroids))
+        d2, _, _ = tree.squared_distance(V, F, np.ascontiguousarray(X))
         sel = d2 <= dist * dist
         if part.inside:
             import trimesh
@@ -244,7 +271,7 @@ class Region(BaseModel):
             if pm.is_watertight:
                 w = igl.fast_winding_number(np.asarray(pm.vertices, dtype=np.float64),
                                             np.asarray(pm.faces, dtype=np.int64),
-                                            np.ascontiguousarray(centroids))
+                                            np.ascontiguousarray(X))
                 sel |= np.abs(w) > 0.5
         return sel
 

@@ -13,10 +13,12 @@ The picture
 * The hand is skin-coloured, the object a neutral grey-blue, contacts are 4 mm red spheres.
   Parts of a contact marker hidden behind geometry are drawn again, translucent, on top, so every
   contact shows even where a finger pad covers it.
-* The viewpoint is chosen automatically (:func:`choose_view`): views around the grasp at several
-  azimuths and elevations are rendered small into an id buffer, and the one showing the most
-  contact markers and the most hand (with a preference for looking slightly from above, into the
-  palm's opening) wins.  The object's up axis is the image's up.
+* The viewpoint is chosen automatically (:func:`choose_view`): 90 views around the grasp (every
+  20 deg of azimuth at elevations -30 to 60 deg) are rendered small into an id buffer, and the one
+  showing the most contact markers and the most hand segments (each relative to the view that
+  shows it best), then the most object, with a preference for 25 deg above the horizon, wins
+  (:data:`VIEW_WEIGHTS`).  Views from the back of the hand lose because the contacts and the
+  fingers' inner sides are hidden there.  The object's up axis is the image's up.
 * The caption (e.g. ``#1 power-3  Q=0.412``) is drawn with Pillow.
 
 All coordinates are in the object frame [m].
@@ -24,6 +26,7 @@ All coordinates are in the object frame [m].
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -115,9 +118,13 @@ void main() { frag = vec4(id_color, 1.0); }
 """
 
 
-@lru_cache(maxsize=1)
 def _gl() -> tuple[Any, Any, Any]:
-    """The standalone context and its two programs (made once per process)."""
+    """The standalone context and its two programs (made once per process, also after a fork)."""
+    return _gl_for_process(os.getpid())
+
+
+@lru_cache(maxsize=1)
+def _gl_for_process(pid: int) -> tuple[Any, Any, Any]:
     try:
         import moderngl
     except ImportError as e:
@@ -292,9 +299,10 @@ class _Frame:
     def __init__(self, parts: list[_Part], size: tuple[int, int]) -> None:
         self.ctx, self.shade, self.ident = _gl()
         self.size = size
+        self._color = self.ctx.renderbuffer(size, 4)
+        self._depth = self.ctx.depth_renderbuffer(size)
         self.fbo = self.ctx.framebuffer(
-            color_attachments=[self.ctx.renderbuffer(size, 4)],
-            depth_attachment=self.ctx.depth_renderbuffer(size),
+            color_attachments=[self._color], depth_attachment=self._depth
         )
         self.parts = parts
         self._buffers = []
@@ -317,6 +325,8 @@ class _Frame:
         for b in self._buffers:
             b.release()
         self.fbo.release()
+        self._color.release()
+        self._depth.release()
 
     def _begin(self, mvp: FloatArray) -> None:
         import moderngl

@@ -76,7 +76,7 @@ def apply_T(T: FloatArray, p: FloatArray) -> FloatArray:
 
 
 def rotate(T: FloatArray, v: FloatArray) -> FloatArray:
-    """Rotate directions (n, 3) (normals, axes) by the rotation part of ``T`` (4, 4) or ``R`` (3, 3)."""
+    """Rotate directions (n, 3) (normals, axes) by the rotation part of ``T`` (4, 4) or (3, 3)."""
     M = np.asarray(T, dtype=np.float64)
     return np.asarray(v, dtype=np.float64) @ M[:3, :3].T
 
@@ -195,7 +195,9 @@ def _check_pairs(src: FloatArray, dst: FloatArray, what: str) -> tuple[FloatArra
     src = np.asarray(src, dtype=np.float64)
     dst = np.asarray(dst, dtype=np.float64)
     if src.ndim != 2 or src.shape[1] != 3 or src.shape != dst.shape:
-        raise ValueError(f"{what} must be two (n, 3) arrays of equal shape, got {src.shape} and {dst.shape}")
+        raise ValueError(
+            f"{what} must be two (n, 3) arrays of equal shape, got {src.shape} and {dst.shape}"
+        )
     if src.shape[0] == 0:
         raise ValueError(f"{what}: at least one pair is needed")
     if not (np.all(np.isfinite(src)) and np.all(np.isfinite(dst))):
@@ -284,8 +286,8 @@ def rigid_fit_oriented(
         weights: optional (n,) non-negative weights per oriented point.
 
     Returns:
-        ``T_dst_src``, the point RMS [m] and the normal RMS angle [rad].  Unlike the points-only fit,
-        two oriented points already determine the rotation.
+        ``T_dst_src``, the point RMS [m] and the normal RMS angle [rad].  Unlike the points-only
+        fit, two oriented points already determine the rotation.
     """
     p_src, p_dst = _check_pairs(p_src, p_dst, "rigid_fit_oriented points")
     n_src, n_dst = _check_pairs(n_src, n_dst, "rigid_fit_oriented normals")

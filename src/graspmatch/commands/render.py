@@ -5,7 +5,9 @@ GRASPS.json is the output of ``graspmatch synthesize`` (``{"format": "graspmatch
 ``T_object_hand``).  Each grasp needs ``T_object_hand`` (4x4, object frame, metres) and
 ``joint_angles`` (name -> rad); ``rank``, ``pose``, ``quality.Q``, ``contacts[].position``,
 ``hand`` and ``object`` are used when present.  The object mesh path is relative to the JSON
-file's folder unless absolute, and is scaled by ``object.units`` (m, cm, mm).
+file's folder unless absolute, and is scaled by ``object.units`` (m, cm, mm); ``object.up`` (or
+``up_axis``) is its up axis.  An object without a mesh file may give a primitive ``shape``
+(cylinder, sphere or box in metres, as :func:`graspmatch.grasp_file.example_grasp` does).
 
 Writes ``grasp_01.png``, ``grasp_02.png``, ... in file order (best first), captioned
 ``#rank pose  Q=...``.
@@ -34,14 +36,18 @@ class ObjectSpec:
     """Where the object mesh is and how to read it.
 
     Attributes:
-        path: absolute path of the mesh file.
+        path: absolute path of the mesh file, or None for a primitive ``shape``.
         units: "m", "cm", "mm" (or "auto").
         up: the object's up axis ("+z", "-y", ...).
+        shape: for objects without a mesh file, a primitive as JSON text, e.g.
+            ``{"type": "cylinder", "radius_m": 0.03, "height_m": 0.12, "axis": "+z"}``
+            (types cylinder, sphere, box with ``extents_m``), in metres.
     """
 
-    path: Path
+    path: Path | None
     units: str
     up: str
+    shape: str | None = None
 
 
 @dataclass(frozen=True)
@@ -100,14 +106,61 @@ def _matrix(path: Path, where: str, value: Any) -> FloatArray:
 
 
 def _object_spec(path: Path, where: str, obj: Any) -> ObjectSpec:
-    if not isinstance(obj, Mapping) or not isinstance(obj.get("path"), str) or not obj["path"]:
-        raise _fail(path, where, 'needs an "object" with a mesh "path" to render')
-    mesh_path = Path(obj["path"]).expanduser()
-    if not mesh_path.is_absolute():
-        mesh_path = (path.parent / mesh_path).resolve()
+    if not isinstance(obj, Mapping):
+        raise _fail(path, where, 'needs an "object" with a mesh "path" (or a "shape") to render')
     units = str(obj.get("units", "m"))
-    up = str(obj.get("up", "+z"))
-    return ObjectSpec(mesh_path, units, up)
+    up = str(obj.get("up", obj.get("up_axis", "+z")))  # grasp_file.py spells it up_axis
+    if isinstance(obj.get("path"), str) and obj["path"]:
+        mesh_path = Path(obj["path"]).expanduser()
+        if not mesh_path.is_absolute():
+            mesh_path = (path.parent / mesh_path).resolve()
+        return ObjectSpec(mesh_path, units, up)
+    shape = obj.get("shape")
+    if isinstance(shape, Mapping):
+        try:
+            _primitive(dict(shape))
+        except (KeyError, TypeError, ValueError) as e:
+            raise _fail(path, where, f'bad object "shape" {dict(shape)}: {e}') from None
+        return ObjectSpec(None, "m", up, json.dumps(dict(shape), sort_keys=True))
+    raise _fail(path, where, 'needs an "object" with a mesh "path" (or a "shape") to render')
+
+
+_AXIS_ROTATION = {  # rotation taking +z to the named axis
+    "+z": np.eye(3),
+    "-z": np.diag([1.0, -1.0, -1.0]),
+    "+x": np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),
+    "-x": np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
+    "+y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
+    "-y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
+}
+
+
+def _primitive(shape: dict[str, Any]) -> Any:
+    """A trimesh primitive [m] from a ``shape`` record (centred on the object-frame origin)."""
+    import trimesh
+
+    kind = shape.get("type")
+    if kind == "cylinder":
+        mesh = trimesh.creation.cylinder(
+            radius=float(shape["radius_m"]), height=float(shape["height_m"]), sections=96
+        )
+        axis = str(shape.get("axis", "+z")).lower()
+        if len(axis) == 1:
+            axis = "+" + axis
+        if axis not in _AXIS_ROTATION:
+            raise ValueError(f"axis {axis!r} is not one of {', '.join(_AXIS_ROTATION)}")
+        T = np.eye(4)
+        T[:3, :3] = _AXIS_ROTATION[axis]
+        mesh.apply_transform(T)
+        return mesh
+    if kind == "sphere":
+        return trimesh.creation.icosphere(subdivisions=4, radius=float(shape["radius_m"]))
+    if kind == "box":
+        ext = np.asarray(shape["extents_m"], dtype=float)
+        if ext.shape != (3,):
+            raise ValueError("box extents_m must be 3 numbers")
+        return trimesh.creation.box(extents=ext)
+    raise ValueError(f"shape type {kind!r} is not one of cylinder, sphere, box")
 
 
 def _grasp(path: Path, index: int, g: Any, default_object: Any, hand_default: Any) -> GraspToRender:
@@ -227,7 +280,7 @@ def render_grasps_file(
         The PNG paths written, in file order.
     """
     from graspmatch.hand.geometry import posed_meshes
-    from graspmatch.objects import load_object
+    from graspmatch.objects import load_object, object_from_mesh
     from graspmatch.render import render_grasp_png
 
     grasps_json = Path(grasps_json)
@@ -239,7 +292,12 @@ def render_grasps_file(
     width = max(2, len(str(len(grasps))))
     for g in grasps:
         if g.object not in objects:
-            objects[g.object] = load_object(g.object.path, units=g.object.units, up=g.object.up)
+            spec = g.object
+            if spec.path is not None:
+                objects[spec] = load_object(spec.path, units=spec.units, up=spec.up)
+            else:
+                shape = _primitive(json.loads(spec.shape or "{}"))
+                objects[spec] = object_from_mesh(shape, name="shape", units="m", up=spec.up)
         obj = objects[g.object]
         hand = hands.setdefault(g.hand, HandModel(g.hand))
         meshes = posed_meshes(hand, g.q, g.T_object_hand)

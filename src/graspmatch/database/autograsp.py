@@ -64,6 +64,8 @@ class GraspSpec:
         preshape: joint angles [rad] by name before closing (others 0).
         closing: closing velocity per joint name (relative); joints not named do not move.
         standoff_m: stop the approach this far before the first touch [m].
+        thumb_reach: if the closed thumb does not touch, move its pad toward the nearest
+            surface point (damped least squares on the thumb joints, within limits).
         roll_deg: turn the hand about its palm normal by this angle (a power grasp holds a
             cylinder obliquely across the palm) [deg].
     """
@@ -76,6 +78,7 @@ class GraspSpec:
     closing: Mapping[str, float] = field(default_factory=lambda: dict(DEFAULT_CLOSING))
     standoff_m: float = 0.0
     roll_deg: float = 0.0
+    thumb_reach: bool = True
 
 
 @dataclass(frozen=True)
@@ -250,6 +253,10 @@ def auto_grasp(
         at_lim = ((q <= lim[:, 0] + 1e-9) & (vel < 0)) | ((q >= lim[:, 1] - 1e-9) & (vel > 0))
         active &= ~at_lim
 
+    # 2b. a thumb that closed without touching reaches for the surface with its pad
+    if spec.thumb_reach:
+        q = _thumb_reach(hand, q, T, sdf, skin, touch_tol_m)
+
     # 3. contacts
     P_hand = hand.contact_positions(q)
     P = P_hand @ T[:3, :3].T + T[:3, 3]
@@ -265,3 +272,55 @@ def auto_grasp(
         contact_distances=d[ids],
         max_penetration_m=float(max(0.0, -sd_all.min(), -d.min())),
     )
+
+
+def _thumb_reach(
+    hand: HandModel, q: FloatArray, T: FloatArray, sdf: SignedDistanceFn, skin, touch_tol_m: float,
+    iterations: int = 80,
+) -> FloatArray:
+    """Move the thumb pad onto the surface without letting thumb skin penetrate."""
+    pad = hand.contact_id("thumb_distal_pad")
+    seg = np.array([hand.contact_points[pad].segment])
+    loc = hand.contact_points[pad].local[None]
+    thumb = np.array([JOINT_INDEX[n] for n in JOINT_INDEX if n.startswith("thumb")])
+    mask = np.isin(skin.segment, [SEGMENT_NAMES.index("thumb_proximal"), SEGMENT_NAMES.index("thumb_distal")])
+    R, t = T[:3, :3], T[:3, 3]
+    lim = hand.joint_limits
+
+    def thumb_min_sd(q_: FloatArray) -> float:
+        kin = hand.forward(q_)
+        p = hand.points_on_segments(kin, skin.segment[mask], skin.local[mask]) @ R.T + t
+        return float(sdf(p)[0].min())
+
+    kin0 = hand.forward(q)
+    if sdf(hand.points_on_segments(kin0, seg, loc) @ R.T + t)[0][0] <= 2.0 * touch_tol_m:
+        return q  # the pad already touches
+    for _ in range(iterations):
+        kin = hand.forward(q)
+        p_h = hand.points_on_segments(kin, seg, loc)
+        p = p_h @ R.T + t
+        d, closest, _ = sdf(p)
+        if d[0] <= 1.5 * touch_tol_m:
+            break
+        J = (R @ hand.point_jacobian(kin, seg, p_h)[0])[:, thumb]
+        err = closest[0] - p[0]
+        dq = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(3), err)
+        n = np.abs(dq).max()
+        if n > 0.03:
+            dq *= 0.03 / n
+        q_try = q.copy()
+        q_try[thumb] = np.clip(q[thumb] + dq, lim[thumb, 0], lim[thumb, 1])
+        if np.abs(q_try - q).max() < 1e-6:
+            break
+        if thumb_min_sd(q_try) < -touch_tol_m:
+            a, b = 0.0, 1.0
+            for _ in range(10):
+                m = 0.5 * (a + b)
+                if thumb_min_sd(q + m * (q_try - q)) < -touch_tol_m:
+                    b = m
+                else:
+                    a = m
+            q = q + a * (q_try - q)
+            break
+        q = q_try
+    return q

@@ -20,6 +20,7 @@ import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -93,11 +94,19 @@ class Database:
         return self._objects[record.name]
 
     def region_mask(self, record: GraspRecord) -> np.ndarray | None:
+        """(F,) faces whose centroid lies in the record's region (None for the whole object)."""
         if record.region is None:
             return None
         from graspmatch.region import Region
 
         return Region.model_validate(record.region).face_mask(self.object(record), base_dir=self.root)
+
+    def region_points(self, record: GraspRecord, params: Params = Params()):
+        """Oriented points of the record's grasped region (whole object if it has none)."""
+        from graspmatch.region import Region
+
+        region = None if record.region is None else Region.model_validate(record.region)
+        return region_points(self.object(record), region, params, base_dir=self.root)
 
     # ------------------------------------------------------------------ cache
     def content_hash(self, params: Params) -> str:
@@ -108,7 +117,15 @@ class Database:
         h.update(repr(keys).encode())
         for r in self.records:
             h.update(r.model_dump_json().encode())
-            h.update(self.mesh_path(r).read_bytes())
+            mesh = self.mesh_path(r)
+            if not mesh.is_file():
+                raise DatabaseError(f"{self.root / 'records' / (r.name + '.json')}: mesh {r.object.mesh} not found")
+            h.update(mesh.read_bytes())
+            part = (r.region or {}).get("mesh")
+            if isinstance(part, dict) and isinstance(part.get("path"), str):
+                part_path = self.root / part["path"]
+                if part_path.is_file():  # a region's part mesh is an input too
+                    h.update(part_path.read_bytes())
         return h.hexdigest()[:16]
 
     def _cache_dir(self) -> Path:
@@ -124,17 +141,23 @@ class Database:
             alt.mkdir(parents=True, exist_ok=True)
             return alt
 
-    def pose_features(self, params: Params = Params()) -> list[PoseFeatures]:
-        """Hand features, thresholds and weights of every pose, from the cache or rebuilt."""
-        key = self.content_hash(params)
-        cache = self._cache_dir() / f"match-{key}.npz"
+    def cache_path(self, params: Params = Params()) -> Path:
+        """Where the cache for these records, meshes and parameters is (it may not exist yet)."""
+        return self._cache_dir() / f"match-{self.content_hash(params)}.npz"
+
+    def pose_features(self, params: Params = Params(), progress: Callable[[str], None] | None = None) -> list[PoseFeatures]:
+        """Hand features, thresholds and weights of every pose, from the cache or rebuilt.
+
+        ``progress`` is called with each record's name while a rebuild computes its weights.
+        """
+        cache = self.cache_path(params)
         if cache.exists():
             try:
                 with np.load(cache) as z:
                     return [PoseFeatures(z[f"v{i}"], z[f"w{i}"], float(z[f"e{i}"])) for i in range(len(self.records))]
             except (OSError, KeyError, ValueError):
                 pass  # corrupt or stale: rebuild
-        feats = compute_pose_features(self, params)
+        feats = compute_pose_features(self, params, progress=progress)
         arrays = {}
         for i, f in enumerate(feats):
             arrays[f"v{i}"], arrays[f"w{i}"], arrays[f"e{i}"] = f.values, f.weights, np.float64(f.epsilon)
@@ -167,7 +190,7 @@ def pose_epsilon(values: np.ndarray, params: Params) -> float:
     return float(params.match_epsilon_fraction * np.sqrt((diff**2).sum(-1)).max())
 
 
-def compute_pose_features(db: Database, params: Params = Params()) -> list[PoseFeatures]:
+def compute_pose_features(db: Database, params: Params = Params(), progress: Callable[[str], None] | None = None) -> list[PoseFeatures]:
     """Eq. 5: w_ik = matchCount(Q_i, P_ik) / (sum_{l != i} matchCount(P_l, P_ik) + smoothing).
 
     The numerator counts features of pose i's own object *region* (the grasped part, Fig. 16)
@@ -183,9 +206,9 @@ def compute_pose_features(db: Database, params: Params = Params()) -> list[PoseF
     hand_trees = [cKDTree(scaled(v, alpha)) for v in hand_vals]
     out = []
     for i, r in enumerate(db.records):
-        obj = db.object(r)
-        mask = db.region_mask(r)
-        pts = sample_oriented_points(obj, params.points_per_m2, seed=params.seed, face_mask=mask)
+        if progress:
+            progress(r.name)
+        pts = db.region_points(r, params)
         of = object_features(pts, density_per_m2=params.features_per_m2, seed=params.seed + 1)
         tree = cKDTree(of.scaled(alpha))
         Pi = scaled(hand_vals[i], alpha)
@@ -197,6 +220,24 @@ def compute_pose_features(db: Database, params: Params = Params()) -> list[PoseF
         w = num / (den + params.weight_smoothing)
         out.append(PoseFeatures(hand_vals[i], w, eps[i]))
     return out
+
+
+def region_points(obj: GraspObject, region, params: Params = Params(), base_dir: Path | None = None):
+    """Oriented points of ``obj`` restricted to ``region`` (a Region or None).
+
+    Points are sampled over the whole surface at the paper's density and kept where the region
+    selects them (by position, so a coarse mesh with large faces is cut exactly); the sampled
+    area is scaled by the kept fraction.
+    """
+    pts = sample_oriented_points(obj, params.points_per_m2, seed=params.seed)
+    if region is None:
+        return pts
+    keep = region.point_mask(obj, pts, base_dir=base_dir)
+    if keep.sum() < 2:
+        from graspmatch.errors import InputFileError
+
+        raise InputFileError(region.source, "the region keeps fewer than 2 sample points of the object")
+    return pts.subset(keep)
 
 
 def load_database(path: str | Path | None = None) -> Database:

@@ -18,8 +18,9 @@ Choices the paper leaves open
   contact: ``|f.t1| <= mu f_n`` and ``|f.t2| <= mu f_n``, ``f_n = -f.n_out >= 0``, ``n_out`` the
   object's outward surface normal.  Its face mid-lines touch the Coulomb cone, so it contains the
   cone and allows up to sqrt(2) more tangential force along its diagonals (the usual choice in
-  grasp analysis; ``friction="inscribed"`` uses half-width ``mu/sqrt(2)``, inside the cone).  The
-  tangent pair is built from the normal in the *object* frame, so the LP does not change when the
+  grasp analysis; ``friction="inscribed"`` uses half-width ``mu/sqrt(2)``, inside the cone).
+  In the LP a contact force is ``sum_e lambda_e e_e``, lambda >= 0, over the pyramid's four edges
+  ``-n_out + mu (+-t1 +-t2)``: exactly the same set as Eq. 18's half-planes.  The tangent pair is built from the normal in the *object* frame, so the LP does not change when the
   object is turned in the world.  mu defaults to :attr:`graspmatch.params.Params.mu` (0.5).
 * **Palm contacts and the wrist (DESIGN item 7).** A palm contact has a zero Jacobian row: it
   costs no tendon force, so without another limit a palm-supported task makes the LP unbounded.
@@ -37,9 +38,11 @@ Choices the paper leaves open
   apply that wrench at all.  A grasp with no contact, or with any alpha_i = 0, gets Q = 0 and a
   reason.
 
-Speed: the LP is built once per grasp (fingers without a contact and their tendons are left
-out) and only the six coefficients of the alpha column change between task directions, so HiGHS
-restarts from the previous optimal basis.
+Speed: contact forces are written as non-negative combinations of the four pyramid edges (the
+same set as the four inequalities, with 6 + n_dof + 6 rows instead of 4m more), the LP is built
+once per grasp (digits without a contact and their tendons are left out) and only the six
+coefficients of the alpha column change between task directions, so HiGHS restarts from the
+previous optimal basis.
 """
 
 from __future__ import annotations
@@ -179,6 +182,7 @@ def _new_highs() -> highspy.Highs:
         else:
             h = highspy.Highs()
     h.setOptionValue("output_flag", False)
+    h.setOptionValue("presolve", "off")  # tiny dense LPs: presolve costs more than it saves
     return h
 
 
@@ -225,17 +229,11 @@ def _status_name(h: highspy.Highs) -> str:
 
 
 # --------------------------------------------------------------------------- geometry helpers
-def _skew(v: FloatArray) -> FloatArray:
-    """(..., 3, 3) cross-product matrices: skew(v) @ f = v x f."""
-    z = np.zeros(v.shape[:-1])
-    return np.stack(
-        [
-            np.stack([z, -v[..., 2], v[..., 1]], axis=-1),
-            np.stack([v[..., 2], z, -v[..., 0]], axis=-1),
-            np.stack([-v[..., 1], v[..., 0], z], axis=-1),
-        ],
-        axis=-2,
-    )
+def cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross product of broadcastable (..., 3) arrays (faster than np.cross when small)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def tangent_basis(n: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -243,8 +241,28 @@ def tangent_basis(n: FloatArray) -> tuple[FloatArray, FloatArray]:
     a = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
     t1 = a - n * np.sum(a * n, axis=1, keepdims=True)
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(n, t1)
+    t2 = cross(n, t1)
     return t1, t2
+
+
+#: Corner signs of the 4-sided pyramid: edge e = n_in + w (s1 t1 + s2 t2).
+_CORNERS = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, -1.0], [-1.0, 1.0]])
+
+
+def pyramid_edges(normals_out: FloatArray, mu: float, friction: str = "pyramid") -> FloatArray:
+    """(m, 4, 3) edge vectors of each contact's friction pyramid (unit normal component).
+
+    The pyramid ``|f.t1| <= w f_n, |f.t2| <= w f_n`` (``f_n = -f.n_out``) is exactly the cone of
+    non-negative combinations of its four edges ``-n_out + w (+-t1 +-t2)``; ``w = mu`` for
+    ``"pyramid"`` (face mid-lines on the Coulomb cone) or ``mu / sqrt(2)`` for ``"inscribed"``
+    (edges on the cone).
+    """
+    if friction not in ("pyramid", "inscribed"):
+        raise ValueError(f"friction must be 'pyramid' or 'inscribed', not {friction!r}")
+    w = mu if friction == "pyramid" else mu / np.sqrt(2.0)
+    t1, t2 = tangent_basis(normals_out)
+    tang = _CORNERS[None, :, 0, None] * t1[:, None, :] + _CORNERS[None, :, 1, None] * t2[:, None, :]
+    return -normals_out[:, None, :] + w * tang
 
 
 def alpha_upper_bound(wrist: WristModel, side: str, wrist_to_com_m: float) -> float:
@@ -266,7 +284,7 @@ def _check_inputs(
     hand: HandModel,
     q: FloatArray,
     T_object_hand: FloatArray,
-    contact_ids: NDArray[np.int64],
+    contact_ids: NDArray[np.int64] | list[int],
     normals: FloatArray,
     positions: FloatArray | None,
     com: FloatArray,
@@ -338,7 +356,8 @@ def grasp_quality(
             are about it.
         mu: Coulomb friction coefficient (default 0.5).
         contact_positions_object: (m, 3) contact points on the object [m]; default the hand's
-            contact points by forward kinematics (``T_object_hand @ p_hand``).
+            contact points by forward kinematics (``T_object_hand @ p_hand``).  The Jacobian is
+            always taken at the hand's contact points.
         tendons: tendon model (default :func:`~graspmatch.hand.tendons.load_tendon_model()`).
         wrist: wrist/arm strength box; ``None`` drops it (then palm-supported LPs are unbounded).
         friction: ``"pyramid"`` (|f.t| <= mu f_n per tangent, default) or ``"inscribed"``
@@ -352,17 +371,16 @@ def grasp_quality(
         hand, q, T_object_hand, contact_ids, contact_normals_object, contact_positions_object,
         center_of_mass_object, R_wo, mu,
     )
-    if friction not in ("pyramid", "inscribed"):
-        raise ValueError(f"friction must be 'pyramid' or 'inscribed', not {friction!r}")
+    edges = pyramid_edges(n_obj, mu, friction)  # (m, 4, 3) object frame
     tm = load_tendon_model() if tendons is None else tendons
     w_world = task.in_world(R_wo)
     k = len(w_world)
     norms = np.linalg.norm(w_world, axis=1)
     m = len(ids)
-    zeros_k = np.zeros(k)
     if m == 0:
+        z = np.zeros(k)
         return QualityResult(
-            0.0, zeros_k, zeros_k, ("no contacts",) * k, "the grasp has no contacts", 0, task,
+            0.0, z, z, ("no contacts",) * k, "the grasp has no contacts", 0, task,
             np.zeros((k, 0, 3)), np.zeros((k, tm.n)), np.zeros((k, 3)), np.zeros((k, 3)), tm.names,
         )
 
@@ -375,7 +393,6 @@ def grasp_quality(
     J_hand = hand.point_jacobian(kin, seg, p_hand)  # (m, 3, 21)
     R_oh, o_w = T[:3, :3], T[:3, 3]
     p_obj = p_hand @ R_oh.T + o_w if p_given is None else p_given
-    J_obj = np.einsum("ij,mjd->mid", R_oh, J_hand)
 
     # --- which digits take part: those with a contact on a moving segment
     moving = np.any(J_hand != 0.0, axis=(0, 1))  # (21,)
@@ -384,55 +401,45 @@ def grasp_quality(
     tcols = np.concatenate([tm.tendons_of(d) for d in digits]) if digits else np.zeros(0, np.int64)
     nd, nt = len(dofs), len(tcols)
 
-    # --- variables x = [alpha, f (3m, object frame), a (nt)]
-    nf = 3 * m
-    ncol = 1 + nf + nt
+    # --- columns x = [alpha, lambda (4m pyramid-edge weights >= 0), a (nt activations)]
+    E = edges.reshape(4 * m, 3)  # edge forces on the object, object frame
+    pe = np.repeat(p_obj, 4, axis=0)  # (4m, 3) point of each edge
+    e_hand = E @ R_oh  # R_oh^T e, hand frame
     use_wrist = wrist is not None
-    nrow = 6 + nd + 4 * m + (6 if use_wrist else 0)
-    A = np.zeros((nrow, ncol))
+    nrow = 6 + nd + (6 if use_wrist else 0)
+    ne = 4 * m
+    A = np.zeros((nrow, 1 + ne + nt))
     row_lo = np.zeros(nrow)
     row_hi = np.zeros(nrow)
-    r = 0
     # G f - alpha s = 0 (object frame, torques about the centre of mass)
-    for kk in range(m):
-        A[0:3, 1 + 3 * kk : 4 + 3 * kk] = np.eye(3)
-    A[3:6, 1 : 1 + nf] = np.hstack(list(_skew(p_obj - com)))
+    A[0:3, 1 : 1 + ne] = E.T
+    A[3:6, 1 : 1 + ne] = cross(pe - com, E).T
     r = 6
-    # J^T f - M P a = 0 on the DOFs of the digits in contact
+    # J^T f - M P a = 0 on the DOFs of the digits in contact (J^T f = J_hand^T R_oh^T f)
     if nd:
-        A[r : r + nd, 1 : 1 + nf] = J_obj[:, :, dofs].reshape(nf, nd).T
-        A[r : r + nd, 1 + nf :] = -tm.MP[np.ix_(dofs, tcols)]
+        Jd = np.repeat(J_hand[:, :, dofs], 4, axis=0)  # (4m, 3, nd)
+        A[r : r + nd, 1 : 1 + ne] = np.einsum("eid,ei->de", Jd, e_hand)
+        A[r : r + nd, 1 + ne :] = -tm.MP[np.ix_(dofs, tcols)]
         r += nd
-    # friction pyramids: (+-t + w n_out) . f <= 0, w = mu (or mu / sqrt 2 inscribed)
-    t1, t2 = tangent_basis(n_obj)
-    width = mu if friction == "pyramid" else mu / np.sqrt(2.0)
-    for kk in range(m):
-        c0 = 1 + 3 * kk
-        for t in (t1[kk], -t1[kk], t2[kk], -t2[kk]):
-            A[r, c0 : c0 + 3] = t + width * n_obj[kk]
-            row_lo[r], row_hi[r] = -_INF, 0.0
-            r += 1
-    # wrist: torque about o_w and force, both in the hand frame, inside the strength boxes
+    # wrist: torque about o_w and force through it, hand frame, inside the strength boxes
     if use_wrist:
         assert wrist is not None
         lo, hi = wrist.torque_box(hand.params.side)
-        blocks = np.einsum("ji,mjk->mik", R_oh, _skew(p_obj - o_w))  # R_oh^T skew(p - o_w)
-        A[r : r + 3, 1 : 1 + nf] = np.hstack(list(blocks))
+        A[r : r + 3, 1 : 1 + ne] = cross((pe - o_w) @ R_oh, e_hand).T
         row_lo[r : r + 3], row_hi[r : r + 3] = lo, hi
         r += 3
-        A[r : r + 3, 1 : 1 + nf] = np.tile(R_oh.T, (1, m))
+        A[r : r + 3, 1 : 1 + ne] = e_hand.T
         row_lo[r : r + 3], row_hi[r : r + 3] = -wrist.force_N, wrist.force_N
         r += 3
-    assert r == nrow
 
-    # task directions in the object frame
+    # task directions in the object frame: s_obj = (R_wo^T s_f, R_wo^T s_tau)
     s_world = w_world / norms[:, None]
-    s_obj = np.hstack([s_world[:, :3] @ R_wo, s_world[:, 3:] @ R_wo])  # R_wo^T s
+    s_obj = np.hstack([s_world[:, :3] @ R_wo, s_world[:, 3:] @ R_wo])
     A[0:6, 0] = -s_obj[0]
-    cost = np.zeros(ncol)
+    cost = np.zeros(1 + ne + nt)
     cost[0] = 1.0
-    col_lo = np.concatenate([[0.0], np.full(nf, -_INF), np.zeros(nt)])
-    col_hi = np.concatenate([[_INF], np.full(nf, _INF), np.ones(nt)])
+    col_lo = np.zeros(1 + ne + nt)
+    col_hi = np.concatenate([[_INF], np.full(ne, _INF), np.ones(nt)])
 
     h = _solver()
     _pass_dense_model(h, A, cost, col_lo, col_hi, row_lo, row_hi)
@@ -454,8 +461,9 @@ def grasp_quality(
             x = np.asarray(h.getSolution().col_value)
             a_i = float(x[0])
             alphas[i] = a_i if a_i > ALPHA_ZERO_N else 0.0
-            forces[i] = x[1 : 1 + nf].reshape(m, 3) @ R_wo.T
-            act[i, tcols] = x[1 + nf :]
+            lam = x[1 : 1 + ne].reshape(m, 4)
+            forces[i] = np.einsum("me,mei->mi", lam, edges) @ R_wo.T
+            act[i, tcols] = x[1 + ne :]
         elif status == highspy.HighsModelStatus.kUnbounded:
             alphas[i] = np.inf
         else:
@@ -484,9 +492,8 @@ def grasp_quality(
         reason = "some LPs are unbounded (no wrist model)"
 
     # wrist reaction at the optimum (hand frame)
-    f_hand = np.einsum("ji,kmj->kmi", R_wo @ R_oh, forces)  # (k, m, 3)
-    p_rel_hand = (p_obj - o_w) @ R_oh  # (m, 3) hand frame
-    tau_w = np.cross(p_rel_hand[None], f_hand).sum(axis=1)
+    f_hand = forces @ (R_wo @ R_oh)  # (k, m, 3): (R_wo R_oh)^T f_world
+    tau_w = cross(((p_obj - o_w) @ R_oh)[None], f_hand).sum(axis=1)
     F_w = f_hand.sum(axis=1)
     return QualityResult(
         Q, alphas, ratios, tuple(statuses), reason, limiting, task, forces, act, tau_w, F_w,
