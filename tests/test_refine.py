@@ -244,9 +244,12 @@ def test_queries_only_samples_near_the_surface() -> None:
 
     res = refine_grasp(HAND, curl(1.0, 1.2, 0.6), T_OH, PADS, sdf)
     n_skin = len(SKIN.segment)
-    # 4 full evaluations (contacts and skin, at the start and the end) and the iterations
-    per_iteration = sum(counted) - 2 * (n_skin + len(PADS))
-    assert per_iteration < 0.3 * n_skin * (res.iterations + 1)
+    # one full look at the skin at the start; afterwards only samples that may be near
+    assert counted[1] == n_skin
+    assert sum(counted) - n_skin < 0.3 * n_skin * (res.iterations + 2)
+    # the reported penetration is still exact
+    d1 = skin_distance(res.q, base)
+    assert res.max_penetration_m == pytest.approx(max(0.0, -d1.min()), abs=1e-12)
     assert res.max_penetration_m < 0.0025
 
 

@@ -320,7 +320,9 @@ def refine_grasp(
         q, T = best[1], best[2]
         kin, pc_h, pc_o, ps_o = pose(q, T)
     d_c1, _, _ = _query(signed_distance, pc_o)
-    d_s1, _, _ = _query(signed_distance, ps_o)
+    # exact deepest penetration; samples whose Lipschitz bound is >= 0 cannot be inside
+    maybe_inside = np.flatnonzero(ref_d - np.linalg.norm(ps_o - ref_p, axis=1) < 0.0)
+    d_s1, _, _ = _query(signed_distance, ps_o[maybe_inside])
     pen_after = float(max(0.0, -min(d_s1.min(initial=np.inf), d_c1.min(initial=np.inf))))
     return Refinement(
         q=q,
