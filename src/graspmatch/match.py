@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 from scipy.spatial import cKDTree
 
 from graspmatch.database.store import Database, region_points

@@ -10,7 +10,14 @@ import numpy as np
 from graspmatch import __version__
 from graspmatch.database.autograsp import auto_grasp
 from graspmatch.database.builtin import BUILTIN_GRASPS
-from graspmatch.database.record import GraspRecord, RecordContact, RecordHand, RecordObject, largest_triangle, save_record
+from graspmatch.database.record import (
+    GraspRecord,
+    RecordContact,
+    RecordHand,
+    RecordObject,
+    largest_triangle,
+    save_record,
+)
 from graspmatch.database.shapes import SHAPES
 from graspmatch.database.store import write_database_meta
 from graspmatch.hand.model import HandModel

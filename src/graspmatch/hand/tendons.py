@@ -28,7 +28,9 @@ Variants (``load_tendon_model(variant=...)``):
     Also applies the anatomical corrections of the notes: A2 (Palmar Interossei II and III get
     PIP 2.6 / DIP 1.6, as Palmar Interosseus I that they copy), A7 (Dorsal Interosseus IV moved to
     the ring finger, where it inserts; MCP ``abd`` there), A8 (Dorsal Interosseus II abducts the
-    middle finger radially: ``abd``, -6.1 mm in our middle-finger convention, which is the index's).
+    middle finger radially: ``abd``, -6.1 mm in our middle-finger convention, which is the index's)
+    and A12 (FDP's MCP adduction arm of the middle, ring and little fingers, printed 6 mm, takes
+    the index's 1.1 mm; with 6 mm those fingers cannot press along their pad normals at all).
 """
 
 from __future__ import annotations
@@ -55,6 +57,9 @@ FDP_INDEX_FORCE_N = 4.1 * 35.0
 FDP_INDEX_RELATIVE_TENSION = 2.7
 #: Table III's moment arms are printed without units; they are millimetres (notes, A-units).
 MM = 1e-3
+
+#: Index FDP MCP adduction arm (Table III), used for the other fingers in the anatomical variant.
+_FDP_INDEX_ADD_MM = 1.1
 
 _SIGN = {"flex": 1.0, "add": 1.0, "ext": -1.0, "abd": -1.0}
 _AXIS = {"flex": "flex", "ext": "flex", "add": "abd", "abd": "abd"}
@@ -150,6 +155,10 @@ def _apply_variant(rows: tuple[TendonRow, ...], variant: str) -> list[TendonRow]
         if r.finger == "middle" and r.tendon == "DI2" and r.motion == "add":
             r = TendonRow(r.finger, r.tendon, r.muscle, r.relative_tension, r.joint, "abd",
                           r.moment_arm_mm)
+        # A12: FDP's MCP adduction arm, 6 mm for middle/ring/little, takes the index value.
+        if r.tendon == "FDP" and r.finger != "index" and r.joint == "MCP" and r.motion == "add":
+            r = TendonRow(r.finger, r.tendon, r.muscle, r.relative_tension, r.joint, r.motion,
+                          _FDP_INDEX_ADD_MM)
         out.append(r)
     return out
 
