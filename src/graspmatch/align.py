@@ -26,30 +26,34 @@ surface.
 
 Search, ``params.mode == "fast"`` (ours; same thresholds, same test)
 --------------------------------------------------------------------
-An indexed search that builds only triangles whose two edges at one vertex already match:
+An indexed search that builds only triangles whose two edges at one vertex already match
+(:func:`index_points` builds the grid and the KD-tree once per query; :func:`match_fast` searches):
 
 1. *Grid*: one oriented point per cubic voxel of side ``grid_m`` (default the edge tolerance,
-   0.5 cm; coarsened so that at most ``max_grid_points`` remain), picked in a seeded random
-   order.  The grid points are a uniform, evenly spread subset of ``points``.
-2. *Hub*: the pose vertex opposite its longest edge (so its two edges are the shortest), with the
-   vertices relabelled cyclically (which keeps ``n_f``).  For every grid point ``a`` as the hub,
-   a ``cKDTree`` ball query gives the two distance shells ``B_a`` (``|b - a|`` within tol of the
-   first hub edge) and ``C_a`` (the second).  A lossless angle prefilter drops shell points that
-   cannot reach the ``gamma`` of their vertex: ``n_f`` is perpendicular to every edge, so for an
-   edge direction ``u`` the angle between a vertex normal ``n`` and ``n_f`` lies in
-   ``[m, pi - m]`` with ``m = |pi/2 - angle(n, u)|``; the vertex is kept only if
-   ``m <= min(gamma, pi - gamma) + tol`` for the hub and for the shell point.
+   0.5 cm; coarsened until at most ``MAX_GRID_POINTS`` = 2000 remain), picked in a seeded random
+   order: a uniform, evenly spread subset of ``points`` used as triangle vertices.
+2. *Hubs and shells*: the *hub* is the pose vertex opposite its longest edge (so its two edges
+   are the shortest), the vertices relabelled cyclically (which keeps ``n_f``).  Up to
+   ``MAX_HUBS`` = 400 grid points (seeded) serve as the hub ``a``; one dense hub-to-grid distance
+   matrix gives the two distance shells ``B_a`` (``|b - a|`` within tol of the first hub edge)
+   and ``C_a`` (the second).  A lossless angle prefilter drops shell points that cannot reach the
+   ``gamma`` of their vertex: ``n_f`` is perpendicular to every edge, so for an edge direction
+   ``u`` the angle between a vertex normal ``n`` and ``n_f`` lies in ``[m, pi - m]`` with
+   ``m = |pi/2 - angle(n, u)|``; a vertex is kept only if ``m <= min(gamma, pi - gamma) + tol``,
+   for the hub and for the shell point.
 3. *Third edge and angles*: the pairs ``B_a x C_a`` are tested with the full match test above.
-   When ``sum |B_a| |C_a|`` exceeds ``max_tests``, each shell is thinned by the same seeded
-   Bernoulli fraction, so every hub keeps its share.  Each ordered assignment (a -> hub,
-   b -> 2nd, c -> 3rd vertex) is produced at most once, so the matches need no deduplication; a
-   near-symmetric triangle matched in two orders gives two different transforms, as in paper mode.
-4. *Cap*: the matches are subsampled (seeded, without replacement) to ``max_candidates``, but
-   never below twice the number of matches paper mode is expected to find on the same points
-   (estimated from the match rate measured here: a uniform ordered triple matches with probability
-   ``p = q sum|B_a||C_a| / N^3``, and paper mode tests ``6 x n_features`` such triples).  The
-   thinning fraction is raised to make that many matches available.  Both keep fast mode at or
-   above paper mode's valid alignments per pose (measured in ``tests/test_align.py`` and
+   The tests are capped: when ``sum |B_a| |C_a|`` exceeds ``MAX_TESTS`` = 200 000, each shell is
+   thinned by the same seeded Bernoulli fraction, so every hub keeps its share.  Each ordered
+   assignment (a -> hub, b -> 2nd, c -> 3rd vertex) is produced at most once, so the matches need
+   no deduplication; a near-symmetric triangle matched in two orders gives two different
+   transforms, as in paper mode.
+4. *Enough matches*: from the measured match rate ``q`` the search estimates how many matches
+   paper mode finds on the same points (a uniform ordered triple of grid points matches with
+   probability ``p = q x sum_all |B_a||C_a| / N^3``; paper mode tests ``6 x n_features`` such
+   triples).  When fewer than ``max(MAX_CANDIDATES, 2 x that estimate)`` matches came out of the
+   thinned shells, a second pass thins less.  The matches are then subsampled (seeded, without
+   replacement) to that same number and passed to pruning.  Both keep fast mode at or above
+   paper mode's valid alignments per pose (measured in ``tests/test_align.py`` and
    ``benchmarks/bench_align.py``).
 
 Rigid fit
@@ -84,6 +88,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from graspmatch.database.record import GraspRecord
 from graspmatch.errors import DatabaseError, OptionError
@@ -99,23 +104,29 @@ IntArray = NDArray[np.int64]
 __all__ = [
     "MAX_CANDIDATES",
     "MAX_GRID_POINTS",
+    "MAX_HUBS",
     "MAX_TESTS",
     "AlignmentResult",
+    "FastSearch",
+    "PointIndex",
     "PoseTriangle",
     "align_pose",
     "fit_triangles",
-    "match_paper",
+    "index_points",
     "match_fast",
+    "match_paper",
     "pose_triangle",
     "triangle_descriptors",
 ]
 
-#: Fast mode: largest number of triangle tests (pairs of shell points over all hubs) (ours).
-MAX_TESTS = 2_000_000
-#: Fast mode: matches passed to pruning, at least (see the module docstring, step 4) (ours).
-MAX_CANDIDATES = 20_000
+#: Fast mode: triangle tests of the first pass (pairs of shell points over all hubs) (ours).
+MAX_TESTS = 200_000
+#: Fast mode: matches passed to pruning (raised to twice paper mode's expected matches) (ours).
+MAX_CANDIDATES = 1000
 #: Fast mode: largest number of grid points used as triangle vertices (ours).
-MAX_GRID_POINTS = 4000
+MAX_GRID_POINTS = 2000
+#: Fast mode: largest number of grid points used as the hub vertex (ours).
+MAX_HUBS = 400
 
 #: The 6 vertex orders: object triangle vertex ``perm[k]`` is assigned to pose vertex k.
 _PERMUTATIONS = np.array(list(itertools.permutations(range(3))), dtype=np.int64)
@@ -315,24 +326,18 @@ def match_paper(points: OrientedPoints, features: FeatureSet, tri: PoseTriangle,
 
 def _grid_subsample(X: FloatArray, h: float, rng: np.random.Generator, max_points: int,
                     ) -> IntArray:
-    """Indices of one point per voxel of side h (coarsened until at most ``max_points``)."""
+    """Sorted indices of one point per voxel of side h (coarsened until at most ``max_points``)."""
     order = rng.permutation(len(X))
-    lo = X.min(axis=0)
+    Xo = X[order] - X.min(axis=0)
     for _ in range(8):
-        keys = np.floor((X[order] - lo) / h).astype(np.int64)
-        _, first = np.unique(keys, axis=0, return_index=True)
+        k = np.floor(Xo / h).astype(np.int64)
+        dims = k.max(axis=0) + 1
+        key = k[:, 0] + dims[0] * (k[:, 1] + dims[1] * k[:, 2])
+        _, first = np.unique(key, return_index=True)
         if len(first) <= max_points:
             break
         h *= 1.05 * math.sqrt(len(first) / max_points)
     return np.sort(order[first])
-
-
-def _flat_ball(tree: cKDTree, Q: FloatArray, r: float) -> tuple[IntArray, IntArray]:
-    """All (query, point) index pairs within distance r, query-major."""
-    lists = tree.query_ball_point(Q, r)
-    lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-    flat = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(lens.sum()))
-    return np.repeat(np.arange(len(Q), dtype=np.int64), lens), flat
 
 
 def _angle_margin(n: FloatArray, u: FloatArray) -> FloatArray:
@@ -341,108 +346,174 @@ def _angle_margin(n: FloatArray, u: FloatArray) -> FloatArray:
     return np.abs(np.arcsin(c))  # pi/2 - arccos(c) = arcsin(c)
 
 
-def match_fast(points: OrientedPoints, tri: PoseTriangle, params: Params, *,
-               n_features: int, grid_m: float | None = None, max_tests: int = MAX_TESTS,
-               max_grid_points: int = MAX_GRID_POINTS) -> tuple[IntArray, int, float]:
-    """Indexed search for matching triangles (module docstring, fast mode steps 1-3).
+@dataclass(frozen=True)
+class FastSearch:
+    """Result of :func:`match_fast`.
+
+    Attributes:
+        matches: (k, 3) indices into ``points`` of matching triangles, in the pose triangle's
+            vertex order.
+        n_tested: triangle tests made (shell pairs).
+        n_grid: grid points (triangle vertices available).
+        n_hubs: grid points used as the hub vertex.
+        fraction: Bernoulli fraction each shell was thinned to (1 = none).
+        paper_expected: estimated number of matches paper mode finds with ``n_features`` test
+            triangles on the same points.
+    """
+
+    matches: IntArray
+    n_tested: int
+    n_grid: int
+    n_hubs: int
+    fraction: float
+    paper_expected: float
+
+
+@dataclass(frozen=True, eq=False)
+class PointIndex:
+    """Search structures over one set of oriented points, built once and shared by all poses.
+
+    Attributes:
+        points: the oriented points indexed.
+        tree: ``cKDTree`` over ``points.points`` (nearest oriented point, pruning a).
+        grid: sorted indices into ``points`` of the fast-mode vertex grid.
+        seed: the seed the grid was drawn with.
+    """
+
+    points: OrientedPoints
+    tree: cKDTree
+    grid: IntArray
+    seed: int
+
+
+def index_points(points: OrientedPoints, params: Params | None = None, *,
+                 grid_m: float | None = None, max_grid_points: int = MAX_GRID_POINTS,
+                 ) -> PointIndex:
+    """Build the :class:`PointIndex` of a query's oriented points (pass it to every
+    :func:`align_pose` call on those points to build it once).
 
     Args:
-        points: the query's oriented points (object frame).
+        points: the query's oriented points.
+        params: ``seed`` and ``triangle_edge_tol_m`` (the default grid voxel side).
+        grid_m: voxel side of the fast-mode grid [m].
+        max_grid_points: the grid is coarsened until at most this many points remain.
+    """
+    params = Params() if params is None else params
+    h = params.triangle_edge_tol_m if grid_m is None else float(grid_m)
+    if not h > 0:
+        raise OptionError(f"grid_m must be positive, got {grid_m}")
+    X = np.asarray(points.points, dtype=np.float64)
+    rng = np.random.default_rng([params.seed, 3])
+    grid = _grid_subsample(X, h, rng, max_grid_points) if len(X) else np.zeros(0, np.int64)
+    return PointIndex(points, cKDTree(X), grid, params.seed)
+
+
+def match_fast(index: PointIndex, tri: PoseTriangle, params: Params, *,
+               n_features: int, min_matches: int = MAX_CANDIDATES, max_tests: int = MAX_TESTS,
+               max_hubs: int = MAX_HUBS) -> FastSearch:
+    """Indexed search for matching triangles (module docstring, fast mode steps 1-4).
+
+    Args:
+        index: the query's points and their vertex grid (:func:`index_points`).
         tri: the pose's alignment triangle.
         params: thresholds and seed.
-        n_features: the number of test triangles paper mode would use (for the estimate below
-            and the least thinning fraction).
-        grid_m: voxel side of the grid [m] (default ``params.triangle_edge_tol_m``).
-        max_tests: budget of triangle tests.
-        max_grid_points: largest grid size.
-
-    Returns:
-        ``(matches, n_tested, paper_expected)``: matches (k, 3) indices into ``points`` in the
-        pose triangle's vertex order, the number of triangle tests made, and the estimated
-        number of matches paper mode finds with ``n_features`` test triangles.
+        n_features: the number of test triangles paper mode would use.
+        min_matches: matches wanted at least (when that many exist); the search also aims at
+            twice the number paper mode is expected to find.
+        max_tests: budget of triangle tests of the first pass.
+        max_hubs: largest number of hub points (a seeded subsample of the grid).
     """
-    X, N = points.points, points.normals
-    rng = np.random.default_rng(params.seed)
+    X, N = index.points.points, index.points.normals
+    rng = np.random.default_rng([params.seed, 4])
     tol_e, tol_g = params.triangle_edge_tol_m, params.triangle_angle_tol_rad
-    h = params.triangle_edge_tol_m if grid_m is None else float(grid_m)
-    if h <= 0:
-        raise OptionError(f"grid_m must be positive, got {grid_m}")
-    G = _grid_subsample(X, h, rng, max_grid_points)
+    none = np.zeros((0, 3), dtype=np.int64)
+    G = index.grid
     ng = len(G)
     if ng < 3:
-        return np.zeros((0, 3), dtype=np.int64), 0, 0.0
+        return FastSearch(none, 0, ng, 0, 1.0, 0.0)
     XG, NG = X[G], N[G]
+    hubs = np.sort(rng.choice(ng, size=min(ng, max_hubs), replace=False))
 
-    # hub o0 opposite the longest edge; cyclic relabelling o = (o0, o0+1, o0+2)
+    # hub o0 opposite the longest edge; cyclic relabelling o = (o0, o0+1, o0+2) keeps n_f
     o0 = (int(np.argmax(tri.edges)) + 2) % 3
     o = np.array([o0, (o0 + 1) % 3, (o0 + 2) % 3])
     r_ab = float(tri.edges[o[0]])  # |p_o1 - p_o0|
     r_ac = float(tri.edges[o[2]])  # |p_o0 - p_o2|
+    r_bc = float(tri.edges[o[1]])  # |p_o2 - p_o1|, the longest
     g = tri.gammas[o]
-    slack = np.minimum(g, np.pi - g) + tol_g  # the angle prefilter bound per vertex
+    slack = np.minimum(g, np.pi - g) + tol_g  # angle prefilter bound per vertex
 
-    tree = cKDTree(XG)
-    hub, other = _flat_ball(tree, XG, max(r_ab, r_ac) + tol_e)
-    D = XG[other] - XG[hub]
-    d = np.linalg.norm(D, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        U = D / d[:, None]
-    m_hub = _angle_margin(NG[hub], U)
-    m_oth = _angle_margin(NG[other], U)
-    in_b = (np.abs(d - r_ab) <= tol_e) & (m_hub <= slack[0]) & (m_oth <= slack[1])
-    in_c = (np.abs(d - r_ac) <= tol_e) & (m_hub <= slack[0]) & (m_oth <= slack[2])
-    b_hub, b_pt = hub[in_b], other[in_b]
-    c_hub, c_pt = hub[in_c], other[in_c]
+    Dm = cdist(XG[hubs], XG)  # (hubs, grid) [m]; at most MAX_HUBS x MAX_GRID_POINTS
+
+    def shell(r: float, slack_other: float) -> tuple[IntArray, IntArray]:
+        hi, oi = np.nonzero((np.abs(Dm - r) <= tol_e) & (Dm > 0.0))  # hub-major order
+        hub = hubs[hi]
+        U = (XG[oi] - XG[hub]) / Dm[hi, oi][:, None]
+        ok = (_angle_margin(NG[hub], U) <= slack[0]) & (_angle_margin(NG[oi], U) <= slack_other)
+        return hub[ok], oi[ok]
+
+    b_hub, b_pt = shell(r_ab, slack[1])
+    c_hub, c_pt = shell(r_ac, slack[2])
+    total = float(np.dot(np.bincount(b_hub, minlength=ng), np.bincount(c_hub, minlength=ng)))
+    if total == 0:
+        return FastSearch(none, 0, ng, len(hubs), 1.0, 0.0)
+    # all ordered grid triples the hubs' shells hold, over every grid point as the hub
+    total_all = total * ng / len(hubs)
+    triples = float(ng) * (ng - 1) * (ng - 2)
+
+    def run(f: float) -> tuple[IntArray, int]:
+        r = np.random.default_rng([params.seed, 2])  # same draws for every f: nested subsets
+        keep_b = r.random(len(b_pt)) < f
+        keep_c = r.random(len(c_pt)) < f
+        return _shell_pairs(XG, NG, G, tri, params, o, r_bc, b_hub[keep_b], b_pt[keep_b],
+                            c_hub[keep_c], c_pt[keep_c], ng)
+
+    f = min(1.0, math.sqrt(max_tests / total))
+    matches, n_tested = run(f)
+    q = len(matches) / max(n_tested, 1)
+    paper_expected = 6.0 * n_features * q * total_all / triples
+    want = max(float(min_matches), 2.0 * paper_expected)
+    if len(matches) < want and f < 1.0 and q > 0:
+        # second pass: thin less, aiming at 1.2 x the wanted matches (the tests grow as f^2)
+        f = min(1.0, f * math.sqrt(1.2 * want / max(len(matches), 1.0)))
+        matches, n_tested = run(f)
+        q = len(matches) / max(n_tested, 1)
+        paper_expected = 6.0 * n_features * q * total_all / triples
+    return FastSearch(matches, n_tested, ng, len(hubs), f, paper_expected)
+
+
+def _shell_pairs(XG: FloatArray, NG: FloatArray, G: IntArray, tri: PoseTriangle,
+                 params: Params, o: IntArray, r_bc: float, b_hub: IntArray, b_pt: IntArray,
+                 c_hub: IntArray, c_pt: IntArray, ng: int) -> tuple[IntArray, int]:
+    """Test every (b, c) of each hub's two shells; matches as indices into the points."""
     nb = np.bincount(b_hub, minlength=ng)
     nc = np.bincount(c_hub, minlength=ng)
-    total = float(np.dot(nb, nc))
-    if total == 0:
-        return np.zeros((0, 3), dtype=np.int64), 0, 0.0
-
-    # thinning: a budget of tests, but never so thin that fewer than ~3x the expected paper-mode
-    # matches remain available (f^2 >= 3 * 2 * 6 n_features / N^3 keeps 2x with margin)
-    triples = float(ng) * (ng - 1) * (ng - 2)
-    f_min = math.sqrt(min(1.0, 3.0 * 12.0 * n_features / triples))
-    f = min(1.0, max(math.sqrt(max_tests / total), f_min))
-    if f < 1.0:
-        keep_b = rng.random(len(b_pt)) < f
-        keep_c = rng.random(len(c_pt)) < f
-        b_hub, b_pt = b_hub[keep_b], b_pt[keep_b]
-        c_hub, c_pt = c_hub[keep_c], c_pt[keep_c]
-        nb = np.bincount(b_hub, minlength=ng)
-        nc = np.bincount(c_hub, minlength=ng)
-    b_start = np.concatenate([[0], np.cumsum(nb)[:-1]])
-    c_start = np.concatenate([[0], np.cumsum(nc)[:-1]])
+    b_start = np.cumsum(nb) - nb
+    c_start = np.cumsum(nc) - nc
     per_hub = nb * nc
-    n_tested = int(per_hub.sum())
-
-    out = []
     hubs = np.flatnonzero(per_hub)
     cum = np.cumsum(per_hub[hubs])
+    out = []
     start = 0
     while start < len(hubs):
         base = cum[start - 1] if start else 0
-        stop = int(np.searchsorted(cum, base + _FAST_CHUNK, side="right"))
-        stop = max(stop, start + 1)
+        stop = max(int(np.searchsorted(cum, base + _FAST_CHUNK, side="right")), start + 1)
         hs = hubs[start:stop]
         cnt = per_hub[hs]
         rep = np.repeat(hs, cnt)
         k = np.arange(int(cnt.sum()), dtype=np.int64) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-        ib = b_start[rep] + k // nc[rep]
-        ic = c_start[rep] + k % nc[rep]
-        a_idx, b_idx, c_idx = rep, b_pt[ib], c_pt[ic]
+        ncr = nc[rep]
+        b_idx = b_pt[b_start[rep] + k // ncr]
+        c_idx = c_pt[c_start[rep] + k % ncr]
         dbc = np.linalg.norm(XG[c_idx] - XG[b_idx], axis=1)
-        ok = np.abs(dbc - tri.edges[o[1]]) <= tol_e
-        a_idx, b_idx, c_idx = a_idx[ok], b_idx[ok], c_idx[ok]
-        cand = np.empty((len(a_idx), 3), dtype=np.int64)
-        cand[:, o[0]], cand[:, o[1]], cand[:, o[2]] = a_idx, b_idx, c_idx
+        ok = np.abs(dbc - r_bc) <= params.triangle_edge_tol_m
+        cand = np.empty((int(ok.sum()), 3), dtype=np.int64)
+        cand[:, o[0]], cand[:, o[1]], cand[:, o[2]] = rep[ok], b_idx[ok], c_idx[ok]
         edges, gammas = triangle_descriptors(XG[cand], NG[cand])
         out.append(G[cand[_matches(edges, gammas, tri, params)]])
         start = stop
     matches = np.concatenate(out) if out else np.zeros((0, 3), dtype=np.int64)
-    q = len(matches) / max(n_tested, 1)
-    paper_expected = 6.0 * n_features * q * total / triples
-    return matches, n_tested, paper_expected
+    return matches, int(per_hub.sum())
 
 
 # --------------------------------------------------------------------------- rigid fit
@@ -534,7 +605,7 @@ def align_pose(
     hand: HandModel,
     max_candidates: int = MAX_CANDIDATES,
     max_tests: int = MAX_TESTS,
-    grid_m: float | None = None,
+    index: PointIndex | None = None,
 ) -> AlignmentResult:
     """Align a database pose to a query object and prune the poor alignments (Sec. III-C.1-2).
 
@@ -549,7 +620,8 @@ def align_pose(
         hand: the hand model the pose was recorded with (for the 38 collision points).
         max_candidates: fast mode: matches passed to pruning, at least (module docstring).
         max_tests: fast mode: budget of triangle tests.
-        grid_m: fast mode: voxel side of the vertex grid [m] (default the edge tolerance).
+        index: :func:`index_points` of ``points`` (built here when None; pass it to share
+            the KD-tree and the grid between the poses of one query).
 
     Returns:
         The valid alignments and the number of candidates after each stage.
@@ -563,6 +635,10 @@ def align_pose(
     m = len(C)
     if len(points) < 3:
         return _empty_result(record, params.mode, m, t0)
+    if index is None:
+        index = index_points(points, params)
+    elif index.points is not points:
+        raise ValueError("align_pose: index was built for other points (use index_points(points))")
     if features is None:
         if params.mode == "paper":
             features = object_features(points, density_per_m2=params.features_per_m2,
@@ -577,9 +653,10 @@ def align_pose(
         matches, n_tested = match_paper(points, features, tri, params)
         cand = matches
     else:
-        matches, n_tested, paper_expected = match_fast(
-            points, tri, params, n_features=n_features, grid_m=grid_m, max_tests=max_tests)
-        cap = max(int(max_candidates), math.ceil(2.0 * paper_expected))
+        fs = match_fast(index, tri, params, n_features=n_features, min_matches=max_candidates,
+                        max_tests=max_tests)
+        matches, n_tested = fs.matches, fs.n_tested
+        cap = max(int(max_candidates), math.ceil(2.0 * fs.paper_expected))
         cand = matches
         if len(matches) > cap:
             rng = np.random.default_rng([params.seed, 1])
@@ -594,7 +671,7 @@ def align_pose(
     T_fit = fit_triangles(tri.points, tri.normals, X[cand], N[cand], params.alpha_m_per_rad)
 
     # --- Sec. III-C.2 (a): every contact near the surface with a close normal
-    tree = cKDTree(X)
+    tree = index.tree
     rest = np.setdiff1d(np.arange(m), tri.index)
     order = np.concatenate([rest, tri.index])  # the triangle's own contacts nearly always pass
     ok = _contact_check(tree, points, C, Cn, T_fit, params, order)
@@ -610,7 +687,7 @@ def align_pose(
     sd = obj.signed_distance(P38.reshape(-1, 3)).distance.reshape(len(T_new), -1)
     pen = np.maximum(-sd.min(axis=1), 0.0)
     ok = pen <= params.max_penetration_m
-    T_fit, T_new, cand, pen = T_fit[ok], T_new[ok], cand[ok], pen[ok]
+    T_fit, T_new, cand, pen, sd = T_fit[ok], T_new[ok], cand[ok], pen[ok], sd[ok]
     n_valid = len(T_fit)
     if n_valid == 0:
         return _empty_result(record, params.mode, m, t0, **counts)
@@ -622,7 +699,13 @@ def align_pose(
     dist, nn = tree.query(Cp.reshape(-1, 3))
     cosang = np.einsum("ij,ij->i", Cq.reshape(-1, 3), N[nn])
     ang = np.arccos(np.clip(cosang, -1.0, 1.0))
-    csd = obj.signed_distance(Cp.reshape(-1, 3)).distance
+    # the contacts are potential contact points of the hand: reuse their signed distances when
+    # the record's contact positions are the forward kinematics' (as records are written)
+    ids = record.contact_ids
+    if np.abs(H38[ids] @ record.T[:3, :3].T + record.T[:3, 3] - C).max() <= 1e-6:
+        csd = sd[:, ids]
+    else:
+        csd = obj.signed_distance(Cp.reshape(-1, 3)).distance
     return AlignmentResult(
         pose=record.name,
         mode=params.mode,

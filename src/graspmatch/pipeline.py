@@ -117,7 +117,9 @@ def synthesize(
         poses: candidate poses to align (lowest E^w first; the paper's Table II: 5).
         top: keep at most this many ranked grasps.
         seed: seed of every random step.
-        mode: ``"paper"`` (the paper's method as written) or ``"fast"``.
+        mode: ``"paper"`` (the paper's method as written: joints-only refinement) or ``"fast"``
+            (indexed triangle search; refinement may also nudge the wrist by up to 3 cm to clear
+            penetration).
         mu: friction coefficient (default ``Params().mu``).
         progress: callback(stage, fraction) for progress display.
 
@@ -193,7 +195,7 @@ def synthesize(
             T0 = al.T_object_hand[a]
             t = time.perf_counter()
             ref = refine_grasp(hand, rec.q, T0, rec.contact_ids, sdf, skin_segment=skin.segment,
-                               skin_local=skin.local, params=params)
+                               skin_local=skin.local, params=params, optimise_wrist=(mode == "fast"))
             t_refine += time.perf_counter() - t
             t = time.perf_counter()
             q, T = ref.q, ref.T_object_hand

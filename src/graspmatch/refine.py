@@ -17,11 +17,15 @@ What the paper fixes, and how it is done here
   collisions").**  A set of skin sample points, each fixed to a segment
   (:func:`graspmatch.hand.geometry.surface_samples`, about 1500 points 6 mm apart), is checked
   every iteration; each sample inside the object (negative signed distance) adds a one-sided row
-  that pushes it out along the current surface normal to ``skin_margin_m`` outside.
+  that pushes it out along the current surface normal to ``skin_margin_m`` outside.  These rows
+  weigh ``skin_weight`` = 3 times a contact row (ours): when a fixed target and the finger's own
+  skin disagree, staying out of the object wins (on a test cylinder about 3 mm of penetration was
+  left with weight 1, about 1.4 mm with weight 3, contacts ending 1-3 mm from their targets).
 * **Joints only.**  As in the paper the wrist pose ``T_object_hand`` is kept as aligned.  With
   ``optimise_wrist=True`` (ours, off by default) a small rigid correction of the wrist (3
   translations, 3 rotations about the wrist origin, both heavily damped so that the fingers do the
-  work) joins the unknowns; it is the only way to clear a penetrating palm.
+  work, the translation kept within ``max_wrist_shift_m`` = 3 cm of the alignment) joins the
+  unknowns; it is the only way to clear a penetrating palm.
 
 Each iteration solves, for the joint step ``dq`` (and the wrist twist when enabled),
 
@@ -39,7 +43,11 @@ Speed: the signed distance is evaluated only for skin samples that could be near
 A 1-Lipschitz signed distance changes by at most the distance a point has moved, so a sample last
 seen at distance ``d_ref`` and moved by ``s`` since cannot be closer than ``d_ref - s``; samples
 with ``d_ref - s`` above the margin are skipped.  (Signed distances that are not exact distances,
-e.g. scaled, should be exact enough for this bound; all distances the pipeline uses are.)
+e.g. scaled, should be exact enough for this bound; all distances the pipeline uses are.)  The
+skin is looked at in full once, at the start; later calls carry only the tens to a few hundred
+samples near the surface.  The callable should hold a prebuilt spatial index (e.g. an
+``igl.AABB``), as it is called once per iteration.  About 0.6 ms per iteration and 5-10 ms per grasp
+with an analytic distance (10-20 iterations).
 """
 
 from __future__ import annotations
@@ -167,6 +175,7 @@ def refine_grasp(
     wrist_translation_damping: float = 0.25,
     wrist_rotation_damping_m: float = 0.025,
     max_wrist_step_m: float = 0.003,
+    max_wrist_shift_m: float = 0.03,
     stall_window: int = 5,
     stall_fraction: float = 0.02,
 ) -> Refinement:
@@ -191,6 +200,8 @@ def refine_grasp(
         wrist_translation_damping: damping of the wrist translation (residual metres per metre).
         wrist_rotation_damping_m: damping of the wrist rotation [m/rad].
         max_wrist_step_m: largest wrist translation per iteration [m].
+        max_wrist_shift_m: largest total wrist translation from the aligned pose [m] (twice the
+            1.5 cm penetration the pruning stage lets through).
         stall_window, stall_fraction: stop when the least-squares cost has fallen by less than
             ``stall_fraction`` over the last ``stall_window`` iterations (no further progress).
 
@@ -222,6 +233,7 @@ def refine_grasp(
     seg_c = np.array([hand.contact_points[i].segment for i in ids], dtype=np.int64)
     loc_c = np.array([hand.contact_points[i].local for i in ids], dtype=np.float64).reshape(-1, 3)
 
+    T0 = T.copy()
     lim = hand.joint_limits
     q = np.clip(q, lim[:, 0], lim[:, 1])
     nv = N_DOF + (6 if optimise_wrist else 0)
@@ -312,6 +324,9 @@ def refine_grasp(
             Tn = np.eye(4)
             Tn[:3, :3] = exp_so3(dx[N_DOF + 3 :]) @ T[:3, :3]
             Tn[:3, 3] = T[:3, 3] + dx[N_DOF : N_DOF + 3]
+            shift = Tn[:3, 3] - T0[:3, 3]
+            if np.linalg.norm(shift) > max_wrist_shift_m:  # stay near the alignment
+                Tn[:3, 3] = T0[:3, 3] + shift * (max_wrist_shift_m / np.linalg.norm(shift))
             T = Tn
         kin, pc_h, pc_o, ps_o = pose(q, T)
 

@@ -26,6 +26,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -45,7 +46,9 @@ def _stderr() -> Console:
 
 
 def _stdout() -> Console:
-    return Console(soft_wrap=True)
+    """Console for tables on stdout (160 columns wide when not a terminal, e.g. piped)."""
+    c = Console()
+    return c if c.is_terminal else Console(width=160)
 
 
 def progress_bar(console: Console | None = None) -> Progress:
@@ -62,13 +65,14 @@ def database_root(database: str) -> Path:
     return builtin_database_path() if database == "builtin" else Path(database).expanduser()
 
 
-def build_cache(db: Database, params: Params = Params(), *, force: bool = False,
+def build_cache(db: Database, params: Params | None = None, *, force: bool = False,
                 console: Console | None = None) -> tuple[Path, bool]:
     """Build (or reuse) the feature and weight cache of ``db``, with a progress bar.
 
     Returns the cache file and whether it was rebuilt.  Stale caches of this database (other
     content hashes) in its own ``cache/`` folder are removed.
     """
+    params = params if params is not None else Params()
     cache = db.cache_path(params)
     rebuilt = force or not cache.exists()
     if force and cache.exists():
@@ -174,7 +178,7 @@ def _check_record(root: Path, path: Path, rec: GraspRecord, params: Params) -> l
     return out
 
 
-def validate_database(path: str | Path, params: Params = Params()) -> ValidationReport:
+def validate_database(path: str | Path, params: Params | None = None) -> ValidationReport:
     """Check a database folder without stopping at the first problem.
 
     Checks: ``database.json`` is a database file whose ``order`` names existing records; every
@@ -184,6 +188,7 @@ def validate_database(path: str | Path, params: Params = Params()) -> Validation
     triangle is three distinct contacts spanning a non-degenerate triangle; every contact lies
     within ``params.contact_distance_tol_m`` (1 cm) of the mesh surface.
     """
+    params = params if params is not None else Params()
     root = Path(path)
     problems: list[Problem] = []
     meta_path = root / "database.json"
@@ -238,18 +243,19 @@ def _fmt_vec(v: Any, scale: float = 1.0, digits: int = 1) -> str:
 def show_record(console: Console, db: Database, rec: GraspRecord) -> None:
     """Print a record summary: object, region, hand, contacts, triangle, pose, provenance."""
     o = rec.object
-    console.print(f"[bold]{rec.name}[/bold]  grasp type: {rec.grasp_type}  ({db.root / 'records' / (rec.name + '.json')})")
+    path = db.root / "records" / f"{rec.name}.json"
+    console.print(f"[bold]{escape(rec.name)}[/bold]  grasp type: {escape(rec.grasp_type)}  ({escape(str(path))})")
     mass = f", mass {o.mass_kg:.3g} kg" if o.mass_kg is not None else ""
-    console.print(f"object: {o.mesh} (units {o.units}, up {o.up}{mass})")
-    console.print("region: " + ("whole object" if rec.region is None else json.dumps(rec.region)))
+    console.print(escape(f"object: {o.mesh} (units {o.units}, up {o.up}{mass})"))
+    console.print("region: " + ("whole object" if rec.region is None else escape(json.dumps(rec.region))))
     h = rec.hand
     console.print(f"hand: {h.side}, length {h.length_m * 1000:.0f} mm, breadth {h.breadth_m * 1000:.0f} mm")
     tri = rec.triangle()
     t = Table(title=f"{len(rec.contacts)} contacts (object frame)")
-    for col in ("id", "name", "position [mm]", "normal", "triangle"):
+    for col in ("id", "name", "position (mm)", "normal", "triangle"):
         t.add_column(col, justify="right" if col == "id" else "left")
     for c in rec.contacts:
-        t.add_row(str(c.id), c.name, _fmt_vec(c.position, 1000.0), _fmt_vec(c.normal, 1.0, 3),
+        t.add_row(str(c.id), c.name, _fmt_vec(c.position, 1000.0), _fmt_vec(c.normal, 1.0, 2),
                   "*" if c.id in tri else "")
     console.print(t)
     names = {c.id: c.name for c in rec.contacts}
@@ -260,9 +266,10 @@ def show_record(console: Console, db: Database, rec: GraspRecord) -> None:
     for row in range(3):
         console.print("  [" + "  ".join(f"{T[row, k]:+.4f}" for k in range(3)) + f"]  {T[row, 3] * 1000:+8.1f}")
     nz = {k: v for k, v in rec.joint_angles.items() if abs(v) > 1e-9}
-    console.print("joint angles [deg]: " + (", ".join(f"{k} {np.degrees(v):.1f}" for k, v in nz.items()) or "all zero"))
+    angles = ", ".join(f"{k} {np.degrees(v):.1f}" for k, v in nz.items()) or "all zero"
+    console.print(f"joint angles (deg): {angles}")
     if rec.provenance:
-        console.print("provenance: " + ", ".join(f"{k}: {v}" for k, v in rec.provenance.items()))
+        console.print(escape("provenance: " + ", ".join(f"{k}: {v}" for k, v in rec.provenance.items())))
 
 
 # --------------------------------------------------------------------------------------------
@@ -276,7 +283,9 @@ db_app = typer.Typer(help="Build, inspect, validate and extend grasp databases."
 @db_app.command("build")
 def build_cmd(
     directory: Annotated[Path | None, typer.Argument(help="database folder (default: the built-in one)")] = None,
-    builtin: Annotated[bool, typer.Option("--builtin", help="regenerate the 17 built-in records into the folder first")] = False,
+    builtin: Annotated[
+        bool, typer.Option("--builtin", help="regenerate the 17 built-in records into the folder first")
+    ] = False,
     force: Annotated[bool, typer.Option("--force", help="rebuild the cache even if it is up to date")] = False,
 ) -> None:
     """Regenerate the built-in database (--builtin) and/or build the feature and weight cache."""
@@ -340,8 +349,12 @@ def add_cmd(
     name: Annotated[str | None, typer.Option("--name", help="record name (default: the mesh file name)")] = None,
     units: Annotated[str, typer.Option("--units", help="mesh units: auto, m, cm, mm")] = "auto",
     up: Annotated[str, typer.Option("--up", help="mesh up axis: auto, +z, +y, ...")] = "auto",
-    grasp_type: Annotated[str, typer.Option("--grasp-type", help="e.g. power_cylinder, power_sphere, flat")] = "unknown",
-    contact_distance: Annotated[float, typer.Option("--contact-distance", help="contact distance to the surface [mm]")] = 5.0,
+    grasp_type: Annotated[
+        str, typer.Option("--grasp-type", help="e.g. power_cylinder, power_sphere, flat")
+    ] = "unknown",
+    contact_distance: Annotated[
+        float, typer.Option("--contact-distance", min=0.0, help="contact distance to the surface (mm)")
+    ] = 5.0,
     mass: Annotated[float | None, typer.Option("--mass", help="object mass [kg]")] = None,
     replace: Annotated[bool, typer.Option("--replace", help="overwrite a record of the same name")] = False,
 ) -> None:

@@ -20,6 +20,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from graspmatch.errors import OptionError
@@ -92,13 +93,14 @@ def load_query(mesh: str | None = None, units: str = "auto", up: str = "auto",
     return Query(obj, r, spec, r.source)
 
 
-def match_query(query: Query, database: str = "builtin", params: Params = Params(),
+def match_query(query: Query, database: str = "builtin", params: Params | None = None,
                 console: Console | None = None) -> list[PoseScore]:
     """E and E^w of every pose of ``database`` against ``query``, best first (progress on stderr)."""
     from graspmatch.commands.db import build_cache, database_root
     from graspmatch.database.store import load_database
     from graspmatch.match import match_scores, query_features
 
+    params = params if params is not None else Params()
     err = console or Console(stderr=True)
     db = load_database(database_root(database))
     build_cache(db, params, console=err)
@@ -131,12 +133,13 @@ def register(app: typer.Typer) -> None:
             typer.echo(json.dumps([s.as_dict() for s in scores]))
             return
         obj = query.object
-        t = Table(title=f"{query.label} ({len(obj.mesh.faces)} faces, {query.region_label}) "
-                        f"against database {database}")
+        t = Table(title=escape(f"{query.label} ({len(obj.mesh.faces)} faces, {query.region_label}) "
+                               f"against database {database}"))
         t.add_column("rank", justify="right")
         t.add_column("pose")
-        t.add_column("E^w [mm]", justify="right")
-        t.add_column("E [mm]", justify="right")
+        t.add_column("E^w (mm)", justify="right")
+        t.add_column("E (mm)", justify="right")
         for k, s in enumerate(scores, 1):
             t.add_row(str(k), s.pose, f"{s.Ew * 1000:.4f}", f"{s.E * 1000:.4f}")
-        Console(soft_wrap=True).print(t)
+        out = Console()
+        (out if out.is_terminal else Console(width=160)).print(t)

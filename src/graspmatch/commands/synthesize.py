@@ -55,8 +55,11 @@ def synthesize_cmd(
                       f"{g['contacts_achieved']}/{g['contacts_desired']}", f"{1000 * g['max_penetration_m']:.1f}")
     con.print(table)
     if res.rejected:
-        con.print(f"{len(res.rejected)} grasp(s) screened out with Q = 0: "
-                  + ", ".join(f"{g['pose']}#{g['cluster']} ({g['quality']['reason']})" for g in res.rejected))
+        by_pose: dict[str, int] = {}
+        for g in res.rejected:
+            by_pose[g["pose"]] = by_pose.get(g["pose"], 0) + 1
+        con.print(f"{len(res.rejected)} grasp(s) screened out with Q = 0 (the contacts cannot hold the task "
+                  "wrenches; reasons in grasps.json): " + ", ".join(f"{p} x{n}" for p, n in by_pose.items()))
     if out is not None:
         con.print(f"wrote {out}/grasps.json and {len(res.grasps)} GLB file(s)")
 

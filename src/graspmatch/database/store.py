@@ -140,11 +140,13 @@ class Database:
             alt.mkdir(parents=True, exist_ok=True)
             return alt
 
-    def cache_path(self, params: Params = Params()) -> Path:
+    def cache_path(self, params: Params | None = None) -> Path:
         """Where the cache for these records, meshes and parameters is (it may not exist yet)."""
-        return self._cache_dir() / f"match-{self.content_hash(params)}.npz"
+        return self._cache_dir() / f"match-{self.content_hash(params or Params())}.npz"
 
-    def pose_features(self, params: Params = Params(), progress: Callable[[str], None] | None = None) -> list[PoseFeatures]:
+    def pose_features(
+        self, params: Params = Params(), progress: Callable[[str], None] | None = None
+    ) -> list[PoseFeatures]:
         """Hand features, thresholds and weights of every pose, from the cache or rebuilt.
 
         ``progress`` is called with each record's name while a rebuild computes its weights.
@@ -189,7 +191,9 @@ def pose_epsilon(values: np.ndarray, params: Params) -> float:
     return float(params.match_epsilon_fraction * np.sqrt((diff**2).sum(-1)).max())
 
 
-def compute_pose_features(db: Database, params: Params = Params(), progress: Callable[[str], None] | None = None) -> list[PoseFeatures]:
+def compute_pose_features(
+    db: Database, params: Params = Params(), progress: Callable[[str], None] | None = None
+) -> list[PoseFeatures]:
     """Eq. 5: w_ik = matchCount(Q_i, P_ik) / (sum_{l != i} matchCount(P_l, P_ik) + smoothing).
 
     The numerator counts features of pose i's own object *region* (the grasped part, Fig. 16)

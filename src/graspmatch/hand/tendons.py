@@ -215,15 +215,20 @@ def build_tendon_model(rows: tuple[TendonRow, ...] | list[TendonRow], variant: s
 
 
 @lru_cache(maxsize=4)
-def load_tendon_model(variant: Variant = "paper") -> TendonModel:
-    """The tendon model from the packaged Table III (cached; treat the arrays as read-only).
-
-    Args:
-        variant: ``"paper"`` (every value as printed) or ``"anatomical"`` (notes A2, A7, A8).
-    """
-    if variant not in VARIANTS:
-        raise ValueError(f"unknown tendon variant {variant!r}; valid: {', '.join(VARIANTS)}")
+def _load_cached(variant: str) -> TendonModel:
     model = build_tendon_model(_apply_variant(read_table(), variant), variant)
     model.M.setflags(write=False)
     model.max_force.setflags(write=False)
     return model
+
+
+def load_tendon_model(variant: Variant = "paper") -> TendonModel:
+    """The tendon model from the packaged Table III (cached; its arrays are read-only).
+
+    Args:
+        variant: ``"paper"`` (every value as printed) or ``"anatomical"`` (notes A2, A7, A8,
+            A12).
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown tendon variant {variant!r}; valid: {', '.join(VARIANTS)}")
+    return _load_cached(variant)
