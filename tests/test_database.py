@@ -174,7 +174,7 @@ def test_store_round_trip(tmp_path):
 
 
 def test_load_database_errors(tmp_path):
-    with pytest.raises(DatabaseError, match="no database.json"):
+    with pytest.raises(DatabaseError, match=r"no database\.json"):
         load_database(tmp_path)
     write_database_meta(tmp_path, "empty", [])
     with pytest.raises(DatabaseError, match="no records"):
@@ -187,7 +187,7 @@ def test_cache_reused_then_rebuilt_on_change(tmp_path, monkeypatch):
     calls = []
     real = store.compute_pose_features
 
-    def counting(db, params=store.Params(), progress=None):
+    def counting(db, params, progress=None):
         calls.append(db.names)
         return real(db, params, progress=progress)
 
@@ -316,7 +316,7 @@ def test_add_contact_distance_is_the_stated_one(tmp_path, cylinder_case):
 
 
 def test_add_too_few_contacts_says_how_many_and_nearest(tmp_path, cylinder_case):
-    mesh, pose_path, g = cylinder_case
+    mesh, _, g = cylinder_case
     T = g.T.copy()
     T[0, 3] += 0.2  # the hand 20 cm away
     with pytest.raises(DatabaseError, match=r"found 0 potential contact point\(s\) within 5 mm") as e:
@@ -326,7 +326,7 @@ def test_add_too_few_contacts_says_how_many_and_nearest(tmp_path, cylinder_case)
 
 
 def test_add_errors(tmp_path, cylinder_case):
-    mesh, pose_path, g = cylinder_case
+    mesh, _, g = cylinder_case
     root = tmp_path / "db"
     add_grasp(root, mesh, g.T, g.q, units="m", name="a")
     with pytest.raises(DatabaseError, match="already exists"):
@@ -466,8 +466,9 @@ def test_cli_validate_builtin():
 def test_cli_add_build_match(tmp_path, cylinder_case):
     mesh, pose, _ = cylinder_case
     root = tmp_path / "mydb"
+    box = '{"box": {"min": [-1, -1, -0.05], "max": [1, 1, 0.05]}}'
     code, res = run_cli("db", "add", "--mesh", mesh, "--pose", pose, "--database", root, "--units", "m",
-                        "--grasp-type", "power_cylinder", "--region", '{"box": {"min": [-1,-1,-0.05], "max": [1,1,0.05]}}')
+                        "--grasp-type", "power_cylinder", "--region", box)
     assert code == 0, res.output
     assert "added cylinder" in res.output
     rec = load_database(root).record("cylinder")

@@ -126,7 +126,8 @@ def _ball_grasp() -> dict:
         solve(idx, f"{f}_distal_pad", np.deg2rad([30.0, 40.0, 20.0]))
     p_index = hand.contact_positions(q, [hand.contact_id("index_distal_pad")])[0]
     opposite = -(p_index - c) / np.linalg.norm(p_index - c)
-    tidx = [JOINT_INDEX[n] for n in ("thumb_cmc_flex", "thumb_cmc_abd", "thumb_mcp_flex", "thumb_mcp_abd", "thumb_ip_flex")]
+    thumb = ("thumb_cmc_flex", "thumb_cmc_abd", "thumb_mcp_flex", "thumb_mcp_abd", "thumb_ip_flex")
+    tidx = [JOINT_INDEX[n] for n in thumb]
     solve(tidx, "thumb_distal_pad", np.zeros(5), opposite)
     names = ["index_distal_pad", "middle_distal_pad", "ring_distal_pad", "little_distal_pad", "thumb_distal_pad"]
     ids = np.array([hand.contact_id(n) for n in names])
@@ -144,15 +145,18 @@ def test_contacts_on_one_side_give_zero_then_thumb_gives_positive() -> None:
     pick = {n: i for i, n in enumerate(b["names"])}
     one_side = [pick["index_distal_pad"], pick["ring_distal_pad"], pick["little_distal_pad"]]
     with_thumb = [*one_side, pick["thumb_distal_pad"]]
-    r0 = _quality(b["hand"], b["q"], b["T"], b["ids"][one_side], b["normals"][one_side], b["positions"][one_side], task)
+
+    def q_of(sel: list[int]):
+        return _quality(b["hand"], b["q"], b["T"], b["ids"][sel], b["normals"][sel], b["positions"][sel], task)
+
+    r0 = q_of(one_side)
     assert r0.Q == 0.0 and np.all(r0.alphas == 0.0)
     assert r0.reason is not None and "cannot apply" in r0.reason
-    r1 = _quality(b["hand"], b["q"], b["T"], b["ids"][with_thumb], b["normals"][with_thumb], b["positions"][with_thumb], task)
+    r1 = q_of(with_thumb)
     assert r1.Q > 0.5 and r1.reason is None
     assert r1.Q == pytest.approx(1.440, abs=0.01)
     # all four fingertips on one side are still not enough; with the thumb they are
-    fingers = [0, 1, 2, 3]
-    assert _quality(b["hand"], b["q"], b["T"], b["ids"][fingers], b["normals"][fingers], b["positions"][fingers], task).Q == 0.0
+    assert q_of([0, 1, 2, 3]).Q == 0.0
 
 
 # --------------------------------------------------------------------------- invariances
@@ -237,7 +241,8 @@ def test_palm_only_lps_are_bounded_by_the_wrist() -> None:
     assert nw.statuses == ("Unbounded",) * 5 and nw.Q == np.inf and nw.reason
     # a weaker wrist gives proportionally less
     weak = WristModel(flexion_Nm=6.1)
-    assert _quality(*args, up, R_world_object=b["R_world_object"], wrist=weak).alphas[0] == pytest.approx(122.0, rel=1e-6)
+    r_weak = _quality(*args, up, R_world_object=b["R_world_object"], wrist=weak)
+    assert r_weak.alphas[0] == pytest.approx(122.0, rel=1e-6)
 
 
 def test_palm_cannot_pull_palm_down() -> None:
@@ -352,9 +357,12 @@ def test_epsilon_known_cases() -> None:
     # invariant under rotating the whole grasp, and growing with friction
     c, s = np.cos(0.7), np.sin(0.7)
     R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    e_rot = ferrari_canny_epsilon(p @ R.T, n @ R.T, np.zeros(3), torque_scale_m=rho, mu=0.5, n_edges=64)
-    e_64 = ferrari_canny_epsilon(p, n, np.zeros(3), torque_scale_m=rho, mu=0.5, n_edges=64)
-    assert e_rot.epsilon == pytest.approx(e_64.epsilon, rel=2e-3)
+    assert e.epsilon == pytest.approx(0.23570, abs=1e-5)  # reference value of this cube grasp
+    e_rot = ferrari_canny_epsilon(p @ R.T, n @ R.T, np.zeros(3), torque_scale_m=rho, mu=0.5)
+    assert e_rot.epsilon == pytest.approx(e.epsilon, rel=5e-3)  # cone edges turn a little
+    shift = np.array([0.3, -0.2, 0.1])
+    e_moved = ferrari_canny_epsilon(p[::-1] + shift, n[::-1], shift, torque_scale_m=rho, mu=0.5)
+    assert e_moved.epsilon == pytest.approx(e.epsilon, rel=1e-9)
     assert ferrari_canny_epsilon(p, n, np.zeros(3), torque_scale_m=rho, mu=1.0).epsilon > e.epsilon
     # frictionless: the normals all pass through the centre, no torque -> degenerate, 0
     assert ferrari_canny_epsilon(p, n, np.zeros(3), torque_scale_m=rho, mu=0.0).epsilon == 0.0

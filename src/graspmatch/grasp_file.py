@@ -67,7 +67,16 @@ RIGID_TOL = 1e-6
 #: Tolerance on the length of a contact normal before it is normalised.
 NORMAL_TOL = 1e-3
 
-_CONTACT_NAMES: tuple[str, ...] = HandModel().contact_names
+#: Number of potential contact points on the hand (ids 0..37).
+N_CONTACT_POINTS = 38
+
+
+@lru_cache(maxsize=1)
+def contact_names() -> tuple[str, ...]:
+    """Names of the hand's potential contact points by id (the same for every hand size)."""
+    names = HandModel().contact_names
+    assert len(names) == N_CONTACT_POINTS
+    return names
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
@@ -124,7 +133,7 @@ class HandRef(_Model):
 class Contact(_Model):
     """One contact: a potential contact point of the hand touching the object (object frame)."""
 
-    id: Annotated[int, Field(ge=0, lt=len(_CONTACT_NAMES))]
+    id: Annotated[int, Field(ge=0, lt=N_CONTACT_POINTS)]
     name: str
     position: Vec3
     normal: Vec3
@@ -139,7 +148,7 @@ class Contact(_Model):
 
     @model_validator(mode="after")
     def _name_matches_id(self) -> Contact:
-        expected = _CONTACT_NAMES[self.id]
+        expected = contact_names()[self.id]
         if self.name != expected:
             raise ValueError(f"contact id {self.id} is {expected!r}, not {self.name!r}")
         return self
@@ -274,7 +283,7 @@ class GraspFile(_Model):
             T_object_hand=np.asarray(T_object_hand, dtype=np.float64).tolist(),
             joint_angles=HandModel.angles_to_dict(np.asarray(q, dtype=np.float64)),
             contacts=[
-                Contact(id=i, name=_CONTACT_NAMES[i], position=[float(x) for x in p],
+                Contact(id=i, name=contact_names()[i], position=[float(x) for x in p],
                         normal=[float(x) for x in nn])
                 for i, p, nn in zip(ids, np.asarray(contact_positions).reshape(-1, 3), n, strict=True)
             ],
@@ -407,7 +416,8 @@ def _cylinder_power_grasp(hand: HandModel, radius: float, height: float, contact
 
         sol = least_squares(res, np.deg2rad([40.0, 40.0, 20.0]), bounds=(lim[idx, 0], lim[idx, 1]))
         q[idx] = sol.x
-    tidx = [JOINT_INDEX[n] for n in ("thumb_cmc_flex", "thumb_cmc_abd", "thumb_mcp_flex", "thumb_mcp_abd", "thumb_ip_flex")]
+    thumb = ("thumb_cmc_flex", "thumb_cmc_abd", "thumb_mcp_flex", "thumb_mcp_abd", "thumb_ip_flex")
+    tidx = [JOINT_INDEX[n] for n in thumb]
     tids = [hand.contact_id("thumb_distal_pad"), hand.contact_id("thumb_proximal_palmar")]
     a = np.deg2rad(135.0)
     target = np.array([xc + radius * np.cos(a), yc + radius * np.sin(a), side * 0.243 * HL])

@@ -19,6 +19,9 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -51,6 +54,19 @@ def _stdout() -> Console:
     return c if c.is_terminal else Console(width=160)
 
 
+@contextmanager
+def warnings_to_stderr() -> Iterator[None]:
+    """Print Python warnings raised inside (e.g. the units assumed for a mesh) as one
+    ``warning: ...`` line each on stderr."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield
+        finally:
+            for w in caught:
+                typer.secho(f"warning: {w.message}", fg=typer.colors.YELLOW, err=True)
+
+
 def progress_bar(console: Console | None = None) -> Progress:
     """A rich progress bar on stderr (transient)."""
     return Progress(
@@ -65,12 +81,12 @@ def database_root(database: str) -> Path:
     return builtin_database_path() if database == "builtin" else Path(database).expanduser()
 
 
-def build_cache(db: Database, params: Params | None = None, *, force: bool = False,
+def build_cache(db: Database, params: Params | None = None, *, force: bool = False, prune: bool = False,
                 console: Console | None = None) -> tuple[Path, bool]:
-    """Build (or reuse) the feature and weight cache of ``db``, with a progress bar.
+    """Build (or reuse) the feature and weight cache of ``db``, with a progress bar on stderr.
 
-    Returns the cache file and whether it was rebuilt.  Stale caches of this database (other
-    content hashes) in its own ``cache/`` folder are removed.
+    Returns the cache file and whether it was rebuilt.  With ``prune``, the database's other
+    caches (other content hashes) in its own ``cache/`` folder are removed.
     """
     params = params if params is not None else Params()
     cache = db.cache_path(params)
@@ -90,7 +106,7 @@ def build_cache(db: Database, params: Params | None = None, *, force: bool = Fal
             bar.update(task, completed=len(db))
     else:
         db.pose_features(params)
-    if cache.parent.resolve() == (db.root / "cache").resolve():
+    if prune and cache.parent.resolve() == (db.root / "cache").resolve():
         for old in cache.parent.glob("match-*.npz"):
             if old.name != cache.name:
                 old.unlink()
@@ -308,7 +324,7 @@ def build_cmd(
             bar.update(task, completed=len(BUILTIN_GRASPS))
         typer.echo(f"wrote {len(records)} built-in records to {root}")
     db = load_database(root)
-    cache, rebuilt = build_cache(db, force=force, console=err)
+    cache, rebuilt = build_cache(db, force=force, prune=True, console=err)
     what = "built" if rebuilt else "up to date"
     typer.echo(f"cache {what}: {cache} ({len(db)} grasps, {time.perf_counter() - t0:.1f} s)")
 
@@ -355,14 +371,14 @@ def add_cmd(
     contact_distance: Annotated[
         float, typer.Option("--contact-distance", min=0.0, help="contact distance to the surface (mm)")
     ] = 5.0,
-    mass: Annotated[float | None, typer.Option("--mass", help="object mass [kg]")] = None,
+    mass: Annotated[float | None, typer.Option("--mass", help="object mass (kg)")] = None,
     replace: Annotated[bool, typer.Option("--replace", help="overwrite a record of the same name")] = False,
 ) -> None:
     """Add a grasp: contacts are found automatically near the surface (the animator's workflow)."""
     from graspmatch.database.add import add_grasp, read_pose_file
 
     p = read_pose_file(pose)
-    with _stderr().status("finding contacts"):
+    with _stderr().status("finding contacts"), warnings_to_stderr():
         rec = add_grasp(database, mesh, p.T_object_hand, p.q, name=name, units=units, up=up,
                         region=region, grasp_type=grasp_type, hand=p.hand,
                         contact_distance_m=contact_distance / 1000.0, mass_kg=mass, replace=replace,

@@ -125,7 +125,10 @@ def register(app: typer.Typer) -> None:
         top: Annotated[int | None, typer.Option("--top", min=1, help="show only the best N poses")] = None,
     ) -> None:
         """Which database grasps fit this object? Every pose with E and E^w, best first."""
-        query = load_query(mesh, units, up, region)
+        from graspmatch.commands.db import warnings_to_stderr
+
+        with warnings_to_stderr():
+            query = load_query(mesh, units, up, region)
         scores = match_query(query, database)
         if top is not None:
             scores = scores[:top]

@@ -20,8 +20,9 @@ Choices the paper leaves open
   cone and allows up to sqrt(2) more tangential force along its diagonals (the usual choice in
   grasp analysis; ``friction="inscribed"`` uses half-width ``mu/sqrt(2)``, inside the cone).
   In the LP a contact force is ``sum_e lambda_e e_e``, lambda >= 0, over the pyramid's four edges
-  ``-n_out + mu (+-t1 +-t2)``: exactly the same set as Eq. 18's half-planes.  The tangent pair is built from the normal in the *object* frame, so the LP does not change when the
-  object is turned in the world.  mu defaults to :attr:`graspmatch.params.Params.mu` (0.5).
+  ``-n_out + mu (+-t1 +-t2)``: exactly the same set as Eq. 18's half-planes.  The tangent pair
+  is built from the normal in the *object* frame, so the LP does not change when the object is
+  turned in the world.  mu defaults to :attr:`graspmatch.params.Params.mu` (0.5).
 * **Palm contacts and the wrist (DESIGN item 7).** A palm contact has a zero Jacobian row: it
   costs no tendon force, so without another limit a palm-supported task makes the LP unbounded.
   We bound it with the wrist: the forearm must supply the net reaction on the hand, the force
