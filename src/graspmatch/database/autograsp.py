@@ -203,59 +203,43 @@ def auto_grasp(
     vel = np.zeros(len(q))
     for name, v in spec.closing.items():
         vel[JOINT_INDEX[name]] = v
-    lim = hand.joint_limits
-    chains = _chain_segments(hand)
-    seg_of_skin = skin.segment
-    active = vel != 0.0
-    # the joints that move each segment within its digit
-    anc = hand.ancestors
-    vmax = np.abs(vel).max() if active.any() else 1.0
-    for _ in range(max_steps):
-        if not active.any():
-            break
-        dq = np.where(active, vel / vmax * step_rad, 0.0)
-        q_try = np.clip(q + dq, lim[:, 0], lim[:, 1])
-        moving = active & (np.abs(q_try - q) > 1e-9)
-        if not moving.any():
-            break
-        sd = skin_sd(q_try, T)
-        for digit, segs in chains.items():
-            dofs = np.zeros(len(q), bool)
-            for s in segs:
-                dofs |= anc[s]
-            dofs &= moving
-            if not dofs.any():
-                continue
-            mask = np.isin(seg_of_skin, segs)
-            if sd[mask].min() >= -touch_tol_m:
-                q[dofs] = q_try[dofs]
-                continue
-            # bisect the step of this digit alone
-            a, b = 0.0, 1.0
-            base = q.copy()
-            for _ in range(12):
-                m = 0.5 * (a + b)
-                qm = base.copy()
-                qm[dofs] = base[dofs] + m * (q_try[dofs] - base[dofs])
-                if skin_sd(qm, T, mask).min() >= -touch_tol_m:
-                    a = m
-                else:
-                    b = m
-            q[dofs] = base[dofs] + a * (q_try[dofs] - base[dofs])
-            # freeze the joints of the most proximal touching segment and everything proximal
-            qb = base.copy()
-            qb[dofs] = base[dofs] + b * (q_try[dofs] - base[dofs])
-            sdb = skin_sd(qb, T, mask)
-            touching = np.unique(seg_of_skin[mask][sdb < -touch_tol_m])
-            for s in touching:
-                active &= ~(anc[s] & dofs)
-        # joints at their limits stop
-        at_lim = ((q <= lim[:, 0] + 1e-9) & (vel < 0)) | ((q >= lim[:, 1] - 1e-9) & (vel > 0))
-        active &= ~at_lim
+    q = _close(hand, q, T, vel, skin, skin_sd, touch_tol_m, step_rad, max_steps)
 
-    # 2b. a thumb that closed without touching reaches for the surface with its pad
+    # 2b. a thumb that closed without touching reaches for the surface with its pad; if it still
+    # does not touch, try other thumb preshapes (fingers fixed) and keep the one that touches most
     if spec.thumb_reach:
-        q = _thumb_reach(hand, q, T, sdf, skin, touch_tol_m)
+        thumb_dofs = np.array([JOINT_INDEX[n] for n in JOINT_INDEX if n.startswith("thumb")])
+        thumb_pts = np.array([c.id for c in hand.contact_points if c.name.startswith("thumb")])
+        thumb_skin = np.isin(skin.segment, thumb_segs)
+        vel_t = np.where(np.isin(np.arange(len(q)), thumb_dofs), vel, 0.0)
+
+        def score(q_: FloatArray) -> tuple[int, float]:
+            P = hand.contact_positions(q_, thumb_pts) @ T[:3, :3].T + T[:3, 3]
+            d = sdf(P)[0]
+            if skin_sd(q_, T, thumb_skin).min() < -2.0 * touch_tol_m:
+                return (-1, 0.0)
+            return (int((np.abs(d) <= contact_tol_m).sum()), -float(np.abs(d).min()))
+
+        best_q, best = q, score(q)
+        q_reach = _thumb_reach(hand, q, T, sdf, skin, touch_tol_m)
+        if score(q_reach) > best:
+            best_q, best = q_reach, score(q_reach)
+        if best[0] <= 0:
+            for abd in (-0.9, -0.6, -0.3, 0.0):
+                for flex in (-0.2, 0.2, 0.5):
+                    qt = q.copy()
+                    qt[thumb_dofs] = 0.0
+                    qt[JOINT_INDEX["thumb_cmc_abd"]] = abd
+                    qt[JOINT_INDEX["thumb_cmc_flex"]] = flex
+                    qt = hand.clip(qt)
+                    if skin_sd(qt, T, thumb_skin).min() < 0.0:
+                        continue
+                    qt = _close(hand, qt, T, vel_t, skin, skin_sd, touch_tol_m, step_rad, max_steps)
+                    qt = _thumb_reach(hand, qt, T, sdf, skin, touch_tol_m)
+                    sc = score(qt)
+                    if sc > best:
+                        best_q, best = qt, sc
+        q = best_q
 
     # 3. contacts
     P_hand = hand.contact_positions(q)
@@ -276,51 +260,71 @@ def auto_grasp(
 
 def _thumb_reach(
     hand: HandModel, q: FloatArray, T: FloatArray, sdf: SignedDistanceFn, skin, touch_tol_m: float,
-    iterations: int = 80,
+    max_gap_m: float = 0.05,
 ) -> FloatArray:
-    """Move the thumb pad onto the surface without letting thumb skin penetrate."""
-    pad = hand.contact_id("thumb_distal_pad")
-    seg = np.array([hand.contact_points[pad].segment])
-    loc = hand.contact_points[pad].local[None]
-    thumb = np.array([JOINT_INDEX[n] for n in JOINT_INDEX if n.startswith("thumb")])
-    mask = np.isin(skin.segment, [SEGMENT_NAMES.index("thumb_proximal"), SEGMENT_NAMES.index("thumb_distal")])
-    R, t = T[:3, :3], T[:3, 3]
+    """Bring the thumb pad onto the surface with the pipeline's refinement IK (targets fixed,
+    joint limits, skin kept out of the object), if it is not touching yet."""
+    from graspmatch.params import Params
+    from graspmatch.refine import refine_grasp
+
+    pad = np.array([hand.contact_id("thumb_distal_pad")])
+    P = hand.contact_positions(q, pad) @ T[:3, :3].T + T[:3, 3]
+    if sdf(P)[0][0] <= 2.0 * touch_tol_m:
+        return q
+    ref = refine_grasp(hand, q, T, pad, sdf, skin_segment=skin.segment, skin_local=skin.local,
+                       params=Params(refine_max_gap_m=max_gap_m, ik_iterations=120))
+    return ref.q
+
+
+def _close(
+    hand: HandModel, q: FloatArray, T: FloatArray, vel: FloatArray, skin, skin_sd, touch_tol_m: float,
+    step_rad: float, max_steps: int,
+) -> FloatArray:
+    """GraspIt!-style closing: joints move with ``vel``; a touching segment stops its own and all
+    proximal joints of its digit; every touch is found by bisection."""
+    q = q.copy()
     lim = hand.joint_limits
-
-    def thumb_min_sd(q_: FloatArray) -> float:
-        kin = hand.forward(q_)
-        p = hand.points_on_segments(kin, skin.segment[mask], skin.local[mask]) @ R.T + t
-        return float(sdf(p)[0].min())
-
-    kin0 = hand.forward(q)
-    if sdf(hand.points_on_segments(kin0, seg, loc) @ R.T + t)[0][0] <= 2.0 * touch_tol_m:
-        return q  # the pad already touches
-    for _ in range(iterations):
-        kin = hand.forward(q)
-        p_h = hand.points_on_segments(kin, seg, loc)
-        p = p_h @ R.T + t
-        d, closest, _ = sdf(p)
-        if d[0] <= 1.5 * touch_tol_m:
+    chains = _chain_segments(hand)
+    seg_of_skin = skin.segment
+    active = vel != 0.0
+    anc = hand.ancestors
+    vmax = np.abs(vel).max() if active.any() else 1.0
+    for _ in range(max_steps):
+        if not active.any():
             break
-        J = (R @ hand.point_jacobian(kin, seg, p_h)[0])[:, thumb]
-        err = closest[0] - p[0]
-        dq = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(3), err)
-        n = np.abs(dq).max()
-        if n > 0.03:
-            dq *= 0.03 / n
-        q_try = q.copy()
-        q_try[thumb] = np.clip(q[thumb] + dq, lim[thumb, 0], lim[thumb, 1])
-        if np.abs(q_try - q).max() < 1e-6:
+        dq = np.where(active, vel / vmax * step_rad, 0.0)
+        q_try = np.clip(q + dq, lim[:, 0], lim[:, 1])
+        moving = active & (np.abs(q_try - q) > 1e-9)
+        if not moving.any():
             break
-        if thumb_min_sd(q_try) < -touch_tol_m:
+        sd = skin_sd(q_try, T)
+        for segs in chains.values():
+            dofs = np.zeros(len(q), bool)
+            for s in segs:
+                dofs |= anc[s]
+            dofs &= moving
+            if not dofs.any():
+                continue
+            mask = np.isin(seg_of_skin, segs)
+            if sd[mask].min() >= -touch_tol_m:
+                q[dofs] = q_try[dofs]
+                continue
             a, b = 0.0, 1.0
-            for _ in range(10):
+            base = q.copy()
+            for _ in range(12):
                 m = 0.5 * (a + b)
-                if thumb_min_sd(q + m * (q_try - q)) < -touch_tol_m:
-                    b = m
-                else:
+                qm = base.copy()
+                qm[dofs] = base[dofs] + m * (q_try[dofs] - base[dofs])
+                if skin_sd(qm, T, mask).min() >= -touch_tol_m:
                     a = m
-            q = q + a * (q_try - q)
-            break
-        q = q_try
+                else:
+                    b = m
+            q[dofs] = base[dofs] + a * (q_try[dofs] - base[dofs])
+            qb = base.copy()
+            qb[dofs] = base[dofs] + b * (q_try[dofs] - base[dofs])
+            sdb = skin_sd(qb, T, mask)
+            for s in np.unique(seg_of_skin[mask][sdb < -touch_tol_m]):
+                active &= ~(anc[s] & dofs)
+        at_lim = ((q <= lim[:, 0] + 1e-9) & (vel < 0)) | ((q >= lim[:, 1] - 1e-9) & (vel > 0))
+        active &= ~at_lim
     return q

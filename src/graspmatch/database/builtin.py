@@ -77,14 +77,14 @@ BUILTIN_GRASPS: tuple[BuiltinGrasp, ...] = (
     BuiltinGrasp("jelly_jar", "power_cylinder", _side_cylinder(0.045, roll=-25.0)),
     BuiltinGrasp("milk_jar", "power_cylinder", _side_cylinder(0.080, roll=-15.0)),
     BuiltinGrasp("large_book", "flat", GraspSpec(
-        target=(0.0, 0.065, 0.015), palm_direction=(0.0, 0.0, 1.0), thumb_direction=(-1.0, 0.0, 0.0),
+        target=(0.0, 0.045, 0.015), palm_direction=(0.0, 0.0, 1.0), thumb_direction=(-1.0, 0.0, 0.0),
         palm_point=(0.125, 0.0, 0.0), preshape={**_fingers(0.05, 0.05), "thumb_cmc_abd": -0.9},
         closing=_closing(index_mcp_flex=0.3, middle_mcp_flex=0.3, ring_mcp_flex=0.3, little_mcp_flex=0.3,
                          index_pip_flex=0.2, middle_pip_flex=0.2, ring_pip_flex=0.2, little_pip_flex=0.2,
                          index_dip_flex=0.1, middle_dip_flex=0.1, ring_dip_flex=0.1, little_dip_flex=0.1,
                          thumb_cmc_abd=0.8))),
     BuiltinGrasp("cd_case", "flat", GraspSpec(
-        target=(0.0, 0.030, 0.005), palm_direction=(0.0, 0.0, 1.0), thumb_direction=(-1.0, 0.0, 0.0),
+        target=(0.0, 0.003, 0.005), palm_direction=(0.0, 0.0, 1.0), thumb_direction=(-1.0, 0.0, 0.0),
         palm_point=(0.120, 0.0, 0.0), preshape={**_fingers(0.05, 0.05), "thumb_cmc_abd": -0.7},
         closing=_closing(index_mcp_flex=0.3, middle_mcp_flex=0.3, ring_mcp_flex=0.3, little_mcp_flex=0.3,
                          index_pip_flex=0.2, middle_pip_flex=0.2, ring_pip_flex=0.2, little_pip_flex=0.2,
@@ -102,14 +102,14 @@ BUILTIN_GRASPS: tuple[BuiltinGrasp, ...] = (
         target=(-0.013, 0.0, 0.055), palm_direction=(1.0, 0.0, 0.0), thumb_direction=(-0.26, 0.0, 0.97),
         roll_deg=15.0, preshape={**_fingers(0.1), **_CYL_THUMB})),
     BuiltinGrasp("phone", "thumb_along_axis", GraspSpec(
-        target=(0.0, 0.0, 0.070), palm_direction=(0.0, 1.0, 0.0), thumb_direction=(0.0, 0.0, 1.0),
-        roll_deg=-10.0, palm_point=(0.060, 0.0, 0.0),
-        preshape={**_fingers(0.2), "thumb_cmc_abd": -0.3, "thumb_cmc_flex": -0.2},
+        target=(0.0, 0.0, 0.070), palm_direction=(1.0, 0.0, 0.0), thumb_direction=(0.0, 0.0, 1.0),
+        roll_deg=-10.0, palm_point=(0.062, 0.0, 0.0),
+        preshape={**_fingers(0.2), "thumb_cmc_abd": -0.3},
         closing=_closing(thumb_cmc_abd=0.6, thumb_cmc_flex=0.3, thumb_ip_flex=0.2))),
     BuiltinGrasp("remote_control", "thumb_along_axis", GraspSpec(
-        target=(0.0, 0.0, 0.080), palm_direction=(0.0, 1.0, 0.0), thumb_direction=(0.0, 0.0, 1.0),
+        target=(0.0, 0.0, 0.080), palm_direction=(1.0, 0.0, 0.0), thumb_direction=(0.0, 0.0, 1.0),
         roll_deg=-5.0, palm_point=(0.064, 0.0, 0.0),
-        preshape={**_fingers(0.2), "thumb_cmc_abd": -0.3, "thumb_cmc_flex": -0.2},
+        preshape={**_fingers(0.2), "thumb_cmc_abd": -0.3},
         closing=_closing(thumb_cmc_abd=0.6, thumb_cmc_flex=0.3, thumb_ip_flex=0.2))),
     BuiltinGrasp("mouse", "palm_over", GraspSpec(
         target=(-0.005, 0.0, 0.020), palm_direction=(0.0, 0.0, -1.0), thumb_direction=(0.0, 1.0, 0.0),
