@@ -273,10 +273,14 @@ def test_add_recovers_cylinder_contacts(tmp_path, cylinder_case):
     assert 20 <= len(ids) <= 38
     hand = HandModel(pose.hand)
     P = hand.contact_positions(pose.q) @ pose.T_object_hand[:3, :3].T + pose.T_object_hand[:3, 3]
-    np.testing.assert_allclose(rec.contact_positions, P[rec.contact_ids], atol=1e-12)
+    # recorded positions are the nearest surface points of the hand points, at most 5 mm away
+    gap = np.linalg.norm(rec.contact_positions - P[rec.contact_ids], axis=1)
+    assert gap.max() <= 0.005 + 1e-9
     r = np.hypot(rec.contact_positions[:, 0], rec.contact_positions[:, 1])
     side = np.abs(rec.contact_positions[:, 2]) < EXAMPLE_CYLINDER_HEIGHT_M / 2 - 0.005
-    assert np.all(np.abs(r[side] - EXAMPLE_CYLINDER_RADIUS_M) <= 0.005 + 1e-9)
+    # on the 128-gon's surface: between the apothem and the radius
+    apothem = EXAMPLE_CYLINDER_RADIUS_M * np.cos(np.pi / 128)
+    assert np.all((r[side] >= apothem - 1e-6) & (r[side] <= EXAMPLE_CYLINDER_RADIUS_M + 1e-6))
     # normals of the nearest object points: radial on the side (128-gon: within half a facet, 1.4 deg)
     radial = rec.contact_positions[side, :2] / r[side, None]
     n = rec.contact_normals[side]

@@ -55,7 +55,10 @@ def test_example_is_a_cylinder_power_grasp() -> None:
     lim = hand.joint_limits
     assert np.all(g.q >= lim[:, 0] - 1e-9) and np.all(g.q <= lim[:, 1] + 1e-9)
     assert g.object.mass_kg == pytest.approx(np.pi * 0.03**2 * 0.12 * DEFAULT_DENSITY_KG_M3)
-    assert example_grasp("left").hand.side == "left"
+    left = example_grasp("left")
+    assert left.hand.side == "left"
+    # the left example is the mirror image of the right one: the same strength
+    assert evaluate_grasp(left).quality.Q == pytest.approx(evaluate_grasp(g).quality.Q, rel=1e-6)
 
 
 def test_round_trip(tmp_path) -> None:
@@ -215,7 +218,7 @@ def test_cli_quality_example_json(monkeypatch, capsys) -> None:
     code, out, _ = _run_cli(monkeypatch, capsys, "quality", "--example", "--json")
     assert code == 0
     res = json.loads(out)
-    assert res["Q"] == pytest.approx(10.44, abs=0.02)
+    assert res["Q"] == pytest.approx(12.58, abs=0.02)
     assert len(res["alphas"]) == 5 and res["statuses"] == ["Optimal"] * 5
     assert res["epsilon"] == pytest.approx(0.0697, abs=5e-4)
     assert res["mass_source"] == "file"

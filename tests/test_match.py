@@ -208,8 +208,6 @@ def test_discrimination_weighted_ranks_better_on_average(discrimination):
     assert s["Ew"]["top3"] >= s["E"]["top3"], s
 
 
-@pytest.mark.xfail(strict=False, reason="built-in database not yet tuned to the issue's figures "
-                   "(measured: E^w top-1 4/17, top-3 13/17, mean rank 2.76; E top-1 6, top-3 12, mean rank 4.06)")
 def test_discrimination_meets_issue_thresholds(discrimination):
     """Issue 3: with E^w the own pose ranks first for >= 12 of 17 objects and in the top 3 for
     >= 16, and E^w has more top-1 hits than E."""

@@ -74,10 +74,10 @@ def _turned(g, R_world_hand: np.ndarray) -> np.ndarray:
     return R_world_hand @ g.T[:3, :3].T
 
 
-@pytest.mark.parametrize("variant", ["paper", "anatomical"])
-def test_palm_up_beats_palm_down(variant: str) -> None:
+@pytest.mark.parametrize(("variant", "side"), [("paper", "right"), ("anatomical", "right"), ("paper", "left")])
+def test_palm_up_beats_palm_down(variant: str, side: str) -> None:
     """The same cylinder power grasp under the gravity task: Q(palm up) > Q(palm down)."""
-    g = example_grasp()
+    g = example_grasp(side)  # type: ignore[arg-type]
     hand, tm = g.hand_model(), load_tendon_model(variant)
     task = gravity_task(g.object.mass_kg)
     Q = {}
@@ -91,8 +91,8 @@ def test_palm_up_beats_palm_down(variant: str) -> None:
     assert Q["down"] > 0
     assert Q["up"] > 3 * Q["down"]
     if variant == "paper":
-        assert Q["up"] == pytest.approx(59.34, abs=0.05)
-        assert Q["down"] == pytest.approx(3.06, abs=0.05)
+        assert Q["up"] == pytest.approx(67.25, abs=0.05)
+        assert Q["down"] == pytest.approx(3.64, abs=0.05)
 
 
 # --------------------------------------------------------------------------- Fig. 26
@@ -154,7 +154,7 @@ def test_contacts_on_one_side_give_zero_then_thumb_gives_positive() -> None:
     assert r0.reason is not None and "cannot apply" in r0.reason
     r1 = q_of(with_thumb)
     assert r1.Q > 0.5 and r1.reason is None
-    assert r1.Q == pytest.approx(1.440, abs=0.01)
+    assert r1.Q == pytest.approx(6.017, abs=0.01)
     # all four fingertips on one side are still not enough; with the thumb they are
     assert q_of([0, 1, 2, 3]).Q == 0.0
 
@@ -193,7 +193,7 @@ def test_inscribed_pyramid_is_weaker_and_mu_matters() -> None:
     inner = _quality(*args, friction="inscribed")
     more = _quality(*args, mu=1.0)
     assert 0 < inner.Q < outer.Q < more.Q
-    assert outer.Q == pytest.approx(10.44, abs=0.02)
+    assert outer.Q == pytest.approx(12.58, abs=0.02)
     edges = pyramid_edges(np.array([[0.0, 0.0, 1.0]]), 0.5)
     assert np.allclose(edges[0, :, 2], -1.0)  # unit normal component, pushing into the object
     assert np.allclose(np.abs(edges[0, :, :2]), 0.5)

@@ -380,7 +380,8 @@ EXAMPLE_CYLINDER_HEIGHT_M = 0.12
 def _cylinder_power_grasp(hand: HandModel, radius: float, height: float, contact_tol: float = 1e-3) -> dict[str, Any]:
     """Pose ``hand`` in a power grasp around a cylinder lying across the palm (hand z axis).
 
-    The cylinder rests on the palm (its axis parallel to the hand's z, through the mid palm);
+    The cylinder rests on the palm (its axis along the hand's radial direction, over the mid
+    palm);
     each finger's MCP/PIP/DIP flexion is solved so that its proximal, middle and distal palmar
     points touch the surface, and the thumb wraps over the far side (its pad at 135 deg around
     the axis, its proximal phalanx on the surface).  Contacts are the potential contact points
@@ -433,10 +434,13 @@ def _cylinder_power_grasp(hand: HandModel, radius: float, height: float, contact
     P = hand.contact_positions(q)
     gap = dist(P) - radius
     on = np.nonzero((np.abs(gap) <= contact_tol) & (np.abs(P[:, 2]) <= height / 2))[0]
-    # object frame: origin on the axis at the hand's z = 0, object z = cylinder axis = hand z
+    # object frame: origin on the axis at the hand's z = 0, object z = the cylinder axis pointing
+    # radially (hand +z for a right hand, -z for a left one, whose z is ulnar): thumb side up
+    R = np.eye(3) if side > 0 else np.diag([1.0, -1.0, -1.0])
     T = np.eye(4)
-    T[:3, 3] = [-xc, -yc, 0.0]
-    p_obj = P[on] + T[:3, 3]
+    T[:3, :3] = R
+    T[:3, 3] = -R @ np.array([xc, yc, 0.0])
+    p_obj = P[on] @ R.T + T[:3, 3]
     radial = p_obj[:, :2] / np.linalg.norm(p_obj[:, :2], axis=1, keepdims=True)
     normals = np.column_stack([radial, np.zeros(len(on))])
     p_obj[:, :2] = radial * radius  # project onto the surface

@@ -126,7 +126,8 @@ def synthesize(
     Raises:
         NoGraspError: when a stage removes every candidate (the message says which).
     """
-    from graspmatch.align import align_pose
+    from graspmatch.align import align_pose, index_points
+    from graspmatch.database.store import region_points
     from graspmatch.cluster import cluster_rotations
     from graspmatch.quality.anatomical import grasp_quality
     from graspmatch.quality.epsilon import ferrari_canny_epsilon, torque_scale_from_vertices
@@ -168,6 +169,11 @@ def synthesize(
     # --- align, prune, cluster, refine, evaluate
     sdf = _sdf(obj)
     skin = surface_samples(hand)
+    t = time.perf_counter()
+    # contacts are checked against the whole object's oriented points, triangles come from the region
+    surface = query.points if reg is None else region_points(obj, None, params)
+    index = index_points(query.points, params, surface=surface)
+    seconds["index"] = time.perf_counter() - t
     com = obj.center_mass
     rho = torque_scale_from_vertices(np.asarray(obj.mesh.vertices), com)
     candidates: list[dict[str, Any]] = []
@@ -177,7 +183,7 @@ def synthesize(
         note(f"align {score.pose}", pi / len(chosen))
         rec: GraspRecord = db.record(score.pose)
         t = time.perf_counter()
-        al = align_pose(rec, obj, query.points, query.features, params, hand=hand)
+        al = align_pose(rec, obj, query.points, query.features, params, hand=hand, surface=surface, index=index)
         t_align += time.perf_counter() - t
         entry = {"pose": score.pose, "E": score.E, "Ew": score.Ew, "triangles_tested": int(al.n_triangles_tested),
                  "triangle_matches": int(al.n_triangle_matches), "after_contact_check": int(al.n_after_contact_check),

@@ -6,9 +6,11 @@ the pose; :func:`add_grasp` turns it into a :class:`~graspmatch.database.record.
 1. the object is loaded (units, up axis, safe repairs: :func:`graspmatch.objects.load_object`);
 2. the contacts are found automatically, as the paper does: every one of the hand's 38 potential
    contact points whose unsigned distance to the surface is at most ``contact_distance_m``
-   (default 5 mm; ``object.signed_distance``) is a contact, at the potential contact point's own
-   object-frame position, with the outward normal of the nearest object point (the normal of the
-   closest face).  Fewer than 3 contacts is an error that gives the nearest distances;
+   (default 5 mm; ``object.signed_distance``) is a contact.  Its recorded position is the
+   nearest object surface point (the paper takes the normal from the closest object point; we
+   take the position there too, so a record's features are exact on its own object instead of
+   carrying the up-to-5 mm gap of the hand point; the hand point is ``hand.contact_positions``
+   of the stored pose), with the outward normal there (the normal of the closest face).  Fewer than 3 contacts is an error that gives the nearest distances;
 3. the mesh is copied into ``DB/meshes`` (a file of the same name but other content gets a
    content-hash suffix; the same file is reused), and so is a region's part mesh;
 4. the record is written to ``DB/records/NAME.json`` and ``DB/database.json`` lists it.
@@ -166,7 +168,8 @@ class FoundContacts:
 
     Attributes:
         ids: (m,) contact point ids within the distance.
-        positions: (m, 3) their object-frame positions [m].
+        positions: (m, 3) the nearest object surface points [m] (the recorded positions).
+        hand_positions: (m, 3) the potential contact points themselves, object frame [m].
         normals: (m, 3) outward unit normals of the nearest object points.
         distances: (m,) their signed distances [m] (negative inside).
         all_distances: (38,) signed distances of every potential contact point [m].
@@ -174,6 +177,7 @@ class FoundContacts:
 
     ids: np.ndarray
     positions: FloatArray
+    hand_positions: FloatArray
     normals: FloatArray
     distances: FloatArray
     all_distances: FloatArray
@@ -194,7 +198,7 @@ def find_contacts(obj: GraspObject, hand: HandModel, q: FloatArray, T_object_han
     P = hand.contact_positions(np.asarray(q, dtype=np.float64)) @ T[:3, :3].T + T[:3, 3]
     sd = obj.signed_distance(P)
     ids = np.flatnonzero(np.abs(sd.distance) <= distance_m)
-    return FoundContacts(ids=ids, positions=P[ids], normals=sd.normal[ids],
+    return FoundContacts(ids=ids, positions=sd.closest[ids], hand_positions=P[ids], normals=sd.normal[ids],
                          distances=sd.distance[ids], all_distances=sd.distance)
 
 

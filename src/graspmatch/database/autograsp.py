@@ -10,9 +10,9 @@ object) and a preshape; :func:`auto_grasp` then
    move it (the segment's own and all proximal joints of that digit) stop, and the distal joints go
    on closing, as GraspIt!'s auto-grasp does.  Each touch is found by bisection, so no skin point
    goes deeper than ``touch_tol_m`` (default 1 mm; the database asks for <= 2 mm);
-3. reads the contacts: the potential contact points within ``contact_tol_m`` of the surface,
-   with the object's outward normal at the closest surface point (the paper takes normals from the
-   closest object point).
+3. reads the contacts: the potential contact points within ``contact_tol_m`` (5 mm) of the
+   surface, with the closest surface point and the object's outward normal there (the paper takes
+   normals from the closest object point; records store that surface point as the position).
 """
 
 from __future__ import annotations
@@ -38,6 +38,12 @@ DEFAULT_CLOSING: dict[str, float] = {
     "thumb_mcp_flex": 0.6,
     "thumb_ip_flex": 0.6,
 }
+
+
+#: Thumb preshapes (cmc_abd, cmc_flex) [rad] tried when the authored one does not touch.
+THUMB_PRESHAPES: tuple[tuple[float, float], ...] = tuple(
+    (abd, flex) for abd in (-0.9, -0.6, -0.3, 0.0) for flex in (-0.2, 0.2, 0.5)
+)
 
 
 def frame_from_axes(palm_direction: FloatArray, thumb_direction: FloatArray) -> FloatArray:
@@ -66,6 +72,10 @@ class GraspSpec:
         standoff_m: stop the approach this far before the first touch [m].
         thumb_reach: if the closed thumb does not touch, move its pad toward the nearest
             surface point (damped least squares on the thumb joints, within limits).
+        thumb_search: if the thumb still does not touch, try :data:`THUMB_PRESHAPES`.
+        thumb_target: (3,) object point the thumb pad is steered to before the thumb closes
+            (for grasps where the nearest surface point is the wrong one, e.g. the top face of a
+            flat object held on the fingers) [m].
         roll_deg: turn the hand about its palm normal by this angle (a power grasp holds a
             cylinder obliquely across the palm) [deg].
     """
@@ -79,6 +89,8 @@ class GraspSpec:
     standoff_m: float = 0.0
     roll_deg: float = 0.0
     thumb_reach: bool = True
+    thumb_search: bool = True
+    thumb_target: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -89,7 +101,8 @@ class AutoGrasp:
         T_object_hand: (4, 4) wrist pose [m].
         q: (21,) joint angles [rad].
         contact_ids: (m,) potential contact points that touch.
-        contact_positions: (m, 3) their object-frame positions [m].
+        contact_positions: (m, 3) their object-frame positions [m] (points on the hand).
+        contact_surface_points: (m, 3) the nearest object surface points [m].
         contact_normals: (m, 3) outward object normals at the closest surface points.
         contact_distances: (m,) signed distances of the contact points [m].
         max_penetration_m: deepest skin point inside the object (>= 0) [m].
@@ -99,6 +112,7 @@ class AutoGrasp:
     q: FloatArray
     contact_ids: np.ndarray
     contact_positions: FloatArray
+    contact_surface_points: FloatArray
     contact_normals: FloatArray
     contact_distances: FloatArray
     max_penetration_m: float
@@ -119,7 +133,7 @@ def auto_grasp(
     spec: GraspSpec,
     *,
     touch_tol_m: float = 1e-3,
-    contact_tol_m: float = 4e-3,
+    contact_tol_m: float = 5e-3,
     step_rad: float = 0.03,
     max_steps: int = 200,
 ) -> AutoGrasp:
@@ -186,8 +200,18 @@ def auto_grasp(
         if skin_sd(q, T, ~no_thumb).min() >= 0.0:
             break
     else:
+        # try the thumb preshapes of the thumb search for one that is clear
+        for abd, flex in THUMB_PRESHAPES:
+            q = q_start.copy()
+            q[thumb_dofs] = 0.0
+            q[i_abd], q[JOINT_INDEX["thumb_cmc_flex"]] = abd, flex
+            q = hand.clip(q)
+            if skin_sd(q, T, ~no_thumb).min() >= 0.0:
+                break
+        else:
+            q = q_start
+    if skin_sd(q, T, ~no_thumb).min() < 0.0:
         # the thumb cannot be opened clear: back the whole hand off until nothing touches
-        q = q_start
         lo, hi = hi, s_far
         while skin_sd(q, T_at(hi)).min() < 0.0:
             hi *= 1.5
@@ -203,6 +227,11 @@ def auto_grasp(
     vel = np.zeros(len(q))
     for name, v in spec.closing.items():
         vel[JOINT_INDEX[name]] = v
+    if spec.thumb_target is not None:
+        vel_f = vel.copy()
+        vel_f[[JOINT_INDEX[n] for n in JOINT_INDEX if n.startswith("thumb")]] = 0.0
+        q = _close(hand, q, T, vel_f, skin, skin_sd, touch_tol_m, step_rad, max_steps)
+        q = _thumb_to_target(hand, q, T, np.asarray(spec.thumb_target, float), sdf, skin_sd, skin)
     q = _close(hand, q, T, vel, skin, skin_sd, touch_tol_m, step_rad, max_steps)
 
     # 2b. a thumb that closed without touching reaches for the surface with its pad; if it still
@@ -224,21 +253,20 @@ def auto_grasp(
         q_reach = _thumb_reach(hand, q, T, sdf, skin, touch_tol_m)
         if score(q_reach) > best:
             best_q, best = q_reach, score(q_reach)
-        if best[0] <= 0:
-            for abd in (-0.9, -0.6, -0.3, 0.0):
-                for flex in (-0.2, 0.2, 0.5):
-                    qt = q.copy()
-                    qt[thumb_dofs] = 0.0
-                    qt[JOINT_INDEX["thumb_cmc_abd"]] = abd
-                    qt[JOINT_INDEX["thumb_cmc_flex"]] = flex
-                    qt = hand.clip(qt)
-                    if skin_sd(qt, T, thumb_skin).min() < 0.0:
-                        continue
-                    qt = _close(hand, qt, T, vel_t, skin, skin_sd, touch_tol_m, step_rad, max_steps)
-                    qt = _thumb_reach(hand, qt, T, sdf, skin, touch_tol_m)
-                    sc = score(qt)
-                    if sc > best:
-                        best_q, best = qt, sc
+        if best[0] <= 0 and spec.thumb_search:
+            for abd, flex in THUMB_PRESHAPES:
+                qt = q.copy()
+                qt[thumb_dofs] = 0.0
+                qt[JOINT_INDEX["thumb_cmc_abd"]] = abd
+                qt[JOINT_INDEX["thumb_cmc_flex"]] = flex
+                qt = hand.clip(qt)
+                if skin_sd(qt, T, thumb_skin).min() < 0.0:
+                    continue
+                qt = _close(hand, qt, T, vel_t, skin, skin_sd, touch_tol_m, step_rad, max_steps)
+                qt = _thumb_reach(hand, qt, T, sdf, skin, touch_tol_m)
+                sc = score(qt)
+                if sc > best:
+                    best_q, best = qt, sc
         q = best_q
 
     # 3. contacts
@@ -252,6 +280,7 @@ def auto_grasp(
         q=q,
         contact_ids=ids,
         contact_positions=P[ids],
+        contact_surface_points=closest[ids],
         contact_normals=normal[ids],
         contact_distances=d[ids],
         max_penetration_m=float(max(0.0, -sd_all.min(), -d.min())),
@@ -327,4 +356,38 @@ def _close(
                 active &= ~(anc[s] & dofs)
         at_lim = ((q <= lim[:, 0] + 1e-9) & (vel < 0)) | ((q >= lim[:, 1] - 1e-9) & (vel > 0))
         active &= ~at_lim
+    return q
+
+
+def _thumb_to_target(
+    hand: HandModel, q: FloatArray, T: FloatArray, target: FloatArray, sdf: SignedDistanceFn, skin_sd, skin,
+    iterations: int = 150, clearance_m: float = 0.004,
+) -> FloatArray:
+    """Steer the thumb pad (thumb joints only, within limits) to ``clearance_m`` outside the surface
+    above ``target`` while no thumb skin enters the object; the thumb then closes onto it."""
+    pad = hand.contact_id("thumb_distal_pad")
+    seg = np.array([hand.contact_points[pad].segment])
+    loc = hand.contact_points[pad].local[None]
+    thumb = np.array([JOINT_INDEX[n] for n in JOINT_INDEX if n.startswith("thumb")])
+    thumb_skin = np.isin(skin.segment, [i for i, n in enumerate(SEGMENT_NAMES) if n.startswith("thumb")])
+    R, t = T[:3, :3], T[:3, 3]
+    _, c, n = sdf(target[None])
+    goal = c[0] + clearance_m * n[0]
+    lim = hand.joint_limits
+    for _ in range(iterations):
+        kin = hand.forward(q)
+        p_h = hand.points_on_segments(kin, seg, loc)
+        err = goal - (p_h[0] @ R.T + t)
+        if np.linalg.norm(err) < 1e-3:
+            break
+        J = (R @ hand.point_jacobian(kin, seg, p_h)[0])[:, thumb]
+        dq = J.T @ np.linalg.solve(J @ J.T + 1e-4 * np.eye(3), err)
+        m = np.abs(dq).max()
+        if m > 0.05:
+            dq *= 0.05 / m
+        q_try = q.copy()
+        q_try[thumb] = np.clip(q[thumb] + dq, lim[thumb, 0], lim[thumb, 1])
+        if np.abs(q_try - q).max() < 1e-7 or skin_sd(q_try, T, thumb_skin).min() < 0.0:
+            break
+        q = q_try
     return q

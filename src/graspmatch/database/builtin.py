@@ -4,7 +4,7 @@ Each entry gives a wrist placement and preshape (:class:`~graspmatch.database.au
 :func:`~graspmatch.database.autograsp.auto_grasp` closes the hand on the procedural object of
 :mod:`graspmatch.database.shapes`.  Grasp kinds follow the paper (Sec. V): power sphere grasps for
 the balls, power cylinder grasps (held obliquely across the palm, thumb wrapped) for jars, mug and
-bottles, a cone-like grasp from above for the light bulb, handle grasps for the drill and bubble
+bottles, a cone grasp around the light bulb's neck and globe, handle grasps for the drill and bubble
 gun, flat grasps with a single thumb contact for the book and CD case, the thumb lying along the
 object axis for phone and remote control, and a palm-over grasp for the mouse.
 
@@ -74,11 +74,12 @@ BUILTIN_GRASPS: tuple[BuiltinGrasp, ...] = (
         palm_point=(0.072, 0.0, -0.008), preshape={**_fingers(spread=0.1), "thumb_cmc_abd": -0.7})),
     BuiltinGrasp("sauce_jar", "power_cylinder", _side_cylinder(0.055)),
     BuiltinGrasp("mug", "power_cylinder", _side_cylinder(0.050, roll=-15.0)),
-    BuiltinGrasp("jelly_jar", "power_cylinder", _side_cylinder(0.045, roll=-25.0)),
+    BuiltinGrasp("jelly_jar", "power_cylinder", _side_cylinder(0.040, roll=-30.0)),
     BuiltinGrasp("milk_jar", "power_cylinder", _side_cylinder(0.080, roll=-15.0)),
     BuiltinGrasp("large_book", "flat", GraspSpec(
         target=(0.0, 0.045, 0.015), palm_direction=(0.0, 0.0, 1.0), thumb_direction=(-1.0, 0.0, 0.0),
         palm_point=(0.125, 0.0, 0.0), preshape={**_fingers(0.05, 0.05), "thumb_cmc_abd": -0.9},
+        thumb_target=(-0.03, 0.075, 0.030),
         closing=_closing(index_mcp_flex=0.3, middle_mcp_flex=0.3, ring_mcp_flex=0.3, little_mcp_flex=0.3,
                          index_pip_flex=0.2, middle_pip_flex=0.2, ring_pip_flex=0.2, little_pip_flex=0.2,
                          index_dip_flex=0.1, middle_dip_flex=0.1, ring_dip_flex=0.1, little_dip_flex=0.1,
@@ -86,21 +87,23 @@ BUILTIN_GRASPS: tuple[BuiltinGrasp, ...] = (
     BuiltinGrasp("cd_case", "flat", GraspSpec(
         target=(0.0, 0.003, 0.005), palm_direction=(0.0, 0.0, 1.0), thumb_direction=(-1.0, 0.0, 0.0),
         palm_point=(0.120, 0.0, 0.0), preshape={**_fingers(0.05, 0.05), "thumb_cmc_abd": -0.7},
+        thumb_target=(-0.02, 0.035, 0.010),
         closing=_closing(index_mcp_flex=0.3, middle_mcp_flex=0.3, ring_mcp_flex=0.3, little_mcp_flex=0.3,
                          index_pip_flex=0.2, middle_pip_flex=0.2, ring_pip_flex=0.2, little_pip_flex=0.2,
                          index_dip_flex=0.1, middle_dip_flex=0.1, ring_dip_flex=0.1, little_dip_flex=0.1,
                          thumb_cmc_abd=0.8))),
     BuiltinGrasp("coke_bottle", "power_cylinder", _side_cylinder(0.095)),
     BuiltinGrasp("light_bulb", "cone", GraspSpec(
-        target=(0.0, 0.0, 0.080), palm_direction=(0.0, 0.0, -1.0), thumb_direction=(0.0, 1.0, 0.0),
-        palm_point=(0.075, 0.0, 0.0), preshape={**_fingers(0.5, 0.3, spread=0.2), "thumb_cmc_abd": -0.7})),
+        target=(0.0, 0.0, 0.058), palm_direction=(-1.0, 0.0, 0.0), thumb_direction=(0.0, 0.0, 1.0),
+        roll_deg=-20.0, palm_point=(0.068, 0.0, 0.0), preshape={**_fingers(0.2), **_CYL_THUMB})),
     BuiltinGrasp("water_bottle", "power_cylinder", _side_cylinder(0.100, roll=-25.0)),
     BuiltinGrasp("drill", "power_cylinder", GraspSpec(
-        target=(-0.012, 0.0, 0.080), palm_direction=(1.0, 0.0, 0.0), thumb_direction=(-0.21, 0.0, 0.98),
+        target=(-0.016, 0.0, 0.095), palm_direction=(1.0, 0.0, 0.0), thumb_direction=(-0.21, 0.0, 0.98),
         roll_deg=15.0, preshape={**_fingers(0.1), **_CYL_THUMB})),
     BuiltinGrasp("bubble_gun", "power_cylinder", GraspSpec(
-        target=(-0.013, 0.0, 0.055), palm_direction=(1.0, 0.0, 0.0), thumb_direction=(-0.26, 0.0, 0.97),
-        roll_deg=15.0, preshape={**_fingers(0.1), **_CYL_THUMB})),
+        target=(-0.016, 0.0, 0.070), palm_direction=(1.0, 0.0, 0.0), thumb_direction=(-0.26, 0.0, 0.97),
+        roll_deg=15.0, preshape={**_fingers(0.1), **_CYL_THUMB}, thumb_target=(-0.018, 0.014, 0.088),
+        thumb_reach=False)),
     BuiltinGrasp("phone", "thumb_along_axis", GraspSpec(
         target=(0.0, 0.0, 0.070), palm_direction=(1.0, 0.0, 0.0), thumb_direction=(0.0, 0.0, 1.0),
         roll_deg=-10.0, palm_point=(0.062, 0.0, 0.0),

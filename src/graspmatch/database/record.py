@@ -44,8 +44,9 @@ class RecordHand(BaseModel):
 
 
 class RecordContact(BaseModel):
-    """A contact of the grasp: a potential contact point, its object-frame position and the
-    object's outward normal there (metres)."""
+    """A contact of the grasp: a potential contact point (id, name), the object surface point it
+    touches (the nearest surface point to the hand point, object frame, metres) and the object's
+    outward normal there."""
 
     model_config = ConfigDict(extra="forbid")
     id: int = Field(ge=0, le=37)

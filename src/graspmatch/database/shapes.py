@@ -11,18 +11,18 @@ object             model and size                                              r
 =================  ==========================================================  ===============
 softball           sphere, diameter 97 mm                                      whole
 baseball           sphere, diameter 74 mm                                      whole
-small_ball         sphere, diameter 55 mm                                      whole
-sauce_jar          jar: body d 75 mm x 110 mm, lid d 70 mm                      body
+small_ball         sphere, diameter 64 mm                                      whole
+sauce_jar          jar: body d 86 mm x 110 mm, lid d 76 mm                      body
 mug                cylinder d 82 mm x 95 mm with a D handle                    body
-jelly_jar          jar: body d 66 mm x 95 mm, wide lid                          body
-milk_jar           jug body d 100 mm x 200 mm, neck and cap                     lower body
+jelly_jar          short jar: body d 70 mm x 75 mm, wide lid                   body
+milk_jar           jug body d 110 mm x 200 mm, neck and cap                     lower body
 large_book         box 280 x 215 x 30 mm, rounded                               one long edge
 cd_case            box 142 x 125 x 10 mm, rounded                               one edge
 coke_bottle        20 oz bottle, body d 66 mm, 205 mm tall                      body
-light_bulb         A19 bulb: globe d 60 mm, neck, E26 base; 110 mm              globe
-water_bottle       bottle d 70 mm, 215 mm tall                                  body
-drill              cordless drill: handle 45 x 34 mm, 120 mm long, motor body  handle
-bubble_gun         toy gun: handle 34 x 25 mm x 85 mm, barrel, tank            handle
+light_bulb         A19 bulb: globe d 60 mm, neck, E26 base; 102 mm              globe, neck
+water_bottle       bottle d 62 mm, 215 mm tall                                  body
+drill              cordless drill: handle 45 x 34 mm, 120 mm free, motor body   handle
+bubble_gun         toy gun: handle 34 x 25 mm x 95 mm, barrel, tank            handle
 phone              cordless handset 150 x 50 x 25 mm, rounded                  whole
 remote_control     box 180 x 50 x 22 mm, rounded                               whole
 mouse              half-ellipsoid shell 112 x 62 x 38 mm                       whole
@@ -124,11 +124,11 @@ def baseball() -> trimesh.Trimesh:
 
 
 def small_ball() -> trimesh.Trimesh:
-    return trimesh.creation.icosphere(subdivisions=4, radius=27.5 * MM)
+    return trimesh.creation.icosphere(subdivisions=4, radius=32.0 * MM)
 
 
 def sauce_jar() -> trimesh.Trimesh:
-    return _revolve([(30, 0), (36, 2), (37.5, 8), (37.5, 95), (35, 102), (33, 104), (35, 105), (35, 118), (32, 120)])
+    return _revolve([(36, 0), (41, 2), (43, 8), (43, 95), (39, 102), (36, 104), (38, 105), (38, 118), (35, 120)])
 
 
 def mug() -> trimesh.Trimesh:
@@ -145,11 +145,11 @@ def mug() -> trimesh.Trimesh:
 
 
 def jelly_jar() -> trimesh.Trimesh:
-    return _revolve([(28, 0), (32, 2), (33, 8), (33, 78), (31, 84), (30, 86), (35, 87), (35, 96), (32, 98)])
+    return _revolve([(31, 0), (34, 2), (35, 8), (35, 70), (33, 75), (32, 77), (36, 78), (36, 87), (33, 89)])
 
 
 def milk_jar() -> trimesh.Trimesh:
-    return _revolve([(45, 0), (49, 3), (50, 10), (50, 140), (46, 160), (30, 180), (20, 188), (20, 198), (22, 199), (22, 210), (19, 212)])
+    return _revolve([(50, 0), (54, 3), (55, 10), (55, 140), (50, 160), (32, 180), (20, 188), (20, 198), (22, 199), (22, 210), (19, 212)])
 
 
 def large_book() -> trimesh.Trimesh:
@@ -173,20 +173,20 @@ def light_bulb() -> trimesh.Trimesh:
 
 
 def water_bottle() -> trimesh.Trimesh:
-    return _revolve([(31, 0), (34.5, 3), (35, 10), (35, 150), (32, 165), (22, 180), (15, 190), (15, 200), (16.5, 201), (16.5, 213), (14, 215)])
+    return _revolve([(27, 0), (30.5, 3), (31, 10), (31, 150), (29, 165), (22, 180), (15, 190), (15, 200), (16.5, 201), (16.5, 213), (14, 215)])
 
 
 def drill() -> trimesh.Trimesh:
-    handle = _transform(_elliptic_prism(22.5, 17.0, 120, 5), _rot_y(-12), (0, 0, 30))
+    handle = _transform(_elliptic_prism(22.5, 17.0, 140, 5), _rot_y(-12), (0, 0, 30))
     battery = _rounded_box((110, 75, 32), 6.0, 0.0)
-    body = _transform(_revolve([(26, 0), (30, 10), (31, 80), (27, 140), (14, 150), (14, 190), (10, 192)]), _rot_y(90), (-60, 0, 165))
+    body = _transform(_revolve([(26, 0), (30, 10), (31, 80), (27, 140), (14, 150), (14, 190), (10, 192)]), _rot_y(90), (-70, 0, 185))
     return _union([battery, handle, body])
 
 
 def bubble_gun() -> trimesh.Trimesh:
-    handle = _transform(_elliptic_prism(17.0, 12.5, 85, 4), _rot_y(-15), (0, 0, 5))
-    barrel = _transform(_revolve([(18, 0), (22, 10), (22, 110), (26, 120), (26, 135), (20, 140)]), _rot_y(90), (-40, 0, 100))
-    tank = _transform(_revolve([(20, 0), (22, 5), (22, 40), (18, 45)]), None, (45, 0, 118))
+    handle = _transform(_elliptic_prism(17.0, 12.5, 110, 4), _rot_y(-15), (0, 0, 5))
+    barrel = _transform(_revolve([(18, 0), (22, 10), (22, 110), (26, 120), (26, 135), (20, 140)]), _rot_y(90), (-48, 0, 118))
+    tank = _transform(_revolve([(20, 0), (22, 5), (22, 40), (18, 45)]), None, (40, 0, 136))
     return _union([handle, barrel, tank])
 
 
@@ -251,15 +251,15 @@ DATABASE_SHAPES: tuple[Shape, ...] = (
     Shape("small_ball", "SmallBall", 3, small_ball, WHOLE),
     Shape("sauce_jar", "SauceJar", 4, sauce_jar, _box_region((-50, -50, 5), (50, 50, 98))),
     Shape("mug", "Mug", 5, mug, _box_region((-50, -45, 5), (50, 50, 95))),
-    Shape("jelly_jar", "JellyJar", 6, jelly_jar, _box_region((-40, -40, 5), (40, 40, 82))),
+    Shape("jelly_jar", "JellyJar", 6, jelly_jar, _box_region((-45, -45, 3), (45, 45, 74))),
     Shape("milk_jar", "MilkJar", 7, milk_jar, _box_region((-60, -60, 10), (60, 60, 150))),
     Shape("large_book", "LargeBook", 8, large_book, _box_region((-150, 40, -5), (150, 120, 35))),
     Shape("cd_case", "CD", 9, cd_case, _box_region((-80, 15, -5), (80, 70, 15))),
     Shape("coke_bottle", "CokeBottle", 10, coke_bottle, _box_region((-40, -40, 55), (40, 40, 150))),
-    Shape("light_bulb", "LightBulb", 11, light_bulb, _box_region((-40, -40, 34), (40, 40, 110))),
+    Shape("light_bulb", "LightBulb", 11, light_bulb, _box_region((-40, -40, 25), (40, 40, 110))),
     Shape("water_bottle", "WaterBottle", 12, water_bottle, _box_region((-40, -40, 40), (40, 40, 165))),
-    Shape("drill", "Drill", 13, drill, _box_region((-45, -40, 32), (45, 40, 140))),
-    Shape("bubble_gun", "BubbleGun", 14, bubble_gun, _box_region((-40, -30, 8), (35, 30, 88))),
+    Shape("drill", "Drill", 13, drill, _box_region((-50, -40, 38), (45, 40, 150))),
+    Shape("bubble_gun", "BubbleGun", 14, bubble_gun, _box_region((-45, -30, 8), (35, 30, 96))),
     Shape("phone", "Phone", 15, phone, WHOLE),
     Shape("remote_control", "RemoteControl", 16, remote_control, WHOLE),
     Shape("mouse", "Mouse", 17, mouse, WHOLE),

@@ -16,7 +16,8 @@ Conventions (fixed; other modules and outside checks rely on them)
   the fingers.
 * **Joints** (21 DOF, radians).  Each finger has ``mcp_abd`` (about the segment's y axis, first),
   ``mcp_flex`` (about the rotated z axis), ``pip_flex`` and ``dip_flex`` (about z).  The thumb has
-  ``cmc_abd``/``cmc_flex`` and ``mcp_abd``/``mcp_flex`` (abduction axis first) and ``ip_flex``.
+  ``cmc_abd``/``cmc_flex`` and ``mcp_abd``/``mcp_flex`` (abduction axis first) and ``ip_flex``;
+  the thumb's CMC flexion axis is oblique (:data:`THUMB_CMC_FLEX_AXIS`), so flexion pronates.
   Positive senses follow Table III of the paper (footnote b: flexors and adductors have positive
   moment arms):
 
@@ -68,7 +69,9 @@ SEGMENT_INDEX: dict[str, int] = {n: i for i, n in enumerate(SEGMENT_NAMES)}
 #: Active joint limits in degrees, (lower, upper), positive = flexion / adduction.  Flexion
 #: ranges are the "stringent" functional ranges the paper asks for (Sec. VII): AAOS active ROM
 #: cut toward the functional ranges of Hume et al. 1990 and Bain et al. 2015 (anthropometry.md,
-#: section b).  Ab/adduction +-20 deg (AAOS "0-20"), the little finger 30 deg outward.
+#: section b).  Ab/adduction +-20 deg (AAOS "0-20"), the little finger 30 deg outward.  The thumb's
+#: rest pose is about 35 deg out of the palm plane, so its CMC adducts up to 35 deg (into the
+#: palm plane, beside the index) and abducts 50 deg (AAOS palmar abduction 45-70 deg).
 JOINT_LIMITS_DEG: dict[str, tuple[float, float]] = {
     **{f"{f}_mcp_flex": (-10.0, 90.0) for f in FINGERS},
     "index_mcp_abd": (-20.0, 20.0),
@@ -78,7 +81,7 @@ JOINT_LIMITS_DEG: dict[str, tuple[float, float]] = {
     **{f"{f}_pip_flex": (0.0, 105.0) for f in FINGERS},
     **{f"{f}_dip_flex": (-5.0, 80.0) for f in FINGERS},
     "thumb_cmc_flex": (-20.0, 50.0),
-    "thumb_cmc_abd": (-50.0, 20.0),
+    "thumb_cmc_abd": (-50.0, 35.0),
     "thumb_mcp_flex": (-10.0, 55.0),
     "thumb_mcp_abd": (-15.0, 15.0),
     "thumb_ip_flex": (-15.0, 80.0),
@@ -122,6 +125,19 @@ ABD_SIGN: dict[str, float] = {"index": 1.0, "middle": 1.0, "ring": -1.0, "little
 #: metacarpal points distally, radially and somewhat palmar; the pulp faces the fingers.
 THUMB_REST_AXIS = (0.80, 0.32, 0.55)
 THUMB_REST_PULP = (0.0, 0.55, -0.85)
+
+
+#: Local axis of thumb CMC flexion (ours): the segment's z axis tilted 30 deg toward -x, so that
+#: flexing the thumb across the palm also pronates it (turns its pulp toward the fingers), as the
+#: oblique CMC axes of the real thumb do (Hollister et al. 1992); with orthogonal axes a 5-DOF
+#: thumb cannot put its pad on a flat object held on the fingers.
+THUMB_CMC_FLEX_AXIS = np.array([-np.sin(np.deg2rad(30.0)), 0.0, np.cos(np.deg2rad(30.0))])
+
+
+def _rot_axis(u: FloatArray, a: float) -> FloatArray:
+    """Rotation by ``a`` [rad] about the unit axis ``u`` (Rodrigues)."""
+    K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    return np.eye(3) + np.sin(a) * K + (1.0 - np.cos(a)) * (K @ K)
 
 
 def _rot_y(a: float) -> FloatArray:
@@ -178,7 +194,7 @@ class Segment:
         rest: (3, 3) rest rotation of this segment's frame in the parent frame.
         dofs: joint indices acting at the proximal joint, in application order
             (abduction first, then flexion).
-        axes: local axis ("y" or "z") of each DOF.
+        axes: local axis of each DOF: "y", "z", or "cmc" (:data:`THUMB_CMC_FLEX_AXIS`).
         signs: multiplier turning the joint angle into a right-handed rotation angle.
         length: segment length along its x axis [m] (0 for the palm).
         radius: (r_proximal, r_distal) of the segment's tapered capsule [m].
@@ -276,7 +292,7 @@ class HandModel:
         segs.append(
             Segment(
                 "thumb_metacarpal", 0, np.array([p["cmc_x"] * HL, p["cmc_y"] * HB, p["cmc_z"] * HB]),
-                _orthonormal_frame(THUMB_REST_AXIS, THUMB_REST_PULP), (t0 + 1, t0), ("y", "z"),
+                _orthonormal_frame(THUMB_REST_AXIS, THUMB_REST_PULP), (t0 + 1, t0), ("y", "cmc"),
                 (ABD_SIGN["thumb"], 1.0), lens[0], (rad[0], 0.5 * (rad[0] + rad[1])),
             )
         )
@@ -346,7 +362,7 @@ class HandModel:
         origin = np.zeros((N_DOF, 3))
         axis = np.zeros((N_DOF, 3))
         R[0] = np.eye(3)
-        unit = {"y": np.array([0.0, 1.0, 0.0]), "z": np.array([0.0, 0.0, 1.0])}
+        unit = {"y": np.array([0.0, 1.0, 0.0]), "z": np.array([0.0, 0.0, 1.0]), "cmc": THUMB_CMC_FLEX_AXIS}
         for i in range(1, n):
             seg = self.segments[i]
             Rp, tp = R[seg.parent], t[seg.parent]
@@ -355,7 +371,12 @@ class HandModel:
             for d, ax, sg in zip(seg.dofs, seg.axes, seg.signs, strict=True):
                 axis[d] = sg * (Ri @ unit[ax])
                 origin[d] = ti
-                Ri = Ri @ (_rot_y(sg * q[d]) if ax == "y" else _rot_z(sg * q[d]))
+                if ax == "y":
+                    Ri = Ri @ _rot_y(sg * q[d])
+                elif ax == "z":
+                    Ri = Ri @ _rot_z(sg * q[d])
+                else:
+                    Ri = Ri @ _rot_axis(unit[ax], sg * q[d])
             R[i], t[i] = Ri, ti
         S = self.mirror
         if self.params.side == "left":

@@ -55,7 +55,7 @@ VARIANTS: tuple[str, ...] = ("paper", "anatomical")
 FDP_INDEX_FORCE_N = 4.1 * 35.0
 #: Relative tension of the index FDP (Table III, Brand & Hollister).
 FDP_INDEX_RELATIVE_TENSION = 2.7
-#: Table III's moment arms are printed without units; they are millimetres (notes, A-units).
+#: Table III prints moment arms without units; they are millimetres (tendons_notes.md, "Units").
 MM = 1e-3
 
 #: Index FDP MCP adduction arm (Table III), used for the other fingers in the anatomical variant.
