@@ -103,6 +103,7 @@ def synthesize(
     seed: int = 0,
     mode: str = "fast",
     mu: float | None = None,
+    tendons: str | None = None,
     progress: Progress | None = None,
 ) -> SynthesisResult:
     """Synthesise ranked grasps for an object (see the module docstring).
@@ -121,6 +122,11 @@ def synthesize(
             (indexed triangle search; refinement may also nudge the wrist by up to 3 cm to clear
             penetration).
         mu: friction coefficient (default ``Params().mu``).
+        tendons: tendon table variant, ``"paper"`` (Table III exactly as printed) or
+            ``"anatomical"`` (our corrections, ``graspmatch/data/tendons_notes.md`` A2, A7, A8,
+            A12).  Default: ``"paper"`` in paper mode, ``"anatomical"`` in fast mode (as printed,
+            the FDP's 6 mm MCP adduction arm leaves the middle, ring and little fingers unable to
+            push along their pad normals, so most power grasps cannot be held).
         progress: callback(stage, fraction) for progress display.
 
     Raises:
@@ -129,6 +135,7 @@ def synthesize(
     from graspmatch.align import align_pose, index_points
     from graspmatch.database.store import region_points
     from graspmatch.cluster import cluster_rotations
+    from graspmatch.hand.tendons import load_tendon_model
     from graspmatch.quality.anatomical import grasp_quality
     from graspmatch.quality.epsilon import ferrari_canny_epsilon, torque_scale_from_vertices
     from graspmatch.quality.task import mass_from_volume, resolve_task
@@ -140,6 +147,10 @@ def synthesize(
     if poses < 1:
         raise OptionError(f"--poses must be at least 1, got {poses}")
     params = Params(mode=mode, seed=seed)  # type: ignore[arg-type]
+    tendons = tendons or ("paper" if mode == "paper" else "anatomical")
+    if tendons not in ("paper", "anatomical"):
+        raise OptionError(f"--tendons must be 'paper' or 'anatomical', not {tendons!r}")
+    tendon_model = load_tendon_model(tendons)
     if mu is not None:
         params = params.with_(mu=mu)
     seconds: dict[str, float] = {}
@@ -211,7 +222,8 @@ def synthesize(
             ids = rec.contact_ids[ok]
             if ok.sum() >= 1:
                 qr = grasp_quality(hand, q, T, ids, normal[ok], task_obj, R_world_object=obj.R_world_object,
-                                   center_of_mass_object=com, mu=params.mu, contact_positions_object=P[ok])
+                                   center_of_mass_object=com, mu=params.mu, contact_positions_object=P[ok],
+                                   tendons=tendon_model)
                 Q, alphas, reason = float(qr.Q), [float(x) for x in qr.alphas], qr.reason
                 eps = ferrari_canny_epsilon(P[ok], normal[ok], com, torque_scale_m=rho, mu=params.mu)
                 epsilon = float(eps.epsilon)
@@ -258,7 +270,7 @@ def synthesize(
     for g in rejected:
         g["rank"] = None
     parameters = {k: v for k, v in params.__dict__.items() if k != "extra"}
-    parameters.update(poses=poses, task=str(task), database=str(db.root), contact_achieved_m=CONTACT_ACHIEVED_M)
+    parameters.update(poses=poses, task=str(task), tendons=tendons, database=str(db.root), contact_achieved_m=CONTACT_ACHIEVED_M)
     return SynthesisResult(obj_ref, ranked, rejected, candidates, parameters, seconds, obj.mesh, hand)
 
 

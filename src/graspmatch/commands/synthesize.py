@@ -24,6 +24,7 @@ def synthesize_cmd(
     top: Annotated[int | None, typer.Option(help="Keep at most N ranked grasps.")] = None,
     seed: Annotated[int, typer.Option(help="Seed of every random step.")] = 0,
     mode: Annotated[str, typer.Option(help="'fast' (default) or 'paper' (the paper's method as written).")] = "fast",
+    tendons: Annotated[str | None, typer.Option(help="Tendon table: 'paper' (Table III as printed) or 'anatomical' (our corrections); default: paper in paper mode, anatomical in fast mode.")] = None,
     out: Annotated[Path | None, typer.Option(help="Write grasps.json and grasp_NN.glb into this folder.")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print grasps.json on stdout instead of the table.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
@@ -40,7 +41,7 @@ def synthesize_cmd(
             prog.update(bar, description=stage, completed=frac)
 
         res = synthesize(mesh, units=units, up=up, region=region, task=task, mass_kg=mass, database=database,
-                         poses=poses, top=top, seed=seed, mode=mode, progress=note)
+                         poses=poses, top=top, seed=seed, mode=mode, tendons=tendons, progress=note)
     if out is not None:
         write_outputs(res, out)
     if json_out:
