@@ -225,10 +225,11 @@ def synthesize(
                                    center_of_mass_object=com, mu=params.mu, contact_positions_object=P[ok],
                                    tendons=tendon_model)
                 Q, alphas, reason = float(qr.Q), [float(x) for x in qr.alphas], qr.reason
-                eps = ferrari_canny_epsilon(P[ok], normal[ok], com, torque_scale_m=rho, mu=params.mu)
-                epsilon = float(eps.epsilon)
+                epsilon = None  # computed below for the ranked grasps only (a 6-D hull each)
+                eps_input = (P[ok], normal[ok])
             else:
-                Q, alphas, reason, epsilon = 0.0, [0.0] * len(task_obj.wrenches), "no contact achieved", 0.0
+                Q, alphas, reason, epsilon = 0.0, [0.0] * len(task_obj.wrenches), "no contact achieved", None
+                eps_input = None
             t_quality += time.perf_counter() - t
             names = hand.contact_names
             grasps.append({
@@ -246,6 +247,7 @@ def synthesize(
                 "contacts_achieved": int(ok.sum()),
                 "contacts_desired": len(rec.contact_ids),
                 "max_penetration_m": float(ref.max_penetration_m),
+                "_eps_input": eps_input,
                 "match": {"E": score.E, "Ew": score.Ew},
                 "hand": {"length_m": hand.params.length_m, "breadth_m": hand.params.breadth_m, "side": hand.params.side},
             })
@@ -265,6 +267,14 @@ def synthesize(
     rejected = [g for g in grasps if g["quality"]["Q"] <= 0]
     if top is not None:
         ranked = ranked[:top]
+    t = time.perf_counter()
+    for g in ranked:
+        pos, nrm = g["_eps_input"]
+        g["quality"]["epsilon"] = float(ferrari_canny_epsilon(pos, nrm, com, torque_scale_m=rho, mu=params.mu).epsilon)
+    seconds["quality"] += time.perf_counter() - t
+    seconds["total"] = time.perf_counter() - t0
+    for g in grasps:
+        del g["_eps_input"]
     for r, g in enumerate(ranked, 1):
         g["rank"] = r
     for g in rejected:

@@ -28,7 +28,7 @@ remote_control     box 180 x 50 x 22 mm, rounded                               w
 mouse              half-ellipsoid shell 112 x 62 x 38 mm                       whole
 mouthwash_bottle   rounded box 90 x 55 mm x 170 mm, neck, cap (query)          body
 sander             palm sander: pad 112 x 112 mm, body, round knob (query)     knob
-spray_bottle       rounded body 90 x 50 x 140 mm, neck, trigger head (query)   neck
+spray_bottle       rounded body 90 x 50 x 140 mm, neck d 44, trigger head (query)  neck
 =================  ==========================================================  ===============
 """
 
@@ -218,7 +218,7 @@ def sander() -> trimesh.Trimesh:
 
 def spray_bottle() -> trimesh.Trimesh:
     body = _rounded_box((90, 50, 140), 18.0)
-    neck = _revolve([(17, 130), (17, 175), (19, 176), (19, 190)])
+    neck = _revolve([(22, 130), (22, 178), (24, 179), (24, 190)])
     head = _rounded_box((70, 32, 45), 8.0, 185.0)
     head = _transform(head, None, (12, 0, 0))
     trigger = _transform(_rounded_box((12, 16, 40), 5.0, 150.0), None, (42, 0, 0))

@@ -213,7 +213,7 @@ def compute_pose_features(
             progress(r.name)
         pts = db.region_points(r, params)
         of = object_features(pts, density_per_m2=params.features_per_m2, seed=params.seed + 1)
-        tree = cKDTree(of.scaled(alpha))
+        tree = cKDTree(of.scaled(alpha), balanced_tree=False, compact_nodes=False)
         Pi = scaled(hand_vals[i], alpha)
         num = tree.query_ball_point(Pi, eps[i], return_length=True).astype(float)
         den = np.zeros(len(Pi))
