@@ -126,3 +126,12 @@ def test_fast_mode_finds_at_least_as_many_alignments_as_paper():
     assert nf.keys() == npap.keys()
     assert all(nf[k] >= npap[k] for k in nf), (nf, npap)
     assert paper.parameters["tendons"] == "paper" and fast.parameters["tendons"] == "anatomical"
+
+
+def test_python_api_matches_the_json(spray):
+    import graspmatch
+
+    r = graspmatch.synthesize(None, poses=3, seed=0)
+    d = r.to_json()
+    assert d["grasps"] == json.loads(json.dumps(d["grasps"]))  # plain JSON data
+    assert [g["quality"]["Q"] for g in d["grasps"]] == pytest.approx([g["quality"]["Q"] for g in spray.grasps])

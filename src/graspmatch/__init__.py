@@ -1,3 +1,27 @@
-"""graspmatch: data-driven whole-hand grasp synthesis (Li, Fu & Pollard 2007, and beyond)."""
+"""graspmatch: data-driven whole-hand grasp synthesis (Li, Fu & Pollard 2007, and beyond).
+
+The main entry point is :func:`synthesize`::
+
+    import graspmatch
+    result = graspmatch.synthesize("bottle.ply", units="auto", mode="fast")
+    best = result.grasps[0]          # same content as grasps.json
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
+
+if TYPE_CHECKING:
+    from graspmatch.pipeline import SynthesisResult
+
+
+def synthesize(mesh_or_path: Any = None, **options: Any) -> SynthesisResult:
+    """Synthesise ranked grasps for an object; see :func:`graspmatch.pipeline.synthesize`."""
+    from graspmatch.pipeline import synthesize as _synthesize
+
+    return _synthesize(mesh_or_path, **options)
+
+
+__all__ = ["__version__", "synthesize"]

@@ -1,0 +1,154 @@
+"""Figures of the experiments report: heatmaps in the paper's style, grasp renders, montages.
+
+Heatmaps (Fig. 17-20 style) are grey: darker is closer.  Each row (a query object) is shaded from
+its best pose (black) to its worst (white), because each object chooses among the poses; the raw
+scores are in the CSV files beside the figure.  Cells of the row's own pose (the diagonal for
+database objects, the matching kind for real objects) are outlined in red, and a small dot marks
+the row's best pose.  Matplotlib draws with its Agg backend (no display needed).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from graspmatch.experiments.matrices import MatchMatrix
+
+#: Colour of the own-pose outline and the best-pose dot.
+OWN_COLOR = "#d62728"
+BEST_COLOR = "#1f77b4"
+
+
+def _pyplot():  # type: ignore[no-untyped-def]
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def pose_tick_labels(cols: Sequence[str]) -> list[str]:
+    """``"1 Softball"``-style labels (paper number and name) for pose columns."""
+    from graspmatch.database.shapes import SHAPES
+
+    out = []
+    for c in cols:
+        s = SHAPES.get(c)
+        out.append(f"{s.index} {s.label}" if s is not None and s.index else c)
+    return out
+
+
+def heatmap(
+    M: MatchMatrix,
+    key: str,
+    path: str | Path,
+    title: str,
+    *,
+    row_labels: Sequence[str] | None = None,
+    dpi: int = 110,
+) -> Path:
+    """A grey heatmap of ``M`` (``key`` "E" or "Ew"), rows shaded best (black) to worst (white).
+
+    Returns:
+        The PNG path written.
+    """
+    plt = _pyplot()
+    V = M.row_normalised(key)
+    n, m = V.shape
+    w = 1.6 + 0.42 * m
+    h = 1.5 + 0.36 * n + 0.9
+    fig, ax = plt.subplots(figsize=(w, h), dpi=dpi)
+    im = ax.imshow(V, cmap="gray", vmin=0.0, vmax=1.0, aspect="equal", interpolation="nearest")
+    ax.set_xticks(range(m), pose_tick_labels(M.cols), rotation=60, ha="right", fontsize=8)
+    ax.set_yticks(range(n), list(row_labels or M.rows), fontsize=8)
+    ax.set_xlabel("hand pose (database grasp)", fontsize=9)
+    ax.set_ylabel("query object", fontsize=9)
+    raw = M.values(key)
+    for r in range(n):
+        for p in M.own[r]:
+            if p in M.cols:
+                c = M.cols.index(p)
+                ax.add_patch(plt.Rectangle((c - 0.5, r - 0.5), 1, 1, fill=False, ec=OWN_COLOR, lw=1.6))
+        c_best = int(np.argmin(raw[r]))
+        ax.plot([c_best], [r], "o", ms=3.2, color=BEST_COLOR)
+    ax.set_title(title, fontsize=10)
+    cb = fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02)
+    cb.set_label("row-scaled score (0 = best pose of the row)", fontsize=8)
+    cb.ax.tick_params(labelsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, metadata={"Software": None})
+    plt.close(fig)
+    return path
+
+
+def bar_chart(
+    labels: Sequence[str], series: dict[str, Sequence[float]], path: str | Path, title: str, ylabel: str
+) -> Path:
+    """Grouped bars (one group per label, one bar per series); NaN bars are left out."""
+    plt = _pyplot()
+    k = len(series)
+    x = np.arange(len(labels))
+    width = 0.8 / max(k, 1)
+    fig, ax = plt.subplots(figsize=(1.8 + 1.1 * len(labels), 3.4), dpi=110)
+    for i, (name, vals) in enumerate(series.items()):
+        v = np.asarray(vals, dtype=float)
+        ax.bar(x + (i - (k - 1) / 2) * width, np.nan_to_num(v), width, label=name)
+    ax.set_xticks(x, list(labels), rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel(ylabel, fontsize=9)
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, metadata={"Software": None})
+    plt.close(fig)
+    return path
+
+
+def render_grasp(
+    result: Any, g: dict[str, Any], path: str | Path, caption: str, size: tuple[int, int] = (480, 360),
+    R_world_object: np.ndarray | None = None,
+) -> Path:
+    """A shaded PNG of grasp ``g`` of a :class:`~graspmatch.pipeline.SynthesisResult`."""
+    from graspmatch.hand.geometry import posed_meshes
+    from graspmatch.render import render_grasp_png
+
+    hand = result.hand
+    q = hand.angles_from_dict(g["joint_angles"])
+    T = np.asarray(g["T_object_hand"])
+    P = np.array([c["position"] for c in g["contacts"] if c["achieved"]]).reshape(-1, 3)
+    up = np.eye(3) if R_world_object is None else R_world_object
+    return render_grasp_png(path, result.mesh, posed_meshes(hand, q, T), P, caption, up_world=up, size=size)
+
+
+def montage(images: Sequence[str | Path], path: str | Path, columns: int = 4, title: str = "") -> Path:
+    """Tile PNGs (same size) into one image, left to right then top to bottom, with a title."""
+    ims = [Image.open(p).convert("RGB") for p in images]
+    if not ims:
+        raise ValueError("montage needs at least one image")
+    w, h = ims[0].size
+    cols = min(columns, len(ims))
+    rows = (len(ims) + cols - 1) // cols
+    top = 30 if title else 0
+    sheet = Image.new("RGB", (cols * w, rows * h + top), (255, 255, 255))
+    for i, im in enumerate(ims):
+        sheet.paste(im.resize((w, h)), ((i % cols) * w, top + (i // cols) * h))
+    if title:
+        draw = ImageDraw.Draw(sheet)
+        try:
+            font = ImageFont.load_default(size=16)
+        except TypeError:  # Pillow < 10.1
+            font = ImageFont.load_default()
+        draw.text((8, 6), title, fill=(20, 20, 20), font=font)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sheet.save(path, format="PNG")
+    return path
