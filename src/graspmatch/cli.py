@@ -22,6 +22,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+
 @app.callback()
 def _root() -> None:
     """Synthesise natural whole-hand human grasps for 3-D objects (Li, Fu & Pollard 2007)."""

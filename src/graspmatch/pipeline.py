@@ -133,8 +133,8 @@ def synthesize(
         NoGraspError: when a stage removes every candidate (the message says which).
     """
     from graspmatch.align import align_pose, index_points
-    from graspmatch.database.store import region_points
     from graspmatch.cluster import cluster_rotations
+    from graspmatch.database.store import region_points
     from graspmatch.hand.tendons import load_tendon_model
     from graspmatch.quality.anatomical import grasp_quality
     from graspmatch.quality.epsilon import ferrari_canny_epsilon, torque_scale_from_vertices
@@ -161,7 +161,11 @@ def synthesize(
     reg = None
     if region is not None:
         reg = region if isinstance(region, Region) else load_region(region)
-    db = database if isinstance(database, Database) else load_database(None if database in (None, "builtin") else database)
+    db = (
+        database
+        if isinstance(database, Database)
+        else load_database(None if database in (None, "builtin") else database)
+    )
     hand = HandModel()
     mass = float(mass_kg) if mass_kg is not None else mass_from_volume(obj.volume_m3)
     task_obj = resolve_task(task, mass)
@@ -196,34 +200,65 @@ def synthesize(
         t = time.perf_counter()
         al = align_pose(rec, obj, query.points, query.features, params, hand=hand, surface=surface, index=index)
         t_align += time.perf_counter() - t
-        entry = {"pose": score.pose, "E": score.E, "Ew": score.Ew, "triangles_tested": int(al.n_triangles_tested),
-                 "triangle_matches": int(al.n_triangle_matches), "after_contact_check": int(al.n_after_contact_check),
-                 "alignments": int(al.n_valid), "clusters": 0, "clustered": False}
+        entry = {
+            "pose": score.pose,
+            "E": score.E,
+            "Ew": score.Ew,
+            "triangles_tested": int(al.n_triangles_tested),
+            "triangle_matches": int(al.n_triangle_matches),
+            "after_contact_check": int(al.n_after_contact_check),
+            "alignments": int(al.n_valid),
+            "clusters": 0,
+            "clustered": False,
+        }
         candidates.append(entry)
         if al.n_valid == 0:
             continue
         t = time.perf_counter()
-        cl = cluster_rotations(al.T_object_hand[:, :3, :3], seed=seed, max_k=params.max_clusters,
-                               min_to_cluster=params.min_alignments_to_cluster)
+        cl = cluster_rotations(
+            al.T_object_hand[:, :3, :3],
+            seed=seed,
+            max_k=params.max_clusters,
+            min_to_cluster=params.min_alignments_to_cluster,
+        )
         t_cluster += time.perf_counter() - t
         entry["clusters"] = int(cl.k) if cl.clustered else 0
         entry["clustered"] = bool(cl.clustered)
         for ci, a in enumerate(cl.representatives):
             T0 = al.T_object_hand[a]
             t = time.perf_counter()
-            ref = refine_grasp(hand, rec.q, T0, rec.contact_ids, sdf, skin_segment=skin.segment,
-                               skin_local=skin.local, params=params, optimise_wrist=(mode == "fast"))
+            ref = refine_grasp(
+                hand,
+                rec.q,
+                T0,
+                rec.contact_ids,
+                sdf,
+                skin_segment=skin.segment,
+                skin_local=skin.local,
+                params=params,
+                optimise_wrist=(mode == "fast"),
+            )
             t_refine += time.perf_counter() - t
             t = time.perf_counter()
             q, T = ref.q, ref.T_object_hand
             P = hand.contact_positions(q, rec.contact_ids) @ T[:3, :3].T + T[:3, 3]
-            d, closest, normal = sdf(P)
+            d, _closest, normal = sdf(P)
             ok = np.abs(d) <= CONTACT_ACHIEVED_M
             ids = rec.contact_ids[ok]
             if ok.sum() >= 1:
-                qr = grasp_quality(hand, q, T, ids, normal[ok], task_obj, R_world_object=obj.R_world_object,
-                                   center_of_mass_object=com, mu=params.mu, contact_positions_object=P[ok],
-                                   tendons=tendon_model)
+                qr = grasp_quality(
+                    hand,
+                    q,
+                    T,
+                    ids,
+                    normal[ok],
+                    task_obj,
+                    R_world_object=obj.R_world_object,
+                    center_of_mass_object=com,
+                    mu=params.mu,
+                    contact_positions_object=P[ok],
+                    tendons=tendon_model,
+                )
                 Q, alphas, reason = float(qr.Q), [float(x) for x in qr.alphas], qr.reason
                 epsilon = None  # computed below for the ranked grasps only (a 6-D hull each)
                 eps_input = (P[ok], normal[ok])
@@ -232,36 +267,57 @@ def synthesize(
                 eps_input = None
             t_quality += time.perf_counter() - t
             names = hand.contact_names
-            grasps.append({
-                "pose": score.pose,
-                "cluster": int(ci),
-                "cluster_size": int(cl.sizes[ci]) if cl.clustered else 1,
-                "quality": {"Q": Q, "alphas": alphas, "epsilon": epsilon, "reason": reason},
-                "T_object_hand": np.asarray(T).tolist(),
-                "joint_angles": hand.angles_to_dict(q),
-                "contacts": [
-                    {"id": int(i), "name": names[int(i)], "position": P[k].tolist(), "normal": normal[k].tolist(),
-                     "distance": float(d[k]), "achieved": bool(ok[k])}
-                    for k, i in enumerate(rec.contact_ids)
-                ],
-                "contacts_achieved": int(ok.sum()),
-                "contacts_desired": len(rec.contact_ids),
-                "max_penetration_m": float(ref.max_penetration_m),
-                "_eps_input": eps_input,
-                "match": {"E": score.E, "Ew": score.Ew},
-                "hand": {"length_m": hand.params.length_m, "breadth_m": hand.params.breadth_m, "side": hand.params.side},
-            })
+            grasps.append(
+                {
+                    "pose": score.pose,
+                    "cluster": int(ci),
+                    "cluster_size": int(cl.sizes[ci]) if cl.clustered else 1,
+                    "quality": {"Q": Q, "alphas": alphas, "epsilon": epsilon, "reason": reason},
+                    "T_object_hand": np.asarray(T).tolist(),
+                    "joint_angles": hand.angles_to_dict(q),
+                    "contacts": [
+                        {
+                            "id": int(i),
+                            "name": names[int(i)],
+                            "position": P[k].tolist(),
+                            "normal": normal[k].tolist(),
+                            "distance": float(d[k]),
+                            "achieved": bool(ok[k]),
+                        }
+                        for k, i in enumerate(rec.contact_ids)
+                    ],
+                    "contacts_achieved": int(ok.sum()),
+                    "contacts_desired": len(rec.contact_ids),
+                    "max_penetration_m": float(ref.max_penetration_m),
+                    "_eps_input": eps_input,
+                    "match": {"E": score.E, "Ew": score.Ew},
+                    "hand": {
+                        "length_m": hand.params.length_m,
+                        "breadth_m": hand.params.breadth_m,
+                        "side": hand.params.side,
+                    },
+                }
+            )
     seconds.update(align=t_align, cluster=t_cluster, refine=t_refine, quality=t_quality)
     seconds["total"] = time.perf_counter() - t0
     note("done", 1.0)
 
-    obj_ref = {"path": obj.path, "name": obj.name, "units": obj.units, "up": obj.up, "mass_kg": mass,
-               "region": None if reg is None else reg.model_dump(exclude_none=True)}
+    obj_ref = {
+        "path": obj.path,
+        "name": obj.name,
+        "units": obj.units,
+        "up": obj.up,
+        "mass_kg": mass,
+        "region": None if reg is None else reg.model_dump(exclude_none=True),
+    }
     for g in grasps:
         g["object"] = obj_ref
     if not grasps:
-        stages = "; ".join(f"{c['pose']}: {c['triangle_matches']} triangle matches, {c['after_contact_check']} after "
-                           f"the contact check, {c['alignments']} after the collision check" for c in candidates)
+        stages = "; ".join(
+            f"{c['pose']}: {c['triangle_matches']} triangle matches, {c['after_contact_check']} after "
+            f"the contact check, {c['alignments']} after the collision check"
+            for c in candidates
+        )
         raise NoGraspError(f"no grasp survived alignment and pruning for {obj.name} ({stages})")
     ranked = sorted([g for g in grasps if g["quality"]["Q"] > 0], key=lambda g: -g["quality"]["Q"])
     rejected = [g for g in grasps if g["quality"]["Q"] <= 0]
@@ -280,7 +336,9 @@ def synthesize(
     for g in rejected:
         g["rank"] = None
     parameters = {k: v for k, v in params.__dict__.items() if k != "extra"}
-    parameters.update(poses=poses, task=str(task), tendons=tendons, database=str(db.root), contact_achieved_m=CONTACT_ACHIEVED_M)
+    parameters.update(
+        poses=poses, task=str(task), tendons=tendons, database=str(db.root), contact_achieved_m=CONTACT_ACHIEVED_M
+    )
     return SynthesisResult(obj_ref, ranked, rejected, candidates, parameters, seconds, obj.mesh, hand)
 
 
@@ -304,8 +362,15 @@ def write_outputs(result: SynthesisResult, out: str | Path) -> list[Path]:
         q = result.hand.angles_from_dict(g["joint_angles"])
         P = np.array([c["position"] for c in g["contacts"] if c["achieved"]]).reshape(-1, 3)
         names = [c["name"] for c in g["contacts"] if c["achieved"]]
-        p = write_grasp_glb(d / f"grasp_{i:02d}.glb", result.mesh, result.hand, q, np.asarray(g["T_object_hand"]), P,
-                            contact_names=names)
+        p = write_grasp_glb(
+            d / f"grasp_{i:02d}.glb",
+            result.mesh,
+            result.hand,
+            q,
+            np.asarray(g["T_object_hand"]),
+            P,
+            contact_names=names,
+        )
         g["glb"] = p.name
         written.append(p)
     tmp = d / "grasps.json.tmp"

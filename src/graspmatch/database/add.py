@@ -95,8 +95,9 @@ def check_rigid(T: Any, source: object = "pose") -> FloatArray:
         raise GraspFileError(source, f"T_object_hand must be a finite 4x4 matrix, got shape {M.shape}")
     R = M[:3, :3]
     if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 or not np.allclose(M[3], [0, 0, 0, 1]):
-        raise GraspFileError(source, "T_object_hand must be a rigid transform (a rotation and a "
-                             "translation in metres, last row 0 0 0 1)")
+        raise GraspFileError(
+            source, "T_object_hand must be a rigid transform (a rotation and a translation in metres, last row 0 0 0 1)"
+        )
     return M
 
 
@@ -116,8 +117,10 @@ def joint_vector(angles: Any, source: object = "pose") -> FloatArray:
         except (TypeError, ValueError):
             raise GraspFileError(source, "joint_angles must map joint names to radians") from None
         if q.shape != (len(JOINT_NAMES),):
-            raise GraspFileError(source, f"joint_angles as a list needs {len(JOINT_NAMES)} numbers "
-                                 f"({', '.join(JOINT_NAMES)}), got {q.size}")
+            raise GraspFileError(
+                source,
+                f"joint_angles as a list needs {len(JOINT_NAMES)} numbers ({', '.join(JOINT_NAMES)}), got {q.size}",
+            )
     if not np.isfinite(q).all():
         raise GraspFileError(source, "joint_angles must be finite")
     return q
@@ -136,8 +139,9 @@ def parse_pose(data: Any, source: str = "<pose>") -> PoseInput:
     if not isinstance(h, Mapping):
         raise GraspFileError(source, 'field hand must be {"length_m", "breadth_m", "side"}')
     try:
-        hand = HandParams(float(h.get("length_m", 0.185)), float(h.get("breadth_m", 0.085)),
-                          str(h.get("side", "right")))  # type: ignore[arg-type]
+        hand = HandParams(
+            float(h.get("length_m", 0.185)), float(h.get("breadth_m", 0.085)), str(h.get("side", "right"))
+        )  # type: ignore[arg-type]
     except (TypeError, ValueError) as e:
         raise GraspFileError(source, f"field hand: {e}") from None
     return PoseInput(T, q, hand, source)
@@ -188,8 +192,13 @@ class FoundContacts:
         return float(max(0.0, -self.all_distances.min()))
 
 
-def find_contacts(obj: GraspObject, hand: HandModel, q: FloatArray, T_object_hand: FloatArray,
-                  distance_m: float = DEFAULT_CONTACT_DISTANCE_M) -> FoundContacts:
+def find_contacts(
+    obj: GraspObject,
+    hand: HandModel,
+    q: FloatArray,
+    T_object_hand: FloatArray,
+    distance_m: float = DEFAULT_CONTACT_DISTANCE_M,
+) -> FoundContacts:
     """The potential contact points within ``distance_m`` of the surface (unsigned), with the
     outward normals of their nearest object points (paper Sec. V)."""
     if not distance_m > 0:
@@ -198,19 +207,27 @@ def find_contacts(obj: GraspObject, hand: HandModel, q: FloatArray, T_object_han
     P = hand.contact_positions(np.asarray(q, dtype=np.float64)) @ T[:3, :3].T + T[:3, 3]
     sd = obj.signed_distance(P)
     ids = np.flatnonzero(np.abs(sd.distance) <= distance_m)
-    return FoundContacts(ids=ids, positions=sd.closest[ids], hand_positions=P[ids], normals=sd.normal[ids],
-                         distances=sd.distance[ids], all_distances=sd.distance)
+    return FoundContacts(
+        ids=ids,
+        positions=sd.closest[ids],
+        hand_positions=P[ids],
+        normals=sd.normal[ids],
+        distances=sd.distance[ids],
+        all_distances=sd.distance,
+    )
 
 
 def _too_few_message(obj: GraspObject, hand: HandModel, found: FoundContacts, distance_m: float) -> str:
     d = found.all_distances
     order = np.argsort(np.abs(d))[:6]
     near = ", ".join(f"{hand.contact_names[i]} {d[i] * 1000:+.1f} mm" for i in order)
-    return (f"found {len(found.ids)} potential contact point(s) within {distance_m * 1000:.3g} mm of "
-            f"the surface of {obj.path or obj.name} (a record needs at least {MIN_CONTACTS}); nearest "
-            f"(signed distance, negative inside): {near}. Check that T_object_hand is in metres in "
-            f"the object frame (object read as {obj.units}, up {obj.up}), or pass a larger "
-            "--contact-distance")
+    return (
+        f"found {len(found.ids)} potential contact point(s) within {distance_m * 1000:.3g} mm of "
+        f"the surface of {obj.path or obj.name} (a record needs at least {MIN_CONTACTS}); nearest "
+        f"(signed distance, negative inside): {near}. Check that T_object_hand is in metres in "
+        f"the object frame (object read as {obj.units}, up {obj.up}), or pass a larger "
+        "--contact-distance"
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -347,19 +364,25 @@ def add_grasp(
     """
     root = Path(db_dir).expanduser()
     if root.resolve() == builtin_database_path().resolve():
-        raise DatabaseError(f"{root}: the built-in database is generated, not edited; copy it with "
-                            "'graspmatch db build DIR --builtin' and add to DIR")
+        raise DatabaseError(
+            f"{root}: the built-in database is generated, not edited; copy it with "
+            "'graspmatch db build DIR --builtin' and add to DIR"
+        )
     mesh_path = Path(mesh_path).expanduser()
     rec_name = name if name is not None else re.sub(r"[^A-Za-z0-9_.-]", "_", mesh_path.stem)
     if not NAME_PATTERN.match(rec_name):
-        raise DatabaseError(f"record name {rec_name!r} is not usable as a file name: use letters, "
-                            "digits, '_', '-' and '.' (at most 100 characters, starting with a "
-                            "letter or digit)")
+        raise DatabaseError(
+            f"record name {rec_name!r} is not usable as a file name: use letters, "
+            "digits, '_', '-' and '.' (at most 100 characters, starting with a "
+            "letter or digit)"
+        )
     meta = _database_meta(root)
     record_path = root / "records" / f"{rec_name}.json"
     if record_path.exists() and not replace:
-        raise DatabaseError(f"{record_path}: a record named {rec_name!r} already exists; pass "
-                            "--replace to overwrite it or --name to choose another name")
+        raise DatabaseError(
+            f"{record_path}: a record named {rec_name!r} already exists; pass "
+            "--replace to overwrite it or --name to choose another name"
+        )
 
     T = check_rigid(T_object_hand, "T_object_hand")
     qv = joint_vector(q, "joint_angles")
@@ -383,14 +406,18 @@ def add_grasp(
 
     ids = found.ids
     contacts = [
-        RecordContact(id=int(i), name=model.contact_names[i], position=tuple(float(x) for x in p),
-                      normal=tuple(float(x) for x in n))
+        RecordContact(
+            id=int(i),
+            name=model.contact_names[i],
+            position=tuple(float(x) for x in p),
+            normal=tuple(float(x) for x in n),
+        )
         for i, p, n in zip(ids, found.positions, found.normals, strict=True)
     ]
     prov: dict[str, Any] = {
         "source": "graspmatch db add",
         "method": "contacts: potential contact points within the contact distance of the surface; "
-                  "normals of the nearest object points",
+        "normals of the nearest object points",
         "mesh_source": str(mesh_path),
         "contact_distance_m": float(contact_distance_m),
         "max_contact_penetration_m": round(found.max_penetration_m, 6),

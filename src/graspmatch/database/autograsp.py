@@ -288,7 +288,12 @@ def auto_grasp(
 
 
 def _thumb_reach(
-    hand: HandModel, q: FloatArray, T: FloatArray, sdf: SignedDistanceFn, skin, touch_tol_m: float,
+    hand: HandModel,
+    q: FloatArray,
+    T: FloatArray,
+    sdf: SignedDistanceFn,
+    skin,
+    touch_tol_m: float,
     max_gap_m: float = 0.05,
 ) -> FloatArray:
     """Bring the thumb pad onto the surface with the pipeline's refinement IK (targets fixed,
@@ -300,14 +305,29 @@ def _thumb_reach(
     P = hand.contact_positions(q, pad) @ T[:3, :3].T + T[:3, 3]
     if sdf(P)[0][0] <= 2.0 * touch_tol_m:
         return q
-    ref = refine_grasp(hand, q, T, pad, sdf, skin_segment=skin.segment, skin_local=skin.local,
-                       params=Params(refine_max_gap_m=max_gap_m, ik_iterations=120))
+    ref = refine_grasp(
+        hand,
+        q,
+        T,
+        pad,
+        sdf,
+        skin_segment=skin.segment,
+        skin_local=skin.local,
+        params=Params(refine_max_gap_m=max_gap_m, ik_iterations=120),
+    )
     return ref.q
 
 
 def _close(
-    hand: HandModel, q: FloatArray, T: FloatArray, vel: FloatArray, skin, skin_sd, touch_tol_m: float,
-    step_rad: float, max_steps: int,
+    hand: HandModel,
+    q: FloatArray,
+    T: FloatArray,
+    vel: FloatArray,
+    skin,
+    skin_sd,
+    touch_tol_m: float,
+    step_rad: float,
+    max_steps: int,
 ) -> FloatArray:
     """GraspIt!-style closing: joints move with ``vel``; a touching segment stops its own and all
     proximal joints of its digit; every touch is found by bisection."""
@@ -360,8 +380,15 @@ def _close(
 
 
 def _thumb_to_target(
-    hand: HandModel, q: FloatArray, T: FloatArray, target: FloatArray, sdf: SignedDistanceFn, skin_sd, skin,
-    iterations: int = 150, clearance_m: float = 0.004,
+    hand: HandModel,
+    q: FloatArray,
+    T: FloatArray,
+    target: FloatArray,
+    sdf: SignedDistanceFn,
+    skin_sd,
+    skin,
+    iterations: int = 150,
+    clearance_m: float = 0.004,
 ) -> FloatArray:
     """Steer the thumb pad (thumb joints only, within limits) to ``clearance_m`` outside the surface
     above ``target`` while no thumb skin enters the object; the thumb then closes onto it."""

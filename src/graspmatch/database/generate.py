@@ -45,7 +45,9 @@ def build_builtin_database(out: str | Path, progress: Callable[[str], None] | No
 
         res = auto_grasp(hand, sdf, g.spec)
         contacts = [
-            RecordContact(id=int(i), name=hand.contact_names[i], position=tuple(map(float, p)), normal=tuple(map(float, n)))
+            RecordContact(
+                id=int(i), name=hand.contact_names[i], position=tuple(map(float, p)), normal=tuple(map(float, n))
+            )
             for i, p, n in zip(res.contact_ids, res.contact_surface_points, res.contact_normals, strict=True)
         ]
         rec = GraspRecord(

@@ -94,7 +94,11 @@ class GraspRecord(BaseModel):
         if T.shape != (4, 4) or not np.isfinite(T).all():
             raise ValueError("T_object_hand must be a finite 4x4 matrix")
         R = T[:3, :3]
-        if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
+        if (
+            not np.allclose(R.T @ R, np.eye(3), atol=1e-6)
+            or np.linalg.det(R) < 0
+            or not np.allclose(T[3], [0, 0, 0, 1])
+        ):
             raise ValueError("T_object_hand must be a rigid transform (rotation + translation)")
         return v
 

@@ -34,6 +34,7 @@ spray_bottle       rounded body 90 x 50 x 140 mm, neck d 44, trigger head (query
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -64,7 +65,9 @@ def _rounded_box(size_mm: tuple[float, float, float], radius_mm: float, z0: floa
     return trimesh.convex.convex_hull(np.concatenate([c + ico.vertices for c in corners]))
 
 
-def _ellipsoid(semi_mm: tuple[float, float, float], center_mm=(0.0, 0.0, 0.0), zmin_mm: float | None = None) -> trimesh.Trimesh:
+def _ellipsoid(
+    semi_mm: tuple[float, float, float], center_mm=(0.0, 0.0, 0.0), zmin_mm: float | None = None
+) -> trimesh.Trimesh:
     sph = trimesh.creation.icosphere(subdivisions=4)
     v = sph.vertices * np.asarray(semi_mm) + np.asarray(center_mm)
     if zmin_mm is not None:
@@ -137,10 +140,21 @@ def mug() -> trimesh.Trimesh:
     ang = np.linspace(-np.pi / 2, np.pi / 2, 9)
     centres = np.column_stack([np.zeros_like(ang), -41 - 22 * np.cos(ang), 48 + 30 * np.sin(ang)])
     caps = []
-    for a, b in zip(centres[:-1], centres[1:], strict=True):
+    for a, b in itertools.pairwise(centres):
         ico = trimesh.creation.icosphere(subdivisions=2, radius=6.0)
         caps.append(trimesh.convex.convex_hull(np.concatenate([a + ico.vertices, b + ico.vertices]) * MM))
-    ends = [trimesh.convex.convex_hull(np.concatenate([c + trimesh.creation.icosphere(2, 6.0).vertices, c + [0, 18, 0] + trimesh.creation.icosphere(2, 6.0).vertices]) * MM) for c in (centres[0], centres[-1])]
+    ends = [
+        trimesh.convex.convex_hull(
+            np.concatenate(
+                [
+                    c + trimesh.creation.icosphere(2, 6.0).vertices,
+                    c + np.array([0.0, 18.0, 0.0]) + trimesh.creation.icosphere(2, 6.0).vertices,
+                ]
+            )
+            * MM
+        )
+        for c in (centres[0], centres[-1])
+    ]
     return _union([body, *caps, *ends])
 
 
@@ -149,7 +163,21 @@ def jelly_jar() -> trimesh.Trimesh:
 
 
 def milk_jar() -> trimesh.Trimesh:
-    return _revolve([(50, 0), (54, 3), (55, 10), (55, 140), (50, 160), (32, 180), (20, 188), (20, 198), (22, 199), (22, 210), (19, 212)])
+    return _revolve(
+        [
+            (50, 0),
+            (54, 3),
+            (55, 10),
+            (55, 140),
+            (50, 160),
+            (32, 180),
+            (20, 188),
+            (20, 198),
+            (22, 199),
+            (22, 210),
+            (19, 212),
+        ]
+    )
 
 
 def large_book() -> trimesh.Trimesh:
@@ -161,7 +189,24 @@ def cd_case() -> trimesh.Trimesh:
 
 
 def coke_bottle() -> trimesh.Trimesh:
-    return _revolve([(28, 0), (32, 3), (33, 10), (33, 60), (31, 80), (32.5, 105), (33, 125), (28, 145), (18, 165), (13.5, 178), (13.5, 190), (15, 191), (15, 205), (13, 207)])
+    return _revolve(
+        [
+            (28, 0),
+            (32, 3),
+            (33, 10),
+            (33, 60),
+            (31, 80),
+            (32.5, 105),
+            (33, 125),
+            (28, 145),
+            (18, 165),
+            (13.5, 178),
+            (13.5, 190),
+            (15, 191),
+            (15, 205),
+            (13, 207),
+        ]
+    )
 
 
 def light_bulb() -> trimesh.Trimesh:
@@ -173,19 +218,37 @@ def light_bulb() -> trimesh.Trimesh:
 
 
 def water_bottle() -> trimesh.Trimesh:
-    return _revolve([(27, 0), (30.5, 3), (31, 10), (31, 150), (29, 165), (22, 180), (15, 190), (15, 200), (16.5, 201), (16.5, 213), (14, 215)])
+    return _revolve(
+        [
+            (27, 0),
+            (30.5, 3),
+            (31, 10),
+            (31, 150),
+            (29, 165),
+            (22, 180),
+            (15, 190),
+            (15, 200),
+            (16.5, 201),
+            (16.5, 213),
+            (14, 215),
+        ]
+    )
 
 
 def drill() -> trimesh.Trimesh:
     handle = _transform(_elliptic_prism(22.5, 17.0, 140, 5), _rot_y(-12), (0, 0, 30))
     battery = _rounded_box((110, 75, 32), 6.0, 0.0)
-    body = _transform(_revolve([(26, 0), (30, 10), (31, 80), (27, 140), (14, 150), (14, 190), (10, 192)]), _rot_y(90), (-70, 0, 185))
+    body = _transform(
+        _revolve([(26, 0), (30, 10), (31, 80), (27, 140), (14, 150), (14, 190), (10, 192)]), _rot_y(90), (-70, 0, 185)
+    )
     return _union([battery, handle, body])
 
 
 def bubble_gun() -> trimesh.Trimesh:
     handle = _transform(_elliptic_prism(17.0, 12.5, 110, 4), _rot_y(-15), (0, 0, 5))
-    barrel = _transform(_revolve([(18, 0), (22, 10), (22, 110), (26, 120), (26, 135), (20, 140)]), _rot_y(90), (-48, 0, 118))
+    barrel = _transform(
+        _revolve([(18, 0), (22, 10), (22, 110), (26, 120), (26, 135), (20, 140)]), _rot_y(90), (-48, 0, 118)
+    )
     tank = _transform(_revolve([(20, 0), (22, 5), (22, 40), (18, 45)]), None, (40, 0, 136))
     return _union([handle, barrel, tank])
 

@@ -88,8 +88,12 @@ class Database:
         if record.name not in self._objects:
             p = self.mesh_path(record)
             if not p.exists():
-                raise DatabaseError(f"{self.root / 'records' / (record.name + '.json')}: mesh {record.object.mesh} not found")
-            self._objects[record.name] = load_object(p, units=record.object.units, up=record.object.up, name=record.name)
+                raise DatabaseError(
+                    f"{self.root / 'records' / (record.name + '.json')}: mesh {record.object.mesh} not found"
+                )
+            self._objects[record.name] = load_object(
+                p, units=record.object.units, up=record.object.up, name=record.name
+            )
         return self._objects[record.name]
 
     def region_mask(self, record: GraspRecord) -> np.ndarray | None:
@@ -111,8 +115,14 @@ class Database:
     def content_hash(self, params: Params) -> str:
         h = hashlib.sha256()
         h.update(f"cache-v{CACHE_VERSION}".encode())
-        keys = (params.points_per_m2, params.features_per_m2, params.alpha_m_per_rad,
-                params.match_epsilon_fraction, params.weight_smoothing, params.seed)
+        keys = (
+            params.points_per_m2,
+            params.features_per_m2,
+            params.alpha_m_per_rad,
+            params.match_epsilon_fraction,
+            params.weight_smoothing,
+            params.seed,
+        )
         h.update(repr(keys).encode())
         for r in self.records:
             h.update(r.model_dump_json().encode())
@@ -248,7 +258,9 @@ def load_database(path: str | Path | None = None) -> Database:
     root = builtin_database_path() if path in (None, "builtin") else Path(path)
     meta_path = root / "database.json"
     if not meta_path.exists():
-        raise DatabaseError(f"{root}: not a graspmatch database (no database.json); build one with 'graspmatch db build'")
+        raise DatabaseError(
+            f"{root}: not a graspmatch database (no database.json); build one with 'graspmatch db build'"
+        )
     try:
         meta = json.loads(meta_path.read_text())
     except json.JSONDecodeError as e:

@@ -1,7 +1,8 @@
 """Figures of the experiments report: heatmaps in the paper's style, grasp renders, montages.
 
-Heatmaps (Fig. 17-20 style) are grey: darker is closer.  Each row (a query object) is shaded from
-its best pose (black) to its worst (white), because each object chooses among the poses; the raw
+Heatmaps (Fig. 17-20 style) are grey: darker is closer.  Each row (a query object) is shaded by
+each pose's score relative to the row's best (black: the best; white: :data:`WHITE_RATIO` times
+the best or worse, log scale between), because each object chooses among the poses; the raw
 scores are in the CSV files beside the figure.  Cells of the row's own pose (the diagonal for
 database objects, the matching kind for real objects) are outlined in red, and a small dot marks
 the row's best pose.  Matplotlib draws with its Agg backend (no display needed).
@@ -21,6 +22,8 @@ from graspmatch.experiments.matrices import MatchMatrix
 #: Colour of the own-pose outline and the best-pose dot.
 OWN_COLOR = "#d62728"
 BEST_COLOR = "#1f77b4"
+#: A pose scoring this many times the row's best score (or more) is drawn white.
+WHITE_RATIO = 3.0
 
 
 def _pyplot():  # type: ignore[no-untyped-def]
@@ -52,13 +55,13 @@ def heatmap(
     row_labels: Sequence[str] | None = None,
     dpi: int = 110,
 ) -> Path:
-    """A grey heatmap of ``M`` (``key`` "E" or "Ew"), rows shaded best (black) to worst (white).
+    """A grey heatmap of ``M`` (``key`` "E" or "Ew"), each row shaded relative to its best pose.
 
     Returns:
         The PNG path written.
     """
     plt = _pyplot()
-    V = M.row_normalised(key)
+    V = M.row_shade(key, WHITE_RATIO)
     n, m = V.shape
     w = 1.6 + 0.42 * m
     h = 1.5 + 0.36 * n + 0.9
@@ -78,7 +81,9 @@ def heatmap(
         ax.plot([c_best], [r], "o", ms=3.2, color=BEST_COLOR)
     ax.set_title(title, fontsize=10)
     cb = fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02)
-    cb.set_label("row-scaled score (0 = best pose of the row)", fontsize=8)
+    ratios = [r for r in (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0) if r <= WHITE_RATIO]
+    cb.set_ticks([np.log(r) / np.log(WHITE_RATIO) for r in ratios], labels=[f"{r:g}" for r in ratios])
+    cb.set_label(f"score / row's best score (white: {WHITE_RATIO:g}x or more)", fontsize=8)
     cb.ax.tick_params(labelsize=7)
     fig.tight_layout()
     path = Path(path)

@@ -90,12 +90,15 @@ class MatchMatrix:
         order = sorted(range(len(self.cols)), key=lambda c: (M[r, c], self.cols[c]))
         return [self.cols[c] for c in order[:n]]
 
-    def row_normalised(self, key: str) -> FloatArray:
-        """Each row scaled to [0, 1] between its lowest and highest score (the heatmap's shade)."""
+    def row_shade(self, key: str, white_ratio: float = 3.0) -> FloatArray:
+        """Heatmap shade in [0, 1]: log(score / the row's best score) / log(white_ratio), clipped.
+
+        0 (black) is the row's best pose; 1 (white) a pose scoring ``white_ratio`` times the best
+        or worse, so a perfect discriminator is black on the diagonal and white elsewhere.
+        """
         M = self.values(key)
-        lo = M.min(axis=1, keepdims=True)
-        span = np.maximum(M.max(axis=1, keepdims=True) - lo, 1e-300)
-        return (M - lo) / span
+        lo = np.maximum(M.min(axis=1, keepdims=True), 1e-300)
+        return np.clip(np.log(np.maximum(M, lo) / lo) / np.log(white_ratio), 0.0, 1.0)
 
     def write_csv(self, path: str | Path, key: str) -> Path:
         """The matrix in millimetres: a header of pose names, one row per object."""
@@ -129,10 +132,11 @@ def read_csv(path: str | Path) -> tuple[list[str], list[str], FloatArray]:
 def score_matrix(
     db: Database,
     queries: Sequence[MatrixQuery],
-    params: Params = Params(),
+    params: Params | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> MatchMatrix:
     """E and E^w of every pose of ``db`` against every query (one row each)."""
+    params = params or Params()
     n, m = len(queries), len(db)
     E = np.zeros((n, m))
     Ew = np.zeros((n, m))

@@ -43,6 +43,7 @@ from graspmatch.experiments.synthesis import (
     PinnedDatabase,
     QueryRun,
     R_world_object_for_palm,
+    achieved_contacts,
     digits_touching,
     palm_normal_world,
     reevaluate,
@@ -164,6 +165,7 @@ def run_experiments(
     db = load_database()
     db.pose_features(params)
     cols = pose_order(db)
+    R.results["contacts_per_pose"] = {r.name: len(r.contact_ids) for r in db.records}
     objects = {s.name: object_from_mesh(s.build(), name=s.name, units="m", up="+z") for s in QUERY_SHAPES}
 
     # ------------------------------------------------------------ Fig. 17, 18
@@ -246,26 +248,29 @@ def run_experiments(
         entry: dict[str, Any] = {"query": _query_label(key), "paper_pose": pose, "paper_clusters": paper_k,
                                  "pinned": pinned.summary(), "shown": None}
         shown = pinned if pinned.all_grasps else None
-        if shown is None:  # our own best candidate pose with the most representatives
+        if shown is None:  # our own candidate pose with the most clusters (then alignments)
             fast = runs[("fast", *key)]
-            by_pose: dict[str, int] = {}
-            for g in fast.all_grasps:
-                by_pose[g["pose"]] = by_pose.get(g["pose"], 0) + 1
-            if by_pose:
-                sub = max(by_pose, key=lambda p: (by_pose[p], -[c["pose"] for c in fast.candidates].index(p)))
-                shown = run_query(key, objects[name], _query_region(*key), db=PinnedDatabase(db, [sub], params),
-                                  mode="fast", poses=1, seed=config.seed)
+            order = [c["pose"] for c in fast.candidates]
+            usable = [c for c in fast.candidates if c["alignments"] > 0]
+            if usable:
+                sub = max(usable, key=lambda c: (c["clustered"], c["clusters"], c["alignments"],
+                                                 -order.index(c["pose"])))
+                shown = run_query(key, objects[name], _query_region(*key),
+                                  db=PinnedDatabase(db, [sub["pose"]], params), mode="fast", poses=1, seed=config.seed)
         if shown is not None:
             entry["shown"] = shown.summary()
             if can_render:
                 paths = []
+                clustered = bool(shown.candidates[0]["clustered"])
+                n = len(shown.all_grasps)
                 for i, g in enumerate(shown.all_grasps[:8]):
-                    cap = f"{g['pose']} cluster {g['cluster'] + 1}/{len(shown.all_grasps)} Q={g['quality']['Q']:.3g}"
-                    paths.append(figures.render_grasp(shown.result, g, out / "renders" / f"fig21_{name}_{int(partial)}_{i}.png",
-                                                      cap, config.render_size))
+                    what = "cluster" if clustered else "alignment"
+                    cap = f"{g['pose']} {what} {g['cluster'] + 1} of {n}  Q={g['quality']['Q']:.3g}"
+                    png = out / "renders" / f"fig21_{name}_{int(partial)}_{i}.png"
+                    paths.append(figures.render_grasp(shown.result, g, png, cap, config.render_size))
                 stem = f"fig21_{name}_{'partial' if partial else 'whole'}.png"
                 figures.montage(paths, out / stem, 4, f"{_query_label(key)}: {shown.candidates[0]['pose']} pose, "
-                                f"{len(shown.all_grasps)} representative(s)")
+                                f"{n} {'cluster representative' if clustered else 'alignment'}(s)")
                 entry["figure"] = stem
         fig21.append(entry)
     R.results["fig21"] = fig21
@@ -316,16 +321,20 @@ def run_experiments(
                          "observed": {k: {"n": len(v), "mean_Q": float(np.mean(v)) if v else None,
                                           "positive": int(sum(q > 0 for q in v))} for k, v in observed.items()}}
     if can_render and flips:
-        # render the first flip pair (object turned, same grasp)
-        key = next(k for k in keys if _query_label(k) == flips[0]["query"])
+        # illustrate with the flip of the largest palm-up advantage (both orientations hold)
+        both = [f for f in flips if f["Q_palm_down"] > 0] or flips
+        pick = max(both, key=lambda f: f["Q_palm_up"] / max(f["Q_palm_down"], 1e-9))
+        key = next(k for k in keys if _query_label(k) == pick["query"])
         run = runs[("fast", *key)]
-        g = next(x for x in run.grasps if x["rank"] == flips[0]["rank"])
+        g = next(x for x in run.grasps if x["rank"] == pick["rank"])
         paths = [figures.render_grasp(run.result, g, out / "renders" / f"palm_{w}.png",
-                                      f"palm {w}: {g['pose']} Q={flips[0]['Q_palm_' + w]:.3g}", config.render_size,
+                                      f"palm {w}: {g['pose']} Q={pick['Q_palm_' + w]:.3g}", config.render_size,
                                       R_world_object=R_world_object_for_palm(g, w == "up"))
                  for w in ("up", "down")]
-        figures.montage(paths, out / "fig27_palm.png", 2, f"{flips[0]['query']}: the same grasp palm up / palm down")
+        figures.montage(paths, out / "fig27_palm.png", 2, f"{pick['query']}, #{pick['rank']} {pick['pose']}: "
+                        "the same grasp palm up / palm down")
         R.figures["palm"] = "fig27_palm.png"
+        R.results["palm"]["figure_example"] = pick
 
     # Q = 0 screening (Fig. 26): rejected grasps, their reasons, and a positive sibling
     screened = []
@@ -340,8 +349,11 @@ def run_experiments(
                                  "sibling": None if sib is None else {"rank": sib["rank"], "Q": sib["quality"]["Q"],
                                                                       "digits": digits_touching(sib)}})
     R.results["screened"] = screened
-    example = next((s for s in screened if s["sibling"] is not None and s["mode"] == "fast"), None) or \
-        next((s for s in screened if s["sibling"] is not None), None) or (screened[0] if screened else None)
+
+    def lost_digits(s: dict[str, Any]) -> int:
+        return len(set(s["sibling"]["digits"]) - set(s["digits"])) if s["sibling"] else -1
+
+    example = max(screened, key=lambda s: (lost_digits(s), s["mode"] == "fast"), default=None)
     R.results["screened_example"] = example
     if can_render and example is not None:
         key = next(k for k in keys if _query_label(k) == example["query"])
@@ -351,21 +363,37 @@ def run_experiments(
         if example["sibling"] is not None:
             g1 = next(g for g in run.grasps if g["rank"] == example["sibling"]["rank"])
             pics.append((g1, f"{g1['pose']} Q={g1['quality']['Q']:.3g} ({'+'.join(digits_touching(g1))})"))
-        paths = [figures.render_grasp(run.result, g, out / "renders" / f"fig26_{i}.png", cap, config.render_size)
-                 for i, (g, cap) in enumerate(pics)]
+        paths = [figures.render_grasp(run.result, g, out / "renders" / f"fig26_screened_{i}.png", cap,
+                                      config.render_size) for i, (g, cap) in enumerate(pics)]
         figures.montage(paths, out / "fig26_screened.png", 2, f"{example['query']} ({example['mode']} mode): "
-                        "screened out (left) and kept (right)")
+                        "screened out by Q = 0 (left), same pose kept (right)")
         R.figures["screened"] = "fig26_screened.png"
-    # the thumb's part: every ranked grasp with a thumb contact, re-evaluated without it
+    # the thumb's part (Fig. 26): ranked grasps with a thumb contact, re-evaluated without it
     ablation = []
     for key in keys:
         run = runs[("fast", *key)]
         for g in run.grasps[:3]:
             if "thumb" in digits_touching(g):
                 r = reevaluate(run.result, g, obj=objects[key[0]], drop=lambda n: n.startswith("thumb"))
-                ablation.append({"query": _query_label(key), "pose": g["pose"], "rank": g["rank"],
-                                 "Q": g["quality"]["Q"], "Q_without_thumb": r.Q, "reason": r.reason})
+                ablation.append({"query": _query_label(key), "key": [key[0], key[1]], "pose": g["pose"],
+                                 "rank": g["rank"], "Q": g["quality"]["Q"], "Q_without_thumb": r.Q, "reason": r.reason,
+                                 "thumb_contacts": [n for n in achieved_contacts(g) if n.startswith("thumb")]})
     R.results["thumb_ablation"] = ablation
+    zero = [a for a in ablation if a["Q_without_thumb"] == 0.0]
+    pick = max(zero, key=lambda a: (a["pose"] == "softball", a["Q"]), default=None)
+    R.results["thumb_example"] = pick
+    if can_render and pick is not None:
+        run = runs[("fast", pick["key"][0], pick["key"][1])]
+        g = next(x for x in run.grasps if x["rank"] == pick["rank"])
+        g_no = {**g, "contacts": [{**c, "achieved": c["achieved"] and not c["name"].startswith("thumb")}
+                                  for c in g["contacts"]]}
+        paths = [figures.render_grasp(run.result, g_no, out / "renders" / "fig26_thumb_0.png",
+                                      f"{g['pose']} without thumb contacts Q=0", config.render_size),
+                 figures.render_grasp(run.result, g, out / "renders" / "fig26_thumb_1.png",
+                                      f"{g['pose']} with thumb Q={g['quality']['Q']:.3g}", config.render_size)]
+        figures.montage(paths, out / "fig26_thumb.png", 2, f"{pick['query']}, #{pick['rank']} {pick['pose']}: "
+                        "contacts on one side (left) vs an extra thumb contact (right)")
+        R.figures["thumb"] = "fig26_thumb.png"
 
     # ------------------------------------------------------------ real meshes
     note("real meshes", 0.8)
@@ -433,7 +461,8 @@ def _real_meshes(R: ExperimentResults, db: Database, cols: list[str], params: Pa
                  "best_of_kind_Q": max((g["quality"]["Q"] for g in run.grasps if g["pose"] in kinds), default=None)}
         if can_render and top is not None:
             stem = f"renders/real_{Path(f).stem}.png"
-            figures.render_grasp(run.result, top, R.out / stem, f"{Path(f).stem}: {top['pose']} Q={top['quality']['Q']:.3g}",
+            figures.render_grasp(run.result, top, R.out / stem,
+                                 f"{Path(f).stem}: {top['pose']} Q={top['quality']['Q']:.3g}",
                                  cfg.render_size, R_world_object=o.R_world_object)
             entry["figure"] = stem
         grasps.append(entry)
@@ -461,5 +490,4 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
-__all__ = ["ExperimentConfig", "ExperimentResults", "REAL_OBJECTS", "find_data_dir",
-           "run_experiments"]
+__all__ = ["REAL_OBJECTS", "ExperimentConfig", "ExperimentResults", "find_data_dir", "run_experiments"]

@@ -43,13 +43,15 @@ class PinnedDatabase(Database):
     feature cache.
     """
 
-    def __init__(self, db: Database, poses: Sequence[str], params: Params = Params()) -> None:
-        feats = dict(zip(db.names, db.pose_features(params), strict=True))
+    def __init__(self, db: Database, poses: Sequence[str], params: Params | None = None) -> None:
+        feats = dict(zip(db.names, db.pose_features(params or Params()), strict=True))
         super().__init__(db.root, [db.record(p) for p in poses], name=f"{db.name} ({', '.join(poses)})")
         self._objects = db._objects
         self._feats = [feats[p] for p in poses]
 
-    def pose_features(self, params: Params = Params(), progress: Callable[[str], None] | None = None) -> list[PoseFeatures]:
+    def pose_features(self, params: Params | None = None,
+                      progress: Callable[[str], None] | None = None) -> list[PoseFeatures]:
+        """The chosen poses' features and weights, as computed for the full database."""
         return list(self._feats)
 
 
@@ -130,7 +132,8 @@ def run_query(
     """Synthesise grasps for one query and keep everything it reports, timed.
 
     When every candidate is pruned (:class:`NoGraspError`) the run still lists the candidate
-    poses with their scores and zero alignments, taken from the same matching step.
+    poses: the error's ``candidates`` when it carries them, else their scores (from the same,
+    seeded matching step) with zero alignments.
     """
     variant = tendons or ("paper" if mode == "paper" else "anatomical")
     t0 = time.perf_counter()
@@ -139,8 +142,8 @@ def run_query(
                          mass_kg=mass_kg)
     except NoGraspError as e:
         seconds = time.perf_counter() - t0
-        return QueryRun(key, mode, variant, seconds, {}, _candidates_without_alignments(obj, region, db, poses, seed, mode),
-                        [], [], error=str(e))
+        cands = getattr(e, "candidates", None) or _candidates_without_alignments(obj, region, db, poses, seed, mode)
+        return QueryRun(key, mode, variant, seconds, {}, cands, [], [], error=str(e))
     seconds = time.perf_counter() - t0
     return QueryRun(key, mode, variant, seconds, dict(res.seconds), res.candidates, res.grasps, res.rejected,
                     result=res)

@@ -87,9 +87,7 @@ def local_meshes(hand: HandModel) -> tuple[trimesh.Trimesh, ...]:
     return _local_meshes_cached(hand.params.length_m, hand.params.breadth_m)
 
 
-def posed_meshes(
-    hand: HandModel, q: FloatArray, T_object_hand: FloatArray | None = None
-) -> dict[str, trimesh.Trimesh]:
+def posed_meshes(hand: HandModel, q: FloatArray, T_object_hand: FloatArray | None = None) -> dict[str, trimesh.Trimesh]:
     """Closed meshes of every segment posed by joint angles ``q`` (21,) [rad].
 
     Args:
@@ -160,9 +158,7 @@ def _surface_samples_cached(length: float, breadth: float, spacing: float) -> Su
                 for phi in (0.5, 1.0, 1.5):
                     rt = r1 * np.cos(phi * np.pi / 4)
                     xt = seg.length + r1 * np.sin(phi * np.pi / 4)
-                    ring = np.stack(
-                        [np.full(n_rg, xt), rt * np.cos(ang), rt * np.sin(ang)], axis=-1
-                    )
+                    ring = np.stack([np.full(n_rg, xt), rt * np.cos(ang), rt * np.sin(ang)], axis=-1)
                     pts = np.concatenate([pts, ring])
         segs.append(np.full(len(pts), i, dtype=np.int64))
         locs.append(pts)

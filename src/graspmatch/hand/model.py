@@ -255,9 +255,7 @@ class HandModel:
     @cached_property
     def segments(self) -> tuple[Segment, ...]:
         HL, HB = self.params.length_m, self.params.breadth_m
-        segs: list[Segment] = [
-            Segment("palm", -1, np.zeros(3), np.eye(3), (), (), (), 0.0, (0.0, 0.0))
-        ]
+        segs: list[Segment] = [Segment("palm", -1, np.zeros(3), np.eye(3), (), (), (), 0.0, (0.0, 0.0))]
         for f in FINGERS:
             p = HAND_PROPORTIONS[f]
             th = SEGMENT_THICKNESS[f]
@@ -267,21 +265,41 @@ class HandModel:
             rad = tuple(t * HB / 2 for t in th)
             segs.append(
                 Segment(
-                    f"{f}_proximal", 0, np.array([p["mcp_x"] * HL, 0.0, p["mcp_z"] * HB]),
-                    _rot_y(-REST_SPLAY[f]), (i0 + 1, i0), ("y", "z"), (ABD_SIGN[f], 1.0),
-                    lens[0], (rad[0], 0.5 * (rad[0] + rad[1])),
+                    f"{f}_proximal",
+                    0,
+                    np.array([p["mcp_x"] * HL, 0.0, p["mcp_z"] * HB]),
+                    _rot_y(-REST_SPLAY[f]),
+                    (i0 + 1, i0),
+                    ("y", "z"),
+                    (ABD_SIGN[f], 1.0),
+                    lens[0],
+                    (rad[0], 0.5 * (rad[0] + rad[1])),
                 )
             )
             segs.append(
                 Segment(
-                    f"{f}_middle", base, np.array([lens[0], 0.0, 0.0]), np.eye(3), (i0 + 2,),
-                    ("z",), (1.0,), lens[1], (0.5 * (rad[0] + rad[1]), 0.5 * (rad[1] + rad[2])),
+                    f"{f}_middle",
+                    base,
+                    np.array([lens[0], 0.0, 0.0]),
+                    np.eye(3),
+                    (i0 + 2,),
+                    ("z",),
+                    (1.0,),
+                    lens[1],
+                    (0.5 * (rad[0] + rad[1]), 0.5 * (rad[1] + rad[2])),
                 )
             )
             segs.append(
                 Segment(
-                    f"{f}_distal", base + 1, np.array([lens[1], 0.0, 0.0]), np.eye(3), (i0 + 3,),
-                    ("z",), (1.0,), lens[2], (0.5 * (rad[1] + rad[2]), rad[2] * 0.85),
+                    f"{f}_distal",
+                    base + 1,
+                    np.array([lens[1], 0.0, 0.0]),
+                    np.eye(3),
+                    (i0 + 3,),
+                    ("z",),
+                    (1.0,),
+                    lens[2],
+                    (0.5 * (rad[1] + rad[2]), rad[2] * 0.85),
                 )
             )
         p = HAND_PROPORTIONS["thumb"]
@@ -291,22 +309,41 @@ class HandModel:
         lens = (p["mc"] * HL, p["pp"] * HL, p["dp"] * HL)
         segs.append(
             Segment(
-                "thumb_metacarpal", 0, np.array([p["cmc_x"] * HL, p["cmc_y"] * HB, p["cmc_z"] * HB]),
-                _orthonormal_frame(THUMB_REST_AXIS, THUMB_REST_PULP), (t0 + 1, t0), ("y", "cmc"),
-                (ABD_SIGN["thumb"], 1.0), lens[0], (rad[0], 0.5 * (rad[0] + rad[1])),
+                "thumb_metacarpal",
+                0,
+                np.array([p["cmc_x"] * HL, p["cmc_y"] * HB, p["cmc_z"] * HB]),
+                _orthonormal_frame(THUMB_REST_AXIS, THUMB_REST_PULP),
+                (t0 + 1, t0),
+                ("y", "cmc"),
+                (ABD_SIGN["thumb"], 1.0),
+                lens[0],
+                (rad[0], 0.5 * (rad[0] + rad[1])),
             )
         )
         segs.append(
             Segment(
-                "thumb_proximal", len(segs) - 1, np.array([lens[0], 0.0, 0.0]), np.eye(3),
-                (t0 + 3, t0 + 2), ("y", "z"), (ABD_SIGN["thumb"], 1.0), lens[1],
+                "thumb_proximal",
+                len(segs) - 1,
+                np.array([lens[0], 0.0, 0.0]),
+                np.eye(3),
+                (t0 + 3, t0 + 2),
+                ("y", "z"),
+                (ABD_SIGN["thumb"], 1.0),
+                lens[1],
                 (0.5 * (rad[0] + rad[1]) * 0.8, 0.5 * (rad[1] + rad[2])),
             )
         )
         segs.append(
             Segment(
-                "thumb_distal", len(segs) - 1, np.array([lens[1], 0.0, 0.0]), np.eye(3), (t0 + 4,),
-                ("z",), (1.0,), lens[2], (0.5 * (rad[1] + rad[2]), rad[2] * 0.85),
+                "thumb_distal",
+                len(segs) - 1,
+                np.array([lens[1], 0.0, 0.0]),
+                np.eye(3),
+                (t0 + 4,),
+                ("z",),
+                (1.0,),
+                lens[2],
+                (0.5 * (rad[1] + rad[2]), rad[2] * 0.85),
             )
         )
         assert tuple(s.name for s in segs) == SEGMENT_NAMES
@@ -321,7 +358,7 @@ class HandModel:
     def ancestors(self) -> NDArray[np.bool_]:
         """(16, 21) True where a DOF moves a segment."""
         out = np.zeros((len(SEGMENT_NAMES), N_DOF), dtype=bool)
-        for i, seg in enumerate(self.segments):
+        for i, _seg in enumerate(self.segments):
             j = i
             while j > 0:
                 for d in self.segments[j].dofs:
@@ -417,9 +454,7 @@ class HandModel:
         out = np.array([c.outward for c in self.contact_points])
         return seg, loc, out
 
-    def points_on_segments(
-        self, kin: Kinematics, segment: NDArray[np.int64], local: FloatArray
-    ) -> FloatArray:
+    def points_on_segments(self, kin: Kinematics, segment: NDArray[np.int64], local: FloatArray) -> FloatArray:
         """Hand-frame positions (n, 3) of points given in segment frames.
 
         Args:
@@ -451,9 +486,7 @@ class HandModel:
         S = self.mirror
         return np.einsum("nij,nj->ni", kin.T_hand_segment[seg][:, :3, :3], out @ S.T)
 
-    def point_jacobian(
-        self, kin: Kinematics, segment: NDArray[np.int64], p_hand: FloatArray
-    ) -> FloatArray:
+    def point_jacobian(self, kin: Kinematics, segment: NDArray[np.int64], p_hand: FloatArray) -> FloatArray:
         """Jacobians (n, 3, 21) of hand-frame points fixed to segments.
 
         Column j is d p / d q_j = axis_j x (p - origin_j) for the DOFs proximal to the segment and

@@ -1,0 +1,56 @@
+"""``graspmatch experiments --out DIR [--quick] [--seed N] [--data DIR]``: the paper's Sec. VI.
+
+Regenerates, on our data, each result of the paper's results section (Fig. 17-21, Table II,
+Sec. VI-D, plus the same analyses on real meshes from ``../shared/data``) and writes
+``DIR/report.md`` and ``DIR/report.html`` with the figures, CSV files of the matrices,
+``results.json`` (deterministic for a seed) and ``timings.json``.  Progress goes to stderr; the
+paths of the two reports are printed on stdout.  ``--quick`` runs a reduced version (a few
+objects and queries, 2 candidate poses; well under a minute).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+
+def experiments_cmd(
+    out: Annotated[Path, typer.Option("--out", help="Folder for report.md, report.html, figures and CSV files.")],
+    quick: Annotated[bool, typer.Option("--quick", help="Reduced run (few objects and queries), for tests.")] = False,
+    seed: Annotated[int, typer.Option(help="Seed of every random step.")] = 0,
+    data: Annotated[Path | None, typer.Option(help="Shared data folder with ycb/ and grab_objects/ "
+                                                   "(default: $GRASPMATCH_DATA or ../shared/data).")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+) -> None:
+    """Reproduce the paper's results section (Sec. VI) on our data and write a report."""
+    from graspmatch.errors import OptionError
+    from graspmatch.experiments import ExperimentConfig, find_data_dir, run_experiments
+
+    data_dir = find_data_dir(data)
+    if data is not None and data_dir is None:
+        raise OptionError(f"--data {data}: no such folder")
+    err = Console(stderr=True)
+    t0 = time.perf_counter()
+    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err,
+                  disable=quiet, transient=True) as prog:
+        bar = prog.add_task("experiments", total=1.0)
+
+        def note(stage: str, frac: float) -> None:
+            prog.update(bar, description=stage, completed=frac)
+
+        run_experiments(out, ExperimentConfig.make(quick=quick, seed=seed, data_dir=data_dir), progress=note)
+    if not quiet:
+        err.print(f"experiments done in {time.perf_counter() - t0:.0f} s"
+                  + ("" if data_dir else " (real meshes skipped: no shared data folder)"))
+    typer.echo(str(out / "report.md"))
+    typer.echo(str(out / "report.html"))
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``experiments`` command to the CLI."""
+    app.command("experiments")(experiments_cmd)
