@@ -32,6 +32,9 @@ from graspmatch.params import Params
 #: A contact counts as achieved within this distance of the surface after refinement (ours) [m].
 CONTACT_ACHIEVED_M = 5e-3
 
+#: Extra candidate poses tried in fast mode when the first ``poses`` give no usable grasp (ours).
+EXTRA_POSES = 5
+
 Progress = Callable[[str, float], None]
 
 
@@ -104,6 +107,7 @@ def synthesize(
     mode: str = "fast",
     mu: float | None = None,
     tendons: str | None = None,
+    extra_poses: int | None = None,
     progress: Progress | None = None,
 ) -> SynthesisResult:
     """Synthesise ranked grasps for an object (see the module docstring).
@@ -127,6 +131,10 @@ def synthesize(
             A12).  Default: ``"paper"`` in paper mode, ``"anatomical"`` in fast mode (as printed,
             the FDP's 6 mm MCP adduction arm leaves the middle, ring and little fingers unable to
             push along their pad normals, so most power grasps cannot be held).
+        extra_poses: when the first ``poses`` candidates give no grasp with Q > 0, go on down the
+            E^w ranking for up to this many more poses, stopping at the first that gives one
+            (ours; default :data:`EXTRA_POSES` in fast mode, 0 in paper mode).  Candidates tried
+            this way are marked ``"extra": true``.
         progress: callback(stage, fraction) for progress display.
 
     Raises:
@@ -179,7 +187,9 @@ def synthesize(
     t = time.perf_counter()
     scores = match_scores(db, query, params)
     seconds["match"] = time.perf_counter() - t
-    chosen = scores[:poses]
+    if extra_poses is None:
+        extra_poses = 0 if mode == "paper" else EXTRA_POSES
+    chosen = scores[: poses + extra_poses]
 
     # --- align, prune, cluster, refine, evaluate
     sdf = _sdf(obj)
@@ -195,6 +205,8 @@ def synthesize(
     grasps: list[dict[str, Any]] = []
     t_align = t_cluster = t_refine = t_quality = 0.0
     for pi, score in enumerate(chosen):
+        if pi >= poses and any(g["quality"]["Q"] > 0 for g in grasps):
+            break  # the extra poses are only tried while no grasp can hold the task
         note(f"align {score.pose}", pi / len(chosen))
         rec: GraspRecord = db.record(score.pose)
         t = time.perf_counter()
@@ -202,6 +214,7 @@ def synthesize(
         t_align += time.perf_counter() - t
         entry = {
             "pose": score.pose,
+            "extra": pi >= poses,
             "E": score.E,
             "Ew": score.Ew,
             "triangles_tested": int(al.n_triangles_tested),
