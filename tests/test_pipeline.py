@@ -135,3 +135,17 @@ def test_python_api_matches_the_json(spray):
     d = r.to_json()
     assert d["grasps"] == json.loads(json.dumps(d["grasps"]))  # plain JSON data
     assert [g["quality"]["Q"] for g in d["grasps"]] == pytest.approx([g["quality"]["Q"] for g in spray.grasps])
+
+
+def test_fast_mode_goes_on_down_the_ranking_when_nothing_holds():
+    from graspmatch.database.shapes import SHAPES
+
+    region = json.dumps(SHAPES["spray_bottle"].region)
+    # on the spray bottle's neck the best pose by E^w (mouse) has no valid alignment
+    with pytest.raises(NoGraspError, match="mouse"):
+        synthesize("builtin:spray_bottle", region=region, poses=1, extra_poses=0)
+    r = synthesize("builtin:spray_bottle", region=region, poses=1)
+    assert r.candidates[0]["pose"] == "mouse" and not r.candidates[0]["extra"]
+    assert r.candidates[0]["alignments"] == 0
+    assert all(c["extra"] for c in r.candidates[1:]) and len(r.grasps) >= 1
+    assert {g["pose"] for g in r.grasps} <= {c["pose"] for c in r.candidates[1:]}
