@@ -150,6 +150,12 @@ def synthesize(
     from graspmatch.refine import refine_grasp
     from graspmatch.region import Region, load_region
 
+    from graspmatch.objects import UNIT_SCALES, UP_AXES
+
+    if units != "auto" and units not in UNIT_SCALES:
+        raise OptionError(f"--units must be auto, {', '.join(UNIT_SCALES)}; not {units!r}")
+    if up != "auto" and up not in UP_AXES:
+        raise OptionError(f"--up must be auto or one of {', '.join(UP_AXES)}; not {up!r}")
     if mode not in ("paper", "fast"):
         raise OptionError(f"--mode must be 'paper' or 'fast', not {mode!r}")
     if poses < 1:

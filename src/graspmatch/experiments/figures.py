@@ -23,7 +23,7 @@ from graspmatch.experiments.matrices import MatchMatrix
 OWN_COLOR = "#d62728"
 BEST_COLOR = "#1f77b4"
 #: A pose scoring this many times the row's best score (or more) is drawn white.
-WHITE_RATIO = 3.0
+WHITE_RATIO = 10.0
 
 
 def _pyplot():  # type: ignore[no-untyped-def]
@@ -64,7 +64,7 @@ def heatmap(
     V = M.row_shade(key, WHITE_RATIO)
     n, m = V.shape
     w = 1.6 + 0.42 * m
-    h = 1.5 + 0.36 * n + 0.9
+    h = 1.5 + 0.36 * n + (1.6 if n < 6 else 0.9)
     fig, ax = plt.subplots(figsize=(w, h), dpi=dpi)
     im = ax.imshow(V, cmap="gray", vmin=0.0, vmax=1.0, aspect="equal", interpolation="nearest")
     ax.set_xticks(range(m), pose_tick_labels(M.cols), rotation=60, ha="right", fontsize=8)
@@ -80,10 +80,15 @@ def heatmap(
         c_best = int(np.argmin(raw[r]))
         ax.plot([c_best], [r], "o", ms=3.2, color=BEST_COLOR)
     ax.set_title(title, fontsize=10)
-    cb = fig.colorbar(im, ax=ax, fraction=0.035, pad=0.02)
-    ratios = [r for r in (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0) if r <= WHITE_RATIO]
+    from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+    divider = make_axes_locatable(ax)
+    wide = n < 6  # a short matrix gets its colour bar below the pose names
+    cax = divider.append_axes("bottom", size=0.14, pad=1.45) if wide else divider.append_axes("right", size=0.18, pad=0.15)
+    cb = fig.colorbar(im, cax=cax, orientation="horizontal" if wide else "vertical")
+    ratios = [r for r in (1.0, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0) if r <= WHITE_RATIO]
     cb.set_ticks([np.log(r) / np.log(WHITE_RATIO) for r in ratios], labels=[f"{r:g}" for r in ratios])
-    cb.set_label(f"score / row's best score (white: {WHITE_RATIO:g}x or more)", fontsize=8)
+    cb.set_label(f"score / the row's best score (white: {WHITE_RATIO:g}x or more)", fontsize=8)
     cb.ax.tick_params(labelsize=7)
     fig.tight_layout()
     path = Path(path)

@@ -8,6 +8,7 @@ removed) with :func:`graspmatch.quality.anatomical.grasp_quality`.
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -142,22 +143,35 @@ def run_query(
                          mass_kg=mass_kg)
     except NoGraspError as e:
         seconds = time.perf_counter() - t0
-        cands = getattr(e, "candidates", None) or _candidates_without_alignments(obj, region, db, poses, seed, mode)
+        cands = getattr(e, "candidates", None) or _candidates_without_alignments(obj, region, db, poses, seed, mode,
+                                                                                 str(e))
         return QueryRun(key, mode, variant, seconds, {}, cands, [], [], error=str(e))
     seconds = time.perf_counter() - t0
     return QueryRun(key, mode, variant, seconds, dict(res.seconds), res.candidates, res.grasps, res.rejected,
                     result=res)
 
 
+#: The per-pose stage counts in the pipeline's NoGraspError message.
+_STAGES = re.compile(r"(\w+): (\d+) triangle matches, (\d+) after the contact check, (\d+) after the collision check")
+
+
 def _candidates_without_alignments(obj: Any, region: Region | None, db: Database, poses: int, seed: int,
-                                   mode: str) -> list[dict[str, Any]]:
+                                   mode: str, message: str = "") -> list[dict[str, Any]]:
+    """Candidate poses of a run whose every alignment was pruned: scores from the (seeded)
+    matching step, stage counts read from the pipeline's message when it states them."""
     from graspmatch.match import match_scores, query_features
     from graspmatch.pipeline import resolve_object
 
     params = Params(mode=mode, seed=seed)  # type: ignore[arg-type]
     q = query_features(resolve_object(obj), region, params)
-    return [{"pose": s.pose, "E": s.E, "Ew": s.Ew, "alignments": 0, "clusters": 0, "clustered": False}
-            for s in match_scores(db, q, params)[:poses]]
+    stages = {m[0]: (int(m[1]), int(m[2])) for m in _STAGES.findall(message)}
+    out = []
+    for s in match_scores(db, q, params)[:poses]:
+        c: dict[str, Any] = {"pose": s.pose, "E": s.E, "Ew": s.Ew, "alignments": 0, "clusters": 0, "clustered": False}
+        if s.pose in stages:
+            c["triangle_matches"], c["after_contact_check"] = stages[s.pose]
+        out.append(c)
+    return out
 
 
 # ----------------------------------------------------------------------------- grasp analysis

@@ -23,6 +23,7 @@ from graspmatch.experiments.paper import (
     PAPER_SECONDS_PER_QUERY,
     PAPER_TABLE_II,
 )
+from graspmatch.experiments.figures import WHITE_RATIO
 from graspmatch.experiments.report import Document
 
 FLAT_POSES = ("cd_case", "large_book")
@@ -68,7 +69,8 @@ def build_report(R: Any) -> Document:  # R: ExperimentResults
         "x 500 kg/m^3; friction mu = 0.5; task: the paper's Fig. 10 gravity task (vertical and 4 forces 20 deg "
         "off vertical); Q is dimensionless (force the hand can apply / force the task needs).",
         "Heatmaps: rows are query objects, columns hand poses (the paper's axes); darker is closer; each row is "
-        "shaded relative to its best pose (black) up to 3x its best score (white), own pose outlined in red, "
+        f"shaded relative to its best pose (black) up to {WHITE_RATIO:g}x its best score (white, log scale), own "
+        "pose outlined in red, "
         "row minimum marked with a blue dot. The raw scores (mm) are in the CSV files.",
     ])
     for n in R.notes:
@@ -159,7 +161,10 @@ def _discrimination(doc: Document, res: dict[str, Any], figs: dict[str, Any]) ->
               rows, "For each object of a group, the rank (1..16, own pose excluded) of the other group members' poses.")
     grouped = [g for g in res["groups"] if g["Ew"]["mean_rank_in_group"] <= 3.0]
     apart = [g for g in res["groups"] if g["Ew"]["mean_rank_in_group"] > 3.0]
-    names = lambda gs: "; ".join(", ".join(x["Ew"]["labels"]) for x in gs) or "none"  # noqa: E731
+
+    def names(gs: list[dict[str, Any]]) -> str:
+        return "; ".join(", ".join(x["Ew"]["labels"]) for x in gs) or "none"
+
     doc.compare(
         "objects 4, 5 and 7 (medium cylinders), 8 and 9 (flat), 15 and 16 (phone, remote) \"group together\" in "
         "Fig. 18.",
@@ -247,18 +252,19 @@ def _table2(doc: Document, res: dict[str, Any]) -> None:
         tot_paper = sum(c.alignments for c in paper)
         tm = sum(c.get("triangle_matches", 0) or 0 for c in pm["candidates"])
         ac = sum(c.get("after_contact_check", 0) or 0 for c in pm["candidates"])
-        if pm["error"]:
-            loss = "every candidate was pruned (" + pm["error"].split("(", 1)[-1].rstrip(")") + ")"
-        elif tm and ac < 0.2 * tm:
+        if tm and ac < 0.2 * tm:
             loss = (f"most triangle matches fail the 1 cm / 1 rad check of all the pose's contacts ({tm} matches, "
                     f"{ac} pass)")
+        elif ac > tot_p:
+            loss = f"the collision check removes most alignments that pass the contact check ({ac} -> {tot_p})"
         else:
             loss = f"few random triangles match the pose's triangle ({tm} matches)"
         doc.compare(
             f"{_paper_row(name, partial)}; {tot_paper} valid alignments, {PAPER_CANDIDATES[(name, partial)]} candidates.",
             f"paper mode {', '.join(_cand(c) for c in pm['candidates'])}: {tot_p} alignments, {pm['n_candidates']} "
             f"candidates; fast mode {tot_f} alignments, {fm['n_candidates']} candidates.",
-            (f"our candidates share {len(shared)} of the paper's {len(paper)} poses ({', '.join(shared) or 'none'}) "
+            (f"our candidates include all {len(paper)} of the paper's poses; " if len(shared) == len(paper) else
+             f"our candidates share {len(shared)} of the paper's {len(paper)} poses ({', '.join(shared) or 'none'}) "
              "because our E^w ranks the poses differently (Fig. 19/20); ")
             + f"our paper-mode counts are {'lower' if tot_p < tot_paper else 'higher'} than the paper's because {loss}, "
               "and the fast mode's indexed search, which tries every surface point as the third vertex, finds "
@@ -292,9 +298,13 @@ def _fig21(doc: Document, res: dict[str, Any]) -> None:
             f"{e['paper_pose']} pose: {got}{sub}.",
             ("Agrees in kind: the pose fits the part and its alignments spread around it in several orientations."
              if not pin["error"] and c["alignments"] > 0 else
-             f"Differs: our {e['paper_pose']} grasp (made by auto-grasp on our procedural {e['paper_pose'].replace('_', ' ')}) "
-             "cannot be placed on our object with all its contacts on the surface and no deep penetration, so the "
-             "pruning removes it; our matching ranks other poses first anyway (Table II)."))
+             f"Differs: our {e['paper_pose']} grasp (auto-grasped on our procedural {e['paper_pose'].replace('_', ' ')}) "
+             + (f"has {c['triangle_matches']} triangle matches on our object but only {c['after_contact_check']} keep "
+                "every contact within 1 cm / 1 rad of the surface"
+                + (" and none of those is free of penetration deeper than 1.5 cm" if c["after_contact_check"] else "")
+                + ", so pruning removes it" if "triangle_matches" in c else
+                "cannot be placed on our object, so pruning removes it")
+             + "; our matching ranks other poses first anyway (Table II)."))
 
 
 # ------------------------------------------------------------------------------ Sec. VI-D
