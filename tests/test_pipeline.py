@@ -142,8 +142,9 @@ def test_fast_mode_goes_on_down_the_ranking_when_nothing_holds():
 
     region = json.dumps(SHAPES["spray_bottle"].region)
     # on the spray bottle's neck the best pose by E^w (mouse) has no valid alignment
-    with pytest.raises(NoGraspError, match="mouse"):
+    with pytest.raises(NoGraspError, match="mouse") as ex:
         synthesize("builtin:spray_bottle", region=region, poses=1, extra_poses=0)
+    assert [c["pose"] for c in ex.value.candidates] == ["mouse"] and ex.value.candidates[0]["alignments"] == 0
     r = synthesize("builtin:spray_bottle", region=region, poses=1)
     assert r.candidates[0]["pose"] == "mouse" and not r.candidates[0]["extra"]
     assert r.candidates[0]["alignments"] == 0

@@ -42,4 +42,12 @@ class OptionError(GraspmatchError, ValueError):
 
 
 class NoGraspError(GraspmatchError):
-    """The pipeline removed every candidate; the message says which stage and how many."""
+    """The pipeline removed every candidate; the message says which stage and how many.
+
+    ``candidates`` holds the per-pose stage counts (the same dicts as ``grasps.json``'s
+    ``candidates``) when the pipeline raised it.
+    """
+
+    def __init__(self, message: str, candidates: list | None = None) -> None:
+        super().__init__(message)
+        self.candidates = list(candidates or [])

@@ -337,7 +337,7 @@ def synthesize(
             f"the contact check, {c['alignments']} after the collision check"
             for c in candidates
         )
-        raise NoGraspError(f"no grasp survived alignment and pruning for {obj.name} ({stages})")
+        raise NoGraspError(f"no grasp survived alignment and pruning for {obj.name} ({stages})", candidates)
     ranked = sorted([g for g in grasps if g["quality"]["Q"] > 0], key=lambda g: -g["quality"]["Q"])
     rejected = [g for g in grasps if g["quality"]["Q"] <= 0]
     if top is not None:

@@ -84,7 +84,10 @@ def heatmap(
 
     divider = make_axes_locatable(ax)
     wide = n < 6  # a short matrix gets its colour bar below the pose names
-    cax = divider.append_axes("bottom", size=0.14, pad=1.45) if wide else divider.append_axes("right", size=0.18, pad=0.15)
+    if wide:
+        cax = divider.append_axes("bottom", size=0.14, pad=1.45)
+    else:
+        cax = divider.append_axes("right", size=0.18, pad=0.15)
     cb = fig.colorbar(im, cax=cax, orientation="horizontal" if wide else "vertical")
     ratios = [r for r in (1.0, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0) if r <= WHITE_RATIO]
     cb.set_ticks([np.log(r) / np.log(WHITE_RATIO) for r in ratios], labels=[f"{r:g}" for r in ratios])

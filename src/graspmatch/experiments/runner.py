@@ -353,7 +353,10 @@ def run_experiments(
     def lost_digits(s: dict[str, Any]) -> int:
         return len(set(s["sibling"]["digits"]) - set(s["digits"])) if s["sibling"] else -1
 
-    example = max(screened, key=lambda s: (lost_digits(s), s["mode"] == "fast"), default=None)
+    def contrast(s: dict[str, Any]) -> tuple[int, bool, float]:
+        return lost_digits(s), s["mode"] == "fast", s["sibling"]["Q"] if s["sibling"] else 0.0
+
+    example = max(screened, key=contrast, default=None)
     R.results["screened_example"] = example
     if can_render and example is not None:
         key = next(k for k in keys if _query_label(k) == example["query"])
@@ -452,7 +455,8 @@ def _real_meshes(R: ExperimentResults, db: Database, cols: list[str], params: Pa
         note(f"real meshes: {f}", 0.8 + 0.15 * i / len(objs))
         run = run_query((f, False), o, None, db=db, mode="fast", poses=cfg.poses, seed=cfg.seed)
         top = run.grasps[0] if run.grasps else None
-        entry = {"file": f, "up": o.up, "kinds": list(kinds), "seconds": run.seconds,
+        R.timings.setdefault("real_s", {})[f] = run.seconds
+        entry = {"file": f, "up": o.up, "kinds": list(kinds),
                  "mass_kg": run.result.object["mass_kg"] if run.result else None,
                  "candidates": [(c["pose"], c["alignments"], c["clusters"] if c["clustered"] else None)
                                 for c in run.candidates],

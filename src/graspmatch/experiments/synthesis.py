@@ -105,9 +105,10 @@ class QueryRun:
         return out
 
     def summary(self) -> dict[str, Any]:
+        """The run's results, JSON-ready, without its (non-deterministic) timings."""
         return {
             "object": self.key[0], "partial": self.key[1], "mode": self.mode, "tendons": self.tendons,
-            "seconds": self.seconds, "stage_seconds": self.stage_seconds, "candidates": self.candidates,
+            "candidates": self.candidates,
             "n_candidates": self.n_candidates(), "best_Q": self.best_Q(), "error": self.error,
             "grasps": [_grasp_summary(g) for g in self.all_grasps],
         }
