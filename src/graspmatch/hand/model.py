@@ -40,7 +40,7 @@ Segment lengths come from hand length and breadth with Buchholz et al. (1992) pr
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import Literal
 
 import numpy as np
@@ -245,6 +245,14 @@ class ContactPoint:
     outward: FloatArray
 
 
+@lru_cache(maxsize=16)
+def _contact_points_for(params: HandParams) -> tuple[ContactPoint, ...]:
+    """The 38 contact points of a hand size, built once (they need ray casts on the palm)."""
+    from graspmatch.hand.contacts import build_contact_points
+
+    return build_contact_points(HandModel(params))
+
+
 @dataclass(frozen=True)
 class HandModel:
     """The kinematic hand model: segments, joints, limits and the 38 potential contact points."""
@@ -432,9 +440,7 @@ class HandModel:
     @cached_property
     def contact_points(self) -> tuple[ContactPoint, ...]:
         """The 38 potential contact points (see :mod:`graspmatch.hand.contacts`)."""
-        from graspmatch.hand.contacts import build_contact_points
-
-        return build_contact_points(self)
+        return _contact_points_for(self.params)
 
     @cached_property
     def contact_names(self) -> tuple[str, ...]:
