@@ -39,7 +39,7 @@ import json
 import math
 from functools import lru_cache
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Final, Literal, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,8 +58,8 @@ from graspmatch.hand.model import JOINT_NAMES, HandModel, HandParams
 
 FloatArray = NDArray[np.float64]
 
-FORMAT = "graspmatch.grasp"
-VERSION = 1
+FORMAT: Final = "graspmatch.grasp"
+VERSION: Final = 1
 UNITS_SCALE: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 UP_AXES: tuple[str, ...] = ("+x", "-x", "+y", "-y", "+z", "-z")
 #: Orthonormality tolerance of the rotation part of T_object_hand.
@@ -278,7 +278,8 @@ class GraspFile(_Model):
         n = n / np.linalg.norm(n, axis=1, keepdims=True)
         ids = [int(i) for i in np.asarray(contact_ids).reshape(-1)]
         return cls(
-            object=object if object is not None else ObjectRef(),
+            # a dict is validated into an ObjectRef by pydantic
+            object=cast(ObjectRef, object) if object is not None else ObjectRef(),
             hand=HandRef(length_m=hp.length_m, breadth_m=hp.breadth_m, side=hp.side),
             T_object_hand=np.asarray(T_object_hand, dtype=np.float64).tolist(),
             joint_angles=HandModel.angles_to_dict(np.asarray(q, dtype=np.float64)),
@@ -395,7 +396,7 @@ def _cylinder_power_grasp(hand: HandModel, radius: float, height: float, contact
     lim = hand.joint_limits
     xc = 0.378 * HL  # axis over the mid/distal palm (70 mm for HL = 185 mm)
     palm_ids = [i for i, c in enumerate(hand.contact_points) if c.segment == 0]
-    P0 = hand.contact_positions(hand.zero_pose(), palm_ids)
+    P0 = hand.contact_positions(hand.zero_pose(), np.asarray(palm_ids, dtype=np.int64))
     # lowest axis height that keeps every palm point outside the cylinder
     dx = P0[:, 0] - xc
     near = np.abs(dx) < radius
@@ -413,7 +414,7 @@ def _cylinder_power_grasp(hand: HandModel, radius: float, height: float, contact
         def res(x: FloatArray, idx: list[int] = idx, ids: list[int] = ids) -> FloatArray:
             qq = q.copy()
             qq[idx] = x
-            return dist(hand.contact_positions(qq, ids)) - radius
+            return dist(hand.contact_positions(qq, np.asarray(ids, dtype=np.int64))) - radius
 
         sol = least_squares(res, np.deg2rad([40.0, 40.0, 20.0]), bounds=(lim[idx, 0], lim[idx, 1]))
         q[idx] = sol.x
@@ -426,7 +427,7 @@ def _cylinder_power_grasp(hand: HandModel, radius: float, height: float, contact
     def tres(x: FloatArray) -> FloatArray:
         qq = q.copy()
         qq[tidx] = x
-        P = hand.contact_positions(qq, tids)
+        P = hand.contact_positions(qq, np.asarray(tids, dtype=np.int64))
         return np.r_[P[0] - target, dist(P[1:]) - radius]
 
     q[tidx] = least_squares(tres, np.zeros(5), bounds=(lim[tidx, 0], lim[tidx, 1])).x
@@ -458,12 +459,12 @@ def _example_cached(side: str) -> str:
     grasp = GraspFile.from_arrays(
         q=g["q"], T_object_hand=g["T"], contact_ids=g["ids"], contact_positions=g["positions"],
         contact_normals=g["normals"], hand=hand.params,
-        object=ObjectRef(
+        object=ObjectRef.model_validate(dict(
             name="example_cylinder", path=None, units="m", up_axis="+z",
             mass_kg=mass_from_volume(volume), center_of_mass=[0.0, 0.0, 0.0], volume_m3=volume,
             torque_scale_m=math.hypot(r, hgt / 2),
-            shape={"type": "cylinder", "radius_m": r, "height_m": hgt, "axis": "+z"},
-        ),
+            shape={"type": "cylinder", "radius_m": r, "height_m": hgt, "axis": "+z"},  # an extra field
+        )),
         description="built-in example: power grasp of an upright 6 cm x 12 cm cylinder",
     )
     return grasp.model_dump_json()

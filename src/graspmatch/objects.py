@@ -43,7 +43,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 import trimesh
@@ -157,7 +157,7 @@ def _scene_to_mesh(scene: trimesh.Scene) -> trimesh.Trimesh | None:
         return None
     if len(parts) == 1:
         return parts[0]
-    return trimesh.util.concatenate(parts)
+    return cast(trimesh.Trimesh, trimesh.util.concatenate(parts))
 
 
 def read_mesh_file(path: str | Path) -> trimesh.Trimesh:

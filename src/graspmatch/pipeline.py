@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import trimesh
@@ -143,7 +143,7 @@ def synthesize(
     from graspmatch.align import align_pose, index_points
     from graspmatch.cluster import cluster_rotations
     from graspmatch.database.store import region_points
-    from graspmatch.hand.tendons import load_tendon_model
+    from graspmatch.hand.tendons import Variant, load_tendon_model
     from graspmatch.quality.anatomical import grasp_quality
     from graspmatch.quality.epsilon import ferrari_canny_epsilon, torque_scale_from_vertices
     from graspmatch.quality.task import mass_from_volume, resolve_task
@@ -164,7 +164,7 @@ def synthesize(
     tendons = tendons or ("paper" if mode == "paper" else "anatomical")
     if tendons not in ("paper", "anatomical"):
         raise OptionError(f"--tendons must be 'paper' or 'anatomical', not {tendons!r}")
-    tendon_model = load_tendon_model(tendons)
+    tendon_model = load_tendon_model(cast(Variant, tendons))  # checked just above
     if mu is not None:
         params = params.with_(mu=mu)
     seconds: dict[str, float] = {}

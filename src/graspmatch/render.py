@@ -132,7 +132,8 @@ def _gl_for_process(pid: int) -> tuple[Any, Any, Any]:
             "rendering needs the Python package moderngl: pip install 'moderngl>=5.10'"
         ) from e
     try:
-        ctx = moderngl.create_standalone_context(backend="egl", require=330)
+        # moderngl's stub types **settings as dict values; backend is a str
+        ctx = moderngl.create_standalone_context(backend="egl", require=330)  # type: ignore[arg-type]
     except Exception as e:
         raise RenderBackendError(
             f"cannot create a headless OpenGL 3.3 context through EGL ({e}); install Mesa's "
@@ -450,6 +451,12 @@ PREFERRED_ELEVATION_DEG = 25.0
 CONTACT_SEEN_PX = 6.0
 
 
+def _vec3(a: FloatArray) -> tuple[float, float, float]:
+    """A (3,) array as a tuple of three Python floats."""
+    x, y, z = map(float, a)
+    return x, y, z
+
+
 def _score_views(parts: list[_Part], up: FloatArray, aspect: float) -> list[View]:
     """Every candidate view with its score (see :data:`VIEW_WEIGHTS`)."""
     target = _target(parts)
@@ -461,7 +468,7 @@ def _score_views(parts: list[_Part], up: FloatArray, aspect: float) -> list[View
         for az, el, d in _candidate_directions(up):
             eye, radius = _fit_view(d, up, target, points, aspect)
             v = View(
-                tuple(map(float, eye)), tuple(map(float, target)), tuple(map(float, up)), az, el
+                _vec3(eye), _vec3(target), _vec3(up), az, el
             )
             ids = frame.ids(_look_at(v, aspect, radius))
             views.append(v)
@@ -476,13 +483,13 @@ def _score_views(parts: list[_Part], up: FloatArray, aspect: float) -> list[View
     obj = rel[:, kinds == "object"].mean(axis=1)
     c = px[:, kinds == "contact"]
     seen = np.minimum(c / CONTACT_SEEN_PX, 1.0).mean(axis=1) if c.shape[1] else 0.0
-    el = np.deg2rad([v.elevation_deg for v in views])
+    el_rad = np.deg2rad([v.elevation_deg for v in views])
     W = VIEW_WEIGHTS
     score = (
         W["contacts"] * seen
         + W["hand"] * hand
         + W["object"] * obj
-        - W["elevation"] * np.abs(el - np.deg2rad(PREFERRED_ELEVATION_DEG))
+        - W["elevation"] * np.abs(el_rad - np.deg2rad(PREFERRED_ELEVATION_DEG))
     )
     return [
         View(v.eye, v.target, v.up, v.azimuth_deg, v.elevation_deg, round(float(sc), 6))

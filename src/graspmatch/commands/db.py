@@ -243,8 +243,9 @@ def validate_database(path: str | Path, params: Params | None = None) -> Validat
 def records_table(db: Database) -> Table:
     """Rich table of a database's records."""
     t = Table(title=f"{db.name} ({len(db)} grasps) - {db.root}")
-    for col, kw in (("name", {}), ("object", {}), ("grasp type", {}),
-                    ("contacts", {"justify": "right"}), ("region", {})):
+    columns: tuple[tuple[str, dict[str, Any]], ...] = (
+        ("name", {}), ("object", {}), ("grasp type", {}), ("contacts", {"justify": "right"}), ("region", {}))
+    for col, kw in columns:
         t.add_column(col, **kw)
     for r in db.records:
         t.add_row(r.name, r.object.mesh, r.grasp_type, str(len(r.contacts)),

@@ -34,7 +34,7 @@ import shutil
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, cast
 
 import numpy as np
 
@@ -44,6 +44,7 @@ from graspmatch.database.record import (
     RecordContact,
     RecordHand,
     RecordObject,
+    as_vec3,
     largest_triangle,
     save_record,
 )
@@ -139,9 +140,8 @@ def parse_pose(data: Any, source: str = "<pose>") -> PoseInput:
     if not isinstance(h, Mapping):
         raise GraspFileError(source, 'field hand must be {"length_m", "breadth_m", "side"}')
     try:
-        hand = HandParams(
-            float(h.get("length_m", 0.185)), float(h.get("breadth_m", 0.085)), str(h.get("side", "right"))
-        )  # type: ignore[arg-type]
+        side = cast(Literal["right", "left"], str(h.get("side", "right")))  # HandParams checks the value
+        hand = HandParams(float(h.get("length_m", 0.185)), float(h.get("breadth_m", 0.085)), side)
     except (TypeError, ValueError) as e:
         raise GraspFileError(source, f"field hand: {e}") from None
     return PoseInput(T, q, hand, source)
@@ -255,7 +255,7 @@ def _copy_into(db_root: Path, src: Path) -> str:
     if src.suffix.lower() == ".gltf":
         import trimesh
 
-        data = trimesh.load(str(src), process=False).export(file_type="glb")
+        data = cast(trimesh.Scene, trimesh.load(str(src), process=False)).export(file_type="glb")
         tmp = meshes / f".{src.stem}.glb.tmp"
         tmp.write_bytes(data)
         src_bytes_path, suffix = tmp, ".glb"
@@ -409,8 +409,8 @@ def add_grasp(
         RecordContact(
             id=int(i),
             name=model.contact_names[i],
-            position=tuple(float(x) for x in p),
-            normal=tuple(float(x) for x in n),
+            position=as_vec3(p),
+            normal=as_vec3(n),
         )
         for i, p, n in zip(ids, found.positions, found.normals, strict=True)
     ]

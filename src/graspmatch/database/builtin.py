@@ -134,12 +134,12 @@ BUILTIN_GRASPS: tuple[BuiltinGrasp, ...] = (
         "cd_case",
         "flat",
         GraspSpec(
-            target=(0.0, 0.003, 0.005),
+            target=(-0.045, 0.003, 0.005),
             palm_direction=(0.0, 0.0, 1.0),
             thumb_direction=(-1.0, 0.0, 0.0),
             palm_point=(0.120, 0.0, 0.0),
             preshape={**_fingers(0.05, 0.05), "thumb_cmc_abd": -0.7},
-            thumb_target=(-0.02, 0.035, 0.010),
+            thumb_target=(-0.071, 0.03, 0.005),  # the case's edge face on the thumb side
             closing=_closing(
                 index_mcp_flex=0.3,
                 middle_mcp_flex=0.3,

@@ -15,6 +15,7 @@ from graspmatch.database.record import (
     RecordContact,
     RecordHand,
     RecordObject,
+    as_vec3,
     largest_triangle,
     save_record,
 )
@@ -46,7 +47,7 @@ def build_builtin_database(out: str | Path, progress: Callable[[str], None] | No
         res = auto_grasp(hand, sdf, g.spec)
         contacts = [
             RecordContact(
-                id=int(i), name=hand.contact_names[i], position=tuple(map(float, p)), normal=tuple(map(float, n))
+                id=int(i), name=hand.contact_names[i], position=as_vec3(p), normal=as_vec3(n)
             )
             for i, p, n in zip(res.contact_ids, res.contact_surface_points, res.contact_normals, strict=True)
         ]

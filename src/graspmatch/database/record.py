@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import itertools
 import json
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Final, Literal, cast
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -17,8 +18,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from graspmatch.errors import DatabaseError
 from graspmatch.hand.model import JOINT_NAMES, HandModel, HandParams
 
-RECORD_FORMAT = "graspmatch.record"
-RECORD_VERSION = 1
+RECORD_FORMAT: Final = "graspmatch.record"
+RECORD_VERSION: Final = 1
 
 
 class RecordObject(BaseModel):
@@ -41,6 +42,11 @@ class RecordHand(BaseModel):
 
     def params(self) -> HandParams:
         return HandParams(self.length_m, self.breadth_m, self.side)
+
+
+def as_vec3(a: Iterable[Any]) -> tuple[float, float, float]:
+    """``tuple(float(x) for x in a)``, typed as a 3-vector (pydantic checks the length)."""
+    return cast(tuple[float, float, float], tuple(float(x) for x in a))
 
 
 class RecordContact(BaseModel):

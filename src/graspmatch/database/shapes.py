@@ -210,7 +210,7 @@ def coke_bottle() -> trimesh.Trimesh:
 
 
 def light_bulb() -> trimesh.Trimesh:
-    prof = [(8, 0), (12, 2), (13.2, 5), (13.2, 25), (15, 30), (19, 38)]
+    prof: list[tuple[float, float]] = [(8, 0), (12, 2), (13.2, 5), (13.2, 25), (15, 30), (19, 38)]
     # globe of radius 30 mm centred at z = 72
     for a in np.linspace(-1.1, np.pi / 2, 22):
         prof.append((30 * np.cos(a), 72 + 30 * np.sin(a)))

@@ -23,6 +23,7 @@ import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -169,7 +170,7 @@ class Database:
             except (OSError, KeyError, ValueError):
                 pass  # corrupt or stale: rebuild
         feats = compute_pose_features(self, params, progress=progress)
-        arrays = {}
+        arrays: dict[str, Any] = {}  # Any: numpy's savez stub would match the values to allow_pickle
         for i, f in enumerate(feats):
             arrays[f"v{i}"], arrays[f"w{i}"], arrays[f"e{i}"] = f.values, f.weights, np.float64(f.epsilon)
         fd, tmp = tempfile.mkstemp(dir=cache.parent, suffix=".npz.tmp")

@@ -7,6 +7,7 @@ are our record names (``graspmatch.database.shapes.DATABASE_SHAPES``), in the pa
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypedDict
 
 #: Sec. VI-A groupings that "group together" in Fig. 18 (1-based paper numbers).
 PAPER_GROUPS: tuple[tuple[int, ...], ...] = ((4, 5, 7), (8, 9), (15, 16))
@@ -103,9 +104,18 @@ PAPER_BEST_POSE: dict[tuple[str, bool], tuple[str, ...]] = {
 #: finger contacts only -> Q = 0; with an extra thumb contact -> Q = 12.56.
 PAPER_FIG26 = {"one_side_Q": 0.0, "with_thumb_Q": 12.56}
 
+
+class PaperFig27(TypedDict):
+    """Fig. 27 quality values: phone grasp without a thumb contact, palm up, the two palm-down grasps."""
+
+    no_thumb_Q: float
+    palm_up_Q: float
+    palm_down_Q: tuple[float, float]
+
+
 #: Fig. 27: phone candidates for the spray bottle (whole): no thumb contact 1.55; palm up 24.3;
 #: palm down 13.2 and 13.58 (similar contacts, different orientation).
-PAPER_FIG27 = {"no_thumb_Q": 1.55, "palm_up_Q": 24.3, "palm_down_Q": (13.2, 13.58)}
+PAPER_FIG27: PaperFig27 = {"no_thumb_Q": 1.55, "palm_up_Q": 24.3, "palm_down_Q": (13.2, 13.58)}
 
 #: Sec. VII: "processing a new object to obtain a small set of grasps to present to the user
 #: requires several minutes of running time" (2007 hardware).

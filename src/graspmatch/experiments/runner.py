@@ -174,9 +174,9 @@ def run_experiments(
     M_db = reorder(score_matrix(db, database_queries(db, names), params), cols)
     _matrix_outputs(R, "database", M_db, "fig17_E", "fig18_Ew", "Fig. 17: E", "Fig. 18: E^w")
     groups = []
-    for g in PAPER_GROUPS:
-        members = [DATABASE_SHAPES[i - 1].name for i in g]
-        labels = [f"{i}-{DATABASE_SHAPES[i - 1].label}" for i in g]
+    for group in PAPER_GROUPS:
+        members = [DATABASE_SHAPES[i - 1].name for i in group]
+        labels = [f"{i}-{DATABASE_SHAPES[i - 1].label}" for i in group]
         if config.quick and not set(members) & set(QUICK_DATABASE_ROWS):
             continue
         groups.append({key: group_stats(M_db, key, members, labels).__dict__ for key in ("E", "Ew")})
@@ -217,19 +217,19 @@ def run_experiments(
                                 seed=config.seed)
                 samples.append(run.seconds)
                 if rep == 0:
-                    runs[(mode, *key)] = run
+                    runs[(mode, key[0], key[1])] = run
             times.setdefault(_query_label(key), {})[mode] = samples
-    R.results["table2"] = {f"{m}|{k[0]}|{int(k[1])}": r.summary() for (m, *k), r in runs.items()}
+    R.results["table2"] = {f"{m}|{k0}|{int(k1)}": r.summary() for (m, k0, k1), r in runs.items()}
     R.timings["per_query"] = {
         q: {m: {"median_s": statistics.median(v), "samples_s": v} for m, v in d.items()} for q, d in times.items()
     }
-    R.timings["stages"] = {f"{m}|{k[0]}|{int(k[1])}": r.stage_seconds for (m, *k), r in runs.items()}
+    R.timings["stages"] = {f"{m}|{k0}|{int(k1)}": r.stage_seconds for (m, k0, k1), r in runs.items()}
 
     # ------------------------------------------------------------ tendon variants (one query)
     key = keys[0]
     other = run_query(key, objects[key[0]], _query_region(*key), db=db, mode="fast", poses=config.poses,
                       seed=config.seed, tendons="paper")
-    base = runs[("fast", *key)]
+    base = runs[("fast", key[0], key[1])]
     R.results["tendons"] = {
         "query": _query_label(key), "mode": "fast",
         "anatomical": {"best_Q": base.best_Q(), "positive": len(base.grasps), "candidates": base.n_candidates()},
@@ -249,7 +249,7 @@ def run_experiments(
                                  "pinned": pinned.summary(), "shown": None}
         shown = pinned if pinned.all_grasps else None
         if shown is None:  # our own candidate pose with the most clusters (then alignments)
-            fast = runs[("fast", *key)]
+            fast = runs[("fast", key[0], key[1])]
             order = [c["pose"] for c in fast.candidates]
             usable = [c for c in fast.candidates if c["alignments"] > 0]
             if usable:
@@ -280,7 +280,7 @@ def run_experiments(
     best = []
     for key in keys:
         for mode in ("fast", "paper"):
-            run = runs[(mode, *key)]
+            run = runs[(mode, key[0], key[1])]
             top = run.grasps[0] if run.grasps else None
             best.append({"query": _query_label(key), "object": key[0], "partial": key[1], "mode": mode,
                          "tendons": run.tendons, "best_Q": run.best_Q(), "best_pose": top["pose"] if top else None,
@@ -290,7 +290,7 @@ def run_experiments(
                          "top3": [{"pose": g["pose"], "Q": g["quality"]["Q"], "digits": digits_touching(g)}
                                   for g in run.grasps[:3]]})
         if can_render:
-            run = runs[("fast", *key)]
+            run = runs[("fast", key[0], key[1])]
             paths = [figures.render_grasp(run.result, g, out / "renders" / f"best_{key[0]}_{int(key[1])}_{i}.png",
                                           f"#{g['rank']} {g['pose']} Q={g['quality']['Q']:.3g}", config.render_size)
                      for i, g in enumerate(run.grasps[:3])]
@@ -304,13 +304,13 @@ def run_experiments(
     flips = []
     observed: dict[str, list[float]] = {"up": [], "down": [], "side": []}
     for key in keys:
-        run = runs[("fast", *key)]
+        run = runs[("fast", key[0], key[1])]
         if run.result is None:
             continue
         obj = objects[key[0]]
         for g in run.all_grasps:
-            n = palm_normal_world(g, obj.R_world_object)
-            facing = "up" if n[2] > PALM_FACING_COS else "down" if n[2] < -PALM_FACING_COS else "side"
+            palm_n = palm_normal_world(g, obj.R_world_object)
+            facing = "up" if palm_n[2] > PALM_FACING_COS else "down" if palm_n[2] < -PALM_FACING_COS else "side"
             observed[facing].append(float(g["quality"]["Q"]))
         for g in run.grasps[:3]:
             up = reevaluate(run.result, g, obj=obj, R_world_object=R_world_object_for_palm(g, True))
@@ -325,7 +325,7 @@ def run_experiments(
         both = [f for f in flips if f["Q_palm_down"] > 0] or flips
         pick = max(both, key=lambda f: f["Q_palm_up"] / max(f["Q_palm_down"], 1e-9))
         key = next(k for k in keys if _query_label(k) == pick["query"])
-        run = runs[("fast", *key)]
+        run = runs[("fast", key[0], key[1])]
         g = next(x for x in run.grasps if x["rank"] == pick["rank"])
         paths = [figures.render_grasp(run.result, g, out / "renders" / f"palm_{w}.png",
                                       f"palm {w}: {g['pose']} Q={pick['Q_palm_' + w]:.3g}", config.render_size,
@@ -340,7 +340,7 @@ def run_experiments(
     screened = []
     for key in keys:
         for mode in ("fast", "paper"):
-            run = runs[(mode, *key)]
+            run = runs[(mode, key[0], key[1])]
             for g in run.rejected:
                 sib = next((x for x in run.grasps if x["pose"] == g["pose"]), None)
                 screened.append({"query": _query_label(key), "mode": mode, "pose": g["pose"], "cluster": g["cluster"],
@@ -360,7 +360,7 @@ def run_experiments(
     R.results["screened_example"] = example
     if can_render and example is not None:
         key = next(k for k in keys if _query_label(k) == example["query"])
-        run = runs[(example["mode"], *key)]
+        run = runs[(example["mode"], key[0], key[1])]
         g0 = next(g for g in run.rejected if g["pose"] == example["pose"] and g["cluster"] == example["cluster"])
         pics = [(g0, f"{g0['pose']} Q=0 ({'+'.join(example['digits'])})")]
         if example["sibling"] is not None:
@@ -374,27 +374,31 @@ def run_experiments(
     # the thumb's part (Fig. 26): ranked grasps with a thumb contact, re-evaluated without it
     ablation = []
     for key in keys:
-        run = runs[("fast", *key)]
+        run = runs[("fast", key[0], key[1])]
+        if run.result is None:  # no result, no grasps
+            continue
         for g in run.grasps[:3]:
             if "thumb" in digits_touching(g):
-                r = reevaluate(run.result, g, obj=objects[key[0]], drop=lambda n: n.startswith("thumb"))
+                r_no = reevaluate(run.result, g, obj=objects[key[0]], drop=lambda n: n.startswith("thumb"))
                 ablation.append({"query": _query_label(key), "key": [key[0], key[1]], "pose": g["pose"],
-                                 "rank": g["rank"], "Q": g["quality"]["Q"], "Q_without_thumb": r.Q, "reason": r.reason,
+                                 "rank": g["rank"], "Q": g["quality"]["Q"], "Q_without_thumb": r_no.Q,
+                                 "reason": r_no.reason,
                                  "thumb_contacts": [n for n in achieved_contacts(g) if n.startswith("thumb")]})
     R.results["thumb_ablation"] = ablation
     zero = [a for a in ablation if a["Q_without_thumb"] == 0.0]
-    pick = max(zero, key=lambda a: (a["pose"] == "softball", a["Q"]), default=None)
-    R.results["thumb_example"] = pick
-    if can_render and pick is not None:
-        run = runs[("fast", pick["key"][0], pick["key"][1])]
-        g = next(x for x in run.grasps if x["rank"] == pick["rank"])
+    thumb_pick = max(zero, key=lambda a: (a["pose"] == "softball", a["Q"]), default=None)
+    R.results["thumb_example"] = thumb_pick
+    if can_render and thumb_pick is not None:
+        run = runs[("fast", thumb_pick["key"][0], thumb_pick["key"][1])]
+        g = next(x for x in run.grasps if x["rank"] == thumb_pick["rank"])
         g_no = {**g, "contacts": [{**c, "achieved": c["achieved"] and not c["name"].startswith("thumb")}
                                   for c in g["contacts"]]}
         paths = [figures.render_grasp(run.result, g_no, out / "renders" / "fig26_thumb_0.png",
                                       f"{g['pose']} without thumb contacts Q=0", config.render_size),
                  figures.render_grasp(run.result, g, out / "renders" / "fig26_thumb_1.png",
                                       f"{g['pose']} with thumb Q={g['quality']['Q']:.3g}", config.render_size)]
-        figures.montage(paths, out / "fig26_thumb.png", 2, f"{pick['query']}, #{pick['rank']} {pick['pose']}: "
+        figures.montage(paths, out / "fig26_thumb.png", 2,
+                        f"{thumb_pick['query']}, #{thumb_pick['rank']} {thumb_pick['pose']}: "
                         "contacts on one side (left) vs an extra thumb contact (right)")
         R.figures["thumb"] = "fig26_thumb.png"
 
@@ -450,13 +454,13 @@ def _real_meshes(R: ExperimentResults, db: Database, cols: list[str], params: Pa
             objs.append((f, load_object(Path(data) / f, units="m", up=up, name=Path(f).stem), kinds))
     M = reorder(score_matrix(db, [MatrixQuery(f.rsplit(".", 1)[0], o, None, k) for f, o, k in objs], params), cols)
     _matrix_outputs(R, "real_matrix", M, "real_E", "real_Ew", "Real meshes: E", "Real meshes: E^w")
-    grasps = []
+    grasps: list[dict[str, Any]] = []
     for i, (f, o, kinds) in enumerate(objs):
         note(f"real meshes: {f}", 0.8 + 0.15 * i / len(objs))
         run = run_query((f, False), o, None, db=db, mode="fast", poses=cfg.poses, seed=cfg.seed)
         top = run.grasps[0] if run.grasps else None
         R.timings.setdefault("real_s", {})[f] = run.seconds
-        entry = {"file": f, "up": o.up, "kinds": list(kinds),
+        entry: dict[str, Any] = {"file": f, "up": o.up, "kinds": list(kinds),
                  "mass_kg": run.result.object["mass_kg"] if run.result else None,
                  "candidates": [(c["pose"], c["alignments"], c["clusters"] if c["clustered"] else None)
                                 for c in run.candidates],

@@ -12,7 +12,7 @@ import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -220,7 +220,7 @@ def reevaluate(
     """Q of grasp ``g`` of ``result`` with the object turned to ``R_world_object`` and/or the
     achieved contacts for which ``drop(name)`` is true removed.  Defaults reproduce the
     pipeline's own Q (same mass, centre of mass, friction and tendon table)."""
-    from graspmatch.hand.tendons import load_tendon_model
+    from graspmatch.hand.tendons import Variant, load_tendon_model
     from graspmatch.pipeline import resolve_object
     from graspmatch.quality.anatomical import grasp_quality
     from graspmatch.quality.task import resolve_task
@@ -230,7 +230,7 @@ def reevaluate(
     hand = result.hand
     keep = [c for c in g["contacts"] if c["achieved"] and not (drop and drop(c["name"]))]
     task = resolve_task(result.parameters["task"], result.object["mass_kg"])
-    tm = load_tendon_model(tendons or result.parameters["tendons"])
+    tm = load_tendon_model(cast(Variant, tendons or result.parameters["tendons"]))  # it checks the value
     R = o.R_world_object if R_world_object is None else R_world_object
     names = tuple(c["name"] for c in keep)
     if not keep:

@@ -246,7 +246,7 @@ def _table2(doc: Document, res: dict[str, Any]) -> None:
         pm, fm = t2[key], t2[key.replace("paper|", "fast|", 1)]
         name, partial = pm["object"], pm["partial"]
         paper = PAPER_TABLE_II[(name, partial)]
-        rows = []
+        rows: list[tuple[object, ...]] = []
         for i in range(max(len(pm["candidates"]), len(paper))):
             a = pm["candidates"][i] if i < len(pm["candidates"]) else None
             b = fm["candidates"][i] if i < len(fm["candidates"]) else None
@@ -337,7 +337,7 @@ def _task(doc: Document, res: dict[str, Any], figs: dict[str, Any]) -> None:
 
     doc.h(1, "Sec. VI-D: task-based pruning (gravity task)")
     doc.h(2, "Best grasps per new object (Fig. 22-24)")
-    rows = []
+    rows: list[tuple[object, ...]] = []
     for b in res["best"]:
         paper = PAPER_BEST_POSE.get((b["object"], b["partial"]), ())
         rows.append((b["query"], b["mode"], b["tendons"], b["best_pose"] or "none", _q(b["best_Q"]),

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import trimesh
@@ -128,7 +129,7 @@ def read_glb_nodes(path: str | Path) -> dict[str, trimesh.Trimesh]:
     if not path.is_file():
         raise InputFileError(path, "no such GLB file")
     try:
-        scene = trimesh.load(str(path), file_type="glb", force="scene", process=False)
+        scene = cast(trimesh.Scene, trimesh.load(str(path), file_type="glb", force="scene", process=False))
     except Exception as e:  # trimesh raises many types for a corrupt file
         raise InputFileError(path, f"not a readable GLB file ({e})") from e
     out: dict[str, trimesh.Trimesh] = {}

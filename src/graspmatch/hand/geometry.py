@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import cast
 
 import numpy as np
 import trimesh
@@ -114,7 +115,7 @@ def posed_meshes(hand: HandModel, q: FloatArray, T_object_hand: FloatArray | Non
 
 def hand_mesh(hand: HandModel, q: FloatArray, T_object_hand: FloatArray | None = None) -> trimesh.Trimesh:
     """All segments of the posed hand concatenated into one mesh (for rendering)."""
-    return trimesh.util.concatenate(list(posed_meshes(hand, q, T_object_hand).values()))
+    return cast(trimesh.Trimesh, trimesh.util.concatenate(list(posed_meshes(hand, q, T_object_hand).values())))
 
 
 @dataclass(frozen=True)

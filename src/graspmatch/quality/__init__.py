@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,6 +45,9 @@ from graspmatch.quality.task import (
     mass_from_volume,
     resolve_task,
 )
+
+if TYPE_CHECKING:
+    import trimesh
 
 FloatArray = NDArray[np.float64]
 
@@ -106,7 +110,7 @@ class GraspEvaluation:
     mu: float
 
 
-def _load_mesh(grasp: GraspFile):  # type: ignore[no-untyped-def]
+def _load_mesh(grasp: GraspFile) -> tuple[trimesh.Trimesh | None, str | None]:
     """The grasp's object mesh in metres (object frame), or (None, reason)."""
     path = grasp.object_path()
     if path is None:
@@ -116,7 +120,7 @@ def _load_mesh(grasp: GraspFile):  # type: ignore[no-untyped-def]
     try:
         import trimesh
 
-        mesh = trimesh.load(str(path), force="mesh")
+        mesh = cast("trimesh.Trimesh", trimesh.load(str(path), force="mesh"))
     except Exception as e:  # trimesh raises many types on bad files
         return None, f"object mesh {path} cannot be read ({e})"
     if len(getattr(mesh, "vertices", ())) == 0:
@@ -140,10 +144,10 @@ def object_properties(grasp: GraspFile, mass_kg: float | None = None, *, need_ma
     """
     src = grasp.source or "<grasp>"
     obj = grasp.object
-    mesh = None
+    mesh: trimesh.Trimesh | None = None
     mesh_problem: str | None = None
 
-    def get_mesh():  # type: ignore[no-untyped-def]
+    def get_mesh() -> trimesh.Trimesh | None:
         nonlocal mesh, mesh_problem
         if mesh is None and mesh_problem is None:
             mesh, mesh_problem = _load_mesh(grasp)
@@ -157,8 +161,8 @@ def object_properties(grasp: GraspFile, mass_kg: float | None = None, *, need_ma
         mass, msrc = float(obj.mass_kg), "file"
     elif obj.volume_m3 is not None:
         mass, msrc = mass_from_volume(obj.volume_m3), "file volume x density"
-    elif get_mesh() is not None:
-        vol = float(mesh.volume) if mesh.is_watertight else float(mesh.convex_hull.volume)
+    elif (m := get_mesh()) is not None:
+        vol = float(m.volume) if m.is_watertight else float(m.convex_hull.volume)
         mass, msrc = mass_from_volume(abs(vol)), "mesh volume x density"
     else:
         if need_mass:
@@ -171,8 +175,8 @@ def object_properties(grasp: GraspFile, mass_kg: float | None = None, *, need_ma
 
     if obj.center_of_mass is not None:
         com, csrc = np.asarray(obj.center_of_mass, dtype=np.float64), "file"
-    elif get_mesh() is not None:
-        com = np.asarray(mesh.center_mass if mesh.is_watertight else mesh.centroid, dtype=np.float64)
+    elif (m := get_mesh()) is not None:
+        com = np.asarray(m.center_mass if m.is_watertight else m.centroid, dtype=np.float64)
         csrc = "mesh"
     else:
         raise GraspFileError(
@@ -182,8 +186,8 @@ def object_properties(grasp: GraspFile, mass_kg: float | None = None, *, need_ma
 
     if obj.torque_scale_m is not None:
         rho, rsrc = float(obj.torque_scale_m), "file"
-    elif get_mesh() is not None:
-        rho, rsrc = torque_scale_from_vertices(mesh.vertices, com), "mesh"
+    elif (m := get_mesh()) is not None:
+        rho, rsrc = torque_scale_from_vertices(m.vertices, com), "mesh"
     else:
         P = grasp.contact_positions
         rho = float(np.max(np.linalg.norm(P - com, axis=1))) if len(P) else 1.0
