@@ -11,19 +11,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-import typer
 from pydantic import ValidationError
-from typer.testing import CliRunner
 
+from graspmatch.commands import db as db_cmd
+from graspmatch.commands import match as match_cmd
 from graspmatch.database import store
 from graspmatch.database.add import add_grasp, find_contacts, parse_pose, read_pose_file
 from graspmatch.database.record import GraspRecord, largest_triangle, load_record, save_record
 from graspmatch.database.store import builtin_database_path, load_database, write_database_meta
-from graspmatch.errors import DatabaseError, GraspFileError, GraspmatchError, MeshError
+from graspmatch.errors import DatabaseError, GraspFileError, MeshError
 from graspmatch.grasp_file import EXAMPLE_CYLINDER_HEIGHT_M, EXAMPLE_CYLINDER_RADIUS_M, example_grasp
 from graspmatch.hand.model import JOINT_NAMES, HandModel
 from graspmatch.objects import load_object
 from graspmatch.region import RegionError
+from helpers import invoke
 
 SMALL = ("baseball", "mug", "phone")
 
@@ -43,30 +44,10 @@ def _make_small_db(root: Path, names=SMALL) -> Path:
     return root
 
 
-def _cli():
-    from graspmatch.commands import db as db_cmd
-    from graspmatch.commands import match as match_cmd
-
-    app = typer.Typer()
-
-    @app.callback()
-    def _root() -> None:
-        pass
-
-    db_cmd.register(app)
-    match_cmd.register(app)
-    return app
-
 
 def run_cli(*args: str):
-    """Invoke the CLI as ``graspmatch.cli.main`` does; returns (exit code, result) with a
-    GraspmatchError counted as exit code 2 (main prints it as one line)."""
-    res = CliRunner().invoke(_cli(), [str(a) for a in args])
-    if res.exception is not None and not isinstance(res.exception, SystemExit):
-        if isinstance(res.exception, GraspmatchError):
-            return 2, res
-        raise res.exception
-    return res.exit_code, res
+    """Invoke the db and match commands as ``graspmatch.cli.main`` does (errors -> exit 2)."""
+    return invoke([db_cmd, match_cmd], *args)
 
 
 @pytest.fixture(scope="module")

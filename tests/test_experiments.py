@@ -15,13 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import typer
 from PIL import Image
-from typer.testing import CliRunner
 
 from graspmatch.database.shapes import SHAPES
 from graspmatch.database.store import load_database
-from graspmatch.errors import GraspmatchError
 from graspmatch.experiments import MatchMatrix, MatrixQuery, read_csv, score_matrix
 from graspmatch.experiments.matrices import group_stats
 from graspmatch.experiments.report import Document
@@ -46,8 +43,8 @@ from graspmatch.params import Params
 from graspmatch.pipeline import resolve_object
 from graspmatch.region import region_from_dict
 from graspmatch.render import backend_available
+from helpers import DATA, invoke
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 _GL, _GL_WHY = backend_available()
 
 
@@ -55,19 +52,7 @@ def run_cli(*args: object):
     """Invoke ``graspmatch experiments ...`` as ``graspmatch.cli.main`` does."""
     from graspmatch.commands import experiments as cmd
 
-    app = typer.Typer()
-
-    @app.callback()
-    def _root() -> None:
-        pass
-
-    cmd.register(app)
-    res = CliRunner().invoke(app, [str(a) for a in args])
-    if res.exception is not None and not isinstance(res.exception, SystemExit):
-        if isinstance(res.exception, GraspmatchError):
-            return 2, res
-        raise res.exception
-    return res.exit_code, res
+    return invoke([cmd], *args)
 
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,8 +22,7 @@ from graspmatch.features import (
 from graspmatch.objects import load_object, object_from_mesh
 from graspmatch.params import CM, CM2, Params
 from graspmatch.sampling import MIN_POINTS, OrientedPoints, sample_oriented_points
-
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+from helpers import DATA
 
 
 @pytest.fixture(scope="module")

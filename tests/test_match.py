@@ -5,25 +5,21 @@ from __future__ import annotations
 
 import json
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
-import typer
-from typer.testing import CliRunner
 
 from graspmatch.commands.match import load_query
 from graspmatch.database.shapes import SHAPES
 from graspmatch.database.store import load_database
-from graspmatch.errors import GraspmatchError, MeshError, OptionError
+from graspmatch.errors import MeshError, OptionError
 from graspmatch.features import feature_dist, scaled
 from graspmatch.match import match_scores, query_features
 from graspmatch.objects import load_object, object_from_mesh
 from graspmatch.params import Params
 from graspmatch.region import RegionError, region_from_dict
-
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+from helpers import DATA, invoke
 
 #: Real objects nobody here made, with the built-in poses of the matching kind (issue 3).
 REAL_OBJECTS = (
@@ -40,23 +36,10 @@ REAL_OBJECTS = (
 
 
 def run_cli(*args: object):
-    """Invoke ``graspmatch match ...`` as ``graspmatch.cli.main`` does: (exit code, result), a
-    GraspmatchError counting as exit code 2."""
+    """Invoke ``graspmatch match ...`` as ``graspmatch.cli.main`` does (errors -> exit 2)."""
     from graspmatch.commands import match as match_cmd
 
-    app = typer.Typer()
-
-    @app.callback()
-    def _root() -> None:
-        pass
-
-    match_cmd.register(app)
-    res = CliRunner().invoke(app, [str(a) for a in args])
-    if res.exception is not None and not isinstance(res.exception, SystemExit):
-        if isinstance(res.exception, GraspmatchError):
-            return 2, res
-        raise res.exception
-    return res.exit_code, res
+    return invoke([match_cmd], *args)
 
 
 @pytest.fixture(scope="module")

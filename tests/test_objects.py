@@ -20,8 +20,7 @@ from graspmatch.objects import (
     object_from_mesh,
     rotation_world_object,
 )
-
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+from helpers import DATA
 
 
 def need_data(sub: str) -> Path:

@@ -13,8 +13,7 @@ from graspmatch.errors import MeshError
 from graspmatch.objects import GraspObject, load_object, object_from_mesh
 from graspmatch.region import Region, RegionError, load_region
 from graspmatch.sampling import sample_oriented_points
-
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+from helpers import DATA
 
 
 @pytest.fixture(scope="module")

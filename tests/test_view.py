@@ -18,37 +18,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graspmatch.errors import GraspFileError, InputFileError, NoGraspError, OptionError
+from graspmatch.errors import GraspFileError, InputFileError, OptionError
 from graspmatch.export.gltf import read_glb_nodes
-from graspmatch.pipeline import synthesize, write_outputs
 from graspmatch.viewer import ThreeNotFoundError, ViewerServer, export_html, find_three, load_result_folder
 from graspmatch.viewer._three import PAGE_IMPORTS, inline_import_map, module_sources, specifier_path
+from helpers import synthesis_folder
 
 CLI = [sys.executable, "-c", "from graspmatch.cli import main; main()"]
 
 
-#: Objects tried in turn until one gives two ranked grasps (the default first).
-OBJECTS = (None, "builtin:mug", "builtin:mouthwash_bottle", "builtin:water_bottle")
-
-
 @pytest.fixture(scope="module")
 def result_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A real ``synthesize --out`` folder (3 candidate poses) with at least two ranked grasps."""
-    out = tmp_path_factory.mktemp("view") / "result"
-    counts = []
-    for obj in OBJECTS:
-        try:
-            res = synthesize(obj, poses=3, seed=0)
-        except NoGraspError:
-            counts.append(f"{obj or 'default'}: 0")
-            continue
-        counts.append(f"{obj or 'default'}: {len(res.grasps)}")
-        if len(res.grasps) >= 2:
-            break
-    else:
-        pytest.fail(f"no test object gave two ranked grasps ({', '.join(counts)})")
-    write_outputs(res, out)
-    return out
+    """A real ``synthesize --out`` folder with at least two ranked grasps."""
+    return synthesis_folder(tmp_path_factory.mktemp("view") / "result")
 
 
 def _copy(src: Path, dst: Path, **object_fields: object) -> Path:

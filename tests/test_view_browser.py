@@ -29,9 +29,8 @@ if not CHROMIUM.exists():
 from PIL import Image  # noqa: E402
 from playwright.sync_api import Page, sync_playwright  # noqa: E402
 
-from graspmatch.errors import NoGraspError  # noqa: E402
-from graspmatch.pipeline import synthesize, write_outputs  # noqa: E402
 from graspmatch.viewer import ViewerServer, export_html  # noqa: E402
+from helpers import synthesis_folder  # noqa: E402
 
 FLAGS = ["--headless", "--no-sandbox", "--enable-unsafe-swiftshader", "--disable-background-networking",
          "--disable-component-update", "--disable-sync", "--no-first-run"]
@@ -42,29 +41,10 @@ BACKGROUND = np.array([0xEE, 0xF0, 0xF3], dtype=float)
 READY_MS = 30_000
 
 
-#: Objects tried in turn until one gives two ranked grasps to click between (the default first).
-OBJECTS = (None, "builtin:mug", "builtin:mouthwash_bottle", "builtin:water_bottle")
-
-
 @pytest.fixture(scope="module")
 def result_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A real synthesis result (``synthesize(..., poses=3)`` + ``write_outputs``) with >= 2 ranked grasps."""
-    out = tmp_path_factory.mktemp("view_browser") / "result"
-    counts = []
-    for obj in OBJECTS:
-        try:
-            res = synthesize(obj, poses=3, seed=0)
-        except NoGraspError:
-            counts.append(f"{obj or 'default'}: 0")
-            continue
-        counts.append(f"{obj or 'default'}: {len(res.grasps)}")
-        if len(res.grasps) >= 2:
-            break
-    else:
-        pytest.fail(f"no test object gave two ranked grasps ({', '.join(counts)}); the viewer test clicks between two")
-    print(f"\nsynthesized {res.object['name']}: {len(res.grasps)} ranked grasps ({', '.join(counts)})")
-    write_outputs(res, out)
-    return out
+    """A real ``synthesize --out`` folder with at least two ranked grasps."""
+    return synthesis_folder(tmp_path_factory.mktemp("view_browser") / "result")
 
 
 @pytest.fixture(scope="module")

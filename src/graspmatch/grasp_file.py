@@ -53,6 +53,7 @@ from pydantic import (
     model_validator,
 )
 
+from graspmatch._io import read_json_file
 from graspmatch.errors import GraspFileError
 from graspmatch.hand.model import JOINT_NAMES, HandModel, HandParams
 
@@ -338,14 +339,7 @@ def load_grasp_file(path: str | Path, index: int | None = None) -> GraspFile:
             wrong shape, non-rigid matrix, unknown joint, id/name mismatch...).
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise GraspFileError(p, f"cannot read the grasp file ({e.strerror or e})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise GraspFileError(p, f"not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
+    data = read_json_file(p, "the grasp file", GraspFileError)
     if isinstance(data, dict) and "grasps" in data and "joint_angles" not in data:
         grasps = data["grasps"]
         if not isinstance(grasps, list) or not grasps:

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 
 from scipy.spatial import cKDTree
 
-from graspmatch.database.store import Database, region_points
+from graspmatch.database.store import Database, restrict_points
 from graspmatch.features import FeatureSet, object_features, scaled
 from graspmatch.objects import GraspObject
 from graspmatch.params import Params
-from graspmatch.sampling import OrientedPoints
+from graspmatch.sampling import OrientedPoints, sample_oriented_points
 
 
 @dataclass(frozen=True)
@@ -30,6 +30,8 @@ class QueryFeatures:
     points: OrientedPoints
     features: FeatureSet
     tree: cKDTree
+    #: the whole object's oriented points (``points`` is the region's part of them)
+    surface: OrientedPoints
 
 
 @dataclass(frozen=True)
@@ -46,11 +48,12 @@ class PoseScore:
 
 def query_features(obj: GraspObject, region=None, params: Params = Params()) -> QueryFeatures:
     """Oriented points and pair features of an object, or of the part a Region selects."""
-    pts = region_points(obj, region, params)
+    surface = sample_oriented_points(obj, params.points_per_m2, seed=params.seed)
+    pts = restrict_points(obj, surface, region)
     feats = object_features(pts, density_per_m2=params.features_per_m2, seed=params.seed + 1)
     # an unbalanced, non-compact tree builds ~2x faster and queries as fast (measured, 557k features)
     tree = cKDTree(feats.scaled(params.alpha_m_per_rad), balanced_tree=False, compact_nodes=False)
-    return QueryFeatures(pts, feats, tree)
+    return QueryFeatures(pts, feats, tree, surface)
 
 
 def match_scores(db: Database, query: QueryFeatures, params: Params = Params()) -> list[PoseScore]:

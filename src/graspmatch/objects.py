@@ -450,6 +450,12 @@ class GraspObject:
             return SignedDistance(np.zeros(0), e, e.copy(), np.zeros(0, dtype=np.int64))
         return self._distance_field.query(P, sign)
 
+    def distance_arrays(self, p_object: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """:meth:`signed_distance` as a plain tuple (distance (n,), closest (n, 3), normal (n, 3)),
+        the form the auto-grasp and the refinement take."""
+        r = self.signed_distance(p_object)
+        return r.distance, r.closest, r.normal
+
     def __repr__(self) -> str:
         L = float(self.extents_m.max()) * 100
         return (f"GraspObject({self.name!r}, {len(self.mesh.faces)} faces, {L:.1f} cm, "

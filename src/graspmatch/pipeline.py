@@ -84,13 +84,6 @@ def resolve_object(mesh_or_path: Any, units: str = "auto", up: str = "auto") -> 
     return load_object(s, units=units, up=up)
 
 
-def _sdf(obj: GraspObject) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    def f(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        r = obj.signed_distance(p)
-        return r.distance, r.closest, r.normal
-
-    return f
-
 
 def synthesize(
     mesh_or_path: Any = None,
@@ -142,15 +135,13 @@ def synthesize(
     """
     from graspmatch.align import align_pose, index_points
     from graspmatch.cluster import cluster_rotations
-    from graspmatch.database.store import region_points
     from graspmatch.hand.tendons import Variant, load_tendon_model
+    from graspmatch.objects import UNIT_SCALES, UP_AXES
     from graspmatch.quality.anatomical import grasp_quality
     from graspmatch.quality.epsilon import ferrari_canny_epsilon, torque_scale_from_vertices
     from graspmatch.quality.task import mass_from_volume, resolve_task
     from graspmatch.refine import refine_grasp
     from graspmatch.region import Region, load_region
-
-    from graspmatch.objects import UNIT_SCALES, UP_AXES
 
     if units != "auto" and units not in UNIT_SCALES:
         raise OptionError(f"--units must be auto, {', '.join(UNIT_SCALES)}; not {units!r}")
@@ -198,11 +189,11 @@ def synthesize(
     chosen = scores[: poses + extra_poses]
 
     # --- align, prune, cluster, refine, evaluate
-    sdf = _sdf(obj)
+    sdf = obj.distance_arrays
     skin = surface_samples(hand)
     t = time.perf_counter()
     # contacts are checked against the whole object's oriented points, triangles come from the region
-    surface = query.points if reg is None else region_points(obj, None, params)
+    surface = query.surface
     index = index_points(query.points, params, surface=surface)
     seconds["index"] = time.perf_counter() - t
     com = obj.center_mass

@@ -32,7 +32,8 @@ def synthesize_cmd(
     tendons: Annotated[
         str | None,
         typer.Option(
-            help="Tendon table: 'paper' (Table III as printed) or 'anatomical' (our corrections); default: paper in paper mode, anatomical in fast mode."
+            help="Tendon table: 'paper' (Table III as printed) or 'anatomical' (our corrections); "
+            "default: paper in paper mode, anatomical in fast mode."
         ),
     ] = None,
     out: Annotated[Path | None, typer.Option(help="Write grasps.json and grasp_NN.glb into this folder.")] = None,

@@ -10,7 +10,8 @@ the pose; :func:`add_grasp` turns it into a :class:`~graspmatch.database.record.
    nearest object surface point (the paper takes the normal from the closest object point; we
    take the position there too, so a record's features are exact on its own object instead of
    carrying the up-to-5 mm gap of the hand point; the hand point is ``hand.contact_positions``
-   of the stored pose), with the outward normal there (the normal of the closest face).  Fewer than 3 contacts is an error that gives the nearest distances;
+   of the stored pose), with the outward normal there (the normal of the closest face).  Fewer
+   than 3 contacts is an error that gives the nearest distances;
 3. the mesh is copied into ``DB/meshes`` (a file of the same name but other content gets a
    content-hash suffix; the same file is reused), and so is a region's part mesh;
 4. the record is written to ``DB/records/NAME.json`` and ``DB/database.json`` lists it.
@@ -28,7 +29,6 @@ contacts are ignored and found again.
 from __future__ import annotations
 
 import hashlib
-import json
 import re
 import shutil
 from collections.abc import Mapping, Sequence
@@ -39,6 +39,7 @@ from typing import Any, Literal, cast
 import numpy as np
 
 from graspmatch import __version__
+from graspmatch._io import database_error, read_json_file
 from graspmatch.database.record import (
     GraspRecord,
     RecordContact,
@@ -150,14 +151,7 @@ def parse_pose(data: Any, source: str = "<pose>") -> PoseInput:
 def read_pose_file(path: str | Path) -> PoseInput:
     """Read a pose file (``T_object_hand``, ``joint_angles``, optional ``hand``)."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise GraspFileError(p, f"cannot read the pose file ({e.strerror or e})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise GraspFileError(p, f"not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
+    data = read_json_file(p, "the pose file", GraspFileError)
     return parse_pose(data, str(p))
 
 
@@ -306,10 +300,7 @@ def _database_meta(root: Path) -> dict[str, Any] | None:
     meta_path = root / "database.json"
     if not meta_path.exists():
         return None
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as e:
-        raise DatabaseError(f"{meta_path}: not valid JSON ({e.msg})") from None
+    meta = read_json_file(meta_path, "the database file", database_error)
     if not isinstance(meta, dict) or meta.get("format") != DB_FORMAT:
         raise DatabaseError(f"{meta_path}: not a graspmatch database file (format should be {DB_FORMAT!r})")
     return meta

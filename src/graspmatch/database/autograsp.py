@@ -173,12 +173,7 @@ def auto_grasp(
     lo, hi = 0.0, s_far  # the palm point at the target (inside the object) overlaps; hi is clear
     if skin_sd(q, T_at(lo), no_thumb).min() >= 0.0:
         raise RuntimeError("auto_grasp: the palm point at the target does not touch the object")
-    while hi - lo > 1e-4:
-        mid = 0.5 * (lo + hi)
-        if skin_sd(q, T_at(mid), no_thumb).min() >= 0.0:
-            hi = mid
-        else:
-            lo = mid
+    hi = _first_clear(lambda s_: skin_sd(q, T_at(s_), no_thumb).min() >= 0.0, lo, hi)
     T = T_at(hi + spec.standoff_m)
     # open the thumb (against its closing direction) until it is clear of the object
     thumb_dofs = np.array([JOINT_INDEX[n] for n in JOINT_INDEX if n.startswith("thumb")])
@@ -202,10 +197,7 @@ def auto_grasp(
     else:
         # try the thumb preshapes of the thumb search for one that is clear
         for abd, flex in THUMB_PRESHAPES:
-            q = q_start.copy()
-            q[thumb_dofs] = 0.0
-            q[i_abd], q[JOINT_INDEX["thumb_cmc_flex"]] = abd, flex
-            q = hand.clip(q)
+            q = _thumb_preshape(hand, q_start, abd, flex)
             if skin_sd(q, T, ~no_thumb).min() >= 0.0:
                 break
         else:
@@ -215,12 +207,7 @@ def auto_grasp(
         lo, hi = hi, s_far
         while skin_sd(q, T_at(hi)).min() < 0.0:
             hi *= 1.5
-        while hi - lo > 1e-4:
-            mid = 0.5 * (lo + hi)
-            if skin_sd(q, T_at(mid)).min() >= 0.0:
-                hi = mid
-            else:
-                lo = mid
+        hi = _first_clear(lambda s_: skin_sd(q, T_at(s_)).min() >= 0.0, lo, hi)
         T = T_at(hi + spec.standoff_m)
 
     # 2. close the digits
@@ -255,11 +242,7 @@ def auto_grasp(
             best_q, best = q_reach, score(q_reach)
         if best[0] <= 0 and spec.thumb_search:
             for abd, flex in THUMB_PRESHAPES:
-                qt = q.copy()
-                qt[thumb_dofs] = 0.0
-                qt[JOINT_INDEX["thumb_cmc_abd"]] = abd
-                qt[JOINT_INDEX["thumb_cmc_flex"]] = flex
-                qt = hand.clip(qt)
+                qt = _thumb_preshape(hand, q, abd, flex)
                 if skin_sd(qt, T, thumb_skin).min() < 0.0:
                     continue
                 qt = _close(hand, qt, T, vel_t, skin, skin_sd, touch_tol_m, step_rad, max_steps)
@@ -418,3 +401,24 @@ def _thumb_to_target(
             break
         q = q_try
     return q
+
+
+def _first_clear(clear: Callable[[float], bool], lo: float, hi: float, tol: float = 1e-4) -> float:
+    """Smallest approach distance within ``tol`` that is clear, by bisection (``clear(hi)``
+    holds, ``clear(lo)`` does not) [m]."""
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if clear(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def _thumb_preshape(hand: HandModel, q: FloatArray, cmc_abd: float, cmc_flex: float) -> FloatArray:
+    """``q`` with the thumb straightened and set to a CMC preshape (within limits)."""
+    out = q.copy()
+    out[[JOINT_INDEX[n] for n in JOINT_INDEX if n.startswith("thumb")]] = 0.0
+    out[JOINT_INDEX["thumb_cmc_abd"]] = cmc_abd
+    out[JOINT_INDEX["thumb_cmc_flex"]] = cmc_flex
+    return hand.clip(out)

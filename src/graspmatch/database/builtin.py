@@ -65,40 +65,30 @@ def _side_cylinder(z: float, roll: float = -20.0, **pre: float) -> GraspSpec:
     )
 
 
+def _sphere(palm_point: tuple[float, float, float], spread: float, thumb_abd: float) -> GraspSpec:
+    """Power sphere grasp of a ball centred at the origin, hand on the +x side, thumb up."""
+    return GraspSpec(
+        target=(0.0, 0.0, 0.0),
+        palm_direction=(-1.0, 0.0, 0.0),
+        thumb_direction=(0.0, 0.0, 1.0),
+        palm_point=palm_point,
+        preshape={**_fingers(spread=spread), "thumb_cmc_abd": thumb_abd},
+    )
+
+
+#: Closing of the flat grasps: the fingers curl slowly onto the underside, the thumb adducts.
+_FLAT_CLOSING = _closing(
+    **{f"{f}_mcp_flex": 0.3 for f in FINGER_NAMES},
+    **{f"{f}_pip_flex": 0.2 for f in FINGER_NAMES},
+    **{f"{f}_dip_flex": 0.1 for f in FINGER_NAMES},
+    thumb_cmc_abd=0.8,
+)
+
+
 BUILTIN_GRASPS: tuple[BuiltinGrasp, ...] = (
-    BuiltinGrasp(
-        "softball",
-        "power_sphere",
-        GraspSpec(
-            target=(0.0, 0.0, 0.0),
-            palm_direction=(-1.0, 0.0, 0.0),
-            thumb_direction=(0.0, 0.0, 1.0),
-            palm_point=(0.060, 0.0, 0.0),
-            preshape={**_fingers(spread=0.25), "thumb_cmc_abd": -0.6},
-        ),
-    ),
-    BuiltinGrasp(
-        "baseball",
-        "power_sphere",
-        GraspSpec(
-            target=(0.0, 0.0, 0.0),
-            palm_direction=(-1.0, 0.0, 0.0),
-            thumb_direction=(0.0, 0.0, 1.0),
-            palm_point=(0.066, 0.0, 0.0),
-            preshape={**_fingers(spread=0.18), "thumb_cmc_abd": -0.6},
-        ),
-    ),
-    BuiltinGrasp(
-        "small_ball",
-        "power_sphere",
-        GraspSpec(
-            target=(0.0, 0.0, 0.0),
-            palm_direction=(-1.0, 0.0, 0.0),
-            thumb_direction=(0.0, 0.0, 1.0),
-            palm_point=(0.072, 0.0, -0.008),
-            preshape={**_fingers(spread=0.1), "thumb_cmc_abd": -0.7},
-        ),
-    ),
+    BuiltinGrasp("softball", "power_sphere", _sphere(palm_point=(0.060, 0.0, 0.0), spread=0.25, thumb_abd=-0.6)),
+    BuiltinGrasp("baseball", "power_sphere", _sphere(palm_point=(0.066, 0.0, 0.0), spread=0.18, thumb_abd=-0.6)),
+    BuiltinGrasp("small_ball", "power_sphere", _sphere(palm_point=(0.072, 0.0, -0.008), spread=0.1, thumb_abd=-0.7)),
     BuiltinGrasp("sauce_jar", "power_cylinder", _side_cylinder(0.055)),
     BuiltinGrasp("mug", "power_cylinder", _side_cylinder(0.050, roll=-15.0)),
     BuiltinGrasp("jelly_jar", "power_cylinder", _side_cylinder(0.040, roll=-30.0)),
@@ -113,21 +103,7 @@ BUILTIN_GRASPS: tuple[BuiltinGrasp, ...] = (
             palm_point=(0.125, 0.0, 0.0),
             preshape={**_fingers(0.05, 0.05), "thumb_cmc_abd": -0.9},
             thumb_target=(-0.03, 0.075, 0.030),
-            closing=_closing(
-                index_mcp_flex=0.3,
-                middle_mcp_flex=0.3,
-                ring_mcp_flex=0.3,
-                little_mcp_flex=0.3,
-                index_pip_flex=0.2,
-                middle_pip_flex=0.2,
-                ring_pip_flex=0.2,
-                little_pip_flex=0.2,
-                index_dip_flex=0.1,
-                middle_dip_flex=0.1,
-                ring_dip_flex=0.1,
-                little_dip_flex=0.1,
-                thumb_cmc_abd=0.8,
-            ),
+            closing=_FLAT_CLOSING,
         ),
     ),
     BuiltinGrasp(
@@ -140,21 +116,7 @@ BUILTIN_GRASPS: tuple[BuiltinGrasp, ...] = (
             palm_point=(0.120, 0.0, 0.0),
             preshape={**_fingers(0.05, 0.05), "thumb_cmc_abd": -0.7},
             thumb_target=(-0.071, 0.03, 0.005),  # the case's edge face on the thumb side
-            closing=_closing(
-                index_mcp_flex=0.3,
-                middle_mcp_flex=0.3,
-                ring_mcp_flex=0.3,
-                little_mcp_flex=0.3,
-                index_pip_flex=0.2,
-                middle_pip_flex=0.2,
-                ring_pip_flex=0.2,
-                little_pip_flex=0.2,
-                index_dip_flex=0.1,
-                middle_dip_flex=0.1,
-                ring_dip_flex=0.1,
-                little_dip_flex=0.1,
-                thumb_cmc_abd=0.8,
-            ),
+            closing=_FLAT_CLOSING,
         ),
     ),
     BuiltinGrasp("coke_bottle", "power_cylinder", _side_cylinder(0.095)),

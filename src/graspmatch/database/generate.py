@@ -40,11 +40,7 @@ def build_builtin_database(out: str | Path, progress: Callable[[str], None] | No
         mesh.export(root / mesh_rel)
         obj = object_from_mesh(mesh, name=g.object)
 
-        def sdf(p: np.ndarray, obj=obj) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            r = obj.signed_distance(p)
-            return r.distance, r.closest, r.normal
-
-        res = auto_grasp(hand, sdf, g.spec)
+        res = auto_grasp(hand, obj.distance_arrays, g.spec)
         contacts = [
             RecordContact(
                 id=int(i), name=hand.contact_names[i], position=as_vec3(p), normal=as_vec3(n)

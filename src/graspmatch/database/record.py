@@ -7,7 +7,6 @@ Derived data (features, weights) is never stored in a record; it lives in the da
 from __future__ import annotations
 
 import itertools
-import json
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, Final, Literal, cast
@@ -15,8 +14,10 @@ from typing import Any, Final, Literal, cast
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from graspmatch._io import database_error, read_json_file
 from graspmatch.errors import DatabaseError
 from graspmatch.hand.model import JOINT_NAMES, HandModel, HandParams
+from graspmatch.transforms import is_rigid
 
 RECORD_FORMAT: Final = "graspmatch.record"
 RECORD_VERSION: Final = 1
@@ -99,12 +100,7 @@ class GraspRecord(BaseModel):
         T = np.asarray(v, dtype=float)
         if T.shape != (4, 4) or not np.isfinite(T).all():
             raise ValueError("T_object_hand must be a finite 4x4 matrix")
-        R = T[:3, :3]
-        if (
-            not np.allclose(R.T @ R, np.eye(3), atol=1e-6)
-            or np.linalg.det(R) < 0
-            or not np.allclose(T[3], [0, 0, 0, 1])
-        ):
+        if not is_rigid(T, tol=1e-6):
             raise ValueError("T_object_hand must be a rigid transform (rotation + translation)")
         return v
 
@@ -172,12 +168,7 @@ def largest_triangle(ids: np.ndarray, positions: np.ndarray) -> tuple[int, int, 
 def load_record(path: str | Path) -> GraspRecord:
     """Read and validate a record file; DatabaseError names the file and the problem."""
     p = Path(path)
-    try:
-        data = json.loads(p.read_text())
-    except OSError as e:
-        raise DatabaseError(f"{p}: cannot read record ({e.strerror})") from None
-    except json.JSONDecodeError as e:
-        raise DatabaseError(f"{p}: not valid JSON (line {e.lineno}: {e.msg})") from None
+    data = read_json_file(p, "the record", database_error)
     try:
         return GraspRecord.model_validate(data)
     except ValidationError as e:

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from graspmatch._io import database_error, read_json_file
 from graspmatch.database.record import GraspRecord, load_record
 from graspmatch.errors import DatabaseError
 from graspmatch.features import FeatureSet, hand_features, object_features
@@ -243,7 +244,11 @@ def region_points(obj: GraspObject, region, params: Params = Params(), base_dir:
     selects them (by position, so a coarse mesh with large faces is cut exactly); the sampled
     area is scaled by the kept fraction.
     """
-    pts = sample_oriented_points(obj, params.points_per_m2, seed=params.seed)
+    return restrict_points(obj, sample_oriented_points(obj, params.points_per_m2, seed=params.seed), region, base_dir)
+
+
+def restrict_points(obj: GraspObject, pts, region, base_dir: Path | None = None):
+    """The oriented points ``pts`` of ``obj`` that ``region`` keeps (all of them for None)."""
     if region is None:
         return pts
     keep = region.point_mask(obj, pts, base_dir=base_dir)
@@ -262,12 +267,10 @@ def load_database(path: str | Path | None = None) -> Database:
         raise DatabaseError(
             f"{root}: not a graspmatch database (no database.json); build one with 'graspmatch db build'"
         )
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as e:
-        raise DatabaseError(f"{meta_path}: not valid JSON ({e.msg})") from None
-    if meta.get("format") != DB_FORMAT:
-        raise DatabaseError(f"{meta_path}: format is {meta.get('format')!r}, expected {DB_FORMAT!r}")
+    meta = read_json_file(meta_path, "the database file", database_error)
+    if not isinstance(meta, dict) or meta.get("format") != DB_FORMAT:
+        found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
+        raise DatabaseError(f"{meta_path}: format is {found!r}, expected {DB_FORMAT!r}")
     files = sorted((root / "records").glob("*.json"))
     if not files:
         raise DatabaseError(f"{root}: the database has no records")
@@ -285,9 +288,3 @@ def write_database_meta(root: Path, name: str, order: list[str]) -> None:
     (root / "meshes").mkdir(exist_ok=True)
     meta = {"format": DB_FORMAT, "version": 1, "name": name, "order": order}
     (root / "database.json").write_text(json.dumps(meta, indent=1) + "\n")
-
-
-def feature_tree(values: np.ndarray, params: Params) -> cKDTree:
-    from graspmatch.features import scaled
-
-    return cKDTree(scaled(values, params.alpha_m_per_rad))

@@ -20,7 +20,6 @@ Mass for the built-in task: given by the user, or :func:`mass_from_volume` (volu
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from graspmatch import params
+from graspmatch._io import read_json_file
 from graspmatch.errors import OptionError, TaskError
 
 FloatArray = NDArray[np.float64]
@@ -131,14 +131,7 @@ def load_task(path: str | Path) -> Task:
         TaskError: naming the file and the problem (unreadable, not JSON, bad field).
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise TaskError(p, f"cannot read the task file ({e.strerror or e})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise TaskError(p, f"not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
+    data = read_json_file(p, "the task file", TaskError)
     if not isinstance(data, dict):
         raise TaskError(p, 'the top level must be an object {"name": ..., "wrenches": [...]}')
     unknown = sorted(set(data) - {"name", "frame", "wrenches", "description"})
