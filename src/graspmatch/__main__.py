@@ -1,0 +1,5 @@
+"""``python -m graspmatch``: the same as the ``graspmatch`` command."""
+
+from graspmatch.cli import main
+
+main()
