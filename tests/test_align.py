@@ -11,7 +11,6 @@ from scipy.spatial import cKDTree
 
 from graspmatch.align import (
     DistanceBound,
-    _contact_check,
     align_pose,
     fit_triangles,
     index_points,
@@ -20,6 +19,7 @@ from graspmatch.align import (
     pose_triangle,
     triangle_descriptors,
 )
+from graspmatch.align.pruning import _contact_check
 from graspmatch.database.store import load_database
 from graspmatch.features import FeatureSet, object_features
 from graspmatch.hand.model import HandModel
@@ -168,16 +168,21 @@ def test_recovers_the_pose_exactly_when_its_contacts_are_the_points(db, mode) ->
     """Points = the moved pose's own contacts: the true triangle is among the candidates, so one
     valid alignment is the known transform (to rounding)."""
     rec, q, T = _moved(db, "mouse", seed=7)
-    pts = OrientedPoints(apply_T(T, rec.contact_positions), rotate(T, rec.contact_normals),
-                         np.zeros(len(rec.contacts), dtype=np.int64), 1e-4)
+    pts = OrientedPoints(
+        apply_T(T, rec.contact_positions),
+        rotate(T, rec.contact_normals),
+        np.zeros(len(rec.contacts), dtype=np.int64),
+        1e-4,
+    )
     # paper mode: every ordered contact pair 20 times, each with its own random third point
     m = len(pts)
     i, j = (a.ravel() for a in np.meshgrid(np.arange(m), np.arange(m)))
     keep = i != j
     feats = FeatureSet(np.zeros((20 * keep.sum(), 3)), np.tile(i[keep], 20), np.tile(j[keep], 20))
     params = Params(mode=mode)
-    res = align_pose(rec, q, pts, feats, params, hand=HandModel(rec.hand.params()),
-                     index=index_points(pts, params, grid_m=1e-6))
+    res = align_pose(
+        rec, q, pts, feats, params, hand=HandModel(rec.hand.params()), index=index_points(pts, params, grid_m=1e-6)
+    )
     truth = T @ rec.T
     ang = rotation_angle_between(res.T_object_hand[:, :3, :3], truth[:3, :3])
     dt = np.linalg.norm(res.T_object_hand[:, :3, 3] - truth[:3, 3], axis=1)
@@ -195,8 +200,7 @@ def test_fast_mode_recovers_a_pose_on_its_moved_object(db) -> None:
     allpts = sample_oriented_points(q, seed=0)
     d, _ = cKDTree(apply_T(T, rec.contact_positions)).query(allpts.points)
     pts = allpts.subset(d < 0.015)  # the grasped region: within 1.5 cm of a contact
-    res = align_pose(rec, q, pts, None, FAST, hand=HandModel(rec.hand.params()),
-                     max_candidates=4000)
+    res = align_pose(rec, q, pts, None, FAST, hand=HandModel(rec.hand.params()), max_candidates=4000)
     truth = T @ rec.T
     ang = np.degrees(rotation_angle_between(res.T_object_hand[:, :3, :3], truth[:3, :3]))
     dt = np.linalg.norm(res.T_object_hand[:, :3, 3] - truth[:3, 3], axis=1)
@@ -210,8 +214,7 @@ def test_rejects_a_pose_on_an_object_far_too_small(db, mode) -> None:
     rec = db.record("softball")  # triangle edges 8-10 cm
     tiny = object_from_mesh(trimesh.creation.icosphere(subdivisions=3, radius=0.015))
     pts = sample_oriented_points(tiny, seed=0)
-    res = align_pose(rec, tiny, pts, object_features(pts, seed=1), Params(mode=mode),
-                     hand=HandModel())
+    res = align_pose(rec, tiny, pts, object_features(pts, seed=1), Params(mode=mode), hand=HandModel())
     assert res.n_triangles_tested > 0 or mode == "fast"
     assert res.n_triangle_matches == 0
     assert res.n_valid == 0 and res.T_object_hand.shape == (0, 4, 4)
@@ -232,13 +235,14 @@ def test_valid_alignments_meet_every_threshold(coke) -> None:
     np.testing.assert_allclose(res.max_penetration, np.maximum(-sd.min(axis=1), 0.0), atol=1e-12)
     assert res.max_penetration.max() <= PAPER.max_penetration_m
     # the carried contacts are the record's contacts moved by T_fit
-    np.testing.assert_allclose(res.contact_positions[0], apply_T(res.T_fit[0], rec.contact_positions),
-                               atol=1e-12)
+    np.testing.assert_allclose(res.contact_positions[0], apply_T(res.T_fit[0], rec.contact_positions), atol=1e-12)
     np.testing.assert_allclose(res.T_object_hand, res.T_fit @ rec.T, atol=1e-12)
     # exact signed distances of the contacts, reused from the collision query
     np.testing.assert_allclose(
         res.contact_signed_distance.ravel(),
-        obj.signed_distance(res.contact_positions.reshape(-1, 3)).distance, atol=1e-12)
+        obj.signed_distance(res.contact_positions.reshape(-1, 3)).distance,
+        atol=1e-12,
+    )
 
 
 def test_contact_check_equals_brute_force(coke) -> None:
@@ -246,8 +250,9 @@ def test_contact_check_equals_brute_force(coke) -> None:
     pts = allpts.subset(np.arange(0, len(allpts), 8))  # 5000 points keep brute force quick
     rng = np.random.default_rng(2)
     # transforms near the identity (many pass) and farther off (many fail)
-    Ts = np.stack([make_T(random_rotation(rng) if k % 3 == 0 else np.eye(3),
-                          rng.normal(scale=0.006, size=3)) for k in range(60)])
+    Ts = np.stack(
+        [make_T(random_rotation(rng) if k % 3 == 0 else np.eye(3), rng.normal(scale=0.006, size=3)) for k in range(60)]
+    )
     C, Cn = rec.contact_positions, rec.contact_normals
     tree = cKDTree(pts.points)
     order = np.arange(len(C))[::-1]
@@ -258,7 +263,7 @@ def test_contact_check_equals_brute_force(coke) -> None:
         y, yn = apply_T(T, C), rotate(T, Cn)
         D = np.linalg.norm(y[:, None, :] - pts.points[None, :, :], axis=2)
         nn = D.argmin(axis=1)
-        ok = (D.min(axis=1) <= FAST.contact_distance_tol_m)
+        ok = D.min(axis=1) <= FAST.contact_distance_tol_m
         ok &= np.einsum("ij,ij->i", yn, pts.normals[nn]) >= math.cos(FAST.contact_normal_tol_rad)
         want.append(ok.all())
     assert 5 < sum(want) < 55
@@ -315,8 +320,7 @@ def test_seeded_determinism(coke, mode) -> None:
     np.testing.assert_array_equal(a.T_object_hand, b.T_object_hand)
     np.testing.assert_array_equal(a.object_triangles, b.object_triangles)
     assert a.stage_counts() == b.stage_counts()
-    assert a.stage_counts() != c.stage_counts() or not np.array_equal(a.object_triangles,
-                                                                      c.object_triangles)
+    assert a.stage_counts() != c.stage_counts() or not np.array_equal(a.object_triangles, c.object_triangles)
 
 
 def test_contact_check_uses_the_whole_surface_for_a_region(coke) -> None:

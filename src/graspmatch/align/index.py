@@ -1,0 +1,145 @@
+"""Search structures built once per query and shared by every pose: the fast-mode vertex grid, the
+KD-tree over the whole surface (contact check) and the voxel field of distance lower bounds.
+
+See :mod:`graspmatch.align.fast_search` (step 1, the grid) and :mod:`graspmatch.align.pruning`
+(the contact check that uses the tree and :class:`DistanceBound`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from graspmatch.align.descriptors import FloatArray, IntArray
+from graspmatch.errors import OptionError
+from graspmatch.params import Params
+from graspmatch.sampling import OrientedPoints
+
+#: Fast mode: largest number of grid points used as triangle vertices (ours).
+MAX_GRID_POINTS = 8000
+#: Fast mode: voxel side of the vertex grid as a fraction of the edge tolerance (ours).
+GRID_FRACTION = 0.5
+
+
+def _grid_subsample(
+    X: FloatArray,
+    h: float,
+    rng: np.random.Generator,
+    max_points: int,
+) -> IntArray:
+    """Sorted indices of one point per voxel of side h (coarsened until at most ``max_points``)."""
+    order = rng.permutation(len(X))
+    Xo = X[order] - X.min(axis=0)
+    for _ in range(8):
+        k = np.floor(Xo / h).astype(np.int64)
+        dims = k.max(axis=0) + 1
+        key = k[:, 0] + dims[0] * (k[:, 1] + dims[1] * k[:, 2])
+        _, first = np.unique(key, return_index=True)
+        if len(first) <= max_points:
+            break
+        h *= 1.05 * math.sqrt(len(first) / max_points)
+    return np.sort(order[first])
+
+
+@dataclass(frozen=True, eq=False)
+class PointIndex:
+    """Search structures over one set of oriented points, built once and shared by all poses.
+
+    Attributes:
+        points: the oriented points triangles are taken from (possibly a region).
+        surface: the oriented points of the whole object, for the contact check (pruning a;
+            the same object as ``points`` when no whole-object points were given).
+        tree: ``cKDTree`` over ``surface.points`` (nearest oriented point, pruning a).
+        grid: sorted indices into ``points`` of the fast-mode vertex grid.
+        seed: the seed the grid was drawn with.
+        bound: lower bound of the distance to the nearest point, by voxel (see
+            :class:`DistanceBound`); lets the contact check reject without a tree query.
+    """
+
+    points: OrientedPoints
+    surface: OrientedPoints
+    tree: cKDTree
+    grid: IntArray
+    seed: int
+    bound: DistanceBound
+
+
+@dataclass(frozen=True, eq=False)
+class DistanceBound:
+    """A voxel field of lower bounds on the distance from a point to its nearest oriented point.
+
+    Voxels of side ``h`` cover the points' bounding box widened by ``margin`` on every side; each
+    holds ``edt * h - sqrt(3) h``, where ``edt`` is the Euclidean distance transform (in voxels)
+    to the nearest voxel holding a point: a query and a point each lie within ``sqrt(3) h / 2``
+    of their voxel centres, so the bound never exceeds the true distance.  Outside the box the
+    bound is ``margin``.  Lossless: a contact is rejected by it only if the tree would reject it.
+    """
+
+    lo: FloatArray
+    h: float
+    margin: float
+    field: NDArray[np.float32]
+
+    @staticmethod
+    def build(X: FloatArray, h: float = 2.5e-3, margin: float = 0.03, max_voxels: int = 4_000_000) -> DistanceBound:
+        from scipy.ndimage import distance_transform_edt
+
+        lo = X.min(axis=0) - margin
+        span = X.max(axis=0) + margin - lo
+        while np.prod(np.ceil(span / h) + 1) > max_voxels:
+            h *= 1.25
+        dims = (np.ceil(span / h) + 1).astype(np.int64)
+        empty = np.ones(tuple(dims), dtype=bool)
+        k = np.floor((X - lo) / h).astype(np.int64)
+        empty[k[:, 0], k[:, 1], k[:, 2]] = False
+        edt = distance_transform_edt(empty)
+        field = (edt * h - math.sqrt(3.0) * h).astype(np.float32)
+        return DistanceBound(lo, h, margin, field)
+
+    def __call__(self, Y: FloatArray) -> FloatArray:
+        """Lower bounds (...) [m] of the distance of points Y (..., 3) to the nearest point."""
+        k = np.floor((Y - self.lo) / self.h).astype(np.int64)
+        dims = np.array(self.field.shape)
+        inside = np.all((k >= 0) & (k < dims), axis=-1)
+        kc = np.clip(k, 0, dims - 1)
+        out = self.field[kc[..., 0], kc[..., 1], kc[..., 2]].astype(np.float64)
+        return np.where(inside, out, self.margin)
+
+
+def index_points(
+    points: OrientedPoints,
+    params: Params | None = None,
+    *,
+    surface: OrientedPoints | None = None,
+    grid_m: float | None = None,
+    max_grid_points: int = MAX_GRID_POINTS,
+) -> PointIndex:
+    """Build the :class:`PointIndex` of a query's oriented points (pass it to every
+    :func:`align_pose` call on those points to build it once).
+
+    Args:
+        points: the query's oriented points (the triangles' vertices; possibly a region).
+        params: ``seed`` and ``triangle_edge_tol_m`` (the default grid voxel side).
+        surface: the whole object's oriented points for the contact check (the paper tests each
+            contact against "the object's oriented point representation"); default ``points``.
+        grid_m: voxel side of the fast-mode grid [m].
+        max_grid_points: the grid is coarsened until at most this many points remain.
+    """
+    params = Params() if params is None else params
+    surface = points if surface is None else surface
+    h = GRID_FRACTION * params.triangle_edge_tol_m if grid_m is None else float(grid_m)
+    if not h > 0:
+        raise OptionError(f"grid_m must be positive, got {grid_m}")
+    X = np.asarray(points.points, dtype=np.float64)
+    S = np.asarray(surface.points, dtype=np.float64)
+    rng = np.random.default_rng([params.seed, 3])
+    grid = _grid_subsample(X, h, rng, max_grid_points) if len(X) else np.zeros(0, np.int64)
+    if len(S):
+        bound = DistanceBound.build(S)
+    else:
+        bound = DistanceBound(np.zeros(3), 1.0, 0.0, np.zeros((1, 1, 1), np.float32))
+    return PointIndex(points, surface, cKDTree(S), grid, params.seed, bound)

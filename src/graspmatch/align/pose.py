@@ -1,0 +1,222 @@
+"""Align one database pose to a query object: search, prune, report (:func:`align_pose`)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from graspmatch.align.descriptors import FloatArray, IntArray, pose_triangle
+from graspmatch.align.fast_search import MAX_CANDIDATES, MAX_HUBS, MAX_TESTS, _fast_rounds, _shuffled, _TriangleSearch
+from graspmatch.align.index import PointIndex, index_points
+from graspmatch.align.paper_search import match_paper
+from graspmatch.align.pruning import _Pruner
+from graspmatch.database.record import GraspRecord
+from graspmatch.errors import OptionError
+from graspmatch.features import FeatureSet, object_features
+from graspmatch.hand.model import HandModel
+from graspmatch.objects import GraspObject
+from graspmatch.params import Params
+from graspmatch.sampling import OrientedPoints
+
+
+@dataclass(frozen=True)
+class AlignmentResult:
+    """Valid alignments of one pose to one object, and how many candidates each stage kept.
+
+    Attributes:
+        pose: record name.
+        mode: "paper" or "fast".
+        n_triangles_tested: (object triangle, vertex order) pairs checked against the pose
+            triangle (paper: 6 per object feature; fast: the shell pairs tested).
+        n_triangle_matches: of those, how many matched.
+        n_candidates: matches passed to pruning (fast mode may subsample; paper: all).
+        n_after_contact_check: candidates that kept every contact (pruning a).
+        n_valid: candidates that also passed the collision check (pruning b).
+        T_object_hand: (n_valid, 4, 4) wrist poses in the query object frame [m].
+        T_fit: (n_valid, 4, 4) the fitted transforms (query object <- database object).
+        object_triangles: (n_valid, 3) indices into ``points`` of the matched triangle, in the
+            order of the pose triangle's vertices.
+        contact_ids: (m,) contact ids of the pose (as in ``record.contacts``).
+        contact_positions: (n_valid, m, 3) the pose's contacts moved onto the object [m].
+        contact_normals: (n_valid, m, 3) their normals, rotated likewise.
+        contact_distance: (n_valid, m) distance to the nearest oriented point of the whole
+            surface (``index.surface``) [m] (pruning a).
+        contact_normal_angle: (n_valid, m) angle to that point's normal [rad] (pruning a).
+        contact_signed_distance: (n_valid, m) exact signed distance to the mesh [m].
+        max_penetration: (n_valid,) deepest of the 38 hand points inside the object [m] (>= 0).
+        seconds: wall time of :func:`align_pose` [s].
+    """
+
+    pose: str
+    mode: str
+    n_triangles_tested: int
+    n_triangle_matches: int
+    n_candidates: int
+    n_after_contact_check: int
+    n_valid: int
+    T_object_hand: FloatArray
+    T_fit: FloatArray
+    object_triangles: IntArray
+    contact_ids: IntArray
+    contact_positions: FloatArray
+    contact_normals: FloatArray
+    contact_distance: FloatArray
+    contact_normal_angle: FloatArray
+    contact_signed_distance: FloatArray
+    max_penetration: FloatArray
+    seconds: float
+
+    def stage_counts(self) -> dict[str, int]:
+        """Candidates left after each stage, in order (for "which stage removed them")."""
+        return {
+            "triangles tested": self.n_triangles_tested,
+            "triangle matches": self.n_triangle_matches,
+            "candidates": self.n_candidates,
+            "after contact check": self.n_after_contact_check,
+            "after collision check": self.n_valid,
+        }
+
+
+def _empty_result(
+    record: GraspRecord,
+    mode: str,
+    m: int,
+    t0: float,
+    **counts: int,
+) -> AlignmentResult:
+    z = np.zeros
+    base = dict(n_triangles_tested=0, n_triangle_matches=0, n_candidates=0, n_after_contact_check=0)
+    base.update(counts)
+    return AlignmentResult(
+        pose=record.name,
+        mode=mode,
+        n_valid=0,
+        T_object_hand=z((0, 4, 4)),
+        T_fit=z((0, 4, 4)),
+        object_triangles=z((0, 3), dtype=np.int64),
+        contact_ids=record.contact_ids,
+        contact_positions=z((0, m, 3)),
+        contact_normals=z((0, m, 3)),
+        contact_distance=z((0, m)),
+        contact_normal_angle=z((0, m)),
+        contact_signed_distance=z((0, m)),
+        max_penetration=z(0),
+        seconds=time.perf_counter() - t0,
+        **base,
+    )
+
+
+def align_pose(
+    record: GraspRecord,
+    obj: GraspObject,
+    points: OrientedPoints,
+    features: FeatureSet | None,
+    params: Params,
+    *,
+    hand: HandModel,
+    max_candidates: int = MAX_CANDIDATES,
+    max_tests: int = MAX_TESTS,
+    max_hubs: int = MAX_HUBS,
+    surface: OrientedPoints | None = None,
+    index: PointIndex | None = None,
+) -> AlignmentResult:
+    """Align a database pose to a query object and prune the poor alignments (Sec. III-C.1-2).
+
+    Args:
+        record: the candidate pose (contacts and wrist pose in its database object's frame).
+        obj: the query object (object frame, metres).
+        points: the query's oriented points (object frame; may be restricted to a region).
+        features: the query's pair features (indices into ``points``); paper mode uses one test
+            triangle per feature, and builds ``object_features(points, seed=params.seed + 1)``
+            when None.  Fast mode uses only their number.
+        params: thresholds, ``mode`` and ``seed``.
+        hand: the hand model the pose was recorded with (for the 38 collision points).
+        max_candidates: fast mode: candidates of the first pruning round, at least (when that
+            many triangles match; module docstring, step 4).
+        max_tests: fast mode: budget of triangle tests (first pass).
+        max_hubs: fast mode: largest number of grid points used as the hub vertex.
+        surface: the whole object's oriented points for the contact check, when ``points`` is
+            a region (default ``points``); ignored when ``index`` is given (it holds its own).
+        index: :func:`index_points` of ``points`` (built here when None; pass it to share
+            the KD-tree, the grid and the bounds between the poses of one query).
+
+    Returns:
+        The valid alignments and the number of candidates after each stage.
+    """
+    t0 = time.perf_counter()
+    if params.mode not in ("paper", "fast"):
+        raise OptionError(f"mode {params.mode!r} is not one of paper, fast")
+    tri = pose_triangle(record)
+    C = record.contact_positions
+    Cn = record.contact_normals
+    m = len(C)
+    if len(points) < 3:
+        return _empty_result(record, params.mode, m, t0)
+    if index is None:
+        index = index_points(points, params, surface=surface)
+    elif index.points is not points:
+        raise ValueError("align_pose: index was built for other points (use index_points(points))")
+    if features is None:
+        if params.mode == "paper":
+            features = object_features(points, density_per_m2=params.features_per_m2, seed=params.seed + 1)
+        n_features = max(round(points.area_m2 * params.features_per_m2), 1)
+    else:
+        n_features = len(features)
+
+    # --- Sec. III-C.1: matching triangles, then Sec. III-C.2: pruning
+    prune = _Pruner(record, obj, index, tri, hand, params)
+    if params.mode == "paper":
+        assert features is not None
+        matches, n_tested = match_paper(points, features, tri, params)
+        kept = prune(matches)
+        n_matches, n_cand = len(matches), len(matches)
+    else:
+        search = _TriangleSearch(index, tri, params, n_features, max_tests, max_hubs)
+        pool = _shuffled(search.first(), [params.seed, 1])
+        kept, n_cand = _fast_rounds(search, pool, prune, max_candidates, max_tests, [params.seed, 1])
+        n_tested, n_matches = search.n_tested, len(search.matches)
+    T_fit, cand, pen, sd, n_contact = kept
+    counts = dict(
+        n_triangles_tested=int(n_tested),
+        n_triangle_matches=int(n_matches),
+        n_candidates=int(n_cand),
+        n_after_contact_check=int(n_contact),
+    )
+    n_valid = len(T_fit)
+    if n_valid == 0:
+        return _empty_result(record, params.mode, m, t0, **counts)
+
+    # --- report the contacts of the valid alignments
+    T_new = T_fit @ record.T
+    R = T_fit[:, :3, :3]
+    Cp = np.einsum("nij,kj->nki", R, C) + T_fit[:, None, :3, 3]
+    Cq = np.einsum("nij,kj->nki", R, Cn)
+    dist, nn = index.tree.query(Cp.reshape(-1, 3))
+    cosang = np.einsum("ij,ij->i", Cq.reshape(-1, 3), index.surface.normals[nn])
+    ang = np.arccos(np.clip(cosang, -1.0, 1.0))
+    # the contacts are potential contact points of the hand: reuse their signed distances when
+    # the record's contact positions are the forward kinematics' (as records are written)
+    ids = record.contact_ids
+    if np.abs(prune.H38[ids] @ record.T[:3, :3].T + record.T[:3, 3] - C).max() <= 1e-6:
+        csd = sd[:, ids]
+    else:
+        csd = obj.signed_distance(Cp.reshape(-1, 3)).distance
+    return AlignmentResult(
+        pose=record.name,
+        mode=params.mode,
+        n_valid=n_valid,
+        T_object_hand=T_new,
+        T_fit=T_fit,
+        object_triangles=cand,
+        contact_ids=record.contact_ids,
+        contact_positions=Cp,
+        contact_normals=Cq,
+        contact_distance=dist.reshape(n_valid, m),
+        contact_normal_angle=ang.reshape(n_valid, m),
+        contact_signed_distance=csd.reshape(n_valid, m),
+        max_penetration=pen,
+        seconds=time.perf_counter() - t0,
+        **counts,
+    )
