@@ -15,10 +15,10 @@ import argparse
 import statistics
 import time
 
-from graspmatch.commands.match import load_query
 from graspmatch.database.store import load_database
 from graspmatch.match import match_scores, query_features
 from graspmatch.params import Params
+from graspmatch.query import load_query
 
 
 def main() -> None:

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from graspmatch.grasp_file import example_grasp
+from graspmatch.example import example_grasp
 from graspmatch.quality import ferrari_canny_epsilon, grasp_quality, gravity_task
 
 #: The 12-contact grasp: three contacts per finger except the little finger, thumb pad and

@@ -5,11 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 from types import ModuleType
 
-import pytest
 import typer
 from typer.testing import CliRunner, Result
 
-from graspmatch.errors import GraspmatchError, NoGraspError
+from graspmatch.errors import GraspmatchError
 
 #: The real data beside the project (absent on a user's fresh clone: tests using it skip).
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -34,26 +33,13 @@ def invoke(commands: list[ModuleType], *args: object) -> tuple[int, Result]:
     return res.exit_code, res
 
 
-#: Objects tried in turn until one gives two ranked grasps (the default first).
-RESULT_OBJECTS = (None, "builtin:mug", "builtin:mouthwash_bottle", "builtin:water_bottle")
-
-
 def synthesis_folder(out: Path) -> Path:
-    """A real ``synthesize --out`` folder (3 candidate poses) with at least two ranked grasps."""
+    """A real ``synthesize --out`` folder of the default object (the spray bottle, 3 candidate
+    poses, seed 0), which has several ranked grasps: fewer than two is a regression, not a
+    reason to try another object."""
     from graspmatch.pipeline import synthesize, write_outputs
 
-    counts = []
-    for obj in RESULT_OBJECTS:
-        try:
-            res = synthesize(obj, poses=3, seed=0)
-        except NoGraspError:
-            counts.append(f"{obj or 'default'}: 0")
-            continue
-        counts.append(f"{obj or 'default'}: {len(res.grasps)}")
-        if len(res.grasps) >= 2:
-            break
-    else:
-        pytest.fail(f"no test object gave two ranked grasps ({', '.join(counts)})")
-    print(f"\nsynthesized {res.object['name']}: {len(res.grasps)} ranked grasps ({', '.join(counts)})")
+    res = synthesize(None, poses=3, seed=0)
+    assert len(res.grasps) >= 2, f"the spray bottle gave {len(res.grasps)} ranked grasp(s), expected >= 2"
     write_outputs(res, out)
     return out

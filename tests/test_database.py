@@ -20,7 +20,7 @@ from graspmatch.database.add import add_grasp, find_contacts, parse_pose, read_p
 from graspmatch.database.record import GraspRecord, largest_triangle, load_record, save_record
 from graspmatch.database.store import builtin_database_path, load_database, write_database_meta
 from graspmatch.errors import DatabaseError, GraspFileError, MeshError
-from graspmatch.grasp_file import EXAMPLE_CYLINDER_HEIGHT_M, EXAMPLE_CYLINDER_RADIUS_M, example_grasp
+from graspmatch.example import EXAMPLE_CYLINDER_HEIGHT_M, EXAMPLE_CYLINDER_RADIUS_M, example_grasp
 from graspmatch.hand.model import JOINT_NAMES, HandModel
 from graspmatch.objects import load_object
 from graspmatch.region import RegionError
@@ -247,13 +247,13 @@ def test_corrupt_cache_is_rebuilt(tmp_path):
 def test_add_recovers_cylinder_contacts(tmp_path, cylinder_case):
     mesh, pose_path, g = cylinder_case
     pose = read_pose_file(pose_path)
-    rec = add_grasp(tmp_path / "db", mesh, pose.T_object_hand, pose.q, units="m", grasp_type="power_cylinder")
+    rec = add_grasp(tmp_path / "db", mesh, pose.T, pose.q, units="m", grasp_type="power_cylinder")
     ids = set(rec.contact_ids.tolist())
     # every contact of the example (touching within 1 mm) is found at the default 5 mm
     assert set(g.contact_ids.tolist()) <= ids
     assert 20 <= len(ids) <= 38
-    hand = HandModel(pose.hand)
-    P = hand.contact_positions(pose.q) @ pose.T_object_hand[:3, :3].T + pose.T_object_hand[:3, 3]
+    hand = HandModel(pose.hand.params())
+    P = hand.contact_positions(pose.q) @ pose.T[:3, :3].T + pose.T[:3, 3]
     # recorded positions are the nearest surface points of the hand points, at most 5 mm away
     gap = np.linalg.norm(rec.contact_positions - P[rec.contact_ids], axis=1)
     assert gap.max() <= 0.005 + 1e-9
@@ -291,13 +291,13 @@ def test_add_contact_distance_is_the_stated_one(tmp_path, cylinder_case):
     mesh, pose_path, _ = cylinder_case
     pose = read_pose_file(pose_path)
     obj = load_object(mesh, units="m")
-    hand = HandModel(pose.hand)
+    hand = HandModel(pose.hand.params())
     for dist in (0.001, 0.005, 0.02):
-        found = find_contacts(obj, hand, pose.q, pose.T_object_hand, dist)
+        found = find_contacts(obj, hand, pose.q, pose.T, dist)
         inside = np.abs(found.all_distances) <= dist
         np.testing.assert_array_equal(found.ids, np.flatnonzero(inside))
-    assert len(find_contacts(obj, hand, pose.q, pose.T_object_hand, 0.001).ids) < len(
-        find_contacts(obj, hand, pose.q, pose.T_object_hand, 0.02).ids)
+    assert len(find_contacts(obj, hand, pose.q, pose.T, 0.001).ids) < len(
+        find_contacts(obj, hand, pose.q, pose.T, 0.02).ids)
 
 
 def test_add_too_few_contacts_says_how_many_and_nearest(tmp_path, cylinder_case):
@@ -365,9 +365,10 @@ def test_pose_file_errors(tmp_path):
         ({"joint_angles": {}}, 'has no "T_object_hand"'),
         ({**good, "T_object_hand": [[1, 0], [0, 1]]}, "4x4"),
         ({**good, "T_object_hand": (np.eye(4) * 2).tolist()}, "rigid"),
-        ({**good, "joint_angles": {"elbow": 1.0}}, "unknown joint names"),
+        ({**good, "joint_angles": {"elbow": 1.0}}, "unknown joint name"),
         ({**good, "joint_angles": [0.0] * 5}, "needs 21 numbers"),
-        ({**good, "hand": {"length_m": 2.0}}, "hand length"),
+        ({**good, "hand": {"length_m": 2.0}}, r"hand\.length_m: Input should be less than or equal to 0\.3"),
+        ({**good, "hands": {}}, "hands: Extra inputs are not permitted"),
         ([1, 2], "JSON object"),
     ]
     for data, msg in cases:
@@ -383,7 +384,7 @@ def test_pose_file_errors(tmp_path):
 
 # ----------------------------------------------------------------------------- validate
 def test_validate_builtin_is_clean():
-    from graspmatch.commands.db import validate_database
+    from graspmatch.database.validate import validate_database
 
     report = validate_database(builtin_database_path())
     assert report.records_checked == 17
@@ -391,7 +392,7 @@ def test_validate_builtin_is_clean():
 
 
 def test_validate_lists_every_problem(tmp_path):
-    from graspmatch.commands.db import validate_database
+    from graspmatch.database.validate import validate_database
 
     root = _make_small_db(tmp_path / "db")
     rec = _builtin_record("mug")
@@ -504,7 +505,10 @@ def test_cli_build_builtin_into_folder(tmp_path, monkeypatch):
     for a, b in zip(copy.records, shipped.records, strict=True):
         assert a.contact_ids.tolist() == b.contact_ids.tolist(), a.name
         np.testing.assert_allclose(a.T, b.T, atol=1e-9)
-        np.testing.assert_allclose(a.contact_positions, b.contact_positions, atol=1e-9)
+        # contact positions are nearest surface points found by iterative solves: 1e-9 m held on the
+        # machine that generated the shipped records, 1.8e-9 m is measured on this one (also before
+        # issue 12's refactor); 1e-8 m (10 nm) holds on both
+        np.testing.assert_allclose(a.contact_positions, b.contact_positions, atol=1e-8)
 
 
 def test_main_prints_errors_with_exit_code_2():

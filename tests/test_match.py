@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 import trimesh
 
-from graspmatch.commands.match import load_query
 from graspmatch.database.shapes import SHAPES
 from graspmatch.database.store import load_database
 from graspmatch.errors import MeshError, OptionError
@@ -18,6 +17,7 @@ from graspmatch.features import feature_dist, scaled
 from graspmatch.match import match_scores, query_features
 from graspmatch.objects import load_object, object_from_mesh
 from graspmatch.params import Params
+from graspmatch.query import load_query
 from graspmatch.region import RegionError, region_from_dict
 from helpers import DATA, invoke
 

@@ -11,9 +11,9 @@ import pytest
 from graspmatch import cli
 from graspmatch.errors import NoGraspError, OptionError
 from graspmatch.export.gltf import read_glb_nodes
-from graspmatch.grasp_file import load_grasp_file
+from graspmatch.grasp import load_grasps
 from graspmatch.pipeline import synthesize, write_outputs
-from graspmatch.quality import evaluate_grasp
+from graspmatch.quality import evaluate
 
 
 @pytest.fixture(scope="module")
@@ -31,22 +31,25 @@ def spray_out(spray, tmp_path_factory):
 def test_default_query_gives_ranked_grasps(spray):
     assert spray.object["name"] == "spray_bottle"
     assert len(spray.candidates) == 3
-    assert len(spray.grasps) >= 1
-    Q = [g["quality"]["Q"] for g in spray.grasps]
+    assert len(spray.grasps) >= 2
+    Q = [g.quality.Q for g in spray.grasps]
     assert all(q > 0 for q in Q) and Q == sorted(Q, reverse=True)
-    assert [g["rank"] for g in spray.grasps] == list(range(1, len(Q) + 1))
+    assert [g.rank for g in spray.grasps] == list(range(1, len(Q) + 1))
     for g in spray.rejected:
-        assert g["quality"]["Q"] == 0 and g["quality"]["reason"]
+        assert g.quality.Q == 0 and g.quality.reason and g.rank is None and g.quality.epsilon is None
     for g in spray.grasps:
-        T = np.asarray(g["T_object_hand"])
+        T = g.T
         assert T.shape == (4, 4) and np.allclose(T[:3, :3].T @ T[:3, :3], np.eye(3), atol=1e-9)
-        assert 0 <= g["contacts_achieved"] <= g["contacts_desired"]
-        assert len(g["quality"]["alphas"]) == 5  # the gravity task's five wrenches
-        assert g["max_penetration_m"] < 0.015  # never deeper than the pruning threshold
-    # the best grasp is physically sound: shallow, several contacts with the thumb among them
-    best = spray.grasps[0]
-    touching = [c["name"] for c in best["contacts"] if abs(c["distance"]) <= 0.005]
-    assert len(touching) >= 3
+        assert 0 <= g.contacts_achieved <= g.contacts_desired
+        assert g.contacts_achieved == len(g.touching())
+        assert all(abs(c.distance) <= 0.005 for c in g.touching())  # Params.contact_achieved_m
+        assert len(g.quality.alphas) == 5  # the gravity task's five wrenches
+        assert g.quality.epsilon is not None and g.quality.epsilon >= 0
+        assert g.max_penetration_m < 0.015  # never deeper than the pruning threshold
+        # what re-evaluation needs, carried by the grasp (fast mode's preset)
+        assert (g.mode, g.tendons, g.task, g.mu) == ("fast", "anatomical", "gravity", 0.5)
+        assert g.object.mass_kg == spray.object["mass_kg"] and g.object.up == "+z"
+    assert len(spray.grasps[0].touching()) >= 3
 
 
 def test_seconds_per_stage_and_candidates(spray):
@@ -60,19 +63,28 @@ def test_seconds_per_stage_and_candidates(spray):
 
 def test_same_seed_same_result(spray):
     again = synthesize(None, poses=3, seed=0)
-    assert [g["pose"] for g in again.grasps] == [g["pose"] for g in spray.grasps]
-    assert [g["quality"]["Q"] for g in again.grasps] == pytest.approx([g["quality"]["Q"] for g in spray.grasps])
+    assert [g.to_json() for g in again.grasps] == [g.to_json() for g in spray.grasps]
     assert again.candidates == spray.candidates
 
 
-def test_outputs_are_valid_grasp_files_and_glbs(spray, spray_out):
+def test_outputs_re_evaluate_exactly_and_glbs(spray, spray_out):
     data = json.loads((spray_out / "grasps.json").read_text())
-    assert data["format"] == "graspmatch.grasps" and data["version"] == 1
+    assert data["format"] == "graspmatch.grasps" and data["version"] == 2
     assert (spray_out / data["object"]["path"]).exists()
-    for i, g in enumerate(data["grasps"]):
-        gf = load_grasp_file(spray_out / "grasps.json", index=i)
-        ev = evaluate_grasp(gf, mass_kg=data["object"]["mass_kg"])
-        assert ev.quality.Q >= 0
+    loaded = load_grasps(spray_out / "grasps.json")
+    assert len(loaded) == len(spray.grasps)
+    for g, gf, mine in zip(data["grasps"], loaded, spray.grasps, strict=True):
+        assert gf.object_path() == spray_out / "object.ply" and gf.object.units == "m"
+        ev = evaluate(gf)  # everything from the file: the synthesised Q and epsilon come back
+        assert ev.quality.Q == pytest.approx(mine.quality.Q, rel=1e-9)
+        assert ev.epsilon.epsilon == pytest.approx(mine.quality.epsilon, rel=1e-9, abs=1e-12)
+        # the mesh the file names (loaded by the object loader) gives the same mass properties
+        bare = gf.model_copy(update={"object": gf.object.model_copy(update={"center_of_mass": None,
+                                                                           "torque_scale_m": None})})
+        ev2 = evaluate(bare)
+        assert ev2.object.com_source == "mesh"
+        assert ev2.quality.Q == pytest.approx(mine.quality.Q, rel=1e-9)
+        assert ev2.epsilon.epsilon == pytest.approx(mine.quality.epsilon, rel=1e-9, abs=1e-12)
         nodes = read_glb_nodes(spray_out / g["glb"])
         assert "object" in nodes
         hand = [n for n in nodes if n.startswith("hand")]
@@ -126,6 +138,9 @@ def test_fast_mode_finds_at_least_as_many_alignments_as_paper():
     assert nf.keys() == npap.keys()
     assert all(nf[k] >= npap[k] for k in nf), (nf, npap)
     assert paper.parameters["tendons"] == "paper" and fast.parameters["tendons"] == "anatomical"
+    assert {g.mode for g in paper.grasps + paper.rejected} == {"paper"}
+    assert {g.tendons for g in paper.grasps + paper.rejected} == {"paper"}
+    assert paper.parameters["search"] == "paper" and fast.parameters["search"] == "indexed"
 
 
 def test_python_api_matches_the_json(spray):
@@ -134,7 +149,12 @@ def test_python_api_matches_the_json(spray):
     r = graspmatch.synthesize(None, poses=3, seed=0)
     d = r.to_json()
     assert d["grasps"] == json.loads(json.dumps(d["grasps"]))  # plain JSON data
-    assert [g["quality"]["Q"] for g in d["grasps"]] == pytest.approx([g["quality"]["Q"] for g in spray.grasps])
+    assert d["grasps"] == [g.to_json() for g in spray.grasps]
+    old_fields = {"pose", "cluster", "cluster_size", "quality", "T_object_hand", "joint_angles", "contacts",
+                  "contacts_achieved", "contacts_desired", "max_penetration_m", "match", "hand", "object", "rank"}
+    new_fields = {"task", "mu", "tendons", "mode", "format", "version"}
+    assert old_fields | new_fields <= set(d["grasps"][0])
+    assert set(d["grasps"][0]["quality"]) == {"Q", "alphas", "epsilon", "reason"}
 
 
 def test_fast_mode_goes_on_down_the_ranking_when_nothing_holds():
@@ -148,5 +168,8 @@ def test_fast_mode_goes_on_down_the_ranking_when_nothing_holds():
     r = synthesize("builtin:spray_bottle", region=region, poses=1)
     assert r.candidates[0]["pose"] == "mouse" and not r.candidates[0]["extra"]
     assert r.candidates[0]["alignments"] == 0
-    assert all(c["extra"] for c in r.candidates[1:]) and len(r.grasps) >= 1
-    assert {g["pose"] for g in r.grasps} <= {c["pose"] for c in r.candidates[1:]}
+    # no grasp of the extra poses holds the task either: all 5 (fast mode's preset) were tried
+    assert len(r.candidates) == 1 + 5 and all(c["extra"] for c in r.candidates[1:])
+    assert r.grasps == [] and {g.pose for g in r.rejected} <= {c["pose"] for c in r.candidates[1:]}
+    r2 = synthesize("builtin:spray_bottle", region=region, poses=1, extra_poses=2)
+    assert [c["pose"] for c in r2.candidates] == [c["pose"] for c in r.candidates[:3]]

@@ -15,7 +15,7 @@ from scipy.optimize import least_squares
 
 from graspmatch import params
 from graspmatch.errors import OptionError, TaskError
-from graspmatch.grasp_file import example_grasp
+from graspmatch.example import example_grasp
 from graspmatch.hand import JOINT_INDEX, HandModel, HandParams
 from graspmatch.hand.tendons import load_tendon_model
 from graspmatch.quality import (

@@ -175,7 +175,7 @@ def _grasp_dict(rank: int, T: np.ndarray, q: np.ndarray, contacts: np.ndarray, o
         "contacts": [
             {
                 "id": i,
-                "name": f"c{i}",
+                "name": HandModel().contact_names[i],
                 "position": list(map(float, p)),
                 "normal": [0, 0, 1],
                 "distance": 0.0,
@@ -201,7 +201,7 @@ def grasps_file(tmp_path, scene):
     T2[2, 3] += 0.02
     data = {
         "format": "graspmatch.grasps",
-        "version": 1,
+        "version": 2,
         "object": obj,
         "grasps": [_grasp_dict(1, T, q, cp, obj), _grasp_dict(2, T2, q, cp[:3], obj)],
     }
@@ -277,7 +277,7 @@ def test_cli_errors(grasps_file, tmp_path):
     data["grasps"][1]["T_object_hand"] = [[1, 0], [0, 1]]
     broken = grasps_file.parent / "broken.json"
     broken.write_text(json.dumps(data))
-    with pytest.raises(GraspFileError, match=r"grasp 2.*4x4"):
+    with pytest.raises(GraspFileError, match=r"grasps\[1\]: field T_object_hand: must be a 4x4"):
         read_grasps_for_render(broken)
     data["grasps"][1]["T_object_hand"] = data["grasps"][0]["T_object_hand"]
     data["grasps"][1]["joint_angles"] = {"wrist_flex": 0.1}

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+from graspmatch._version import __version__
 
 if TYPE_CHECKING:
     from graspmatch.pipeline import SynthesisResult

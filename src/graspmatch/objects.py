@@ -50,6 +50,8 @@ import trimesh
 from numpy.typing import NDArray
 
 from graspmatch.errors import MeshError, OptionError
+from graspmatch.transforms import UP_AXES as UP_AXES  # re-exported: --up choices
+from graspmatch.transforms import parse_up, rotation_world_object
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -59,7 +61,6 @@ MESH_FORMATS = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 #: Length units accepted by ``units=`` (metres per unit).
 UNIT_SCALES: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 #: Up axes accepted by ``up=``.
-UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
 #: Hand scale: the largest bounding-box extent of a graspable object, metres (1 cm to 60 cm).
 HAND_SCALE_M = (0.01, 0.60)
 #: Size of a typical hand-held object, m; ``units="auto"`` picks the unit nearest to it in ratio.
@@ -98,44 +99,6 @@ def guess_units(largest_extent: float) -> str | None:
             if best is None or score < best[0]:
                 best = (score, u)
     return None if best is None else best[1]
-
-
-def parse_up(up: str) -> str:
-    """Normalise an up-axis string ("z", "+Z", "-y"...) to one of :data:`UP_AXES`."""
-    u = str(up).strip().lower()
-    if len(u) == 1:
-        u = "+" + u
-    if u not in UP_AXES:
-        raise OptionError(f"up axis {up!r} is not one of {', '.join(UP_AXES)}")
-    return u
-
-
-def rotation_world_object(up: str) -> FloatArray:
-    """R_world_object (3, 3): the proper rotation taking the object's ``up`` axis to world +z.
-
-    +z: identity; +y: +90 deg about x (glTF/Blender convention: y->z, z->-y); -y: -90 deg about
-    x; -z: 180 deg about x; +x: -90 deg about y; -x: +90 deg about y.
-    """
-    u = parse_up(up)
-
-    def rx(a: float) -> FloatArray:
-        c, s = math.cos(a), math.sin(a)
-        return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-    def ry(a: float) -> FloatArray:
-        c, s = math.cos(a), math.sin(a)
-        return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-    R = {
-        "+z": np.eye(3),
-        "-z": rx(math.pi),
-        "+y": rx(math.pi / 2),
-        "-y": rx(-math.pi / 2),
-        "+x": ry(-math.pi / 2),
-        "-x": ry(math.pi / 2),
-    }[u]
-    R = np.where(np.abs(R) < 1e-12, 0.0, R)  # exact zeros for axis-aligned rotations
-    return R
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,20 +1,50 @@
 """Every number of the method in one place, in SI units (m, rad, N).
 
 The paper (Li, Fu & Pollard 2007) states its figures in centimetres; each field below gives the
-paper's value, the section it comes from, and the conversion.  :data:`PAPER` is the paper's method
-exactly as written; :data:`FAST` keeps every threshold and changes only how the search is done.
-Choices the paper leaves open are marked "(ours)" and explained.
+paper's value, the section it comes from, and the conversion.  Choices the paper leaves open are
+marked "(ours)" and explained.
+
+Modes
+-----
+``--mode`` picks one of two presets, :data:`PAPER` and :data:`FAST` (``Params.preset(mode)``).
+They share every threshold of the paper and differ in exactly these fields (:data:`MODE_PRESETS`;
+this table is the only place in graspmatch that branches on the mode's name):
+
+=====================  =======================  ==============================================
+field                  ``paper``                ``fast``
+=====================  =======================  ==============================================
+``search``             ``"paper"``: footnote 2, ``"indexed"``: our indexed search with the
+                       one random test triangle  same test (:mod:`graspmatch.align`), tuned by
+                       per object feature        the ``align_*`` budgets below
+``tendons``            ``"paper"``: Table III   ``"anatomical"``: our corrections
+                       exactly as printed       (``graspmatch/data/tendons_notes.md``)
+``refine_wrist``       False: refinement moves  True: it may also nudge the wrist (up to 3 cm)
+                       the joints only          to clear penetration
+``extra_poses``        0                        5: when the first ``candidate_poses`` give no
+                                                grasp with Q > 0, go on down the E^w ranking
+=====================  =======================  ==============================================
+
+A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import Literal
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Literal
 
 CM = 0.01  # metres per centimetre
 CM2 = CM * CM  # square metres per square centimetre
 
 Mode = Literal["paper", "fast"]
+Search = Literal["paper", "indexed"]
+Tendons = Literal["paper", "anatomical"]
+
+#: Every difference between the modes (module docstring).  A preset field left at None in
+#: :class:`Params` takes its mode's value here.
+MODE_PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {"search": "paper", "tendons": "paper", "refine_wrist": False, "extra_poses": 0},
+    "fast": {"search": "indexed", "tendons": "anatomical", "refine_wrist": True, "extra_poses": 5},
+}
 
 
 @dataclass(frozen=True)
@@ -54,7 +84,32 @@ class Params:
     #: Reject an alignment whose 38 potential contact points penetrate deeper (paper: 1.5 cm).
     max_penetration_m: float = 1.5 * CM
 
-    # --- Sec. III-C.3: clustering --------------------------------------------------------------------
+    #: (ours) Smallest area of a record's alignment triangle; a smaller one is degenerate (its
+    #: normal and angles are ill-defined), for alignment and ``db validate`` alike: 0.1 cm^2.
+    min_triangle_area_m2: float = 1e-5  # 0.1 cm^2
+
+    # --- Sec. III-C.1: the indexed search (search == "indexed"; ours, graspmatch.align.fast_search)
+    #: Triangle tests of the first pass (pairs of shell points over all hubs).
+    align_max_tests: int = 100_000
+    #: Candidates of the first pruning round, at least (when that many match).
+    align_max_candidates: int = 1000
+    #: Largest number of grid points used as triangle vertices.
+    align_max_grid_points: int = 8000
+    #: Voxel side of the vertex grid as a fraction of ``triangle_edge_tol_m``.
+    align_grid_fraction: float = 0.5
+    #: Largest number of grid points used as the hub vertex.
+    align_max_hubs: int = 400
+    #: The search may grow to this many times ``align_max_tests`` tests.
+    align_max_tests_growth: int = 20
+    #: At most this many times paper mode's expected matches go to pruning.
+    align_max_paper_factor: float = 8.0
+    #: The first round prunes this many times paper mode's expected matches.
+    align_first_round_factor: float = 1.25
+    #: Stop adding candidates when the valid count exceeds paper mode's expected valid count by
+    #: this many standard deviations of the difference.
+    align_margin_sigmas: float = 3.0
+
+    # --- Sec. III-C.3: clustering ------------------------------------------------------------------
     #: Alignments up to this count are not clustered (Table II: "8 or fewer").
     min_alignments_to_cluster: int = 9
     #: Largest k tried by the Krzanowski-Lau criterion (ours).
@@ -66,6 +121,9 @@ class Params:
     #: (ours) Damped least-squares damping (m) and iteration cap.
     ik_damping: float = 5e-3
     ik_iterations: int = 60
+    #: (ours) After refinement a contact counts as achieved (and enters the quality LPs) within
+    #: this distance of the surface: 5 mm.
+    contact_achieved_m: float = 0.5 * CM
 
     # --- Sec. IV: quality ------------------------------------------------------------------------------
     #: Coulomb friction coefficient (ours: 0.5, anthropometry.md (d), skin on common materials).
@@ -75,14 +133,45 @@ class Params:
     #: Number of tilted wrenches around the vertical one (ours).
     task_tilt_count: int = 4
 
-    # --- search strategy (the only thing fast mode changes) ------------------------------------------
+    # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------
+    #: (ours) A potential contact point of a posed hand within this distance of the surface is a
+    #: contact of the record (the paper: points "close to" the object): 5 mm.
+    record_contact_distance_m: float = 0.5 * CM
+
+    # --- the mode and what it sets (module docstring; None: the mode's preset) --------------------
     mode: Mode = "fast"
+    search: Search | None = None
+    tendons: Tendons | None = None
+    refine_wrist: bool | None = None
+    extra_poses: int | None = None
     seed: int = 0
     extra: dict[str, float] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        if self.mode not in MODE_PRESETS:
+            from graspmatch.errors import OptionError
+
+            raise OptionError(f"mode {self.mode!r} is not one of {', '.join(MODE_PRESETS)}")
+        for name, value in MODE_PRESETS[self.mode].items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
+
+    @classmethod
+    def preset(cls, mode: str, **changes: Any) -> Params:
+        """The ``paper`` or ``fast`` preset (module docstring), with some fields changed."""
+        return cls(mode=mode, **changes)  # type: ignore[arg-type]
+
     def with_(self, **changes: object) -> Params:
-        """Return a copy with some fields changed."""
+        """Return a copy with some fields changed (a new ``mode`` brings its preset's values for
+        the preset fields not given)."""
+        if "mode" in changes and changes["mode"] != self.mode:
+            for name in MODE_PRESETS[str(changes["mode"])]:
+                changes.setdefault(name, None)
         return replace(self, **changes)  # type: ignore[arg-type]
+
+    def as_dict(self) -> dict[str, Any]:
+        """Every field but ``extra``, JSON-ready (the ``parameters`` of ``grasps.json``)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
 
 
 #: The paper's method as written.

@@ -19,32 +19,30 @@ from typing import Any, cast
 import numpy as np
 import trimesh
 
-from graspmatch import __version__
+from graspmatch._version import __version__
 from graspmatch.database.record import GraspRecord
 from graspmatch.database.store import Database, load_database
 from graspmatch.errors import NoGraspError, OptionError
+from graspmatch.grasp import GRASPS_FORMAT, VERSION, Contact, Grasp, HandRef, Match, ObjectRef, Quality
 from graspmatch.hand.geometry import surface_samples
 from graspmatch.hand.model import HandModel
 from graspmatch.match import match_scores, query_features
 from graspmatch.objects import GraspObject, load_object, object_from_mesh
-from graspmatch.params import Params
-
-#: A contact counts as achieved within this distance of the surface after refinement (ours) [m].
-CONTACT_ACHIEVED_M = 5e-3
-
-#: Extra candidate poses tried in fast mode when the first ``poses`` give no usable grasp (ours).
-EXTRA_POSES = 5
+from graspmatch.params import MODE_PRESETS, Params
+from graspmatch.query import BUILTIN_PREFIX, builtin_object
+from graspmatch.transforms import apply_T
 
 Progress = Callable[[str, float], None]
 
 
 @dataclass
 class SynthesisResult:
-    """Everything ``grasps.json`` holds (see :meth:`to_json`)."""
+    """Everything ``grasps.json`` holds (see :meth:`to_json`); ``grasps`` (ranked, Q > 0) and
+    ``rejected`` (Q = 0) are :class:`~graspmatch.grasp.Grasp` models."""
 
     object: dict[str, Any]
-    grasps: list[dict[str, Any]]
-    rejected: list[dict[str, Any]]
+    grasps: list[Grasp]
+    rejected: list[Grasp]
     candidates: list[dict[str, Any]]
     parameters: dict[str, Any]
     seconds: dict[str, float]
@@ -53,22 +51,20 @@ class SynthesisResult:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "format": "graspmatch.grasps",
-            "version": 1,
+            "format": GRASPS_FORMAT,
+            "version": VERSION,
             "graspmatch_version": __version__,
             "object": self.object,
             "parameters": self.parameters,
             "candidates": self.candidates,
             "seconds": self.seconds,
-            "grasps": self.grasps,
-            "rejected": self.rejected,
+            "grasps": [g.to_json() for g in self.grasps],
+            "rejected": [g.to_json() for g in self.rejected],
         }
 
 
 def resolve_object(mesh_or_path: Any, units: str = "auto", up: str = "auto") -> GraspObject:
     """A GraspObject from a path, ``builtin:NAME``, a trimesh or a GraspObject (None: spray bottle)."""
-    from graspmatch.database.shapes import SHAPES
-
     if mesh_or_path is None:
         mesh_or_path = "builtin:spray_bottle"
     if isinstance(mesh_or_path, GraspObject):
@@ -76,13 +72,9 @@ def resolve_object(mesh_or_path: Any, units: str = "auto", up: str = "auto") -> 
     if isinstance(mesh_or_path, trimesh.Trimesh):
         return object_from_mesh(mesh_or_path, units="m" if units == "auto" else units, up="+z" if up == "auto" else up)
     s = str(mesh_or_path)
-    if s.startswith("builtin:"):
-        name = s.split(":", 1)[1]
-        if name not in SHAPES:
-            raise OptionError(f"unknown built-in object {name!r}; choose from {', '.join(SHAPES)}")
-        return object_from_mesh(SHAPES[name].build(), name=name, units="m", up="+z" if up == "auto" else up)
+    if s.startswith(BUILTIN_PREFIX):
+        return builtin_object(s[len(BUILTIN_PREFIX) :], up="+z" if up == "auto" else up)
     return load_object(s, units=units, up=up)
-
 
 
 def synthesize(
@@ -115,19 +107,18 @@ def synthesize(
         poses: candidate poses to align (lowest E^w first; the paper's Table II: 5).
         top: keep at most this many ranked grasps.
         seed: seed of every random step.
-        mode: ``"paper"`` (the paper's method as written: joints-only refinement) or ``"fast"``
-            (indexed triangle search; refinement may also nudge the wrist by up to 3 cm to clear
-            penetration).
+        mode: ``"paper"`` (the paper's method as written) or ``"fast"``: the preset
+            ``Params.preset(mode)``; every difference is listed in :mod:`graspmatch.params`.
         mu: friction coefficient (default ``Params().mu``).
         tendons: tendon table variant, ``"paper"`` (Table III exactly as printed) or
             ``"anatomical"`` (our corrections, ``graspmatch/data/tendons_notes.md`` A2, A7, A8,
-            A12).  Default: ``"paper"`` in paper mode, ``"anatomical"`` in fast mode (as printed,
-            the FDP's 6 mm MCP adduction arm leaves the middle, ring and little fingers unable to
-            push along their pad normals, so most power grasps cannot be held).
+            A12).  Default: the mode's (paper mode: ``"paper"``, fast mode: ``"anatomical"``; as
+            printed, the FDP's 6 mm MCP adduction arm leaves the middle, ring and little fingers
+            unable to push along their pad normals, so most power grasps cannot be held).
         extra_poses: when the first ``poses`` candidates give no grasp with Q > 0, go on down the
             E^w ranking for up to this many more poses, stopping at the first that gives one
-            (ours; default :data:`EXTRA_POSES` in fast mode, 0 in paper mode).  Candidates tried
-            this way are marked ``"extra": true``.
+            (ours; default: the mode's, 5 in fast mode, 0 in paper mode).  Candidates tried this
+            way are marked ``"extra": true``.
         progress: callback(stage, fraction) for progress display.
 
     Raises:
@@ -135,10 +126,10 @@ def synthesize(
     """
     from graspmatch.align import align_pose, index_points
     from graspmatch.cluster import cluster_rotations
-    from graspmatch.hand.tendons import Variant, load_tendon_model
+    from graspmatch.hand.tendons import load_tendon_model
     from graspmatch.objects import UNIT_SCALES, UP_AXES
-    from graspmatch.quality.anatomical import grasp_quality
-    from graspmatch.quality.epsilon import ferrari_canny_epsilon, torque_scale_from_vertices
+    from graspmatch.quality import ObjectProperties, evaluate, grasp_epsilon
+    from graspmatch.quality.epsilon import torque_scale_from_vertices
     from graspmatch.quality.task import mass_from_volume, resolve_task
     from graspmatch.refine import refine_grasp
     from graspmatch.region import Region, load_region
@@ -147,17 +138,18 @@ def synthesize(
         raise OptionError(f"--units must be auto, {', '.join(UNIT_SCALES)}; not {units!r}")
     if up != "auto" and up not in UP_AXES:
         raise OptionError(f"--up must be auto or one of {', '.join(UP_AXES)}; not {up!r}")
-    if mode not in ("paper", "fast"):
+    if mode not in MODE_PRESETS:
         raise OptionError(f"--mode must be 'paper' or 'fast', not {mode!r}")
     if poses < 1:
         raise OptionError(f"--poses must be at least 1, got {poses}")
-    params = Params(mode=mode, seed=seed)  # type: ignore[arg-type]
-    tendons = tendons or ("paper" if mode == "paper" else "anatomical")
-    if tendons not in ("paper", "anatomical"):
+    if tendons not in (None, "paper", "anatomical"):
         raise OptionError(f"--tendons must be 'paper' or 'anatomical', not {tendons!r}")
-    tendon_model = load_tendon_model(cast(Variant, tendons))  # checked just above
-    if mu is not None:
-        params = params.with_(mu=mu)
+    changes: dict[str, Any] = {"seed": seed, "candidate_poses": poses}
+    for name, value in (("mu", mu), ("tendons", tendons), ("extra_poses", extra_poses)):
+        if value is not None:
+            changes[name] = value
+    params = Params.preset(mode, **changes)
+    tendon_model = load_tendon_model(cast(Any, params.tendons))
     seconds: dict[str, float] = {}
     note = progress or (lambda stage, frac: None)
     t0 = time.perf_counter()
@@ -174,6 +166,7 @@ def synthesize(
     hand = HandModel()
     mass = float(mass_kg) if mass_kg is not None else mass_from_volume(obj.volume_m3)
     task_obj = resolve_task(task, mass)
+    task_name = str(task) if str(task) == "gravity" else str(Path(task).resolve())
     seconds["load"] = time.perf_counter() - t0
 
     # --- features and candidate poses
@@ -184,9 +177,7 @@ def synthesize(
     t = time.perf_counter()
     scores = match_scores(db, query, params)
     seconds["match"] = time.perf_counter() - t
-    if extra_poses is None:
-        extra_poses = 0 if mode == "paper" else EXTRA_POSES
-    chosen = scores[: poses + extra_poses]
+    chosen = scores[: poses + int(params.extra_poses or 0)]
 
     # --- align, prune, cluster, refine, evaluate
     sdf = obj.distance_arrays
@@ -198,11 +189,26 @@ def synthesize(
     seconds["index"] = time.perf_counter() - t
     com = obj.center_mass
     rho = torque_scale_from_vertices(np.asarray(obj.mesh.vertices), com)
+    props = ObjectProperties(
+        mass, "option" if mass_kg is not None else "mesh volume x density", com, "mesh", rho, "mesh"
+    )
+    obj_ref = ObjectRef(
+        path=obj.path,
+        name=obj.name,
+        units=cast(Any, obj.units),
+        up=cast(Any, obj.up),
+        mass_kg=mass,
+        center_of_mass=[float(x) for x in com],
+        torque_scale_m=rho,
+        region=None if reg is None else reg.model_dump(exclude_none=True),
+    )
+    hand_ref = HandRef.of(hand.params)
+    names = hand.contact_names
     candidates: list[dict[str, Any]] = []
-    grasps: list[dict[str, Any]] = []
+    grasps: list[Grasp] = []
     t_align = t_cluster = t_refine = t_quality = 0.0
     for pi, score in enumerate(chosen):
-        if pi >= poses and any(g["quality"]["Q"] > 0 for g in grasps):
+        if pi >= poses and any(g.quality is not None and g.quality.Q > 0 for g in grasps):
             break  # the extra poses are only tried while no grasp can hold the task
         note(f"align {score.pose}", pi / len(chosen))
         rec: GraspRecord = db.record(score.pose)
@@ -246,82 +252,52 @@ def synthesize(
                 skin_segment=skin.segment,
                 skin_local=skin.local,
                 params=params,
-                optimise_wrist=(mode == "fast"),
+                optimise_wrist=bool(params.refine_wrist),
             )
             t_refine += time.perf_counter() - t
             t = time.perf_counter()
             q, T = ref.q, ref.T_object_hand
-            P = hand.contact_positions(q, rec.contact_ids) @ T[:3, :3].T + T[:3, 3]
+            P = apply_T(T, hand.contact_positions(q, rec.contact_ids))
             d, _closest, normal = sdf(P)
-            ok = np.abs(d) <= CONTACT_ACHIEVED_M
-            ids = rec.contact_ids[ok]
-            if ok.sum() >= 1:
-                qr = grasp_quality(
-                    hand,
-                    q,
-                    T,
-                    ids,
-                    normal[ok],
-                    task_obj,
-                    R_world_object=obj.R_world_object,
-                    center_of_mass_object=com,
-                    mu=params.mu,
-                    contact_positions_object=P[ok],
-                    tendons=tendon_model,
-                )
-                Q, alphas, reason = float(qr.Q), [float(x) for x in qr.alphas], qr.reason
-                epsilon = None  # computed below for the ranked grasps only (a 6-D hull each)
-                eps_input = (P[ok], normal[ok])
-            else:
-                Q, alphas, reason, epsilon = 0.0, [0.0] * len(task_obj.wrenches), "no contact achieved", None
-                eps_input = None
-            t_quality += time.perf_counter() - t
-            names = hand.contact_names
-            grasps.append(
-                {
-                    "pose": score.pose,
-                    "cluster": int(ci),
-                    "cluster_size": int(cl.sizes[ci]) if cl.clustered else 1,
-                    "quality": {"Q": Q, "alphas": alphas, "epsilon": epsilon, "reason": reason},
-                    "T_object_hand": np.asarray(T).tolist(),
-                    "joint_angles": hand.angles_to_dict(q),
-                    "contacts": [
-                        {
-                            "id": int(i),
-                            "name": names[int(i)],
-                            "position": P[k].tolist(),
-                            "normal": normal[k].tolist(),
-                            "distance": float(d[k]),
-                            "achieved": bool(ok[k]),
-                        }
-                        for k, i in enumerate(rec.contact_ids)
-                    ],
-                    "contacts_achieved": int(ok.sum()),
-                    "contacts_desired": len(rec.contact_ids),
-                    "max_penetration_m": float(ref.max_penetration_m),
-                    "_eps_input": eps_input,
-                    "match": {"E": score.E, "Ew": score.Ew},
-                    "hand": {
-                        "length_m": hand.params.length_m,
-                        "breadth_m": hand.params.breadth_m,
-                        "side": hand.params.side,
-                    },
-                }
+            ok = np.abs(d) <= params.contact_achieved_m
+            g = Grasp(
+                object=obj_ref,
+                hand=hand_ref,
+                task=task_name,
+                mu=params.mu,
+                tendons=cast(Any, params.tendons),
+                mode=params.mode,
+                T_object_hand=np.asarray(T).tolist(),
+                joint_angles=hand.angles_to_dict(q),
+                contacts=[
+                    Contact(
+                        id=int(i),
+                        name=names[int(i)],
+                        position=P[k].tolist(),
+                        normal=normal[k].tolist(),
+                        distance=float(d[k]),
+                        achieved=bool(ok[k]),
+                    )
+                    for k, i in enumerate(rec.contact_ids)
+                ],
+                pose=score.pose,
+                cluster=int(ci),
+                cluster_size=int(cl.sizes[ci]) if cl.clustered else 1,
+                contacts_achieved=int(ok.sum()),
+                contacts_desired=len(rec.contact_ids),
+                max_penetration_m=float(ref.max_penetration_m),
+                match=Match(E=score.E, Ew=score.Ew),
             )
+            ev = evaluate(g, obj, task=task_obj, tendons=tendon_model, hand=hand, properties=props, epsilon=False)
+            g.quality = Quality(
+                Q=float(ev.quality.Q), alphas=[float(x) for x in ev.quality.alphas], reason=ev.quality.reason
+            )  # epsilon: below, for the ranked grasps only (a 6-D hull each)
+            t_quality += time.perf_counter() - t
+            grasps.append(g)
     seconds.update(align=t_align, cluster=t_cluster, refine=t_refine, quality=t_quality)
     seconds["total"] = time.perf_counter() - t0
     note("done", 1.0)
 
-    obj_ref = {
-        "path": obj.path,
-        "name": obj.name,
-        "units": obj.units,
-        "up": obj.up,
-        "mass_kg": mass,
-        "region": None if reg is None else reg.model_dump(exclude_none=True),
-    }
-    for g in grasps:
-        g["object"] = obj_ref
     if not grasps:
         stages = "; ".join(
             f"{c['pose']}: {c['triangle_matches']} triangle matches, {c['after_contact_check']} after "
@@ -329,27 +305,27 @@ def synthesize(
             for c in candidates
         )
         raise NoGraspError(f"no grasp survived alignment and pruning for {obj.name} ({stages})", candidates)
-    ranked = sorted([g for g in grasps if g["quality"]["Q"] > 0], key=lambda g: -g["quality"]["Q"])
-    rejected = [g for g in grasps if g["quality"]["Q"] <= 0]
+    ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: -_Q(g))
+    rejected = [g for g in grasps if _Q(g) <= 0]
     if top is not None:
         ranked = ranked[:top]
     t = time.perf_counter()
     for g in ranked:
-        pos, nrm = g["_eps_input"]
-        g["quality"]["epsilon"] = float(ferrari_canny_epsilon(pos, nrm, com, torque_scale_m=rho, mu=params.mu).epsilon)
+        assert g.quality is not None
+        g.quality.epsilon = float(grasp_epsilon(g, props).epsilon)
     seconds["quality"] += time.perf_counter() - t
     seconds["total"] = time.perf_counter() - t0
-    for g in grasps:
-        del g["_eps_input"]
     for r, g in enumerate(ranked, 1):
-        g["rank"] = r
-    for g in rejected:
-        g["rank"] = None
-    parameters = {k: v for k, v in params.__dict__.items() if k != "extra"}
-    parameters.update(
-        poses=poses, task=str(task), tendons=tendons, database=str(db.root), contact_achieved_m=CONTACT_ACHIEVED_M
+        g.rank = r
+    parameters = params.as_dict()
+    parameters.update(poses=poses, task=task_name, database=str(db.root))
+    return SynthesisResult(
+        obj_ref.model_dump(mode="json"), ranked, rejected, candidates, parameters, seconds, obj.mesh, hand
     )
-    return SynthesisResult(obj_ref, ranked, rejected, candidates, parameters, seconds, obj.mesh, hand)
+
+
+def _Q(g: Grasp) -> float:
+    return g.quality.Q if g.quality is not None else 0.0
 
 
 def write_outputs(result: SynthesisResult, out: str | Path) -> list[Path]:
@@ -363,26 +339,29 @@ def write_outputs(result: SynthesisResult, out: str | Path) -> list[Path]:
     mesh_path = d / "object.ply"
     result.mesh.export(mesh_path)
     data = result.to_json()
-    for section in ("grasps", "rejected"):
-        for g in data[section]:
-            g["object"] = {**g["object"], "path": mesh_path.name, "units": "m"}
-    data["object"] = {**data["object"], "path": mesh_path.name, "units": "m", "source_path": result.object["path"]}
+    src = result.object["path"]
+    data["object"] = {**data["object"], "path": mesh_path.name, "units": "m", "source_path": src}
+
+    def moved(g: Grasp, **update: Any) -> Grasp:
+        ref = g.object.model_copy(update={"path": mesh_path.name, "units": "m", "source_path": src})
+        return g.model_copy(update={"object": ref, **update})
+
     written = []
-    for i, g in enumerate(data["grasps"], 1):
-        q = result.hand.angles_from_dict(g["joint_angles"])
-        P = np.array([c["position"] for c in g["contacts"] if c["achieved"]]).reshape(-1, 3)
-        names = [c["name"] for c in g["contacts"] if c["achieved"]]
+    ranked = []
+    for i, g in enumerate(result.grasps, 1):
         p = write_grasp_glb(
             d / f"grasp_{i:02d}.glb",
             result.mesh,
             result.hand,
-            q,
-            np.asarray(g["T_object_hand"]),
-            P,
-            contact_names=names,
+            g.q,
+            g.T,
+            g.contact_positions,
+            contact_names=[c.name for c in g.touching()],
         )
-        g["glb"] = p.name
+        ranked.append(moved(g, glb=p.name).to_json())
         written.append(p)
+    data["grasps"] = ranked
+    data["rejected"] = [moved(g).to_json() for g in result.rejected]
     tmp = d / "grasps.json.tmp"
     tmp.write_text(json.dumps(data, indent=1) + "\n")
     tmp.replace(d / "grasps.json")

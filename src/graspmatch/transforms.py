@@ -15,14 +15,21 @@ in closed form with one 3x3 SVD.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from graspmatch.errors import OptionError
+
 FloatArray = NDArray[np.float64]
 
+#: The object up axes (``--up``); :func:`rotation_world_object` turns one to world +z.
+UP_AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+
 __all__ = [
+    "UP_AXES",
     "OrientedFit",
     "RigidFit",
     "apply_T",
@@ -30,12 +37,14 @@ __all__ = [
     "invert_T",
     "is_rigid",
     "make_T",
+    "parse_up",
     "random_rotation",
     "random_rotations",
     "rigid_fit",
     "rigid_fit_oriented",
     "rotate",
     "rotation_angle_between",
+    "rotation_world_object",
 ]
 
 
@@ -96,6 +105,46 @@ def is_rigid(T: FloatArray, tol: float = 1e-6) -> bool:
     if np.max(np.abs(R.T @ R - np.eye(3))) > tol:
         return False
     return bool(abs(np.linalg.det(R) - 1.0) <= tol)
+
+
+# --------------------------------------------------------------------------- up axis
+def parse_up(up: str) -> str:
+    """Normalise an up-axis string ("z", "+Z", "-y"...) to one of :data:`UP_AXES`."""
+    u = str(up).strip().lower()
+    if len(u) == 1:
+        u = "+" + u
+    if u not in UP_AXES:
+        raise OptionError(f"up axis {up!r} is not one of {', '.join(UP_AXES)}")
+    return u
+
+
+def rotation_world_object(up: str) -> FloatArray:
+    """R_world_object (3, 3): the proper rotation taking the object's ``up`` axis to world +z.
+
+    +z: identity; +y: +90 deg about x (glTF/Blender convention: y->z, z->-y); -y: -90 deg about
+    x; -z: 180 deg about x; +x: -90 deg about y; -x: +90 deg about y.
+    """
+    u = parse_up(up)
+
+    def rx(a: float) -> FloatArray:
+        c, s = math.cos(a), math.sin(a)
+        return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+    def ry(a: float) -> FloatArray:
+        c, s = math.cos(a), math.sin(a)
+        return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+    R = {
+        "+z": np.eye(3),
+        "-z": rx(math.pi),
+        "+y": rx(math.pi / 2),
+        "-y": rx(-math.pi / 2),
+        "+x": ry(-math.pi / 2),
+        "-x": ry(math.pi / 2),
+    }[u]
+    R = np.where(np.abs(R) < 1e-12, 0.0, R)  # exact zeros for axis-aligned rotations
+    return R
+
 
 
 # --------------------------------------------------------------------------- SO(3)

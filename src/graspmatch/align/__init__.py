@@ -14,36 +14,19 @@ The package follows those parts:
 - :mod:`~graspmatch.align.index`: the per-query structures shared by all poses;
 - :mod:`~graspmatch.align.pruning`: the contact and collision checks (Sec. III-C.2);
 - :mod:`~graspmatch.align.pose`: :func:`align_pose`, which runs them for one pose.
+
+The search budgets are the ``align_*`` fields of :class:`graspmatch.params.Params`.
 """
 
 from __future__ import annotations
 
 from graspmatch.align.descriptors import PoseTriangle, fit_triangles, pose_triangle, triangle_descriptors
-from graspmatch.align.fast_search import (
-    FIRST_ROUND_FACTOR,
-    MARGIN_SIGMAS,
-    MAX_CANDIDATES,
-    MAX_HUBS,
-    MAX_PAPER_FACTOR,
-    MAX_TESTS,
-    MAX_TESTS_GROWTH,
-    FastSearch,
-    match_fast,
-)
-from graspmatch.align.index import GRID_FRACTION, MAX_GRID_POINTS, DistanceBound, PointIndex, index_points
+from graspmatch.align.fast_search import FastSearch, match_fast
+from graspmatch.align.index import DistanceBound, PointIndex, index_points
 from graspmatch.align.paper_search import match_paper
 from graspmatch.align.pose import AlignmentResult, align_pose
 
 __all__ = [
-    "FIRST_ROUND_FACTOR",
-    "GRID_FRACTION",
-    "MARGIN_SIGMAS",
-    "MAX_CANDIDATES",
-    "MAX_GRID_POINTS",
-    "MAX_HUBS",
-    "MAX_PAPER_FACTOR",
-    "MAX_TESTS",
-    "MAX_TESTS_GROWTH",
     "AlignmentResult",
     "DistanceBound",
     "FastSearch",

@@ -81,11 +81,11 @@ def triangle_descriptors(P: FloatArray, N: FloatArray) -> tuple[FloatArray, Floa
     return edges, gammas
 
 
-def pose_triangle(record: GraspRecord) -> PoseTriangle:
+def pose_triangle(record: GraspRecord, params: Params | None = None) -> PoseTriangle:
     """The alignment triangle of a record (``record.triangle()``) with its descriptor.
 
     Raises :class:`DatabaseError` when a triangle id is not one of the record's contacts or the
-    triangle is degenerate (area below 0.1 cm^2).
+    triangle is degenerate (area below ``params.min_triangle_area_m2``, 0.1 cm^2).
     """
     ids = np.asarray(record.triangle(), dtype=np.int64)
     cids = record.contact_ids
@@ -99,7 +99,7 @@ def pose_triangle(record: GraspRecord) -> PoseTriangle:
     P = record.contact_positions[index]
     N = record.contact_normals[index]
     area = 0.5 * float(np.linalg.norm(np.cross(P[1] - P[0], P[2] - P[0])))
-    if area < 1e-5:
+    if area < (params or Params()).min_triangle_area_m2:
         raise DatabaseError(
             f"record {record.name!r}: alignment triangle {ids.tolist()} is "
             f"degenerate (area {area * 1e4:.3g} cm^2); choose three contacts "

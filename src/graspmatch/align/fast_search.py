@@ -1,6 +1,6 @@
 """Our indexed triangle search (fast mode) and its pruning rounds.
 
-Search, ``params.mode == "fast"`` (ours; same thresholds, same test)
+Search, ``params.search == "indexed"`` (fast mode) (ours; same thresholds, same test)
 --------------------------------------------------------------------
 An indexed search that builds only triangles whose two edges at one vertex already match
 (:func:`index_points` builds the grid, the KD-tree and the distance bounds once per query;
@@ -57,21 +57,8 @@ from graspmatch.align.index import PointIndex
 from graspmatch.align.pruning import _Kept, _Pruner
 from graspmatch.params import Params
 
-#: Fast mode: triangle tests of the first pass (pairs of shell points over all hubs) (ours).
-MAX_TESTS = 100_000
-#: Fast mode: candidates of the first pruning round, at least (when that many match) (ours).
-MAX_CANDIDATES = 1000
-#: Fast mode: largest number of grid points used as the hub vertex (ours).
-MAX_HUBS = 400
-#: Fast mode: the search may grow to this many times ``MAX_TESTS`` tests (ours).
-MAX_TESTS_GROWTH = 20
-#: Fast mode: at most this many times paper mode's expected matches go to pruning (ours).
-MAX_PAPER_FACTOR = 8.0
-#: Fast mode: the first round prunes this many times paper mode's expected matches (ours).
-FIRST_ROUND_FACTOR = 1.25
-#: Fast mode: stop adding candidates when the valid count exceeds paper mode's expected valid
-#: count by this many standard deviations of the difference (ours).
-MARGIN_SIGMAS = 3.0
+# The search budgets (MAX_TESTS = Params.align_max_tests etc. in the text above) are fields of
+# graspmatch.params.Params (align_*).
 _FAST_CHUNK = 250_000
 
 
@@ -229,7 +216,7 @@ class _TriangleSearch:
         if self.total == 0:
             return self.matches
         self.run(math.sqrt(self.max_tests / self.total))
-        f_max = min(1.0, math.sqrt(MAX_TESTS_GROWTH * self.max_tests / self.total))
+        f_max = min(1.0, math.sqrt(self.params.align_max_tests_growth * self.max_tests / self.total))
         while len(self.matches) < 10 and self.f < f_max:
             q_up = (len(self.matches) + 3.0) / max(self.n_tested, 1)
             if 6.0 * self.n_features * q_up * self.total_all / self.triples < 1.0:
@@ -253,9 +240,9 @@ def match_fast(
     params: Params,
     *,
     n_features: int,
-    min_matches: int = MAX_CANDIDATES,
-    max_tests: int = MAX_TESTS,
-    max_hubs: int = MAX_HUBS,
+    min_matches: int | None = None,
+    max_tests: int | None = None,
+    max_hubs: int | None = None,
 ) -> FastSearch:
     """Indexed search for matching triangles (module docstring, fast mode steps 1-3).
 
@@ -267,13 +254,18 @@ def match_fast(
         tri: the pose's alignment triangle.
         params: thresholds and seed.
         n_features: the number of test triangles paper mode would use.
-        min_matches: matches wanted at least (when that many exist).
-        max_tests: budget of triangle tests of the first pass.
-        max_hubs: largest number of hub points (a seeded subsample of the grid).
+        min_matches: matches wanted at least (when that many exist; default
+            ``params.align_max_candidates``).
+        max_tests: budget of triangle tests of the first pass (default ``params.align_max_tests``).
+        max_hubs: largest number of hub points, a seeded subsample of the grid (default
+            ``params.align_max_hubs``).
     """
+    min_matches = params.align_max_candidates if min_matches is None else min_matches
+    max_tests = params.align_max_tests if max_tests is None else max_tests
+    max_hubs = params.align_max_hubs if max_hubs is None else max_hubs
     s = _TriangleSearch(index, tri, params, n_features, max_tests, max_hubs)
     s.first()
-    s.ensure(max(float(min_matches), 2.0 * s.paper_expected), MAX_TESTS_GROWTH * max_tests)
+    s.ensure(max(float(min_matches), 2.0 * s.paper_expected), params.align_max_tests_growth * max_tests)
     return FastSearch(s.matches, s.n_tested, s.ng, len(s.hubs), s.f, s.paper_expected)
 
 
@@ -333,7 +325,8 @@ def _fast_rounds(
     valid count is safely above paper mode's expected one; returns the kept and the number of
     candidates pruned."""
     E = search.paper_expected
-    guard = FIRST_ROUND_FACTOR * E  # candidates the guarantee asks for (grows by rounds)
+    p = search.params
+    guard = p.align_first_round_factor * E  # candidates the guarantee asks for (grows by rounds)
     parts: list[_Kept] = []
     used = 0
     grow = 0
@@ -342,7 +335,7 @@ def _fast_rounds(
         if want > len(pool):  # more matches: a less thinned pass (a superset), new ones appended
             # the guarantee may grow the search to MAX_TESTS_GROWTH x the budget, the floor
             # max_candidates only to twice the budget
-            search.ensure(guard, MAX_TESTS_GROWTH * max_tests)
+            search.ensure(guard, p.align_max_tests_growth * max_tests)
             allm = search.ensure(want, 2.0 * max_tests)
             n_pts = len(prune.index.points)
             key = (allm[:, 0] * n_pts + allm[:, 1]) * n_pts + allm[:, 2]
@@ -356,9 +349,9 @@ def _fast_rounds(
         used += len(take)
         V = sum(len(k[0]) for k in parts)
         E = search.paper_expected
-        cap = MAX_PAPER_FACTOR * E
+        cap = p.align_max_paper_factor * E
         mu = E * (V + 0.5) / used  # paper mode's expected valid count (Jeffreys-smoothed rate)
-        z = MARGIN_SIGMAS
+        z = p.align_margin_sigmas
         if V >= mu + z * math.sqrt(mu + V) or used >= cap:
             break
         # the valid count V' that would suffice: V' - mu = z sqrt(mu + V'), and the candidates

@@ -19,10 +19,8 @@ from graspmatch.errors import OptionError
 from graspmatch.params import Params
 from graspmatch.sampling import OrientedPoints
 
-#: Fast mode: largest number of grid points used as triangle vertices (ours).
-MAX_GRID_POINTS = 8000
-#: Fast mode: voxel side of the vertex grid as a fraction of the edge tolerance (ours).
-GRID_FRACTION = 0.5
+# The grid budgets (MAX_GRID_POINTS, GRID_FRACTION in fast_search) are Params.align_max_grid_points
+# and Params.align_grid_fraction.
 
 
 def _grid_subsample(
@@ -116,7 +114,7 @@ def index_points(
     *,
     surface: OrientedPoints | None = None,
     grid_m: float | None = None,
-    max_grid_points: int = MAX_GRID_POINTS,
+    max_grid_points: int | None = None,
 ) -> PointIndex:
     """Build the :class:`PointIndex` of a query's oriented points (pass it to every
     :func:`align_pose` call on those points to build it once).
@@ -127,11 +125,13 @@ def index_points(
         surface: the whole object's oriented points for the contact check (the paper tests each
             contact against "the object's oriented point representation"); default ``points``.
         grid_m: voxel side of the fast-mode grid [m].
-        max_grid_points: the grid is coarsened until at most this many points remain.
+        max_grid_points: the grid is coarsened until at most this many points remain (default
+            ``params.align_max_grid_points``).
     """
     params = Params() if params is None else params
     surface = points if surface is None else surface
-    h = GRID_FRACTION * params.triangle_edge_tol_m if grid_m is None else float(grid_m)
+    h = params.align_grid_fraction * params.triangle_edge_tol_m if grid_m is None else float(grid_m)
+    max_grid_points = params.align_max_grid_points if max_grid_points is None else max_grid_points
     if not h > 0:
         raise OptionError(f"grid_m must be positive, got {grid_m}")
     X = np.asarray(points.points, dtype=np.float64)

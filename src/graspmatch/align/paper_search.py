@@ -1,6 +1,6 @@
 """The paper's triangle search (footnote 2).
 
-Search, ``params.mode == "paper"`` (footnote 2)
+Search, ``params.search == "paper"`` (footnote 2)
 -----------------------------------------------
 As many test triangles as there are object features: each feature's point pair ``(i, j)`` plus a
 third point drawn uniformly from the other points (``np.random.default_rng(params.seed)``),

@@ -8,12 +8,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from graspmatch.align.descriptors import FloatArray, IntArray, pose_triangle
-from graspmatch.align.fast_search import MAX_CANDIDATES, MAX_HUBS, MAX_TESTS, _fast_rounds, _shuffled, _TriangleSearch
+from graspmatch.align.fast_search import _fast_rounds, _shuffled, _TriangleSearch
 from graspmatch.align.index import PointIndex, index_points
 from graspmatch.align.paper_search import match_paper
 from graspmatch.align.pruning import _Pruner
 from graspmatch.database.record import GraspRecord
-from graspmatch.errors import OptionError
 from graspmatch.features import FeatureSet, object_features
 from graspmatch.hand.model import HandModel
 from graspmatch.objects import GraspObject
@@ -116,9 +115,9 @@ def align_pose(
     params: Params,
     *,
     hand: HandModel,
-    max_candidates: int = MAX_CANDIDATES,
-    max_tests: int = MAX_TESTS,
-    max_hubs: int = MAX_HUBS,
+    max_candidates: int | None = None,
+    max_tests: int | None = None,
+    max_hubs: int | None = None,
     surface: OrientedPoints | None = None,
     index: PointIndex | None = None,
 ) -> AlignmentResult:
@@ -131,12 +130,14 @@ def align_pose(
         features: the query's pair features (indices into ``points``); paper mode uses one test
             triangle per feature, and builds ``object_features(points, seed=params.seed + 1)``
             when None.  Fast mode uses only their number.
-        params: thresholds, ``mode`` and ``seed``.
+        params: thresholds, ``search`` (``"paper"`` or ``"indexed"``), the ``align_*`` budgets
+            and ``seed``.
         hand: the hand model the pose was recorded with (for the 38 collision points).
-        max_candidates: fast mode: candidates of the first pruning round, at least (when that
+        max_candidates: indexed search: candidates of the first pruning round, at least (when that
             many triangles match; module docstring, step 4).
-        max_tests: fast mode: budget of triangle tests (first pass).
-        max_hubs: fast mode: largest number of grid points used as the hub vertex.
+        max_tests: indexed search: budget of triangle tests (first pass).
+        max_hubs: indexed search: largest number of grid points used as the hub vertex
+            (each default: the ``params.align_*`` field).
         surface: the whole object's oriented points for the contact check, when ``points`` is
             a region (default ``points``); ignored when ``index`` is given (it holds its own).
         index: :func:`index_points` of ``points`` (built here when None; pass it to share
@@ -146,9 +147,10 @@ def align_pose(
         The valid alignments and the number of candidates after each stage.
     """
     t0 = time.perf_counter()
-    if params.mode not in ("paper", "fast"):
-        raise OptionError(f"mode {params.mode!r} is not one of paper, fast")
-    tri = pose_triangle(record)
+    max_candidates = params.align_max_candidates if max_candidates is None else max_candidates
+    max_tests = params.align_max_tests if max_tests is None else max_tests
+    max_hubs = params.align_max_hubs if max_hubs is None else max_hubs
+    tri = pose_triangle(record, params)
     C = record.contact_positions
     Cn = record.contact_normals
     m = len(C)
@@ -159,7 +161,7 @@ def align_pose(
     elif index.points is not points:
         raise ValueError("align_pose: index was built for other points (use index_points(points))")
     if features is None:
-        if params.mode == "paper":
+        if params.search == "paper":
             features = object_features(points, density_per_m2=params.features_per_m2, seed=params.seed + 1)
         n_features = max(round(points.area_m2 * params.features_per_m2), 1)
     else:
@@ -167,7 +169,7 @@ def align_pose(
 
     # --- Sec. III-C.1: matching triangles, then Sec. III-C.2: pruning
     prune = _Pruner(record, obj, index, tri, hand, params)
-    if params.mode == "paper":
+    if params.search == "paper":
         assert features is not None
         matches, n_tested = match_paper(points, features, tri, params)
         kept = prune(matches)

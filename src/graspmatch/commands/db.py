@@ -7,7 +7,8 @@
 * ``db list [--database builtin|DIR]``: one row per record (name, object, grasp type, contacts,
   region).
 * ``db show NAME [--database ...]``: a record's object, contacts, alignment triangle and pose.
-* ``db validate [--database ...]``: checks every record (see :func:`validate_database`); exit
+* ``db validate [--database ...]``: checks every record
+  (:func:`graspmatch.database.validate.validate_database`); exit
   code 1 and a list of the problems when any is found.
 * ``db add --mesh FILE --pose POSE.json --database DIR [...]``: the animator's workflow
   (:func:`graspmatch.database.add.add_grasp`).
@@ -22,7 +23,6 @@ import time
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -33,10 +33,8 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from graspmatch.database.record import GraspRecord, load_record
-from graspmatch.database.store import DB_FORMAT, Database, builtin_database_path, load_database
-from graspmatch.errors import DatabaseError, GraspmatchError
-from graspmatch.hand.model import HandModel
+from graspmatch.database.record import GraspRecord
+from graspmatch.database.store import Database, builtin_database_path, load_database
 from graspmatch.params import Params
 
 DatabaseOpt = Annotated[
@@ -116,123 +114,6 @@ def build_cache(db: Database, params: Params | None = None, *, force: bool = Fal
 # --------------------------------------------------------------------------------------------
 # validation
 # --------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Problem:
-    """One problem found by :func:`validate_database`: where (a file) and what."""
-
-    where: str
-    problem: str
-
-    def __str__(self) -> str:
-        return f"{self.where}: {self.problem}"
-
-
-@dataclass(frozen=True)
-class ValidationReport:
-    """Result of :func:`validate_database`: how many records were checked and the problems."""
-
-    root: Path
-    records_checked: int
-    problems: tuple[Problem, ...]
-
-    @property
-    def ok(self) -> bool:
-        return not self.problems
-
-
-def _check_record(root: Path, path: Path, rec: GraspRecord, params: Params) -> list[Problem]:
-    from graspmatch.objects import load_object
-    from graspmatch.region import Region
-
-    where = str(path)
-    out: list[Problem] = []
-    if rec.name != path.stem:
-        out.append(Problem(where, f"record name {rec.name!r} differs from the file name {path.stem!r}"))
-    names = HandModel(rec.hand.params()).contact_names
-    for c in rec.contacts:
-        if names[c.id] != c.name:
-            out.append(Problem(where, f"contact id {c.id} is {names[c.id]!r}, not {c.name!r}"))
-    ids = [c.id for c in rec.contacts]
-    tri = rec.alignment_triangle
-    if tri is not None:
-        missing = [i for i in tri if i not in ids]
-        if missing:
-            out.append(Problem(where, f"alignment triangle ids {missing} are not contacts of the record "
-                               f"(contacts: {ids})"))
-        elif len(set(tri)) != 3:
-            out.append(Problem(where, f"alignment triangle {list(tri)} repeats a contact"))
-        else:
-            P = {c.id: np.asarray(c.position) for c in rec.contacts}
-            area = 0.5 * np.linalg.norm(np.cross(P[tri[1]] - P[tri[0]], P[tri[2]] - P[tri[0]]))
-            if area < 1e-8:
-                out.append(Problem(where, f"alignment triangle {list(tri)} is degenerate (area {area:.2g} m^2)"))
-    mesh = (root / rec.object.mesh).resolve()
-    if not mesh.is_file():
-        out.append(Problem(where, f"mesh {rec.object.mesh} not found (looked for {mesh})"))
-        return out
-    try:
-        obj = load_object(mesh, units=rec.object.units, up=rec.object.up, name=rec.name)
-    except GraspmatchError as e:
-        out.append(Problem(where, f"mesh {rec.object.mesh} does not load: {e}"))
-        return out
-    if rec.region is not None:
-        try:
-            Region.model_validate(rec.region).face_mask(obj, base_dir=root)
-        except GraspmatchError as e:
-            out.append(Problem(where, f"region: {e}"))
-        except ValueError as e:  # pydantic ValidationError
-            out.append(Problem(where, f"region is not a valid region spec: {str(e).splitlines()[0]}"))
-    d = obj.signed_distance(rec.contact_positions).distance
-    far = np.flatnonzero(np.abs(d) > params.contact_distance_tol_m)
-    for k in far:
-        c = rec.contacts[k]
-        out.append(Problem(where, f"contact {c.id} ({c.name}) is {d[k] * 1000:+.1f} mm from the object "
-                           f"surface (more than {params.contact_distance_tol_m * 1000:.0f} mm: wrong "
-                           "units or pose?)"))
-    return out
-
-
-def validate_database(path: str | Path, params: Params | None = None) -> ValidationReport:
-    """Check a database folder without stopping at the first problem.
-
-    Checks: ``database.json`` is a database file whose ``order`` names existing records; every
-    record file loads and validates (rigid ``T_object_hand``, known joints, >= 3 unique contacts
-    whose ids and names agree with the hand model); its name matches its file; its mesh exists and
-    loads with the record's units and up axis; its region (if any) selects faces; its alignment
-    triangle is three distinct contacts spanning a non-degenerate triangle; every contact lies
-    within ``params.contact_distance_tol_m`` (1 cm) of the mesh surface.
-    """
-    params = params if params is not None else Params()
-    root = Path(path)
-    problems: list[Problem] = []
-    meta_path = root / "database.json"
-    if not meta_path.is_file():
-        return ValidationReport(root, 0, (Problem(str(root), "not a graspmatch database (no database.json)"),))
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as e:
-        return ValidationReport(root, 0, (Problem(str(meta_path), f"not valid JSON ({e.msg})"),))
-    if not isinstance(meta, dict) or meta.get("format") != DB_FORMAT:
-        fmt = meta.get("format") if isinstance(meta, dict) else None
-        problems.append(Problem(str(meta_path), f"format is {fmt!r}, expected {DB_FORMAT!r}"))
-        meta = meta if isinstance(meta, dict) else {}
-    files = sorted((root / "records").glob("*.json"))
-    if not files:
-        problems.append(Problem(str(root), "the database has no records (records/*.json)"))
-    stems = {f.stem for f in files}
-    for n in meta.get("order", []) or []:
-        if n not in stems:
-            problems.append(Problem(str(meta_path), f"order lists {n!r}, but there is no records/{n}.json"))
-    for f in files:
-        try:
-            rec = load_record(f)
-        except DatabaseError as e:
-            problems.append(Problem(str(f), str(e).removeprefix(f"{f}: ")))
-            continue
-        problems.extend(_check_record(root, f, rec, params))
-    return ValidationReport(root, len(files), tuple(problems))
 
 
 # --------------------------------------------------------------------------------------------
@@ -347,6 +228,8 @@ def show_cmd(name: Annotated[str, typer.Argument(help="record name")], database:
 @db_app.command("validate")
 def validate_cmd(database: DatabaseOpt = "builtin") -> None:
     """Check every record (loads, mesh, contacts, region, triangle); exit 1 listing problems."""
+    from graspmatch.database.validate import validate_database
+
     report = validate_database(database_root(database))
     if report.ok:
         typer.echo(f"{report.root}: {report.records_checked} records, no problems")
@@ -380,8 +263,8 @@ def add_cmd(
 
     p = read_pose_file(pose)
     with _stderr().status("finding contacts"), warnings_to_stderr():
-        rec = add_grasp(database, mesh, p.T_object_hand, p.q, name=name, units=units, up=up,
-                        region=region, grasp_type=grasp_type, hand=p.hand,
+        rec = add_grasp(database, mesh, p.T, p.q, name=name, units=units, up=up,
+                        region=region, grasp_type=grasp_type, hand=p.hand.params(),
                         contact_distance_m=contact_distance / 1000.0, mass_kg=mass, replace=replace,
                         provenance={"pose_file": str(pose)})
     names = ", ".join(c.name for c in rec.contacts)

@@ -1,13 +1,11 @@
 """``graspmatch render GRASPS.json [--out DIR] [--size WxH]``: one shaded PNG per grasp.
 
-GRASPS.json is the output of ``graspmatch synthesize`` (``{"format": "graspmatch.grasps",
-"version": 1, "object": {...}, "grasps": [...]}``) or a single grasp file (a top level with
-``T_object_hand``).  Each grasp needs ``T_object_hand`` (4x4, object frame, metres) and
-``joint_angles`` (name -> rad); ``rank``, ``pose``, ``quality.Q``, ``contacts[].position``,
-``hand`` and ``object`` are used when present.  The object mesh path is relative to the JSON
-file's folder unless absolute, and is scaled by ``object.units`` (m, cm, mm); ``object.up`` (or
-``up_axis``) is its up axis.  An object without a mesh file may give a primitive ``shape``
-(cylinder, sphere or box in metres, as :func:`graspmatch.grasp_file.example_grasp` does).
+GRASPS.json is the output of ``graspmatch synthesize`` or a single grasp file, read as
+:class:`graspmatch.grasp.Grasp` models (:func:`graspmatch.grasp.load_grasps`).  ``rank``,
+``pose``, ``quality.Q`` and the achieved contacts are drawn when present.  The object mesh path is
+relative to the JSON file's folder unless absolute, and is read by the object loader with the
+grasp's ``object.units`` and ``object.up``.  An object without a mesh file may give a primitive
+``shape`` (cylinder, sphere or box in metres, as :func:`graspmatch.example.example_grasp` does).
 
 Writes ``grasp_01.png``, ``grasp_02.png``, ... in file order (best first), captioned
 ``#rank pose  Q=...``.
@@ -17,16 +15,19 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
 
 from graspmatch.errors import GraspFileError, InputFileError, OptionError
-from graspmatch.hand.model import JOINT_NAMES, HandModel, HandParams
+from graspmatch.hand.model import HandModel, HandParams
+from graspmatch.transforms import UP_AXES, make_T, rotation_world_object
+
+if TYPE_CHECKING:
+    from graspmatch.grasp import Grasp
 
 FloatArray = np.ndarray
 
@@ -88,51 +89,18 @@ class GraspToRender:
         return text
 
 
-def _fail(path: Path, where: str, problem: str) -> GraspFileError:
-    return GraspFileError(path, f"{where}: {problem}")
-
-
-def _matrix(path: Path, where: str, value: Any) -> FloatArray:
-    try:
-        T = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise _fail(path, where, "T_object_hand is not a 4x4 list of numbers") from None
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise _fail(path, where, f"T_object_hand must be a finite 4x4 matrix, got shape {T.shape}")
-    R = T[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
-        raise _fail(path, where, "T_object_hand's 3x3 block is not a rotation")
-    return T
-
-
-def _object_spec(path: Path, where: str, obj: Any) -> ObjectSpec:
-    if not isinstance(obj, Mapping):
-        raise _fail(path, where, 'needs an "object" with a mesh "path" (or a "shape") to render')
-    units = str(obj.get("units", "m"))
-    up = str(obj.get("up", obj.get("up_axis", "+z")))  # grasp_file.py spells it up_axis
-    if isinstance(obj.get("path"), str) and obj["path"]:
-        mesh_path = Path(obj["path"]).expanduser()
-        if not mesh_path.is_absolute():
-            mesh_path = (path.parent / mesh_path).resolve()
-        return ObjectSpec(mesh_path, units, up)
-    shape = obj.get("shape")
-    if isinstance(shape, Mapping):
+def _object_spec(path: Path, where: str, g: Grasp) -> ObjectSpec:
+    ref = g.object
+    mesh_path = g.object_path()
+    if mesh_path is not None:
+        return ObjectSpec(mesh_path.resolve(), ref.units, ref.up)
+    if ref.shape is not None:
         try:
-            _primitive(dict(shape))
+            _primitive(dict(ref.shape))
         except (KeyError, TypeError, ValueError) as e:
-            raise _fail(path, where, f'bad object "shape" {dict(shape)}: {e}') from None
-        return ObjectSpec(None, "m", up, json.dumps(dict(shape), sort_keys=True))
-    raise _fail(path, where, 'needs an "object" with a mesh "path" (or a "shape") to render')
-
-
-_AXIS_ROTATION = {  # rotation taking +z to the named axis
-    "+z": np.eye(3),
-    "-z": np.diag([1.0, -1.0, -1.0]),
-    "+x": np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]]),
-    "-x": np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]),
-    "+y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
-    "-y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),
-}
+            raise GraspFileError(path, f'{where}: bad object "shape" {dict(ref.shape)}: {e}') from None
+        return ObjectSpec(None, "m", ref.up, json.dumps(dict(ref.shape), sort_keys=True))
+    raise GraspFileError(path, f'{where}: needs an "object" with a mesh "path" (or a "shape") to render')
 
 
 def _primitive(shape: dict[str, Any]) -> Any:
@@ -141,17 +109,14 @@ def _primitive(shape: dict[str, Any]) -> Any:
 
     kind = shape.get("type")
     if kind == "cylinder":
-        mesh = trimesh.creation.cylinder(
-            radius=float(shape["radius_m"]), height=float(shape["height_m"]), sections=96
-        )
+        mesh = trimesh.creation.cylinder(radius=float(shape["radius_m"]), height=float(shape["height_m"]), sections=96)
         axis = str(shape.get("axis", "+z")).lower()
         if len(axis) == 1:
             axis = "+" + axis
-        if axis not in _AXIS_ROTATION:
-            raise ValueError(f"axis {axis!r} is not one of {', '.join(_AXIS_ROTATION)}")
-        T = np.eye(4)
-        T[:3, :3] = _AXIS_ROTATION[axis]
-        mesh.apply_transform(T)
+        if axis not in UP_AXES:
+            raise ValueError(f"axis {axis!r} is not one of {', '.join(UP_AXES)}")
+        # the one up-axis rotation: R_world_object(axis) takes the axis to +z, its transpose +z to it
+        mesh.apply_transform(make_T(rotation_world_object(axis).T))
         return mesh
     if kind == "sphere":
         return trimesh.creation.icosphere(subdivisions=4, radius=float(shape["radius_m"]))
@@ -163,96 +128,35 @@ def _primitive(shape: dict[str, Any]) -> Any:
     raise ValueError(f"shape type {kind!r} is not one of cylinder, sphere, box")
 
 
-def _grasp(path: Path, index: int, g: Any, default_object: Any, hand_default: Any) -> GraspToRender:
-    where = f"grasp {index}"
-    if not isinstance(g, Mapping):
-        raise _fail(path, where, "is not a JSON object")
-    if "T_object_hand" not in g:
-        raise _fail(path, where, 'has no "T_object_hand"')
-    T = _matrix(path, where, g["T_object_hand"])
-    angles = g.get("joint_angles")
-    if not isinstance(angles, Mapping):
-        raise _fail(path, where, '"joint_angles" must be an object {joint name: radians}')
-    unknown = sorted(set(angles) - set(JOINT_NAMES))
-    if unknown:
-        raise _fail(path, where, f"unknown joint names {unknown}; valid: {', '.join(JOINT_NAMES)}")
-    try:
-        q = np.array([float(angles.get(n, 0.0)) for n in JOINT_NAMES])
-    except (TypeError, ValueError):
-        raise _fail(path, where, "joint angles must be numbers (radians)") from None
-    if not np.all(np.isfinite(q)):
-        raise _fail(path, where, "joint angles must be finite")
-    hand_d = g.get("hand", hand_default) or {}
-    try:
-        hand = HandParams(
-            float(hand_d.get("length_m", HandParams.length_m)),
-            float(hand_d.get("breadth_m", HandParams.breadth_m)),
-            str(hand_d.get("side", HandParams.side)),  # type: ignore[arg-type]
-        )
-    except (TypeError, ValueError, AttributeError) as e:
-        raise _fail(path, where, f'bad "hand": {e}') from None
-    pts = []
-    for k, c in enumerate(g.get("contacts") or []):
-        pos = c.get("position") if isinstance(c, Mapping) else None
-        try:
-            p = np.asarray(pos, dtype=np.float64)
-        except (TypeError, ValueError):
-            p = np.zeros(0)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            raise _fail(path, f"{where} contact {k}", '"position" must be 3 finite numbers [m]')
-        pts.append(p)
-    quality = g.get("quality")
-    Q = None
-    if isinstance(quality, Mapping) and quality.get("Q") is not None:
-        try:
-            Q = float(quality["Q"])
-        except (TypeError, ValueError):
-            raise _fail(path, where, '"quality.Q" is not a number') from None
-        if not math.isfinite(Q):
-            Q = None
-    rank = g.get("rank")
-    rank = int(rank) if isinstance(rank, int | float) and not isinstance(rank, bool) else None
-    return GraspToRender(
-        index=index,
-        rank=rank,
-        pose=str(g.get("pose") or ""),
-        Q=Q,
-        T_object_hand=T,
-        q=q,
-        hand=hand,
-        contacts_object=np.array(pts).reshape(-1, 3),
-        object=_object_spec(path, where, g.get("object", default_object)),
-    )
-
-
 def read_grasps_for_render(path: str | Path) -> list[GraspToRender]:
     """Read a grasps file (or a single grasp file) into :class:`GraspToRender` records.
 
     Raises:
-        InputFileError: the file is missing or not JSON.
-        GraspFileError: the JSON does not hold grasps as described in the module doc.
+        GraspFileError: the file is missing, not JSON, or does not hold valid grasps
+            (:func:`graspmatch.grasp.load_grasps`), or a grasp has no object to draw.
     """
+    from graspmatch.grasp import load_grasps
+
     path = Path(path)
     if not path.is_file():
         raise InputFileError(path, "no such grasps file")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputFileError(path, f"not a readable JSON file ({e})") from None
-    if not isinstance(data, Mapping):
-        raise GraspFileError(path, "top level must be a JSON object")
-    if "T_object_hand" in data:
-        return [_grasp(path, 1, data, data.get("object"), data.get("hand"))]
-    grasps = data.get("grasps")
-    if not isinstance(grasps, list):
-        raise GraspFileError(
-            path, 'neither a grasps file (a "grasps" list) nor a single grasp ("T_object_hand")'
+    out = []
+    for i, g in enumerate(load_grasps(path), 1):
+        Q = g.quality.Q if g.quality is not None and math.isfinite(g.quality.Q) else None
+        out.append(
+            GraspToRender(
+                index=i,
+                rank=g.rank,
+                pose=g.pose or "",
+                Q=Q,
+                T_object_hand=g.T,
+                q=g.q,
+                hand=g.hand.params(),
+                contacts_object=g.contact_positions,
+                object=_object_spec(path, f"grasp {i}", g),
+            )
         )
-    if not grasps:
-        raise GraspFileError(path, 'the "grasps" list is empty: nothing to render')
-    return [
-        _grasp(path, i + 1, g, data.get("object"), data.get("hand")) for i, g in enumerate(grasps)
-    ]
+    return out
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -320,15 +224,9 @@ def register(app: typer.Typer) -> None:
 
     @app.command("render")
     def render_cmd(
-        grasps: Annotated[
-            Path, typer.Argument(help="grasps.json from synthesize, or one grasp file")
-        ],
-        out: Annotated[
-            Path | None, typer.Option("--out", help="output folder (default: beside GRASPS.json)")
-        ] = None,
-        size: Annotated[
-            str, typer.Option("--size", help="image size WIDTHxHEIGHT [px]")
-        ] = "800x600",
+        grasps: Annotated[Path, typer.Argument(help="grasps.json from synthesize, or one grasp file")],
+        out: Annotated[Path | None, typer.Option("--out", help="output folder (default: beside GRASPS.json)")] = None,
+        size: Annotated[str, typer.Option("--size", help="image size WIDTHxHEIGHT [px]")] = "800x600",
     ) -> None:
         """Render each grasp (object, posed hand, contacts) as a shaded PNG, headless."""
         written = render_grasps_file(grasps, out, parse_size(size))

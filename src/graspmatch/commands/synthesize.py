@@ -82,19 +82,20 @@ def synthesize_cmd(
     for col in ("rank", "pose", "cluster", "Q", "contacts", "max pen. (mm)"):
         table.add_column(col, justify="right" if col != "pose" else "left")
     for g in res.grasps:
+        assert g.quality is not None and g.max_penetration_m is not None
         table.add_row(
-            str(g["rank"]),
-            g["pose"],
-            str(g["cluster"]),
-            f"{g['quality']['Q']:.3g}",
-            f"{g['contacts_achieved']}/{g['contacts_desired']}",
-            f"{1000 * g['max_penetration_m']:.1f}",
+            str(g.rank),
+            str(g.pose),
+            str(g.cluster),
+            f"{g.quality.Q:.3g}",
+            f"{g.contacts_achieved}/{g.contacts_desired}",
+            f"{1000 * g.max_penetration_m:.1f}",
         )
     con.print(table)
     if res.rejected:
         by_pose: dict[str, int] = {}
         for g in res.rejected:
-            by_pose[g["pose"]] = by_pose.get(g["pose"], 0) + 1
+            by_pose[str(g.pose)] = by_pose.get(str(g.pose), 0) + 1
         con.print(
             f"{len(res.rejected)} grasp(s) screened out with Q = 0 (the contacts cannot hold the task "
             "wrenches; reasons in grasps.json): " + ", ".join(f"{p} x{n}" for p, n in by_pose.items())

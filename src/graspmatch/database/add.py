@@ -19,11 +19,11 @@ the pose; :func:`add_grasp` turns it into a :class:`~graspmatch.database.record.
 The database folder is created when it does not exist.  The feature cache is not touched: it is
 rebuilt on the next ``graspmatch db build`` or ``graspmatch match``, since its content hash changes.
 
-A pose file (:func:`read_pose_file`) is JSON with ``T_object_hand`` (4x4, metres, hand frame to
-object frame), ``joint_angles`` (name -> rad, missing joints 0, or a list of the 21 angles in
-:data:`~graspmatch.hand.model.JOINT_NAMES` order) and optionally ``hand``
-(``{"length_m", "breadth_m", "side"}``).  A grasp file (``graspmatch.grasp``) is a pose file; its
-contacts are ignored and found again.
+A pose file (:func:`read_pose_file`) is a :class:`~graspmatch.grasp.Grasp`: JSON with
+``T_object_hand`` (4x4, metres, hand frame to object frame), ``joint_angles`` (name -> rad,
+missing joints 0, or a list of the 21 angles in :data:`~graspmatch.hand.model.JOINT_NAMES` order)
+and optionally ``hand`` (``{"length_m", "breadth_m", "side"}``).  Any grasp file is a pose file;
+its contacts are ignored and found again.
 """
 
 from __future__ import annotations
@@ -34,12 +34,12 @@ import shutil
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, cast
+from typing import Any, cast
 
 import numpy as np
 
-from graspmatch import __version__
 from graspmatch._io import database_error, read_json_file
+from graspmatch._version import __version__
 from graspmatch.database.record import (
     GraspRecord,
     RecordContact,
@@ -51,14 +51,16 @@ from graspmatch.database.record import (
 )
 from graspmatch.database.store import DB_FORMAT, builtin_database_path, write_database_meta
 from graspmatch.errors import DatabaseError, GraspFileError, OptionError
-from graspmatch.hand.model import JOINT_NAMES, HandModel, HandParams
+from graspmatch.grasp import Grasp, parse_grasp
+from graspmatch.hand.model import HandModel, HandParams
 from graspmatch.objects import GraspObject, load_object
+from graspmatch.params import Params
 from graspmatch.region import Region, load_region, region_from_dict
 
 FloatArray = np.ndarray
 
-#: Default distance within which a potential contact point is a contact [m] (5 mm).
-DEFAULT_CONTACT_DISTANCE_M = 0.005
+#: Default distance within which a potential contact point is a contact [m] (Params, 5 mm).
+DEFAULT_CONTACT_DISTANCE_M = Params().record_contact_distance_m
 #: Fewest contacts a record needs (three make an alignment triangle, Sec. III-C.1).
 MIN_CONTACTS = 3
 #: Record names: letters, digits, ``_``, ``-`` and ``.`` (they are file names).
@@ -70,85 +72,17 @@ NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class PoseInput:
-    """A hand pose read from a pose file.
-
-    Attributes:
-        T_object_hand: (4, 4) rigid wrist pose, hand frame to object frame [m].
-        q: (21,) joint angles [rad] in ``JOINT_NAMES`` order.
-        hand: hand size and side.
-        source: the file it came from.
-    """
-
-    T_object_hand: FloatArray
-    q: FloatArray
-    hand: HandParams
-    source: str
+def parse_pose(data: Any, source: str = "<pose>") -> Grasp:
+    """Validate a parsed pose JSON value as a :class:`~graspmatch.grasp.Grasp` (a pose file is
+    a grasp; its contacts, if any, are ignored and found again)."""
+    if isinstance(data, Mapping):
+        for key in ("T_object_hand", "joint_angles"):
+            if key not in data:
+                raise GraspFileError(source, f'has no "{key}"')
+    return parse_grasp(data, source)
 
 
-def check_rigid(T: Any, source: object = "pose") -> FloatArray:
-    """``T`` as a (4, 4) float array; GraspFileError naming ``source`` unless it is rigid."""
-    try:
-        M = np.asarray(T, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise GraspFileError(source, "T_object_hand is not a 4x4 list of numbers") from None
-    if M.shape != (4, 4) or not np.isfinite(M).all():
-        raise GraspFileError(source, f"T_object_hand must be a finite 4x4 matrix, got shape {M.shape}")
-    R = M[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 or not np.allclose(M[3], [0, 0, 0, 1]):
-        raise GraspFileError(
-            source, "T_object_hand must be a rigid transform (a rotation and a translation in metres, last row 0 0 0 1)"
-        )
-    return M
-
-
-def joint_vector(angles: Any, source: object = "pose") -> FloatArray:
-    """(21,) joint angles [rad] from a name -> rad mapping or a 21-number list."""
-    if isinstance(angles, Mapping):
-        bad = sorted(set(angles) - set(JOINT_NAMES))
-        if bad:
-            raise GraspFileError(source, f"unknown joint names {bad}; valid: {', '.join(JOINT_NAMES)}")
-        try:
-            q = np.array([float(angles.get(n, 0.0)) for n in JOINT_NAMES])
-        except (TypeError, ValueError):
-            raise GraspFileError(source, "joint_angles values must be numbers (radians)") from None
-    else:
-        try:
-            q = np.asarray(angles, dtype=np.float64).reshape(-1)
-        except (TypeError, ValueError):
-            raise GraspFileError(source, "joint_angles must map joint names to radians") from None
-        if q.shape != (len(JOINT_NAMES),):
-            raise GraspFileError(
-                source,
-                f"joint_angles as a list needs {len(JOINT_NAMES)} numbers ({', '.join(JOINT_NAMES)}), got {q.size}",
-            )
-    if not np.isfinite(q).all():
-        raise GraspFileError(source, "joint_angles must be finite")
-    return q
-
-
-def parse_pose(data: Any, source: str = "<pose>") -> PoseInput:
-    """Validate a parsed pose JSON value (see the module docstring)."""
-    if not isinstance(data, Mapping):
-        raise GraspFileError(source, "a pose file is a JSON object with T_object_hand and joint_angles")
-    for key in ("T_object_hand", "joint_angles"):
-        if key not in data:
-            raise GraspFileError(source, f'has no "{key}"')
-    T = check_rigid(data["T_object_hand"], source)
-    q = joint_vector(data["joint_angles"], source)
-    h = data.get("hand") or {}
-    if not isinstance(h, Mapping):
-        raise GraspFileError(source, 'field hand must be {"length_m", "breadth_m", "side"}')
-    try:
-        side = cast(Literal["right", "left"], str(h.get("side", "right")))  # HandParams checks the value
-        hand = HandParams(float(h.get("length_m", 0.185)), float(h.get("breadth_m", 0.085)), side)
-    except (TypeError, ValueError) as e:
-        raise GraspFileError(source, f"field hand: {e}") from None
-    return PoseInput(T, q, hand, source)
-
-
-def read_pose_file(path: str | Path) -> PoseInput:
+def read_pose_file(path: str | Path) -> Grasp:
     """Read a pose file (``T_object_hand``, ``joint_angles``, optional ``hand``)."""
     p = Path(path)
     data = read_json_file(p, "the pose file", GraspFileError)
@@ -375,8 +309,13 @@ def add_grasp(
             "--replace to overwrite it or --name to choose another name"
         )
 
-    T = check_rigid(T_object_hand, "T_object_hand")
-    qv = joint_vector(q, "joint_angles")
+    try:
+        angles = dict(q) if isinstance(q, Mapping) else np.asarray(q, dtype=np.float64).tolist()
+        T_list = np.asarray(T_object_hand, dtype=np.float64).tolist()
+    except (TypeError, ValueError):
+        raise GraspFileError("pose", "T_object_hand and joint_angles must be numbers") from None
+    pose = parse_pose({"T_object_hand": T_list, "joint_angles": angles}, "pose")
+    T, qv = pose.T, pose.q
     hp = hand if hand is not None else HandParams()
     model = HandModel(hp)
     obj = load_object(mesh_path, units=units, up=up, name=rec_name)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from graspmatch import __version__
+from graspmatch._version import __version__
 from graspmatch.database.autograsp import auto_grasp
 from graspmatch.database.builtin import BUILTIN_GRASPS
 from graspmatch.database.record import (

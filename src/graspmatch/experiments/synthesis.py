@@ -3,7 +3,7 @@
 Every run goes through :func:`graspmatch.pipeline.synthesize`; this module only chooses the
 inputs, times the calls, keeps what a run returns (also when no grasp survives), and re-evaluates
 chosen grasps under changed conditions (the object turned so the palm faces up or down, contacts
-removed) with :func:`graspmatch.quality.anatomical.grasp_quality`.
+removed) with the one quality path, :func:`graspmatch.quality.evaluate`.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -137,7 +137,7 @@ def run_query(
     poses: the error's ``candidates`` when it carries them, else their scores (from the same,
     seeded matching step) with zero alignments.
     """
-    variant = tendons or ("paper" if mode == "paper" else "anatomical")
+    variant = tendons or str(Params.preset(mode).tendons)
     t0 = time.perf_counter()
     try:
         res = synthesize(obj, region=region, database=db, poses=poses, seed=seed, mode=mode, tendons=tendons,
@@ -148,8 +148,8 @@ def run_query(
                                                                                  str(e))
         return QueryRun(key, mode, variant, seconds, {}, cands, [], [], error=str(e))
     seconds = time.perf_counter() - t0
-    return QueryRun(key, mode, variant, seconds, dict(res.seconds), res.candidates, res.grasps, res.rejected,
-                    result=res)
+    return QueryRun(key, mode, variant, seconds, dict(res.seconds), res.candidates,
+                    [g.to_json() for g in res.grasps], [g.to_json() for g in res.rejected], result=res)
 
 
 #: The per-pose stage counts in the pipeline's NoGraspError message.
@@ -219,27 +219,21 @@ def reevaluate(
 ) -> Reevaluation:
     """Q of grasp ``g`` of ``result`` with the object turned to ``R_world_object`` and/or the
     achieved contacts for which ``drop(name)`` is true removed.  Defaults reproduce the
-    pipeline's own Q (same mass, centre of mass, friction and tendon table)."""
-    from graspmatch.hand.tendons import Variant, load_tendon_model
+    pipeline's own Q (:func:`graspmatch.quality.evaluate` with what the grasp carries)."""
+    from graspmatch.grasp import Grasp
     from graspmatch.pipeline import resolve_object
-    from graspmatch.quality.anatomical import grasp_quality
-    from graspmatch.quality.task import resolve_task
+    from graspmatch.quality import evaluate
 
-    o = obj if obj is not None else resolve_object(result.object["path"] or f"builtin:{result.object['name']}",
-                                                    units=result.object["units"], up=result.object["up"])
-    hand = result.hand
-    keep = [c for c in g["contacts"] if c["achieved"] and not (drop and drop(c["name"]))]
-    task = resolve_task(result.parameters["task"], result.object["mass_kg"])
-    tm = load_tendon_model(cast(Variant, tendons or result.parameters["tendons"]))  # it checks the value
-    R = o.R_world_object if R_world_object is None else R_world_object
-    names = tuple(c["name"] for c in keep)
-    if not keep:
+    ref = result.object
+    o = obj if obj is not None else resolve_object(ref["path"] or f"builtin:{ref['name']}", units=ref["units"],
+                                                    up=ref["up"])
+    grasp = Grasp.model_validate(g)
+    contacts = [c.model_copy(update={"achieved": c.achieved and not (drop and drop(c.name))}) for c in grasp.contacts]
+    grasp = grasp.model_copy(update={"contacts": contacts})
+    names = tuple(c.name for c in grasp.touching())
+    if not names:
         return Reevaluation(0.0, "no contact left", names)
-    q = hand.angles_from_dict(g["joint_angles"])
-    r = grasp_quality(hand, q, np.asarray(g["T_object_hand"]), np.array([c["id"] for c in keep]),
-                      np.array([c["normal"] for c in keep]), task, R_world_object=R,
-                      center_of_mass_object=o.center_mass, mu=result.parameters["mu"],
-                      contact_positions_object=np.array([c["position"] for c in keep]), tendons=tm)
+    r = evaluate(grasp, o, tendons=tendons, R_world_object=R_world_object, hand=result.hand, epsilon=False).quality
     return Reevaluation(float(r.Q), r.reason, names)
 
 

@@ -32,18 +32,22 @@ ids    points                             where
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import trimesh
 
-from graspmatch.hand.model import (
+from graspmatch.hand.anatomy import (
     FINGERS,
     HAND_PROPORTIONS,
     RAY_BASE_X,
     SEGMENT_INDEX,
     ContactPoint,
     FloatArray,
-    HandModel,
 )
+
+if TYPE_CHECKING:
+    from graspmatch.hand.model import HandModel
 
 
 def _capsule_point(hand: HandModel, seg_name: str, frac: float, angle_rad: float) -> tuple[FloatArray, FloatArray]:

@@ -11,21 +11,23 @@ hand costs one matrix product per segment.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
-from typing import cast
+from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
 
-from graspmatch.hand.model import (
+from graspmatch.hand.anatomy import (
     FINGERS,
     HAND_PROPORTIONS,
     RAY_BASE_X,
     SEGMENT_NAMES,
     FloatArray,
-    HandModel,
 )
+
+if TYPE_CHECKING:
+    from graspmatch.hand.model import HandModel
 
 
 def palm_spheres(hand: HandModel) -> tuple[FloatArray, FloatArray]:
@@ -67,11 +69,13 @@ def _sphere_hull(centres: FloatArray, radii: FloatArray, subdivisions: int = 2) 
     return trimesh.convex.convex_hull(pts)
 
 
-@lru_cache(maxsize=8)
-def _local_meshes_cached(length: float, breadth: float) -> tuple[trimesh.Trimesh, ...]:
-    from graspmatch.hand.model import HandParams
+def _right(hand: HandModel) -> HandModel:
+    """The right hand of the same size (segment geometry is built for it; hashable cache key)."""
+    return type(hand)(replace(hand.params, side="right"))
 
-    hand = HandModel(HandParams(length, breadth, "right"))
+
+@lru_cache(maxsize=8)
+def _local_meshes_cached(hand: HandModel) -> tuple[trimesh.Trimesh, ...]:
     out = []
     for seg in hand.segments:
         if seg.name == "palm":
@@ -85,7 +89,7 @@ def _local_meshes_cached(length: float, breadth: float) -> tuple[trimesh.Trimesh
 
 def local_meshes(hand: HandModel) -> tuple[trimesh.Trimesh, ...]:
     """One closed mesh per segment, in that segment's (right-hand) frame [m]."""
-    return _local_meshes_cached(hand.params.length_m, hand.params.breadth_m)
+    return _local_meshes_cached(_right(hand))
 
 
 def posed_meshes(hand: HandModel, q: FloatArray, T_object_hand: FloatArray | None = None) -> dict[str, trimesh.Trimesh]:
@@ -113,11 +117,6 @@ def posed_meshes(hand: HandModel, q: FloatArray, T_object_hand: FloatArray | Non
     return out
 
 
-def hand_mesh(hand: HandModel, q: FloatArray, T_object_hand: FloatArray | None = None) -> trimesh.Trimesh:
-    """All segments of the posed hand concatenated into one mesh (for rendering)."""
-    return cast(trimesh.Trimesh, trimesh.util.concatenate(list(posed_meshes(hand, q, T_object_hand).values())))
-
-
 @dataclass(frozen=True)
 class SurfaceSamples:
     """Points on the hand's skin, fixed to segments, for collision tests.
@@ -132,10 +131,7 @@ class SurfaceSamples:
 
 
 @lru_cache(maxsize=8)
-def _surface_samples_cached(length: float, breadth: float, spacing: float) -> SurfaceSamples:
-    from graspmatch.hand.model import HandParams
-
-    hand = HandModel(HandParams(length, breadth, "right"))
+def _surface_samples_cached(hand: HandModel, spacing: float) -> SurfaceSamples:
     segs, locs = [], []
     for i, seg in enumerate(hand.segments):
         if seg.name == "palm":
@@ -168,4 +164,4 @@ def _surface_samples_cached(length: float, breadth: float, spacing: float) -> Su
 
 def surface_samples(hand: HandModel, spacing_m: float = 0.006) -> SurfaceSamples:
     """Points over the whole hand surface about ``spacing_m`` apart (default 6 mm)."""
-    return _surface_samples_cached(hand.params.length_m, hand.params.breadth_m, spacing_m)
+    return _surface_samples_cached(_right(hand), spacing_m)

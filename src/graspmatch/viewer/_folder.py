@@ -23,7 +23,8 @@ from graspmatch.errors import GraspFileError, GraspmatchError, InputFileError
 #: The file name ``synthesize --out`` writes the results to.
 GRASPS_JSON = "grasps.json"
 
-#: What ``format`` in grasps.json must say.
+#: What ``format`` in grasps.json must say (graspmatch.grasp.GRASPS_FORMAT; not imported: the
+#: folder check stays light).
 GRASPS_FORMAT = "graspmatch.grasps"
 
 #: The page's name for the region selection (served by the server, embedded by the export).
@@ -128,6 +129,9 @@ def load_result_folder(path: str | Path) -> ResultFolder:
     grasps = data.get("grasps")
     if not isinstance(grasps, list) or not grasps:
         raise GraspFileError(gj, "holds no ranked grasp (the 'grasps' list is empty or missing)")
+    from graspmatch.grasp import load_grasps
+
+    load_grasps(gj)  # every grasp validates as the grasp model (GraspFileError names the field)
     files = [GRASPS_JSON]
     for i, g in enumerate(grasps):
         glb = g.get("glb") if isinstance(g, dict) else None
