@@ -6,9 +6,8 @@ functions, so it works the same from a source tree, an editable install or a whe
 
 from __future__ import annotations
 
-import json
 from importlib import resources
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from importlib.resources.abc import Traversable
@@ -32,7 +31,3 @@ def read_text(name: str, encoding: str = "utf-8") -> str:
     """Text of the package data file ``graspmatch/data/<name>``."""
     return data_file(name).read_text(encoding=encoding)
 
-
-def read_json(name: str) -> Any:
-    """Parsed JSON of the package data file ``graspmatch/data/<name>``."""
-    return json.loads(read_text(name))

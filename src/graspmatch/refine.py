@@ -60,7 +60,7 @@ from numpy.typing import NDArray
 
 from graspmatch.hand.model import N_DOF, HandModel, Kinematics
 from graspmatch.params import Params
-from graspmatch.transforms import exp_so3
+from graspmatch.transforms import apply_T, exp_so3
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -250,7 +250,7 @@ def refine_grasp(
         """FK; contacts in the hand and object frames, skin samples in the object frame."""
         kin = hand.forward(q)
         p_h = hand.points_on_segments(kin, seg_all, loc_all)
-        p_o = p_h @ T[:3, :3].T + T[:3, 3]
+        p_o = apply_T(T, p_h)
         return kin, p_h[:m], p_o[:m], p_o[m:]
 
     kin, pc_h, pc_o, ps_o = pose(q, T)

@@ -7,13 +7,13 @@ An indexed search that builds only triangles whose two edges at one vertex alrea
 :func:`match_fast` searches):
 
 1. *Grid*: one oriented point per cubic voxel of side ``grid_m`` (default half the edge
-   tolerance, 2.5 mm; coarsened until at most ``MAX_GRID_POINTS`` = 8000 remain), picked in a
+   tolerance, 2.5 mm; coarsened until at most ``align_max_grid_points`` = 8000 remain), picked in a
    seeded random order: a uniform, evenly spread subset of ``points`` used as triangle vertices
    (a coarser grid, 5 mm / 2000 points, gave as many valid alignments on average but with a
    large spread from run to run: the valid alignments of a pose are narrow in pose space).
 2. *Hubs and shells*: the *hub* is the pose vertex opposite its longest edge (so its two edges
    are the shortest), the vertices relabelled cyclically (which keeps ``n_f``).  Up to
-   ``MAX_HUBS`` = 400 grid points (seeded) serve as the hub ``a``; one dense hub-to-grid distance
+   ``align_max_hubs`` = 400 grid points (seeded) serve as the hub ``a``; one dense hub-to-grid distance
    matrix gives the two distance shells ``B_a`` (``|b - a|`` within tol of the first hub edge)
    and ``C_a`` (the second).  A lossless angle prefilter drops shell points that cannot reach the
    ``gamma`` of their vertex: ``n_f`` is perpendicular to every edge, so for an edge direction
@@ -21,7 +21,7 @@ An indexed search that builds only triangles whose two edges at one vertex alrea
    ``m = |pi/2 - angle(n, u)|``; a vertex is kept only if ``m <= min(gamma, pi - gamma) + tol``,
    for the hub and for the shell point.
 3. *Third edge and angles*: the pairs ``B_a x C_a`` are tested with the full match test above.
-   The tests are capped: when ``sum |B_a| |C_a|`` exceeds ``MAX_TESTS`` = 100 000, each shell is
+   The tests are capped: when ``sum |B_a| |C_a|`` exceeds ``align_max_tests`` = 100 000, each shell is
    thinned by the same seeded Bernoulli fraction, so every hub keeps its share.  Each ordered
    assignment (a -> hub, b -> 2nd, c -> 3rd vertex) is produced at most once, so the matches need
    no deduplication; a near-symmetric triangle matched in two orders gives two different
@@ -30,16 +30,16 @@ An indexed search that builds only triangles whose two edges at one vertex alrea
    matches ``E`` paper mode finds on the same points (a uniform ordered triple of grid points
    matches with probability ``p = q x sum_all |B_a||C_a| / N^3``; paper mode tests
    ``6 x n_features`` such triples; the estimate is within ~10 % on the built-in objects).
-   The matches are shuffled (seeded) and pruned in rounds: first ``max(MAX_CANDIDATES,
+   The matches are shuffled (seeded) and pruned in rounds: first ``max(align_max_candidates,
    1.25 E)``, then more until the valid count ``V`` is safely above paper mode's expected valid
    count ``mu = E (V + 0.5) / n`` (n candidates pruned so far, Jeffreys-smoothed rate):
    ``V >= mu + MARGIN_SIGMAS sqrt(mu + V)`` (3 standard deviations of the difference of two
-   Poisson counts), or until ``MAX_PAPER_FACTOR x E`` = 8 E candidates (the bound that keeps the
+   Poisson counts), or until ``align_max_paper_factor x E`` = 8 E candidates (the bound that keeps the
    chance of finding none where paper mode finds one below ~5 % even when valid alignments are
    rare).  Each round jumps to the candidate count the rate seen so far says is needed.  When the
    pool runs out the search thins less (a superset of matches; the new ones are appended): up to
-   ``MAX_TESTS_GROWTH`` = 20 times the test budget for the guarantee, twice for the
-   ``MAX_CANDIDATES`` floor.  Measured (``benchmarks/bench_align.py``: the best 5 poses by
+   ``align_max_tests_growth`` = 20 times the test budget for the guarantee, twice for the
+   ``align_max_candidates`` floor.  Measured (``benchmarks/bench_align.py``: the best 5 poses by
    E^w on 4 built-in and 3 YCB objects, 35 poses): fast mode was never below paper mode on any
    pose and found 5.1 times its valid alignments in total (1853 vs 360), in 1.5 times its time
    (0.12 vs 0.08 s per pose: 3.5 times less per valid alignment).
@@ -57,8 +57,7 @@ from graspmatch.align.index import PointIndex
 from graspmatch.align.pruning import _Kept, _Pruner
 from graspmatch.params import Params
 
-# The search budgets (MAX_TESTS = Params.align_max_tests etc. in the text above) are fields of
-# graspmatch.params.Params (align_*).
+# The search budgets named above (align_*) are fields of graspmatch.params.Params.
 _FAST_CHUNK = 250_000
 
 
@@ -124,8 +123,8 @@ class _TriangleSearch:
         # m = |asin(n . u)| <= slack  <=>  |n . D| <= sin(slack) |D|   (no bound past pi/2)
         self.sin_slack = np.where(slack < np.pi / 2, np.sin(np.minimum(slack, np.pi / 2)), np.inf)
 
-        # one dense hub-to-grid matrix of squared distances (at most MAX_HUBS x
-        # MAX_GRID_POINTS), float32 on centred coordinates; the band is 1e-6 m^2 wider and
+        # one dense hub-to-grid matrix of squared distances (at most align_max_hubs x
+        # align_max_grid_points), float32 on centred coordinates; the band is 1e-6 m^2 wider and
         # the exact tests run in float64
         Xc = (XG - XG.mean(axis=0)).astype(np.float32)
         sq = np.einsum("ij,ij->i", Xc, Xc)
@@ -212,7 +211,7 @@ class _TriangleSearch:
     def first(self) -> IntArray:
         """The first pass, thinned to about ``max_tests`` tests; while it found almost nothing
         but paper mode could still find a match (by the upper estimate with ``len + 3``
-        matches), the thinning halves (within ``MAX_TESTS_GROWTH x max_tests``)."""
+        matches), the thinning halves (within ``align_max_tests_growth x max_tests``)."""
         if self.total == 0:
             return self.matches
         self.run(math.sqrt(self.max_tests / self.total))
@@ -247,7 +246,7 @@ def match_fast(
     """Indexed search for matching triangles (module docstring, fast mode steps 1-3).
 
     A first pass of about ``max_tests`` tests; a second pass thins less when it gave fewer than
-    ``max(min_matches, 2 x paper_expected)`` matches (within ``MAX_TESTS_GROWTH x max_tests``).
+    ``max(min_matches, 2 x paper_expected)`` matches (within ``align_max_tests_growth x max_tests``).
 
     Args:
         index: the query's points and their vertex grid (:func:`index_points`).

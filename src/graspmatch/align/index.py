@@ -19,8 +19,7 @@ from graspmatch.errors import OptionError
 from graspmatch.params import Params
 from graspmatch.sampling import OrientedPoints
 
-# The grid budgets (MAX_GRID_POINTS, GRID_FRACTION in fast_search) are Params.align_max_grid_points
-# and Params.align_grid_fraction.
+# The grid budgets are Params.align_max_grid_points and Params.align_grid_fraction.
 
 
 def _grid_subsample(

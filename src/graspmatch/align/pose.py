@@ -18,6 +18,7 @@ from graspmatch.hand.model import HandModel
 from graspmatch.objects import GraspObject
 from graspmatch.params import Params
 from graspmatch.sampling import OrientedPoints
+from graspmatch.transforms import apply_T
 
 
 @dataclass(frozen=True)
@@ -201,7 +202,7 @@ def align_pose(
     # the contacts are potential contact points of the hand: reuse their signed distances when
     # the record's contact positions are the forward kinematics' (as records are written)
     ids = record.contact_ids
-    if np.abs(prune.H38[ids] @ record.T[:3, :3].T + record.T[:3, 3] - C).max() <= 1e-6:
+    if np.abs(apply_T(record.T, prune.H38[ids]) - C).max() <= 1e-6:
         csd = sd[:, ids]
     else:
         csd = obj.signed_distance(Cp.reshape(-1, 3)).distance

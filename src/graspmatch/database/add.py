@@ -56,6 +56,7 @@ from graspmatch.hand.model import HandModel, HandParams
 from graspmatch.objects import GraspObject, load_object
 from graspmatch.params import Params
 from graspmatch.region import Region, load_region, region_from_dict
+from graspmatch.transforms import apply_T
 
 FloatArray = np.ndarray
 
@@ -132,7 +133,7 @@ def find_contacts(
     if not distance_m > 0:
         raise OptionError(f"contact distance must be positive, got {distance_m} m")
     T = np.asarray(T_object_hand, dtype=np.float64)
-    P = hand.contact_positions(np.asarray(q, dtype=np.float64)) @ T[:3, :3].T + T[:3, 3]
+    P = apply_T(T, hand.contact_positions(np.asarray(q, dtype=np.float64)))
     sd = obj.signed_distance(P)
     ids = np.flatnonzero(np.abs(sd.distance) <= distance_m)
     return FoundContacts(

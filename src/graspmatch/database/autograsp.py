@@ -24,6 +24,7 @@ import numpy as np
 
 from graspmatch.hand.geometry import surface_samples
 from graspmatch.hand.model import DIGITS, JOINT_INDEX, SEGMENT_NAMES, FloatArray, HandModel
+from graspmatch.transforms import apply_T
 
 #: (n,3) object-frame points -> (signed distance (n,) positive outside, closest (n,3), normal (n,3))
 SignedDistanceFn = Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]]
@@ -159,7 +160,7 @@ def auto_grasp(
         if mask is not None:
             seg, loc = seg[mask], loc[mask]
         p = hand.points_on_segments(kin, seg, loc)
-        p = p @ T[:3, :3].T + T[:3, 3]
+        p = apply_T(T, p)
         return sdf(p)[0]
 
     # 1. approach along +y with the palm and fingers (the thumb is opened out of the way after)
@@ -230,7 +231,7 @@ def auto_grasp(
         vel_t = np.where(np.isin(np.arange(len(q)), thumb_dofs), vel, 0.0)
 
         def score(q_: FloatArray) -> tuple[int, float]:
-            P = hand.contact_positions(q_, thumb_pts) @ T[:3, :3].T + T[:3, 3]
+            P = apply_T(T, hand.contact_positions(q_, thumb_pts))
             d = sdf(P)[0]
             if skin_sd(q_, T, thumb_skin).min() < -2.0 * touch_tol_m:
                 return (-1, 0.0)
@@ -254,7 +255,7 @@ def auto_grasp(
 
     # 3. contacts
     P_hand = hand.contact_positions(q)
-    P = P_hand @ T[:3, :3].T + T[:3, 3]
+    P = apply_T(T, P_hand)
     d, closest, normal = sdf(P)
     ids = np.flatnonzero(np.abs(d) <= contact_tol_m)
     sd_all = skin_sd(q, T)
@@ -285,7 +286,7 @@ def _thumb_reach(
     from graspmatch.refine import refine_grasp
 
     pad = np.array([hand.contact_id("thumb_distal_pad")])
-    P = hand.contact_positions(q, pad) @ T[:3, :3].T + T[:3, 3]
+    P = apply_T(T, hand.contact_positions(q, pad))
     if sdf(P)[0][0] <= 2.0 * touch_tol_m:
         return q
     ref = refine_grasp(

@@ -101,31 +101,6 @@ def heatmap(
     return path
 
 
-def bar_chart(
-    labels: Sequence[str], series: dict[str, Sequence[float]], path: str | Path, title: str, ylabel: str
-) -> Path:
-    """Grouped bars (one group per label, one bar per series); NaN bars are left out."""
-    plt = _pyplot()
-    k = len(series)
-    x = np.arange(len(labels))
-    width = 0.8 / max(k, 1)
-    fig, ax = plt.subplots(figsize=(1.8 + 1.1 * len(labels), 3.4), dpi=110)
-    for i, (name, vals) in enumerate(series.items()):
-        v = np.asarray(vals, dtype=float)
-        ax.bar(x + (i - (k - 1) / 2) * width, np.nan_to_num(v), width, label=name)
-    ax.set_xticks(x, list(labels), rotation=20, ha="right", fontsize=8)
-    ax.set_ylabel(ylabel, fontsize=9)
-    ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=8)
-    ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, metadata={"Software": None})
-    plt.close(fig)
-    return path
-
-
 def render_grasp(
     result: Any, g: dict[str, Any], path: str | Path, caption: str, size: tuple[int, int] = (480, 360),
     R_world_object: np.ndarray | None = None,

@@ -118,12 +118,6 @@ class TendonModel:
         """Indices of the tendons acting on ``digit``."""
         return np.array([i for i, f in enumerate(self.fingers) if f == digit], dtype=np.int64)
 
-    def torque_range(self) -> FloatArray:
-        """(21, 2) smallest and largest torque each DOF can get alone [N m] (every other free)."""
-        MP = self.MP
-        return np.column_stack([np.minimum(MP, 0).sum(axis=1), np.maximum(MP, 0).sum(axis=1)])
-
-
 def read_table() -> tuple[TendonRow, ...]:
     """The 133 printed entries of Table III from the package's ``tendons.csv``."""
     text = read_text("tendons.csv")

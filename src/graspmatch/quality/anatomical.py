@@ -225,10 +225,6 @@ def _pass_dense_model(
     h.passModel(lp)
 
 
-def _status_name(h: highspy.Highs) -> str:
-    return h.modelStatusToString(h.getModelStatus())
-
-
 # --------------------------------------------------------------------------- geometry helpers
 def cross(a: FloatArray, b: FloatArray) -> FloatArray:
     """Row-wise cross product of broadcastable (..., 3) arrays (faster than np.cross when small)."""
