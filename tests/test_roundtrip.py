@@ -16,7 +16,7 @@ from helpers import DATA, invoke
 
 YCB = DATA / "ycb"
 #: The five meshes: the first is turned to y-up (read with up="+y"), the second written in mm.
-MESHES = ("006_mustard_bottle", "010_potted_meat_can", "025_mug", "005_tomato_soup_can", "003_cracker_box")
+MESHES = ("006_mustard_bottle", "010_potted_meat_can", "025_mug", "005_tomato_soup_can", "004_sugar_box")
 REL = 1e-9
 
 pytestmark = pytest.mark.skipif(not YCB.is_dir(), reason=f"real meshes not found ({YCB} is absent)")
@@ -50,7 +50,7 @@ def runs(tmp_path_factory):
         path, units, up = _prepare(name, tmp)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # mesh repairs on the scans
-            res = synthesize(path, units=units, up=up, poses=2, seed=0)
+            res = synthesize(path, units=units, up=up, poses=2, top=5, seed=0)
         folder = write_outputs(res, tmp / name)[0]  # grasps.json beside object.ply (metres)
         # the same result as `synthesize --json` prints it, without the centre of mass and torque
         # scale: quality must load the mesh file itself (its units, its up axis) to get them

@@ -62,7 +62,9 @@ from graspmatch.sampling import OrientedPoints
 
 Vec3 = tuple[float, float, float]
 
-#: Default distance of the ``mesh`` selector, m.
+#: Default distance of the ``mesh`` selector, m.  Not a Params field: it is the default of a field
+#: of the region file format (``{"mesh": {"path", "distance_m"}}``), so a region file must mean the
+#: same faces whatever the mode or parameters of the run that reads it.
 DEFAULT_PART_DISTANCE_M = 0.002
 
 

@@ -62,7 +62,8 @@ FloatArray = np.ndarray
 
 #: Default distance within which a potential contact point is a contact [m] (Params, 5 mm).
 DEFAULT_CONTACT_DISTANCE_M = Params().record_contact_distance_m
-#: Fewest contacts a record needs (three make an alignment triangle, Sec. III-C.1).
+#: Fewest contacts a record needs (three make an alignment triangle, Sec. III-C.1).  Not a Params
+#: field: a structural minimum of the record format, not a tuning constant.
 MIN_CONTACTS = 3
 #: Record names: letters, digits, ``_``, ``-`` and ``.`` (they are file names).
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
