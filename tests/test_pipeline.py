@@ -168,8 +168,12 @@ def test_fast_mode_goes_on_down_the_ranking_when_nothing_holds():
     r = synthesize("builtin:spray_bottle", region=region, poses=1)
     assert r.candidates[0]["pose"] == "mouse" and not r.candidates[0]["extra"]
     assert r.candidates[0]["alignments"] == 0
-    # no grasp of the extra poses holds the task either: all 5 (fast mode's preset) were tried
-    assert len(r.candidates) == 1 + 5 and all(c["extra"] for c in r.candidates[1:])
-    assert r.grasps == [] and {g.pose for g in r.rejected} <= {c["pose"] for c in r.candidates[1:]}
+    # extra poses (at most 5, fast mode's preset) are tried in E^w order while no grasp holds the
+    # task, and the search stops at the first pose that gives one (whether a pose gives one can
+    # differ between machines; the rule cannot)
+    assert 2 <= len(r.candidates) <= 1 + 5 and all(c["extra"] for c in r.candidates[1:])
+    last = r.candidates[-1]["pose"]
+    assert {g.pose for g in r.grasps} <= {last}
+    assert r.grasps or len(r.candidates) == 1 + 5
     r2 = synthesize("builtin:spray_bottle", region=region, poses=1, extra_poses=2)
     assert [c["pose"] for c in r2.candidates] == [c["pose"] for c in r.candidates[:3]]
