@@ -12,7 +12,6 @@ import sys
 
 import typer
 
-from graspmatch.errors import GraspmatchError
 
 app = typer.Typer(
     name="graspmatch",
@@ -55,9 +54,7 @@ def main() -> None:
     """Console-script entry point."""
     import warnings
 
+    from graspmatch._checks import run_app
+
     warnings.showwarning = _show_warning
-    try:
-        app()
-    except GraspmatchError as e:
-        typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
-        sys.exit(2)
+    sys.exit(run_app(app))  # exit codes: graspmatch._checks.EXIT_CODES

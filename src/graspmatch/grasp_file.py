@@ -341,6 +341,9 @@ def load_grasp_file(path: str | Path, index: int | None = None) -> GraspFile:
     p = Path(path)
     data = read_json_file(p, "the grasp file", GraspFileError)
     if isinstance(data, dict) and "grasps" in data and "joint_angles" not in data:
+        from graspmatch._checks import check_version
+
+        check_version(data, VERSION, "grasps file", lambda problem: GraspFileError(p, problem))
         grasps = data["grasps"]
         if not isinstance(grasps, list) or not grasps:
             raise GraspFileError(p, "field grasps: must be a non-empty list of grasps")

@@ -50,6 +50,8 @@ class SynthesisResult:
     seconds: dict[str, float]
     mesh: trimesh.Trimesh = field(repr=False)
     hand: HandModel = field(repr=False)
+    #: legal but meaningless inputs or results (graspmatch._checks.synthesis_warnings)
+    warnings: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -62,6 +64,7 @@ class SynthesisResult:
             "seconds": self.seconds,
             "grasps": self.grasps,
             "rejected": self.rejected,
+            "warnings": self.warnings,
         }
 
 
@@ -133,6 +136,7 @@ def synthesize(
     Raises:
         NoGraspError: when a stage removes every candidate (the message says which).
     """
+    from graspmatch._checks import check_seed, synthesis_warnings
     from graspmatch.align import align_pose, index_points
     from graspmatch.cluster import cluster_rotations
     from graspmatch.hand.tendons import Variant, load_tendon_model
@@ -151,6 +155,9 @@ def synthesize(
         raise OptionError(f"--mode must be 'paper' or 'fast', not {mode!r}")
     if poses < 1:
         raise OptionError(f"--poses must be at least 1, got {poses}")
+    if top is not None and top < 1:
+        raise OptionError(f"--top must be at least 1, got {top}")
+    check_seed(seed)
     params = Params(mode=mode, seed=seed)  # type: ignore[arg-type]
     tendons = tendons or ("paper" if mode == "paper" else "anatomical")
     if tendons not in ("paper", "anatomical"):
@@ -349,7 +356,8 @@ def synthesize(
     parameters.update(
         poses=poses, task=str(task), tendons=tendons, database=str(db.root), contact_achieved_m=CONTACT_ACHIEVED_M
     )
-    return SynthesisResult(obj_ref, ranked, rejected, candidates, parameters, seconds, obj.mesh, hand)
+    notes = synthesis_warnings(task_obj.wrenches, params.mu, ranked)
+    return SynthesisResult(obj_ref, ranked, rejected, candidates, parameters, seconds, obj.mesh, hand, notes)
 
 
 def write_outputs(result: SynthesisResult, out: str | Path) -> list[Path]:

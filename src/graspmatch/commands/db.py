@@ -34,7 +34,14 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from graspmatch.database.record import GraspRecord, load_record
-from graspmatch.database.store import DB_FORMAT, Database, builtin_database_path, load_database
+from graspmatch._io import database_error, read_json_file
+from graspmatch.database.store import (
+    DB_FORMAT,
+    Database,
+    builtin_database_path,
+    database_meta_problem,
+    load_database,
+)
 from graspmatch.errors import DatabaseError, GraspmatchError
 from graspmatch.hand.model import HandModel
 from graspmatch.params import Params
@@ -211,9 +218,9 @@ def validate_database(path: str | Path, params: Params | None = None) -> Validat
     if not meta_path.is_file():
         return ValidationReport(root, 0, (Problem(str(root), "not a graspmatch database (no database.json)"),))
     try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as e:
-        return ValidationReport(root, 0, (Problem(str(meta_path), f"not valid JSON ({e.msg})"),))
+        meta = read_json_file(meta_path, "the database file", database_error)
+    except DatabaseError as e:
+        return ValidationReport(root, 0, (Problem(str(meta_path), str(e).removeprefix(f"{meta_path}: ")),))
     if not isinstance(meta, dict) or meta.get("format") != DB_FORMAT:
         fmt = meta.get("format") if isinstance(meta, dict) else None
         problems.append(Problem(str(meta_path), f"format is {fmt!r}, expected {DB_FORMAT!r}"))
@@ -222,8 +229,12 @@ def validate_database(path: str | Path, params: Params | None = None) -> Validat
     if not files:
         problems.append(Problem(str(root), "the database has no records (records/*.json)"))
     stems = {f.stem for f in files}
-    for n in meta.get("order", []) or []:
-        if n not in stems:
+    meta_problem = database_meta_problem(meta, root)
+    if meta_problem and not meta_problem.startswith("order lists"):
+        problems.append(Problem(str(meta_path), meta_problem))
+    order = meta.get("order")
+    for n in order if isinstance(order, list) else []:
+        if isinstance(n, str) and n not in stems:
             problems.append(Problem(str(meta_path), f"order lists {n!r}, but there is no records/{n}.json"))
     for f in files:
         try:

@@ -22,12 +22,15 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 def experiments_cmd(
     out: Annotated[Path, typer.Option("--out", help="Folder for report.md, report.html, figures and CSV files.")],
     quick: Annotated[bool, typer.Option("--quick", help="Reduced run (few objects and queries), for tests.")] = False,
-    seed: Annotated[int, typer.Option(help="Seed of every random step.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of every random step.")] = 0,
     data: Annotated[Path | None, typer.Option(help="Shared data folder with ycb/ and grab_objects/ "
                                                    "(default: $GRASPMATCH_DATA or ../shared/data).")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Write into a non-empty --out folder that "
+                                                        "holds other files.")] = False,
 ) -> None:
     """Reproduce the paper's results section (Sec. VI) on our data and write a report."""
+    from graspmatch._checks import EXPERIMENTS_RESULT, staged_output
     from graspmatch.errors import OptionError
     from graspmatch.experiments import ExperimentConfig, find_data_dir, run_experiments
 
@@ -36,14 +39,16 @@ def experiments_cmd(
         raise OptionError(f"--data {data}: no such folder")
     err = Console(stderr=True)
     t0 = time.perf_counter()
-    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err,
-                  disable=quiet, transient=True) as prog:
+    # --out is checked now, written to a temporary folder and renamed when complete
+    with staged_output(out, EXPERIMENTS_RESULT, force=force) as tmp, Progress(
+            TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err,
+            disable=quiet, transient=True) as prog:
         bar = prog.add_task("experiments", total=1.0)
 
         def note(stage: str, frac: float) -> None:
             prog.update(bar, description=stage, completed=frac)
 
-        run_experiments(out, ExperimentConfig.make(quick=quick, seed=seed, data_dir=data_dir), progress=note)
+        run_experiments(tmp, ExperimentConfig.make(quick=quick, seed=seed, data_dir=data_dir), progress=note)
     if not quiet:
         err.print(f"experiments done in {time.perf_counter() - t0:.0f} s"
                   + ("" if data_dir else " (real meshes skipped: no shared data folder)"))

@@ -241,6 +241,9 @@ def read_grasps_for_render(path: str | Path) -> list[GraspToRender]:
         raise InputFileError(path, f"not a readable JSON file ({e})") from None
     if not isinstance(data, Mapping):
         raise GraspFileError(path, "top level must be a JSON object")
+    from graspmatch._checks import check_version
+
+    check_version(dict(data), 1, "grasps file", lambda problem: GraspFileError(path, problem))
     if "T_object_hand" in data:
         return [_grasp(path, 1, data, data.get("object"), data.get("hand"))]
     grasps = data.get("grasps")

@@ -25,9 +25,9 @@ def synthesize_cmd(
         float | None, typer.Option("--mass", help="Object mass in kg (default: volume x 500 kg/m^3).")
     ] = None,
     database: Annotated[str, typer.Option(help="'builtin' or a database folder.")] = "builtin",
-    poses: Annotated[int, typer.Option(help="Candidate poses to align (paper Table II: 5).")] = 5,
-    top: Annotated[int | None, typer.Option(help="Keep at most N ranked grasps.")] = None,
-    seed: Annotated[int, typer.Option(help="Seed of every random step.")] = 0,
+    poses: Annotated[int, typer.Option(min=1, help="Candidate poses to align (paper Table II: 5).")] = 5,
+    top: Annotated[int | None, typer.Option(min=1, help="Keep at most N ranked grasps.")] = None,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of every random step.")] = 0,
     mode: Annotated[str, typer.Option(help="'fast' (default) or 'paper' (the paper's method as written).")] = "fast",
     tendons: Annotated[
         str | None,
@@ -37,14 +37,23 @@ def synthesize_cmd(
         ),
     ] = None,
     out: Annotated[Path | None, typer.Option(help="Write grasps.json and grasp_NN.glb into this folder.")] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Write into a non-empty --out folder that holds other files.")
+    ] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print grasps.json on stdout instead of the table.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:
     """Synthesise natural whole-hand grasps for MESH, ranked by task quality Q."""
+    from contextlib import nullcontext
+
+    from graspmatch._checks import SYNTHESIS_RESULT, check_mass, print_warnings, staged_output
     from graspmatch.pipeline import synthesize, write_outputs
 
+    check_mass(mass)
     err = Console(stderr=True)
-    with Progress(
+    # --out is checked now, written to a temporary folder and renamed when complete
+    staged = staged_output(out, SYNTHESIS_RESULT, force=force) if out is not None else nullcontext(None)
+    with staged as tmp, Progress(
         TextColumn("{task.description}"),
         BarColumn(),
         TimeElapsedColumn(),
@@ -72,8 +81,9 @@ def synthesize_cmd(
             tendons=tendons,
             progress=note,
         )
-    if out is not None:
-        write_outputs(res, out)
+        if tmp is not None:
+            write_outputs(res, tmp)
+    print_warnings(res.warnings)
     if json_out:
         typer.echo(json.dumps(res.to_json(), indent=1))
         return
@@ -86,7 +96,7 @@ def synthesize_cmd(
             str(g["rank"]),
             g["pose"],
             str(g["cluster"]),
-            f"{g['quality']['Q']:.3g}",
+            f"{g['quality']['Q']:.3g}" + ("" if g["quality"].get("holds", True) else " (cannot hold)"),
             f"{g['contacts_achieved']}/{g['contacts_desired']}",
             f"{1000 * g['max_penetration_m']:.1f}",
         )

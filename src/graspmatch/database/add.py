@@ -152,6 +152,9 @@ def read_pose_file(path: str | Path) -> PoseInput:
     """Read a pose file (``T_object_hand``, ``joint_angles``, optional ``hand``)."""
     p = Path(path)
     data = read_json_file(p, "the pose file", GraspFileError)
+    from graspmatch._checks import check_version
+
+    check_version(data, 1, "pose file", lambda problem: GraspFileError(p, problem))
     return parse_pose(data, str(p))
 
 

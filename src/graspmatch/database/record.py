@@ -14,6 +14,7 @@ from typing import Any, Final, Literal, cast
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from graspmatch._checks import check_version
 from graspmatch._io import database_error, read_json_file
 from graspmatch.errors import DatabaseError
 from graspmatch.hand.model import JOINT_NAMES, HandModel, HandParams
@@ -169,6 +170,7 @@ def load_record(path: str | Path) -> GraspRecord:
     """Read and validate a record file; DatabaseError names the file and the problem."""
     p = Path(path)
     data = read_json_file(p, "the record", database_error)
+    check_version(data, RECORD_VERSION, "record", lambda problem: DatabaseError(f"{p}: {problem}"))
     try:
         return GraspRecord.model_validate(data)
     except ValidationError as e:

@@ -38,6 +38,8 @@ from graspmatch.sampling import sample_oriented_points
 
 DB_FORMAT = "graspmatch.database"
 CACHE_VERSION = 1
+#: The ``database.json`` version this graspmatch reads and writes.
+DB_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -271,6 +273,9 @@ def load_database(path: str | Path | None = None) -> Database:
     if not isinstance(meta, dict) or meta.get("format") != DB_FORMAT:
         found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
         raise DatabaseError(f"{meta_path}: format is {found!r}, expected {DB_FORMAT!r}")
+    problem = database_meta_problem(meta, root)
+    if problem:
+        raise DatabaseError(f"{meta_path}: {problem}")
     files = sorted((root / "records").glob("*.json"))
     if not files:
         raise DatabaseError(f"{root}: the database has no records")
@@ -282,9 +287,35 @@ def load_database(path: str | Path | None = None) -> Database:
     return Database(root, records, meta.get("name", root.name))
 
 
+def database_meta_problem(meta: dict[str, Any], root: Path) -> str | None:
+    """What is wrong with a parsed ``database.json`` of the database at ``root`` beyond its
+    format (a version this graspmatch cannot read, an ``order`` that is not a list of the
+    record names, a name that is not a string), or None."""
+    from graspmatch._checks import check_version
+
+    try:
+        check_version(meta, DB_VERSION, "database", ValueError)
+    except ValueError as e:
+        return str(e)
+    if "name" in meta and not isinstance(meta["name"], str):
+        return f"name must be a string, got {meta['name']!r}"
+    order = meta.get("order")
+    if order is None:
+        return None
+    if not isinstance(order, list) or not all(isinstance(n, str) for n in order):
+        return "order must be a list of record names"
+    stems = {f.stem for f in (root / "records").glob("*.json")}
+    missing = [n for n in order if n not in stems]
+    if missing:
+        return f"order lists {missing[0]!r}, but there is no records/{missing[0]}.json" + (
+            f" (and {len(missing) - 1} more missing)" if len(missing) > 1 else ""
+        )
+    return None
+
+
 def write_database_meta(root: Path, name: str, order: list[str]) -> None:
     root.mkdir(parents=True, exist_ok=True)
     (root / "records").mkdir(exist_ok=True)
     (root / "meshes").mkdir(exist_ok=True)
-    meta = {"format": DB_FORMAT, "version": 1, "name": name, "order": order}
+    meta = {"format": DB_FORMAT, "version": DB_VERSION, "name": name, "order": order}
     (root / "database.json").write_text(json.dumps(meta, indent=1) + "\n")

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from graspmatch import params
+from graspmatch._checks import MAX_WRENCH, MIN_WRENCH, wrench_size
 from graspmatch._io import read_json_file
 from graspmatch.errors import OptionError, TaskError
 
@@ -104,6 +105,8 @@ def gravity_task(
     """
     if not (mass_kg > 0 and math.isfinite(mass_kg)):
         raise OptionError(f"object mass must be a positive number of kg, got {mass_kg}")
+    if not MIN_WRENCH <= mass_kg * params.GRAVITY <= MAX_WRENCH:
+        raise OptionError(f"object mass {mass_kg:g} kg gives a task force outside {MIN_WRENCH:g} to {MAX_WRENCH:g} N")
     if not (0.0 <= tilt_rad < math.pi / 2):
         raise OptionError(f"task tilt must be in [0, pi/2) rad, got {tilt_rad}")
     if count < 0:
@@ -154,6 +157,11 @@ def load_task(path: str | Path) -> Task:
             raise TaskError(p, f"wrenches[{i}] holds a non-finite number")
         if not any(v != 0 for v in w):
             raise TaskError(p, f"wrenches[{i}] is all zero; every wrench needs a direction")
+        size = wrench_size(w)
+        if not MIN_WRENCH <= size <= MAX_WRENCH:
+            raise TaskError(
+                p, f"wrenches[{i}] has size {size:.3g}, outside {MIN_WRENCH:g} to {MAX_WRENCH:g} (N and N m)"
+            )
         rows.append([float(v) for v in w])
     frame = data.get("frame", "world")
     if frame not in FRAMES:

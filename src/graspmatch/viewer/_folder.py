@@ -125,6 +125,9 @@ def load_result_folder(path: str | Path) -> ResultFolder:
     if not isinstance(data, dict) or data.get("format") != GRASPS_FORMAT:
         got = data.get("format") if isinstance(data, dict) else type(data).__name__
         raise GraspFileError(gj, f"format is {got!r}, not {GRASPS_FORMAT!r} (written by `graspmatch synthesize --out`)")
+    from graspmatch._checks import check_version
+
+    check_version(data, 1, "grasps file", lambda problem: GraspFileError(gj, problem))
     grasps = data.get("grasps")
     if not isinstance(grasps, list) or not grasps:
         raise GraspFileError(gj, "holds no ranked grasp (the 'grasps' list is empty or missing)")
