@@ -298,17 +298,17 @@ def wrench_size(w: Sequence[float]) -> float:
 
 
 def task_warnings(wrenches: Any) -> list[str]:
-    """Warnings for task wrenches above what a human hand can exert."""
-    out = []
-    for i, w in enumerate(wrenches):
-        f, t = wrench_size(w[:3]), wrench_size(w[3:])
-        if f > HAND_MAX_FORCE_N or t > HAND_MAX_TORQUE_NM:
-            out.append(
-                f"task wrench {i} ({f:.3g} N, {t:.3g} N m) is above what a human hand can exert "
-                f"({HAND_MAX_FORCE_N:.0f} N, the mean maximum grip of men; {HAND_MAX_TORQUE_NM:.0f} N m): "
-                "no grasp can hold this task"
-            )
-    return out
+    """A warning when task wrenches are above what a human hand can exert."""
+    sizes = [(wrench_size(w[:3]), wrench_size(w[3:])) for w in wrenches]
+    over = [i for i, (f, t) in enumerate(sizes) if f > HAND_MAX_FORCE_N or t > HAND_MAX_TORQUE_NM]
+    if not over:
+        return []
+    f = max(sizes[i][0] for i in over)
+    t = max(sizes[i][1] for i in over)
+    return [
+        f"{len(over)} of {len(sizes)} task wrench(es) (up to {f:.3g} N, {t:.3g} N m) are above what a human "
+        f"hand can exert ({HAND_MAX_FORCE_N:.0f} N, the mean maximum grip of men; {HAND_MAX_TORQUE_NM:.0f} N m)"
+    ]
 
 
 def mu_warnings(mu: float) -> list[str]:
@@ -383,3 +383,10 @@ def synthesis_warnings(wrenches: Any, mu: float, ranked: Sequence[dict[str, Any]
         g["quality"]["holds"] = not cannot_hold(g["quality"]["Q"])
     n = sum(not g["quality"]["holds"] for g in ranked)
     return task_warnings(wrenches) + mu_warnings(mu) + cannot_hold_warning(n, len(ranked))
+
+
+def quality_warnings(wrenches: Any, mu: float, Q: float) -> list[str]:
+    """Warnings of one grasp's quality: a task above a hand's strength, mu outside
+    :data:`MU_RANGE`, Q < 1."""
+    held = [] if not cannot_hold(Q) else [f"Q = {Q:.3g} < 1: the hand cannot hold the task at the given mass"]
+    return task_warnings(wrenches) + mu_warnings(mu) + held

@@ -348,7 +348,7 @@ def load_grasp_file(path: str | Path, index: int | None = None) -> GraspFile:
         if not isinstance(grasps, list) or not grasps:
             raise GraspFileError(p, "field grasps: must be a non-empty list of grasps")
         i = 0 if index is None else index
-        if not (-len(grasps) <= i < len(grasps)):
+        if not (0 <= i < len(grasps)):
             raise GraspFileError(p, f"grasp index {i} out of range: the file holds {len(grasps)} grasps")
         entry = grasps[i]
         if isinstance(entry, dict):

@@ -43,13 +43,14 @@ def quality(
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
     example: Annotated[bool, typer.Option("--example", help="Evaluate the built-in example grasp.")] = False,
     index: Annotated[
-        int | None, typer.Option("--index", help="Entry of a grasps.json (default 0, the best).", show_default=False)
+        int | None, typer.Option("--index", min=0, help="Entry of a grasps.json (default 0, the best).", show_default=False)
     ] = None,
     tendons: Annotated[
         str, typer.Option("--tendons", help=f"Tendon data variant: {', '.join(VARIANTS)}.")
     ] = "paper",
 ) -> None:
     """Task quality Q, every alpha_i and Ferrari-Canny epsilon of a grasp."""
+    from graspmatch._checks import cannot_hold, check_mass, print_warnings, quality_warnings
     from graspmatch.grasp_file import example_grasp, load_grasp_file
     from graspmatch.quality import evaluate_grasp
 
@@ -61,9 +62,12 @@ def quality(
         raise OptionError(f"--mu must be a friction coefficient >= 0, got {mu}")
     if tendons not in VARIANTS:
         raise OptionError(f"--tendons must be one of {', '.join(VARIANTS)}, not {tendons!r}")
+    check_mass(mass)
     g = example_grasp() if example else load_grasp_file(grasp, index)  # type: ignore[arg-type]
     ev = evaluate_grasp(g, task, mass_kg=mass, mu=mu, tendons=load_tendon_model(tendons))  # type: ignore[arg-type]
     qr, eps, props = ev.quality, ev.epsilon, ev.object
+    warns = quality_warnings(qr.task.wrenches, mu, qr.Q)
+    print_warnings(warns)
     name = "built-in example (cylinder power grasp)" if example else str(grasp)
 
     if as_json:
@@ -86,6 +90,8 @@ def quality(
             "mu": mu,
             "tendons": tendons,
             "contacts": len(g.contacts),
+            "holds": not cannot_hold(qr.Q),
+            "warnings": warns,
         }
         typer.echo(json.dumps(out, indent=2))
         return
@@ -110,7 +116,8 @@ def quality(
         mark = "*" if i == qr.limiting else " "
         table.add_row(str(i), *vec, f"{math.hypot(*t):.3f}", f"{a:.2f}", f"{r:.3f}{mark}", s)
     console.print(table)
-    console.print(f"[bold]Q = {qr.Q:.4g}[/bold]  (min_i of ratio = alpha_i/||t_i||; * marks the limiting wrench)")
+    holds = "" if not cannot_hold(qr.Q) else " [bold red]cannot hold[/bold red] (Q < 1)"
+    console.print(f"[bold]Q = {qr.Q:.4g}[/bold]{holds}  (min_i of ratio = alpha_i/||t_i||; * marks the limiting wrench)")
     if qr.reason:
         console.print(f"  reason: {qr.reason}")
     console.print(
