@@ -365,6 +365,8 @@ def validate_cmd(database: DatabaseOpt = "builtin") -> None:
     typer.echo(f"{report.root}: {len(report.problems)} problem(s) in {report.records_checked} records:")
     for p in report.problems:
         typer.echo(f"  {p}")
+    typer.secho(f"error: {report.root}: {len(report.problems)} problem(s) found (listed on stdout)",
+                fg=typer.colors.RED, err=True)
     raise typer.Exit(1)
 
 

@@ -90,7 +90,7 @@ def synthesize_cmd(
     con = Console()
     table = Table(title=f"Grasps for {res.object['name']} ({mode} mode, {res.seconds['total']:.2f} s)")
     for col in ("rank", "pose", "cluster", "Q", "contacts", "max pen. (mm)"):
-        table.add_column(col, justify="right" if col != "pose" else "left")
+        table.add_column(col, justify="right" if col != "pose" else "left", no_wrap=col == "Q")
     for g in res.grasps:
         table.add_row(
             str(g["rank"]),
