@@ -8,8 +8,8 @@ checks that the error comes *before* the work starts.
 from __future__ import annotations
 
 import json
-import re
 import os
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -377,7 +377,7 @@ def test_record_future_version(tmp_path):
     d = _db_copy(tmp_path)
     rec = d / "records" / "mug.json"
     rec.write_text(json.dumps({**json.loads(rec.read_text()), "version": 2}))
-    with pytest.raises(DatabaseError, match="mug.json: record version 2 is newer"):
+    with pytest.raises(DatabaseError, match=re.escape("mug.json: record version 2 is newer")):
         load_database(d)
 
 
@@ -387,7 +387,7 @@ def test_database_order_names_a_missing_record(monkeypatch, capsys, tmp_path):
     d = _db_copy(tmp_path)
     meta = json.loads((d / "database.json").read_text())
     (d / "database.json").write_text(json.dumps({**meta, "order": [*meta["order"], "ghost"]}))
-    with pytest.raises(DatabaseError, match="order lists 'ghost', but there is no records/ghost.json"):
+    with pytest.raises(DatabaseError, match=re.escape("order lists 'ghost', but there is no records/ghost.json")):
         load_database(d)
     monkeypatch.setattr(match_cmd, "load_query", lambda *a, **k: None)  # the query is not the point here
     code, _, err = run(monkeypatch, capsys, "match", "--database", d)

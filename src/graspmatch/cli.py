@@ -12,7 +12,6 @@ import sys
 
 import typer
 
-
 app = typer.Typer(
     name="graspmatch",
     help="Synthesise natural whole-hand human grasps for 3-D objects (Li, Fu & Pollard 2007).",

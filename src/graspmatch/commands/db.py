@@ -33,8 +33,8 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from graspmatch.database.record import GraspRecord, load_record
 from graspmatch._io import database_error, read_json_file
+from graspmatch.database.record import GraspRecord, load_record
 from graspmatch.database.store import (
     DB_FORMAT,
     Database,

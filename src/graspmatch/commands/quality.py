@@ -43,7 +43,8 @@ def quality(
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
     example: Annotated[bool, typer.Option("--example", help="Evaluate the built-in example grasp.")] = False,
     index: Annotated[
-        int | None, typer.Option("--index", min=0, help="Entry of a grasps.json (default 0, the best).", show_default=False)
+        int | None,
+        typer.Option("--index", min=0, help="Entry of a grasps.json (default 0, the best).", show_default=False),
     ] = None,
     tendons: Annotated[
         str, typer.Option("--tendons", help=f"Tendon data variant: {', '.join(VARIANTS)}.")
@@ -117,7 +118,9 @@ def quality(
         table.add_row(str(i), *vec, f"{math.hypot(*t):.3f}", f"{a:.2f}", f"{r:.3f}{mark}", s)
     console.print(table)
     holds = "" if not cannot_hold(qr.Q) else " [bold red]cannot hold[/bold red] (Q < 1)"
-    console.print(f"[bold]Q = {qr.Q:.4g}[/bold]{holds}  (min_i of ratio = alpha_i/||t_i||; * marks the limiting wrench)")
+    console.print(
+        f"[bold]Q = {qr.Q:.4g}[/bold]{holds}  (min_i of ratio = alpha_i/||t_i||; * marks the limiting wrench)"
+    )
     if qr.reason:
         console.print(f"  reason: {qr.reason}")
     console.print(
