@@ -141,6 +141,10 @@ EXPERIMENTS_RESULT = ResultKind(
 )
 
 
+#: Any folder (for commands that add files to a folder, e.g. ``render --out``).
+ANY_RESULT = ResultKind("a folder", (), ("*",))
+
+
 def _nearest_existing(path: Path) -> Path:
     p = path
     while not p.exists() and p != p.parent:
@@ -337,6 +341,18 @@ def print_warnings(messages: Sequence[str]) -> None:
 
     for m in messages:
         typer.secho(f"warning: {m}", fg=typer.colors.YELLOW, err=True)
+
+
+UNIT_CHOICES = ("auto", "m", "cm", "mm")
+UP_CHOICES = ("auto", "+x", "-x", "+y", "-y", "+z", "-z")
+
+
+def check_units_up(units: str, up: str) -> None:
+    """``--units`` and ``--up`` of a mesh (the loader's own check does not name the option)."""
+    if units not in UNIT_CHOICES:
+        raise OptionError(f"--units must be one of {', '.join(UNIT_CHOICES)}, not {units!r}")
+    if up not in UP_CHOICES:
+        raise OptionError(f"--up must be one of {', '.join(UP_CHOICES)}, not {up!r}")
 
 
 def check_seed(seed: int, option: str = "--seed") -> int:

@@ -82,7 +82,7 @@ def resolve_object(mesh_or_path: Any, units: str = "auto", up: str = "auto") -> 
     if s.startswith("builtin:"):
         name = s.split(":", 1)[1]
         if name not in SHAPES:
-            raise OptionError(f"unknown built-in object {name!r}; choose from {', '.join(SHAPES)}")
+            raise OptionError(f"builtin:{name}: no such built-in object; choose from {', '.join(SHAPES)}")
         return object_from_mesh(SHAPES[name].build(), name=name, units="m", up="+z" if up == "auto" else up)
     return load_object(s, units=units, up=up)
 

@@ -389,8 +389,11 @@ def add_cmd(
     replace: Annotated[bool, typer.Option("--replace", help="overwrite a record of the same name")] = False,
 ) -> None:
     """Add a grasp: contacts are found automatically near the surface (the animator's workflow)."""
+    from graspmatch._checks import check_mass, check_units_up
     from graspmatch.database.add import add_grasp, read_pose_file
 
+    check_units_up(units, up)
+    check_mass(mass)
     p = read_pose_file(pose)
     with _stderr().status("finding contacts"), warnings_to_stderr():
         rec = add_grasp(database, mesh, p.T_object_hand, p.q, name=name, units=units, up=up,

@@ -57,7 +57,7 @@ def builtin_object(name: str) -> GraspObject:
     from graspmatch.objects import object_from_mesh
 
     if name not in SHAPES:
-        raise OptionError(f"no built-in object {name!r}; built-in objects: {', '.join(SHAPES)}")
+        raise OptionError(f"{BUILTIN_PREFIX}{name}: no such built-in object; built-in objects: {', '.join(SHAPES)}")
     return object_from_mesh(SHAPES[name].build(), name=name)
 
 
@@ -125,8 +125,10 @@ def register(app: typer.Typer) -> None:
         top: Annotated[int | None, typer.Option("--top", min=1, help="show only the best N poses")] = None,
     ) -> None:
         """Which database grasps fit this object? Every pose with E and E^w, best first."""
+        from graspmatch._checks import check_units_up
         from graspmatch.commands.db import warnings_to_stderr
 
+        check_units_up(units, up)
         with warnings_to_stderr():
             query = load_query(mesh, units, up, region)
         scores = match_query(query, database)

@@ -297,7 +297,10 @@ def render_grasps_file(
         if g.object not in objects:
             spec = g.object
             if spec.path is not None:
-                objects[spec] = load_object(spec.path, units=spec.units, up=spec.up)
+                try:
+                    objects[spec] = load_object(spec.path, units=spec.units, up=spec.up)
+                except InputFileError as e:  # name the grasps file that points to the mesh
+                    raise GraspFileError(grasps_json, f"object mesh {e}") from None
             else:
                 shape = _primitive(json.loads(spec.shape or "{}"))
                 objects[spec] = object_from_mesh(shape, name="shape", units="m", up=spec.up)
@@ -334,6 +337,10 @@ def register(app: typer.Typer) -> None:
         ] = "800x600",
     ) -> None:
         """Render each grasp (object, posed hand, contacts) as a shaded PNG, headless."""
+        from graspmatch._checks import ANY_RESULT, check_out_dir
+
+        if out is not None:  # a file, under a file, not writable: say so before reading anything
+            check_out_dir(out, ANY_RESULT, force=True)
         written = render_grasps_file(grasps, out, parse_size(size))
         for p in written:
             typer.echo(str(p))
