@@ -189,6 +189,20 @@ def mesh_file(draw, key: str = "mesh") -> bytes:
     return bytes(b)
 
 
+@st.composite
+def file_arg(draw, s: Scratch, name: str, content: st.SearchStrategy[bytes], *, option: bool = True) -> str:
+    """A file argument: mostly a file holding ``content``, else (an option's value) an empty
+    string, a folder or a missing file."""
+    how = draw(st.sampled_from(["file"] * 6 + (["empty", "folder", "missing"] if option else ["missing"])))
+    if how == "file":
+        return str(s.write(name, draw(content)))
+    if how == "empty":
+        return ""
+    if how == "folder":
+        return str(s.root)
+    return str(s.root / "missing" / name)
+
+
 def _fmt(x: Any) -> str:
     if isinstance(x, float) and not math.isfinite(x):
         return str(x)
@@ -308,9 +322,9 @@ def test_quality_contract(data) -> None:
             argv.append("--example")
         else:
             s.write("object.obj", VALID["mesh"])
-            argv.append(str(s.write(f"{grasp_kind}.json", data.draw(json_file(grasp_kind)))))
+            argv.append(data.draw(file_arg(s, f"{grasp_kind}.json", json_file(grasp_kind), option=False)))
         if data.draw(st.booleans()):
-            task = data.draw(st.one_of(st.just("gravity"), json_file("task").map(lambda b: str(s.write("t.json", b)))))
+            task = data.draw(st.one_of(st.just("gravity"), file_arg(s, "t.json", json_file("task"))))
             argv += ["--task", task]
         for opt, strat in (
             ("--mass", float_text()),
@@ -347,7 +361,7 @@ def test_match_and_region_contract(data) -> None:
                 argv += [opt, data.draw(strat)]
         how = data.draw(st.sampled_from(["none", "file", "string", "builtin"]))
         if how == "file":
-            argv += ["--region", str(s.write("region.json", data.draw(json_file("region"))))]
+            argv += ["--region", data.draw(file_arg(s, "region.json", json_file("region")))]
         elif how == "string":
             argv += ["--region", data.draw(json_file("region")).decode("utf-8", "replace")]
         elif how == "builtin":
@@ -383,9 +397,9 @@ def test_db_contract(data) -> None:
         elif sub == "build":
             argv = ["db", "build", str(d)] + (["--force"] if data.draw(st.booleans()) else [])
         elif sub == "add":
-            mesh = s.write("new.obj", data.draw(mesh_file()))
-            pose = s.write("pose.json", data.draw(json_file("pose")))
-            argv = ["db", "add", "--mesh", str(mesh), "--pose", str(pose), "--database", str(d)]
+            mesh = data.draw(file_arg(s, "new.obj", mesh_file()))
+            pose = data.draw(file_arg(s, "pose.json", json_file("pose")))
+            argv = ["db", "add", "--mesh", mesh, "--pose", pose, "--database", str(d)]
             for opt, strat in (
                 ("--contact-distance", float_text()),
                 ("--mass", float_text()),
@@ -395,7 +409,7 @@ def test_db_contract(data) -> None:
                 if data.draw(st.booleans()):
                     argv += [opt, data.draw(strat)]
             if data.draw(st.booleans()):
-                argv += ["--region", str(s.write("region.json", data.draw(json_file("region"))))]
+                argv += ["--region", data.draw(file_arg(s, "region.json", json_file("region")))]
         else:
             argv = ["db", sub, "--database", str(d)]
         check(argv, s)
@@ -412,9 +426,9 @@ def test_synthesize_contract(data) -> None:
         if data.draw(st.booleans()):
             argv.append(str(s.write("object.obj", data.draw(mesh_file()))))
         if data.draw(st.booleans()):
-            argv += ["--region", str(s.write("region.json", data.draw(json_file("region"))))]
+            argv += ["--region", data.draw(file_arg(s, "region.json", json_file("region")))]
         if data.draw(st.booleans()):
-            argv += ["--task", str(s.write("task.json", data.draw(json_file("task"))))]
+            argv += ["--task", data.draw(file_arg(s, "task.json", json_file("task")))]
         if data.draw(st.booleans()):
             argv += ["--database", str(data.draw(database_folder(s)))]
         for opt, strat in (

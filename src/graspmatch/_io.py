@@ -19,6 +19,8 @@ def read_json_file(path: str | Path, what: str, error: ErrorFactory) -> Any:
         error: builds the exception from the path and the problem, e.g. ``TaskError``.
     """
     p = Path(path)
+    if p.is_dir():
+        raise error(p, f"is a folder, not {what}")
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:

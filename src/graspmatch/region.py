@@ -314,6 +314,8 @@ def load_region(spec: str | Path) -> Region:
         except json.JSONDecodeError as e:
             raise RegionError("region JSON", f"not valid JSON: {e}") from None
         return region_from_dict(data, "region JSON")
+    if not str(spec).strip():
+        raise RegionError(f"--region {str(spec)!r}", "empty; give a region JSON file or a JSON string")
     p = Path(spec)
     if not p.is_file():
         raise RegionError(p, "region file not found")

@@ -17,7 +17,7 @@ import typer
 def view_cmd(
     folder: Annotated[Path, typer.Argument(
         help="A `graspmatch synthesize --out` folder (grasps.json + grasp_NN.glb).")],
-    port: Annotated[int, typer.Option(help="Port on 127.0.0.1 (0: any free port).")] = 0,
+    port: Annotated[int, typer.Option(min=0, max=65535, help="Port on 127.0.0.1 (0: any free port).")] = 0,
     no_browser: Annotated[bool, typer.Option(
         "--no-browser", help="Do not open a browser; just print the URL.")] = False,
     export: Annotated[Path | None, typer.Option(
@@ -26,13 +26,22 @@ def view_cmd(
     """Show the ranked grasps of FOLDER in the browser (3-D hand and object, Q, alphas, contacts)."""
     from graspmatch.viewer import ViewerServer, export_html, load_result_folder
 
+    if export is not None:  # a folder, under a file, not writable: say so before reading anything
+        from graspmatch._checks import check_writable_file
+
+        check_writable_file(export, "--export")
     res = load_result_folder(folder)
     if export is not None:
         path = export_html(res, export)
         typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): {len(res.data['grasps'])} grasp(s) of "
                    f"{res.name}; open it in a browser, no server needed")
         return
-    server = ViewerServer(res, port=port)
+    try:
+        server = ViewerServer(res, port=port)
+    except OSError as e:  # e.g. the port is in use
+        from graspmatch.errors import OptionError
+
+        raise OptionError(f"--port {port}: cannot serve on it ({e.strerror or e})") from None
     typer.echo(f"graspmatch view: serving {folder} at {server.url}  (Ctrl+C to stop)")
     if not no_browser:
         import webbrowser

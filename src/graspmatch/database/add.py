@@ -366,7 +366,7 @@ def add_grasp(
     rec_name = name if name is not None else re.sub(r"[^A-Za-z0-9_.-]", "_", mesh_path.stem)
     if not NAME_PATTERN.match(rec_name):
         raise DatabaseError(
-            f"record name {rec_name!r} is not usable as a file name: use letters, "
+            f"{'--name' if name is not None else mesh_path}: record name {rec_name!r} is not usable as a file name: use letters, "
             "digits, '_', '-' and '.' (at most 100 characters, starting with a "
             "letter or digit)"
         )
