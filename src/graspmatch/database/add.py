@@ -366,8 +366,8 @@ def add_grasp(
     rec_name = name if name is not None else re.sub(r"[^A-Za-z0-9_.-]", "_", mesh_path.stem)
     if not NAME_PATTERN.match(rec_name):
         raise DatabaseError(
-            f"{'--name' if name is not None else mesh_path}: record name {rec_name!r} is not usable as a file name: use letters, "
-            "digits, '_', '-' and '.' (at most 100 characters, starting with a "
+            f"{'--name' if name is not None else mesh_path}: record name {rec_name!r} is not usable as a "
+            "file name: use letters, digits, '_', '-' and '.' (at most 100 characters, starting with a "
             "letter or digit)"
         )
     meta = _database_meta(root)
