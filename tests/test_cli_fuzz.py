@@ -86,9 +86,9 @@ def _stubs(monkeypatch):
 def _valid_docs() -> dict[str, Any]:
     import trimesh
 
-    from graspmatch.grasp_file import example_grasp
+    from graspmatch.example import example_grasp
 
-    g = example_grasp().model_dump(mode="json")
+    g = example_grasp().to_json()
     g["contacts"] = g["contacts"][::4]  # 5 of its 20 contacts: a cheap Ferrari-Canny hull
     g["object"].pop("shape", None)
     g["object"]["path"] = "object.obj"
@@ -97,9 +97,9 @@ def _valid_docs() -> dict[str, Any]:
         "grasp": g,
         "grasps": {
             "format": "graspmatch.grasps",
-            "version": 1,
+            "version": 2,
             "object": {"name": "cyl", "path": "object.obj", "units": "m", "up": "+z"},
-            "grasps": [{**g, "rank": 1, "glb": "grasp_01.glb", "pose": "mug", "quality": {"Q": 2.0}}],
+            "grasps": [{**g, "rank": 1, "glb": "grasp_01.glb", "pose": "mug"}],
         },
         "task": {"name": "t", "frame": "world", "wrenches": [[0, 0, 5, 0, 0, 0], [1, 0, 5, 0, 0, 0.1]]},
         "region": {"box": {"min": [-0.05, -0.05, 0.0], "max": [0.05, 0.05, 0.06]}},

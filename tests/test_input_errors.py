@@ -250,13 +250,14 @@ def test_pipeline_rejects_bad_seed_and_top():
 
 
 def test_quality_index_out_of_range(monkeypatch, capsys, tmp_path):
-    from graspmatch.grasp_file import example_grasp, load_grasp_file
+    from graspmatch.example import example_grasp
+    from graspmatch.grasp import load_grasp
 
-    g = example_grasp().model_dump(mode="json")
+    g = example_grasp().to_json()
     p = tmp_path / "grasps.json"
-    p.write_text(json.dumps({"format": "graspmatch.grasps", "version": 1, "grasps": [g, g]}))
+    p.write_text(json.dumps({"format": "graspmatch.grasps", "version": 2, "grasps": [g, g]}))
     with pytest.raises(GraspFileError, match="index -1 out of range"):
-        load_grasp_file(p, -1)
+        load_grasp(p, -1)
     assert run(monkeypatch, capsys, "quality", p, "--index", "1", "--json")[0] == 0
     code, _, err = run(monkeypatch, capsys, "quality", p, "--index", "2")
     assert code == 2 and "out of range" in one_error_line(err, p)
@@ -282,7 +283,7 @@ def test_huge_task_warns_and_says_cannot_hold(monkeypatch, capsys, tmp_path):
     p.write_text(json.dumps({"wrenches": [[0, 0, 1e30, 0, 0, 0]]}))
     code, out, err = run(monkeypatch, capsys, "quality", "--example", "--task", p, "--json")
     assert code == 0
-    res = json.loads(out)
+    res = json.loads(out)[0]
     assert res["holds"] is False and res["Q"] < 1e-25
     assert any("above what a human hand can exert" in w for w in res["warnings"])
     assert "warning:" in err and "609 N" in err and "cannot hold" in err
@@ -293,7 +294,7 @@ def test_huge_task_warns_and_says_cannot_hold(monkeypatch, capsys, tmp_path):
 def test_normal_task_gives_no_warning(monkeypatch, capsys):
     code, out, err = run(monkeypatch, capsys, "quality", "--example", "--json")
     assert code == 0
-    res = json.loads(out)
+    res = json.loads(out)[0]
     assert res["holds"] is True and res["warnings"] == [] and "warning" not in err
 
 
@@ -301,14 +302,14 @@ def test_normal_task_gives_no_warning(monkeypatch, capsys):
 def test_mu_outside_skin_range_warns(monkeypatch, capsys, mu, warned):
     code, out, err = run(monkeypatch, capsys, "quality", "--example", "--mu", mu, "--json")
     assert code == 0
-    warns = json.loads(out)["warnings"]
+    warns = json.loads(out)[0]["warnings"]
     assert any("friction coefficient" in w for w in warns) == warned
     assert ("0.05-2" in err) == warned
 
 
 def test_heavy_object_cannot_hold(monkeypatch, capsys):
     code, out, err = run(monkeypatch, capsys, "quality", "--example", "--mass", "1000", "--json")
-    res = json.loads(out)
+    res = json.loads(out)[0]
     assert code == 0 and res["holds"] is False and 0 < res["Q"] < 1
     assert "cannot hold the task" in err
 
@@ -406,14 +407,15 @@ def test_database_order_wrong_type(tmp_path, order):
 
 def test_grasps_file_future_version(monkeypatch, capsys, tmp_path):
     from graspmatch.commands.render import read_grasps_for_render
-    from graspmatch.grasp_file import example_grasp, load_grasp_file
+    from graspmatch.example import example_grasp
+    from graspmatch.grasp import load_grasps
     from graspmatch.viewer import load_result_folder
 
-    g = example_grasp().model_dump(mode="json")
+    g = example_grasp().to_json()
     p = tmp_path / "grasps.json"
     p.write_text(json.dumps({"format": "graspmatch.grasps", "version": 999, "grasps": [{**g, "glb": "g.glb"}]}))
     (tmp_path / "g.glb").write_bytes(b"")
-    for read in (load_grasp_file, read_grasps_for_render, lambda _: load_result_folder(tmp_path)):
+    for read in (load_grasps, read_grasps_for_render, lambda _: load_result_folder(tmp_path)):
         with pytest.raises(GraspFileError, match="grasps file version 999 is newer"):
             read(p)
     code, _, err = run(monkeypatch, capsys, "quality", p)
@@ -426,10 +428,10 @@ def test_grasps_file_future_version(monkeypatch, capsys, tmp_path):
 
 def test_pose_file_future_version(tmp_path):
     from graspmatch.database.add import read_pose_file
-    from graspmatch.grasp_file import example_grasp
+    from graspmatch.example import example_grasp
 
     p = tmp_path / "pose.json"
-    p.write_text(json.dumps({**example_grasp().model_dump(mode="json"), "version": 7}))
+    p.write_text(json.dumps({**example_grasp().to_json(), "version": 7}))
     with pytest.raises(GraspFileError, match="pose file version 7 is newer"):
         read_pose_file(p)
 

@@ -392,13 +392,11 @@ __all__ = [
 ]
 
 
-def synthesis_warnings(wrenches: Any, mu: float, ranked: Sequence[dict[str, Any]]) -> list[str]:
-    """Mark each ranked grasp's ``quality.holds`` (Q >= 1) and return the result's warnings:
-    a task above a hand's strength, mu outside :data:`MU_RANGE`, grasps with Q < 1."""
-    for g in ranked:
-        g["quality"]["holds"] = not cannot_hold(g["quality"]["Q"])
-    n = sum(not g["quality"]["holds"] for g in ranked)
-    return task_warnings(wrenches) + mu_warnings(mu) + cannot_hold_warning(n, len(ranked))
+def synthesis_warnings(wrenches: Any, mu: float, ranked_Q: Sequence[float]) -> list[str]:
+    """The warnings of a synthesis result: a task above a hand's strength, mu outside
+    :data:`MU_RANGE`, ranked grasps with Q < 1 (``ranked_Q``: their Q)."""
+    n = sum(cannot_hold(q) for q in ranked_Q)
+    return task_warnings(wrenches) + mu_warnings(mu) + cannot_hold_warning(n, len(ranked_Q))
 
 
 def quality_warnings(wrenches: Any, mu: float, Q: float) -> list[str]:

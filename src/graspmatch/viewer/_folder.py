@@ -23,7 +23,8 @@ from graspmatch.errors import GraspFileError, GraspmatchError, InputFileError
 #: The file name ``synthesize --out`` writes the results to.
 GRASPS_JSON = "grasps.json"
 
-#: What ``format`` in grasps.json must say.
+#: What ``format`` in grasps.json must say (graspmatch.grasp.GRASPS_FORMAT; not imported: the
+#: folder check stays light).
 GRASPS_FORMAT = "graspmatch.grasps"
 
 #: The page's name for the region selection (served by the server, embedded by the export).
@@ -126,11 +127,15 @@ def load_result_folder(path: str | Path) -> ResultFolder:
         got = data.get("format") if isinstance(data, dict) else type(data).__name__
         raise GraspFileError(gj, f"format is {got!r}, not {GRASPS_FORMAT!r} (written by `graspmatch synthesize --out`)")
     from graspmatch._checks import check_version
+    from graspmatch.grasp import VERSION as GRASP_VERSION
 
-    check_version(data, 1, "grasps file", lambda problem: GraspFileError(gj, problem))
+    check_version(data, GRASP_VERSION, "grasps file", lambda problem: GraspFileError(gj, problem))
     grasps = data.get("grasps")
     if not isinstance(grasps, list) or not grasps:
         raise GraspFileError(gj, "holds no ranked grasp (the 'grasps' list is empty or missing)")
+    from graspmatch.grasp import load_grasps
+
+    load_grasps(gj)  # every grasp validates as the grasp model (GraspFileError names the field)
     files = [GRASPS_JSON]
     for i, g in enumerate(grasps):
         glb = g.get("glb") if isinstance(g, dict) else None
