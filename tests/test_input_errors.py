@@ -314,12 +314,11 @@ def test_heavy_object_cannot_hold(monkeypatch, capsys):
     assert "cannot hold the task" in err
 
 
-def test_synthesis_warnings_mark_each_grasp():
-    grasps = [{"quality": {"Q": 3.0}}, {"quality": {"Q": 0.5}}]
-    w = _checks.synthesis_warnings([[0, 0, 2000.0, 0, 0, 0]], 3.0, grasps)
-    assert [g["quality"]["holds"] for g in grasps] == [True, False]
-    assert len(w) == 3 and "1 of 2 grasp(s) have Q < 1" in w[2] and "mu = 3" in w[1]
-    assert _checks.synthesis_warnings([[0, 0, 5.0, 0, 0, 0]], 0.5, grasps[:1]) == []
+def test_synthesis_warnings():
+    w = _checks.synthesis_warnings([[0, 0, 2000.0, 0, 0, 0]], 3.0, [3.0, 0.5])
+    assert len(w) == 3 and "1 of 2 grasp(s) have Q < 1" in w[2] and "mu = 3" in w[1] and "2e+03 N" in w[0]
+    assert _checks.synthesis_warnings([[0, 0, 5.0, 0, 0, 0]], 0.5, [3.0]) == []
+    assert _checks.synthesis_warnings([[0, 0, 0, 0, 0, 200.0]], 0.5, []) != []  # 200 N m > 113 N m
 
 
 def test_synthesize_huge_task_end_to_end(monkeypatch, capsys, tmp_path):
@@ -333,8 +332,9 @@ def test_synthesize_huge_task_end_to_end(monkeypatch, capsys, tmp_path):
     )
     assert code == 0, err
     data = json.loads((out / "grasps.json").read_text())
-    assert data["grasps"] and all(g["quality"]["holds"] is False for g in data["grasps"])
+    assert data["grasps"] and all(g["quality"]["Q"] < 1 for g in data["grasps"])
     assert any("above what a human hand can exert" in w for w in data["warnings"])
+    assert any(f"{len(data['grasps'])} of {len(data['grasps'])} grasp(s) have Q < 1" in w for w in data["warnings"])
     assert "(cannot hold)" in stdout and "warning:" in err
     glbs = [f"grasp_{i:02d}.glb" for i in range(1, len(data["grasps"]) + 1)]
     assert sorted(x.name for x in out.iterdir()) == sorted([*glbs, "grasps.json", "object.ply"])
