@@ -21,6 +21,7 @@ from __future__ import annotations
 import copy
 import functools
 import io
+import itertools
 import json
 import math
 import os
@@ -302,7 +303,8 @@ def check(argv: list[str], scratch: Scratch) -> None:
     assert len(errors) == 1, context
     # the line names an input: a path given (or a file inside a folder given), or an option given
     names = [a for a in argv if a.startswith("--") or str(scratch.root) in a or a.startswith("builtin:")]
-    names = [n.split("=", 1)[0] for n in names]
+    names += [v for k, v in itertools.pairwise(argv) if k.startswith("--")]  # option values
+    names = [" ".join(n.split()) for n in names if n.strip()]  # as the one-line message shows them
     if argv[0] == "view" and "three.js (npm package 'three') is not installed" in errors[0]:
         return  # the result folder was valid; the viewer's own dependency is missing (names where)
     assert any(n in errors[0] for n in names), context

@@ -263,9 +263,13 @@ def add_cmd(
     """Add a grasp: contacts are found automatically near the surface (the animator's workflow)."""
     from graspmatch._checks import check_mass, check_units_up
     from graspmatch.database.add import add_grasp, read_pose_file
+    from graspmatch.errors import OptionError
 
     check_units_up(units, up)
     check_mass(mass)
+    for option, path in (("--mesh", mesh), ("--pose", pose)):  # ('' arrives as '.')
+        if path.is_dir():
+            raise OptionError(f"{option} {str(path)!r}: is a folder; give a file")
 
     p = read_pose_file(pose)
     with _stderr().status("finding contacts"), warnings_to_stderr():
