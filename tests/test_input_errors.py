@@ -231,10 +231,13 @@ def test_check_out_dir_modes(tmp_path):
         (["quality", "--example", "--mass", "inf"], "--mass"),
         (["quality", "--example", "--mu", "abc"], "--mu"),
         (["synthesize", "--no-such-option"], "--no-such-option"),
+        (["view", "folder", "--port", "70000"], "--port"),
+        (["render", "grasps.json", "--out", "/dev/null/x"], "/dev/null"),
     ],
 )
 def test_bad_option_values(monkeypatch, capsys, no_synthesis, fake_experiments, args, option):
-    code, _, err = run(monkeypatch, capsys, *args, "--quiet" if args[0] != "quality" else "--json")
+    tail = {"quality": ["--json"], "view": [], "render": []}.get(args[0], ["--quiet"])
+    code, _, err = run(monkeypatch, capsys, *args, *tail)
     assert code == 2
     one_error_line(err, option)
     assert not fake_experiments

@@ -40,7 +40,7 @@ EXIT_INTERRUPTED = 130
 #: Every exit code a command may return, with its meaning (the README lists the same).
 EXIT_CODES: dict[int, str] = {
     EXIT_OK: "success",
-    EXIT_PROBLEMS: "db validate found problems (listed on stdout)",
+    EXIT_PROBLEMS: "db validate found problems (listed on stdout), or stdout was closed early (a pipe)",
     EXIT_ERROR: "bad input file, folder or option, a usage error, or no grasp survived",
     EXIT_INTERRUPTED: "interrupted",
 }
