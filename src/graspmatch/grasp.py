@@ -377,6 +377,9 @@ def parse_grasp(data: Any, source: str | Path = "<grasp>", *, defaults: Mapping[
     fmt = data.get("format", FORMAT)
     if fmt != FORMAT:
         raise GraspFileError(source, f"field format: expected {FORMAT!r}, got {fmt!r}")
+    from graspmatch._checks import check_version
+
+    check_version(dict(data), VERSION, "grasp", lambda problem: GraspFileError(source, problem))
     merged = {**(defaults or {}), **data}
     if merged.get("version", VERSION) == 1:
         missing = [k for k in V1_DEFAULTS if k not in merged]
@@ -416,6 +419,10 @@ def load_grasps(path: str | Path) -> list[Grasp]:
     data = read_json_file(p, "the grasp file", GraspFileError)
     if not isinstance(data, dict):
         raise GraspFileError(p, "the top level must be a JSON object")
+    from graspmatch._checks import check_version
+
+    what = "grasps file" if "grasps" in data and "joint_angles" not in data else "grasp file"
+    check_version(data, VERSION, what, lambda problem: GraspFileError(p, problem))
     if "grasps" not in data or "joint_angles" in data:
         return [parse_grasp(data, p)]
     if data.get("format", GRASPS_FORMAT) != GRASPS_FORMAT:
@@ -447,7 +454,7 @@ def load_grasp(path: str | Path, index: int | None = None) -> Grasp:
     """
     grasps = load_grasps(path)
     i = 0 if index is None else index
-    if not (-len(grasps) <= i < len(grasps)):
+    if not (0 <= i < len(grasps)):
         raise GraspFileError(path, f"grasp index {i} out of range: the file holds {len(grasps)} grasp(s)")
     return grasps[i]
 

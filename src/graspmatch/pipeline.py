@@ -48,6 +48,8 @@ class SynthesisResult:
     seconds: dict[str, float]
     mesh: trimesh.Trimesh = field(repr=False)
     hand: HandModel = field(repr=False)
+    #: legal but meaningless inputs or results (graspmatch._checks.synthesis_warnings)
+    warnings: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -60,6 +62,7 @@ class SynthesisResult:
             "seconds": self.seconds,
             "grasps": [g.to_json() for g in self.grasps],
             "rejected": [g.to_json() for g in self.rejected],
+            "warnings": self.warnings,
         }
 
 
@@ -124,6 +127,7 @@ def synthesize(
     Raises:
         NoGraspError: when a stage removes every candidate (the message says which).
     """
+    from graspmatch._checks import check_seed, synthesis_warnings
     from graspmatch.align import align_pose, index_points
     from graspmatch.cluster import cluster_rotations
     from graspmatch.hand.tendons import load_tendon_model
@@ -142,6 +146,9 @@ def synthesize(
         raise OptionError(f"--mode must be 'paper' or 'fast', not {mode!r}")
     if poses < 1:
         raise OptionError(f"--poses must be at least 1, got {poses}")
+    if top is not None and top < 1:
+        raise OptionError(f"--top must be at least 1, got {top}")
+    check_seed(seed)
     if tendons not in (None, "paper", "anatomical"):
         raise OptionError(f"--tendons must be 'paper' or 'anatomical', not {tendons!r}")
     changes: dict[str, Any] = {"seed": seed, "candidate_poses": poses}
@@ -319,8 +326,9 @@ def synthesize(
         g.rank = r
     parameters = params.as_dict()
     parameters.update(poses=poses, task=task_name, database=str(db.root))
+    notes = synthesis_warnings(task_obj.wrenches, params.mu, [_Q(g) for g in ranked])
     return SynthesisResult(
-        obj_ref.model_dump(mode="json"), ranked, rejected, candidates, parameters, seconds, obj.mesh, hand
+        obj_ref.model_dump(mode="json"), ranked, rejected, candidates, parameters, seconds, obj.mesh, hand, notes
     )
 
 

@@ -38,7 +38,7 @@ def builtin_object(name: str, up: str = "+z") -> GraspObject:
     from graspmatch.objects import object_from_mesh
 
     if name not in SHAPES:
-        raise OptionError(f"no built-in object {name!r}; built-in objects: {', '.join(SHAPES)}")
+        raise OptionError(f"{BUILTIN_PREFIX}{name}: no such built-in object; built-in objects: {', '.join(SHAPES)}")
     return object_from_mesh(SHAPES[name].build(), name=name, units="m", up=up)
 
 

@@ -237,6 +237,8 @@ def validate_cmd(database: DatabaseOpt = "builtin") -> None:
     typer.echo(f"{report.root}: {len(report.problems)} problem(s) in {report.records_checked} records:")
     for p in report.problems:
         typer.echo(f"  {p}")
+    typer.secho(f"error: {report.root}: {len(report.problems)} problem(s) found (listed on stdout)",
+                fg=typer.colors.RED, err=True)
     raise typer.Exit(1)
 
 
@@ -259,7 +261,15 @@ def add_cmd(
     replace: Annotated[bool, typer.Option("--replace", help="overwrite a record of the same name")] = False,
 ) -> None:
     """Add a grasp: contacts are found automatically near the surface (the animator's workflow)."""
+    from graspmatch._checks import check_mass, check_units_up
     from graspmatch.database.add import add_grasp, read_pose_file
+    from graspmatch.errors import OptionError
+
+    check_units_up(units, up)
+    check_mass(mass)
+    for option, path in (("--mesh", mesh), ("--pose", pose)):  # ('' arrives as '.')
+        if path.is_dir():
+            raise OptionError(f"{option} {str(path)!r}: is a folder; give a file")
 
     p = read_pose_file(pose)
     with _stderr().status("finding contacts"), warnings_to_stderr():

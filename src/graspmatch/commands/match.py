@@ -59,8 +59,10 @@ def register(app: typer.Typer) -> None:
         top: Annotated[int | None, typer.Option("--top", min=1, help="show only the best N poses")] = None,
     ) -> None:
         """Which database grasps fit this object? Every pose with E and E^w, best first."""
+        from graspmatch._checks import check_units_up
         from graspmatch.commands.db import warnings_to_stderr
 
+        check_units_up(units, up)
         with warnings_to_stderr():
             query = load_query(mesh, units, up, region)
         scores = match_query(query, database)

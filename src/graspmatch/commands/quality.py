@@ -87,7 +87,7 @@ def quality(
     as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list, in rank order.")] = False,
     example: Annotated[bool, typer.Option("--example", help="Evaluate the built-in example grasp.")] = False,
     index: Annotated[
-        int | None, typer.Option("--index", help="Evaluate only this entry (0 = the best).", show_default=False)
+        int | None, typer.Option("--index", min=0, help="Evaluate only this entry (0 = the best).", show_default=False)
     ] = None,
     tendons: Annotated[
         str | None,
@@ -97,6 +97,7 @@ def quality(
     ] = None,
 ) -> None:
     """Task quality Q, every alpha_i and Ferrari-Canny epsilon of each grasp of a file."""
+    from graspmatch._checks import cannot_hold, check_mass, print_warnings, quality_warnings
     from graspmatch.grasp import load_grasps
     from graspmatch.quality import evaluate
 
@@ -108,6 +109,7 @@ def quality(
         raise OptionError(f"--mu must be a friction coefficient >= 0, got {mu}")
     if tendons is not None and tendons not in _TENDONS:
         raise OptionError(f"--tendons must be one of {', '.join(_TENDONS)}, not {tendons!r}")
+    check_mass(mass)
     if example:
         from graspmatch.example import example_grasp
 
@@ -119,7 +121,7 @@ def quality(
         name = str(grasp)
     chosen = list(enumerate(grasps))
     if index is not None:
-        if not (-len(grasps) <= index < len(grasps)):
+        if not (0 <= index < len(grasps)):
             raise OptionError(f"--index {index} out of range: {name} holds {len(grasps)} grasp(s)")
         chosen = [chosen[index]]
     objects: dict[tuple[str, str, str], Any] = {}
@@ -139,8 +141,18 @@ def quality(
         ev = evaluate(g, obj, task=task, mass_kg=mass, mu=mu, tendons=tendons)
         results.append((i, g, ev))
 
+    notes = {i: quality_warnings(ev.quality.task.wrenches, ev.mu, ev.quality.Q) for i, _, ev in results}
+    print_warnings(_summary(notes))
     if as_json:
-        typer.echo(json.dumps([_json(g, ev, i) for i, g, ev in results], indent=2))
+        typer.echo(
+            json.dumps(
+                [
+                    {**_json(g, ev, i), "holds": not cannot_hold(ev.quality.Q), "warnings": notes[i]}
+                    for i, g, ev in results
+                ],
+                indent=2,
+            )
+        )
         return
     from rich.console import Console
     from rich.table import Table
@@ -155,7 +167,8 @@ def quality(
             qr, eps = ev.quality, ev.epsilon
             assert eps is not None
             rank = "-" if g.rank is None else str(g.rank)
-            table.add_row(str(i), rank, g.pose or "-", f"{qr.Q:.6g}", f"{eps.epsilon:.4g}",
+            Q = f"{qr.Q:.6g}" + (" (cannot hold)" if cannot_hold(qr.Q) else "")
+            table.add_row(str(i), rank, g.pose or "-", Q, f"{eps.epsilon:.4g}",
                           str(len(g.contact_ids)), str(qr.limiting))  # fmt: skip
         console.print(table)
         for task_name, mu_, variant, up in settings:
@@ -163,6 +176,19 @@ def quality(
         console.print("--index N shows one grasp's alpha_i; --json prints every value.")
         return
     _print_one(console, name, *results[0])
+
+
+def _summary(notes: dict[int, list[str]]) -> list[str]:
+    """The warnings of every evaluated grasp, each once (Q < 1 counted over the grasps)."""
+    out: list[str] = []
+    held = [w for ws in notes.values() for w in ws if w.startswith("Q = ")]
+    for ws in notes.values():
+        out += [w for w in ws if w not in out and not w.startswith("Q = ")]
+    if len(notes) == 1:
+        return out + held
+    from graspmatch._checks import cannot_hold_warning
+
+    return out + cannot_hold_warning(len(held), len(notes))
 
 
 def _print_one(console: Any, name: str, i: int, g: Grasp, ev: GraspEvaluation) -> None:
@@ -187,7 +213,10 @@ def _print_one(console: Any, name: str, i: int, g: Grasp, ev: GraspEvaluation) -
         mark = "*" if k == qr.limiting else " "
         table.add_row(str(k), *vec, f"{math.hypot(*t):.3f}", f"{a:.2f}", f"{r:.3f}{mark}", s)
     console.print(table)
-    console.print(f"[bold]Q = {qr.Q:.4g}[/bold]  (min_i of ratio = alpha_i/||t_i||; * marks the limiting wrench)")
+    holds = " [bold red]cannot hold[/bold red] (Q < 1)" if qr.Q < 1 else ""
+    console.print(
+        f"[bold]Q = {qr.Q:.4g}[/bold]{holds}  (min_i of ratio = alpha_i/||t_i||; * marks the limiting wrench)"
+    )
     if qr.reason:
         console.print(f"  reason: {qr.reason}")
     console.print(

@@ -88,6 +88,10 @@ def read_pose_file(path: str | Path) -> Grasp:
     """Read a pose file (``T_object_hand``, ``joint_angles``, optional ``hand``)."""
     p = Path(path)
     data = read_json_file(p, "the pose file", GraspFileError)
+    from graspmatch._checks import check_version
+    from graspmatch.grasp import VERSION as GRASP_VERSION
+
+    check_version(data, GRASP_VERSION, "pose file", lambda problem: GraspFileError(p, problem))
     return parse_pose(data, str(p))
 
 
@@ -299,8 +303,8 @@ def add_grasp(
     rec_name = name if name is not None else re.sub(r"[^A-Za-z0-9_.-]", "_", mesh_path.stem)
     if not NAME_PATTERN.match(rec_name):
         raise DatabaseError(
-            f"record name {rec_name!r} is not usable as a file name: use letters, "
-            "digits, '_', '-' and '.' (at most 100 characters, starting with a "
+            f"{'--name' if name is not None else mesh_path}: record name {rec_name!r} is not usable as a "
+            "file name: use letters, digits, '_', '-' and '.' (at most 100 characters, starting with a "
             "letter or digit)"
         )
     meta = _database_meta(root)
