@@ -18,6 +18,28 @@ Mode = Literal["paper", "fast"]
 
 
 @dataclass(frozen=True)
+class RelaxStep:
+    """One documented relaxation step of the coverage fallback (ours, :mod:`graspmatch.fallback`).
+
+    Attributes:
+        name: short name reported in ``grasps.json`` (``relaxed.step``) and on stderr.
+        contact_distance_tol_m: contact distance tolerance of pruning (a) [m] (paper: 1 cm);
+            the refinement also moves contacts up to this far outside (``refine_max_gap_m``).
+        contact_normal_tol_rad: contact normal tolerance of pruning (a) [rad] (paper: 1 rad).
+        contact_min_fraction: fraction of the pose's contacts that must pass (paper: all).
+        compact_triangles: besides the record's alignment triangle, this many smaller
+            triangles of its contacts (each with a thumb contact) are tried, for objects
+            thinner than the record's triangle.
+    """
+
+    name: str
+    contact_distance_tol_m: float
+    contact_normal_tol_rad: float
+    contact_min_fraction: float
+    compact_triangles: int = 0
+
+
+@dataclass(frozen=True)
 class Params:
     """Parameters of the synthesis pipeline (SI units)."""
 
@@ -74,6 +96,20 @@ class Params:
     task_tilt_rad: float = 0.3490658503988659
     #: Number of tilted wrenches around the vertical one (ours).
     task_tilt_count: int = 4
+
+    # --- issue 13: coverage fallback (ours; graspmatch.fallback) --------------------------------
+    #: Fraction of a pose's contacts that must pass pruning (a) (the alignment triangle's always
+    #: must).  The paper: all (1.0); only the fallback's relaxation steps lower it.
+    contact_min_fraction: float = 1.0
+    #: Relaxation steps of the fallback, tried in order when no sound grasp is left (see
+    #: :mod:`graspmatch.fallback`); None: the mode's (paper: none, fast:
+    #: :data:`graspmatch.fallback.FAST_RELAX_STEPS`).
+    relax_steps: tuple[RelaxStep, ...] | None = None
+    #: Smaller alignment triangles of a pose's contacts tried (with the paper's tolerances) after
+    #: the record's own gives no sound grasp; the paper's triangle serves "early rejection of
+    #: unlikely matches" (Sec. III-C.1), and its size alone rejects objects thinner than it.
+    #: None: the mode's (paper: 0, fast: :data:`graspmatch.fallback.FAST_COMPACT_TRIANGLES`).
+    compact_triangles: int | None = None
 
     # --- search strategy (the only thing fast mode changes) ------------------------------------------
     mode: Mode = "fast"

@@ -20,7 +20,6 @@ import numpy as np
 import trimesh
 
 from graspmatch import __version__
-from graspmatch.database.record import GraspRecord
 from graspmatch.database.store import Database, load_database
 from graspmatch.errors import NoGraspError, OptionError
 from graspmatch.hand.geometry import surface_samples
@@ -186,7 +185,10 @@ def synthesize(
     seconds["match"] = time.perf_counter() - t
     if extra_poses is None:
         extra_poses = 0 if mode == "paper" else EXTRA_POSES
-    chosen = scores[: poses + extra_poses]
+    from graspmatch.fallback import attempts, warn
+
+    grasps: list[dict[str, Any]] = []
+    plan = attempts(scores, db, params, poses, extra_poses, grasps, hand.contact_names, warn)
 
     # --- align, prune, cluster, refine, evaluate
     sdf = obj.distance_arrays
@@ -199,19 +201,16 @@ def synthesize(
     com = obj.center_mass
     rho = torque_scale_from_vertices(np.asarray(obj.mesh.vertices), com)
     candidates: list[dict[str, Any]] = []
-    grasps: list[dict[str, Any]] = []
     t_align = t_cluster = t_refine = t_quality = 0.0
-    for pi, score in enumerate(chosen):
-        if pi >= poses and any(g["quality"]["Q"] > 0 for g in grasps):
-            break  # the extra poses are only tried while no grasp can hold the task
-        note(f"align {score.pose}", pi / len(chosen))
-        rec: GraspRecord = db.record(score.pose)
+    for pi, att in enumerate(plan):  # graspmatch.fallback: the extra poses and relaxation steps
+        score, rec, p_att = att.score, att.record, att.params
+        note(f"align {score.pose}", min(pi / max(poses, 1), 1.0))
         t = time.perf_counter()
-        al = align_pose(rec, obj, query.points, query.features, params, hand=hand, surface=surface, index=index)
+        al = align_pose(rec, obj, query.points, query.features, p_att, hand=hand, surface=surface, index=index)
         t_align += time.perf_counter() - t
         entry = {
             "pose": score.pose,
-            "extra": pi >= poses,
+            "extra": att.extra,
             "E": score.E,
             "Ew": score.Ew,
             "triangles_tested": int(al.n_triangles_tested),
@@ -220,6 +219,8 @@ def synthesize(
             "alignments": int(al.n_valid),
             "clusters": 0,
             "clustered": False,
+            **({"relaxed": att.relaxed} if att.relaxed else {}),
+            **({"fallback": att.fallback} if att.fallback else {}),
         }
         candidates.append(entry)
         if al.n_valid == 0:
@@ -245,7 +246,7 @@ def synthesize(
                 sdf,
                 skin_segment=skin.segment,
                 skin_local=skin.local,
-                params=params,
+                params=p_att,
                 optimise_wrist=(mode == "fast"),
             )
             t_refine += time.perf_counter() - t
@@ -299,6 +300,8 @@ def synthesize(
                     "contacts_achieved": int(ok.sum()),
                     "contacts_desired": len(rec.contact_ids),
                     "max_penetration_m": float(ref.max_penetration_m),
+                    **({"relaxed": att.relaxed} if att.relaxed else {}),
+                    **({"fallback": att.fallback} if att.fallback else {}),
                     "_eps_input": eps_input,
                     "match": {"E": score.E, "Ew": score.Ew},
                     "hand": {

@@ -54,6 +54,8 @@ def _contact_check(
     """
     R, t = T[:, :3, :3], T[:, :3, 3]
     tol = params.contact_distance_tol_m
+    if params.contact_min_fraction < 1.0:
+        return _contact_count_check(tree, points, C, Cn, T, params, order, bound)
     alive = np.arange(len(T))
     if bound is not None and len(T):
         Y = np.matmul(R, C.T) + t[:, :, None]  # (n, 3, m)
@@ -71,6 +73,42 @@ def _contact_check(
         alive = alive[ok]
     out = np.zeros(len(T), dtype=bool)
     out[alive] = True
+    return out
+
+
+def _contact_count_check(
+    tree: cKDTree,
+    points: OrientedPoints,
+    C: FloatArray,
+    Cn: FloatArray,
+    T: FloatArray,
+    params: Params,
+    order: IntArray,
+    bound: DistanceBound | None = None,
+) -> NDArray[np.bool_]:
+    """(n,) the relaxed test (``params.contact_min_fraction < 1``, ours, the fallback of
+    :mod:`graspmatch.fallback`): the alignment triangle's contacts (the last three of ``order``)
+    and at least ``ceil(fraction x m)`` of all m contacts pass the distance and normal test."""
+    n, m = len(T), len(C)
+    out = np.zeros(n, dtype=bool)
+    need = math.ceil(params.contact_min_fraction * m - 1e-9)
+    Y = np.einsum("nij,kj->nki", T[:, :3, :3], C) + T[:, None, :3, 3]
+    alive = np.arange(n)
+    if bound is not None and n:  # lossless: drop candidates with too many contacts surely too far
+        near = bound(Y) <= params.contact_distance_tol_m
+        alive = np.flatnonzero(near[:, order[-3:]].all(axis=1) & (near.sum(axis=1) >= need))
+    if len(alive) == 0:
+        return out
+    T, Y = T[alive], Y[alive]
+    n = len(alive)
+    Yn = np.einsum("nij,kj->nki", T[:, :3, :3], Cn)
+    dist, nn = tree.query(Y.reshape(-1, 3), distance_upper_bound=params.contact_distance_tol_m)
+    ok = np.isfinite(dist)
+    nn = np.where(ok, nn, 0)
+    cos_tol = math.cos(params.contact_normal_tol_rad)
+    ok &= np.einsum("ij,ij->i", Yn.reshape(-1, 3), points.normals[nn]) >= cos_tol
+    ok = ok.reshape(n, m)
+    out[alive] = ok[:, order[-3:]].all(axis=1) & (ok.sum(axis=1) >= need)
     return out
 
 
