@@ -65,9 +65,17 @@ def judge(g: dict[str, Any]) -> dict[str, Any]:
     pen = float(g["max_penetration_m"])
     Q = float(g["quality"]["Q"])
     valid = Q > 0 and pen <= MAX_PENETRATION_M and len(near) >= MIN_CONTACTS and thumb
-    return {"Q": Q, "penetration_mm": pen * 1e3, "contacts": len(near),
-            "desired": len(g["contacts"]), "thumb": thumb, "valid": valid,
-            "pose": g["pose"], "relaxed": g.get("relaxed")}
+    return {
+        "Q": Q,
+        "penetration_mm": pen * 1e3,
+        "contacts": len(near),
+        "desired": len(g["contacts"]),
+        "thumb": thumb,
+        "valid": valid,
+        "pose": g["pose"],
+        "relaxed": g.get("relaxed"),
+        "fallback": g.get("fallback"),
+    }
 
 
 def _none_stage(candidates: list[dict[str, Any]]) -> str:
@@ -100,12 +108,12 @@ def run_one(path: str, database: str) -> dict[str, Any]:
     row["seconds"] = time.perf_counter() - t0
     judged = [judge(g) for g in r.grasps]
     valid = [j for j in judged if j["valid"]]
-    relaxed_result = r.to_json().get("relaxed")
     if valid:
         best = max(valid, key=lambda j: j["Q"])
-        rel = best["relaxed"] or relaxed_result
+        rel = best["relaxed"]
         row["outcome"] = "relaxed" if rel else "grasp"
         row["relaxed"] = rel
+        row["fallback"] = best["fallback"]
     elif judged:
         best = max(judged, key=lambda j: j["Q"])
         row["outcome"] = "none: validity"
@@ -132,14 +140,20 @@ def _database_ok(name: str) -> str | None:
 def _fmt(row: dict[str, Any] | None) -> str:
     if row is None:
         return "-"
-    s = row["outcome"]
+    s = row["outcome"] + ("*" if row.get("carried") else "")
+    if row.get("fallback"):
+        s += " [" + ", ".join(f"{k}={v}" for k, v in row["fallback"].items()) + "]"
     if row.get("relaxed"):
         s += " (" + ", ".join(f"{k}={v}" for k, v in row["relaxed"].items()) + ")"
     return s
 
 
 def table(rows: list[dict[str, Any]], before: dict[tuple[str, str], dict[str, Any]] | None) -> str:
-    head = "| mesh | db |" + (" before |" if before is not None else "") + " outcome | pose | Q | pen. mm | contacts | thumb | s |"
+    head = (
+        "| mesh | db |"
+        + (" before |" if before is not None else "")
+        + " outcome | pose | Q | pen. mm | contacts | thumb | s |"
+    )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         cells = [r["mesh"], r["database"]]
@@ -166,6 +180,7 @@ def totals(rows: list[dict[str, Any]]) -> str:
         n = len(rs)
         ok = sum(r["outcome"] in ("grasp", "relaxed") for r in rs)
         rel = sum(r["outcome"] == "relaxed" for r in rs)
+        fb = sum(r["outcome"] == "grasp" and bool(r.get("fallback")) for r in rs)
         stages: dict[str, int] = {}
         for r in rs:
             if r["outcome"].startswith("none"):
@@ -178,7 +193,8 @@ def totals(rows: list[dict[str, Any]]) -> str:
                 by.append(f"{folder} {sum(r['outcome'] in ('grasp', 'relaxed') for r in f)}/{len(f)}")
         out.append(
             f"database {db}: valid {ok}/{n} ({100.0 * ok / max(n, 1):.1f} %; {', '.join(by)}), of them "
-            f"relaxed {rel} ({100.0 * rel / max(n, 1):.1f} % of all); failures: "
+            f"relaxed {rel} ({100.0 * rel / max(n, 1):.1f} % of all), found by the fallback with the paper's "
+            f"tolerances {fb}; failures: "
             + (", ".join(f"{k[6:]} {v}" for k, v in sorted(stages.items())) or "none")
             + f"; total time {t:.0f} s ({t / max(n, 1):.1f} s per mesh)"
         )
@@ -193,6 +209,13 @@ def main() -> None:
     ap.add_argument("--markdown", type=Path, help="write the table and totals here")
     ap.add_argument("--compare", type=Path, help="a JSON of an earlier run, shown as 'before'")
     ap.add_argument("--only", nargs="*", help="only meshes whose file name contains one of these")
+    ap.add_argument(
+        "--rerun-invalid",
+        type=Path,
+        help="a JSON of an earlier run: run only the meshes "
+        "without a valid grasp there and carry the other rows over (marked 'carried'); "
+        "sound when the change only acts where no sound grasp was found",
+    )
     args = ap.parse_args()
     if not DATA.is_dir():
         sys.exit(f"skipped: {DATA} is absent (the shared real meshes are needed)")
@@ -209,7 +232,20 @@ def main() -> None:
     paths = meshes()
     if args.only:
         paths = [p for p in paths if any(s in p.name for s in args.only)]
-    jobs = [(str(p), db) for db in run_dbs for p in paths]
+    carried: list[dict[str, Any]] = []
+    if args.rerun_invalid:
+        prev = {(r["mesh"], r["database"]): r for r in json.loads(args.rerun_invalid.read_text())["rows"]}
+        keep = []
+        for db in run_dbs:
+            for p in paths:
+                r = prev.get((f"{p.parent.name}/{p.name}", db))
+                if r is not None and r["outcome"] in ("grasp", "relaxed"):
+                    carried.append({**r, "carried": True})
+                else:
+                    keep.append((str(p), db))
+        jobs = keep
+    else:
+        jobs = [(str(p), db) for db in run_dbs for p in paths]
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as ex:
@@ -217,9 +253,15 @@ def main() -> None:
         for k, f in enumerate(as_completed(futs), 1):
             r = f.result()
             rows.append(r)
-            print(f"[{k}/{len(jobs)}] {r['mesh']} ({r['database']}): {_fmt(r)} {r['seconds']:.1f} s",
-                  file=sys.stderr, flush=True)
+            print(
+                f"[{k}/{len(jobs)}] {r['mesh']} ({r['database']}): {_fmt(r)} {r['seconds']:.1f} s",
+                file=sys.stderr,
+                flush=True,
+            )
     wall = time.perf_counter() - t0
+    rows += carried
+    if carried:
+        notes.append(f"{len(carried)} rows carried over from {args.rerun_invalid} (valid there; marked *)")
     rows.sort(key=lambda r: (r["database"], r["mesh"]))
     before = None
     if args.compare:

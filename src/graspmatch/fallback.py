@@ -152,8 +152,10 @@ def attempts(
         return
     say = warn if warn is not None else (lambda msg: None)
     tried = len(first)
-    say(f"no sound grasp from the best {tried} poses; going on down the E^w ranking ({len(scores) - tried} "
-        f"more poses)" + (f" and {k_tri} smaller alignment triangles per pose" if k_tri else ""))
+    say(
+        f"no sound grasp from the best {tried} poses; going on down the E^w ranking ({len(scores) - tried} "
+        f"more poses)" + (f" and {k_tri} smaller alignment triangles per pose" if k_tri else "")
+    )
     for r, s in enumerate(scores, 1):
         rec = db.record(s.pose)
         if r > RELAX_POSES and r <= tried:
@@ -163,15 +165,23 @@ def attempts(
             if any(is_sound(g, contact_names) for g in grasps):
                 return
         for tri in compact_triangles(rec, k_tri if r <= RELAX_POSES else 0, contact_names):
-            yield Attempt(s, rec.model_copy(update={"alignment_triangle": tri}), params, True, None,
-                          {"step": "triangle", "rank": r, "alignment_triangle": [contact_names[i] for i in tri]})
+            yield Attempt(
+                s,
+                rec.model_copy(update={"alignment_triangle": tri}),
+                params,
+                True,
+                None,
+                {"step": "triangle", "rank": r, "alignment_triangle": [contact_names[i] for i in tri]},
+            )
             if any(is_sound(g, contact_names) for g in grasps):
                 return
     for k, st in enumerate(steps, 1):
-        say(f"no sound grasp yet; relaxation step {k}/{len(steps)} {st.name!r}: contacts within "
+        say(
+            f"no sound grasp yet; relaxation step {k}/{len(steps)} {st.name!r}: contacts within "
             f"{st.contact_distance_tol_m * 100:.3g} cm and {st.contact_normal_tol_rad:.3g} rad, "
             f"{st.contact_min_fraction:.0%} of a pose's contacts"
-            + (f", {st.compact_triangles} smaller alignment triangles per pose" if st.compact_triangles else ""))
+            + (f", {st.compact_triangles} smaller alignment triangles per pose" if st.compact_triangles else "")
+        )
         p = params.with_(
             contact_distance_tol_m=st.contact_distance_tol_m,
             contact_normal_tol_rad=st.contact_normal_tol_rad,
@@ -191,8 +201,14 @@ def attempts(
             for tri in compact_triangles(rec, st.compact_triangles, contact_names):
                 if any(is_sound(g, contact_names) for g in grasps):
                     return
-                yield Attempt(s, rec.model_copy(update={"alignment_triangle": tri}), p, True,
-                              {**info, "alignment_triangle": [contact_names[i] for i in tri]}, None)
+                yield Attempt(
+                    s,
+                    rec.model_copy(update={"alignment_triangle": tri}),
+                    p,
+                    True,
+                    {**info, "alignment_triangle": [contact_names[i] for i in tri]},
+                    None,
+                )
             if any(is_sound(g, contact_names) for g in grasps):
                 return
     say(f"no sound grasp after {len(steps)} relaxation steps")

@@ -1,0 +1,198 @@
+"""The coverage fallback (issue 13): relaxed contact check, smaller alignment triangles, the
+order of the attempts, and whole-object synthesis of objects the paper's stages leave without a
+grasp (a thin rod; the GRAB bowl and the YCB large marker when the shared data is present)."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from graspmatch.align.pruning import _contact_check
+from graspmatch.database.store import load_database
+from graspmatch.fallback import (
+    COMPACT_MIN_AREA_M2,
+    FAST_RELAX_STEPS,
+    RELAX_POSES,
+    attempts,
+    compact_triangles,
+    is_sound,
+    relax_steps,
+)
+from graspmatch.hand.model import HandModel
+from graspmatch.params import Params
+from graspmatch.pipeline import synthesize
+from graspmatch.sampling import OrientedPoints
+from helpers import DATA
+
+NAMES = HandModel().contact_names
+
+
+def _plane(n: int = 60) -> OrientedPoints:
+    g = np.linspace(-0.1, 0.1, n)
+    X = np.array([(x, y, 0.0) for x in g for y in g])
+    N = np.tile([0.0, 0.0, 1.0], (len(X), 1))
+    return OrientedPoints(X, N, np.zeros(len(X), dtype=np.int64), 0.04)
+
+
+def _check(C: np.ndarray, params: Params) -> bool:
+    pts = _plane()
+    Cn = np.tile([0.0, 0.0, 1.0], (len(C), 1))
+    order = np.r_[np.arange(3, len(C)), 0, 1, 2]  # the last three are the alignment triangle
+    return bool(_contact_check(cKDTree(pts.points), pts, C, Cn, np.eye(4)[None], params, order)[0])
+
+
+def test_relaxed_contact_check_counts_the_contacts_that_pass():
+    C = np.array([[0.0, 0.0, 0.001], [0.03, 0.0, 0.001], [0.0, 0.03, 0.002], [0.05, 0.05, 0.05]])
+    strict = Params()
+    assert not _check(C, strict)  # the paper: every contact (contact 3 is 5 cm off)
+    assert _check(C[:3], strict)
+    # 3 of 4 pass: enough at 75 %, not at 90 %
+    assert _check(C, strict.with_(contact_min_fraction=0.75))
+    assert not _check(C, strict.with_(contact_min_fraction=0.9))
+    # a triangle contact off the surface always fails, whatever the fraction
+    C2 = C.copy()
+    C2[1] = [0.03, 0.0, 0.05]
+    C2[3] = [0.05, 0.05, 0.001]
+    assert not _check(C2, strict.with_(contact_min_fraction=0.5))
+    # the distance tolerance is the step's
+    C3 = C.copy()
+    C3[3] = [0.05, 0.05, 0.015]
+    assert not _check(C3, strict)
+    assert _check(C3, strict.with_(contact_distance_tol_m=0.02, contact_min_fraction=0.75))
+
+
+def test_compact_triangles_are_smaller_thumb_triangles():
+    db = load_database(None)
+    for rec in db.records:
+        own = rec.triangle()
+        P = {int(i): p for i, p in zip(rec.contact_ids, rec.contact_positions, strict=True)}
+
+        def longest(t, P=P):
+            return max(np.linalg.norm(P[t[a]] - P[t[(a + 1) % 3]]) for a in range(3))
+
+        tris = compact_triangles(rec, 4, NAMES)
+        assert len(tris) <= 4
+        for t in tris:
+            assert set(t) <= set(P) and set(t) != set(own)
+            assert any(NAMES[i].startswith("thumb") for i in t)
+            area = 0.5 * np.linalg.norm(np.cross(P[t[1]] - P[t[0]], P[t[2]] - P[t[0]]))
+            assert area >= COMPACT_MIN_AREA_M2
+        # smallest first, spread over the hand (at most one shared vertex)
+        assert [longest(t) for t in tris] == sorted(longest(t) for t in tris)
+        for a in range(len(tris)):
+            for b in range(a):
+                assert len(set(tris[a]) & set(tris[b])) <= 1
+        assert compact_triangles(rec, 0, NAMES) == []
+
+
+def _grasp(Q: float, achieved: list[str], pen: float = 0.0) -> dict:
+    return {
+        "quality": {"Q": Q},
+        "contacts": [{"name": n, "achieved": True} for n in achieved],
+        "max_penetration_m": pen,
+    }
+
+
+def test_is_sound():
+    three = ["thumb_tip", "index_distal_pad", "middle_distal_pad"]
+    assert is_sound(_grasp(1.0, three), NAMES)
+    assert not is_sound(_grasp(0.0, three), NAMES)
+    assert not is_sound(_grasp(1.0, three[:2]), NAMES)
+    assert not is_sound(_grasp(1.0, ["index_distal_pad", "middle_distal_pad", "ring_distal_pad"]), NAMES)
+    assert not is_sound(_grasp(1.0, three, pen=0.006), NAMES)
+
+
+def _plan(mode: str, grasps: list, stop_after: int | None = None, poses: int = 5, extra: int = 5):
+    db = load_database(None)
+    scores = [SimpleNamespace(pose=r.name) for r in db.records]
+    messages: list[str] = []
+    out = []
+    for k, a in enumerate(attempts(scores, db, Params(mode=mode), poses, extra, grasps, NAMES, messages.append)):
+        out.append(a)
+        if stop_after is not None and k + 1 == stop_after:
+            grasps.append(_grasp(1.0, ["thumb_tip", "index_distal_pad", "middle_distal_pad"]))
+    return out, messages, len(scores)
+
+
+def test_paper_mode_has_no_fallback():
+    assert relax_steps(Params(mode="paper")) == ()
+    out, messages, _ = _plan("paper", [], extra=0)
+    assert len(out) == 5 and not messages
+    assert all(a.relaxed is None and a.fallback is None for a in out)
+
+
+def test_fast_mode_fallback_order_and_reports():
+    out, messages, n = _plan("fast", [])
+    first, rest = out[:10], out[10:]
+    assert all(a.relaxed is None and a.fallback is None for a in first)
+    # then the rest of the ranking and smaller triangles with the paper's tolerances, reported
+    strict = [a for a in rest if a.relaxed is None]
+    assert {a.fallback["step"] for a in strict} == {"ranking", "triangle"}
+    assert sum(a.fallback["step"] == "ranking" for a in strict) == n - 10
+    assert all(a.params.contact_distance_tol_m == Params().contact_distance_tol_m for a in strict)
+    # then every relaxation step in order, each named with its tolerances
+    relaxed = [a for a in rest if a.relaxed is not None]
+    assert [s.name for s in FAST_RELAX_STEPS] == sorted(
+        {a.relaxed["step"] for a in relaxed}, key=[s.name for s in FAST_RELAX_STEPS].index
+    )
+    for a in relaxed:
+        st = FAST_RELAX_STEPS[a.relaxed["index"] - 1]
+        assert a.params.contact_distance_tol_m == st.contact_distance_tol_m
+        assert a.params.contact_min_fraction == st.contact_min_fraction
+        assert a.params.refine_max_gap_m >= st.contact_distance_tol_m
+        assert a.relaxed["contact_normal_tol_rad"] == st.contact_normal_tol_rad
+    assert len({a.score.pose for a in relaxed}) <= RELAX_POSES
+    idx = [a.relaxed["index"] for a in relaxed]
+    assert idx == sorted(idx)
+    # each step said on the way (stderr in the CLI)
+    assert len(messages) == 1 + len(FAST_RELAX_STEPS) + 1
+    assert all(s.name in m for s, m in zip(FAST_RELAX_STEPS, messages[1:], strict=False))
+
+
+def test_fallback_stops_at_the_first_sound_grasp():
+    out, _, _ = _plan("fast", [], stop_after=12)
+    assert len(out) == 12
+    # a sound grasp among the first poses: nothing more
+    out, messages, _ = _plan("fast", [_grasp(1.0, ["thumb_tip", "index_distal_pad", "middle_distal_pad"])])
+    assert len(out) == 5 and not messages
+
+
+def _valid(g: dict) -> bool:
+    near = [c for c in g["contacts"] if abs(c["distance"]) <= 5e-3]
+    return (
+        g["quality"]["Q"] > 0
+        and g["max_penetration_m"] <= 5e-3
+        and len(near) >= 3
+        and any(c["name"].startswith("thumb") for c in near)
+    )
+
+
+def test_thin_rod_gets_a_reported_relaxed_grasp():
+    """A 1.8 cm rod is thinner than every built-in record's alignment triangle: the paper's
+    stages find no alignment; the fallback gives a valid grasp and says how."""
+    rod = trimesh.creation.cylinder(radius=0.009, height=0.12, sections=48)
+    with pytest.warns(UserWarning, match="relaxation step"):
+        r = synthesize(rod, seed=0)
+    valid = [g for g in r.grasps if _valid(g)]
+    assert valid
+    for g in r.grasps:
+        assert "relaxed" in g or "fallback" in g
+        if "relaxed" in g:
+            st = g["relaxed"]
+            assert st["step"] in [s.name for s in FAST_RELAX_STEPS]
+            assert st["contact_distance_tol_m"] > Params().contact_distance_tol_m
+            assert 0 < st["contact_min_fraction"] < 1
+    assert any(c.get("relaxed") for c in r.candidates)
+    assert all(math.isfinite(g["quality"]["Q"]) and g["quality"]["Q"] > 0 for g in r.grasps)
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason=f"shared real data absent ({DATA})")
+@pytest.mark.parametrize("mesh", ["grab_objects/bowl.stl", "ycb/040_large_marker.ply"])
+def test_real_objects_the_stages_missed_get_a_valid_grasp(mesh):
+    r = synthesize(DATA / mesh, units="m", seed=0)
+    assert any(_valid(g) for g in r.grasps)
