@@ -106,7 +106,7 @@ def run_one(path: str, database: str) -> dict[str, Any]:
         row.update(outcome="none: error", seconds=time.perf_counter() - t0, message=str(e)[:300])
         return row
     row["seconds"] = time.perf_counter() - t0
-    judged = [judge(g) for g in r.grasps]
+    judged = [judge(g.to_json() if hasattr(g, "to_json") else g) for g in r.grasps]
     valid = [j for j in judged if j["valid"]]
     if valid:
         best = max(valid, key=lambda j: j["Q"])
@@ -118,7 +118,11 @@ def run_one(path: str, database: str) -> dict[str, Any]:
         best = max(judged, key=lambda j: j["Q"])
         row["outcome"] = "none: validity"
     else:
-        best = max((judge(g) for g in r.rejected), key=lambda j: j["contacts"], default=None)
+        best = max(
+            (judge(g.to_json() if hasattr(g, "to_json") else g) for g in r.rejected),
+            key=lambda j: j["contacts"],
+            default=None,
+        )
         row["outcome"] = "none: quality"
     if best is not None:
         row.update({k: best[k] for k in ("Q", "penetration_mm", "contacts", "desired", "thumb", "pose")})

@@ -16,7 +16,6 @@ from graspmatch.align.pruning import _contact_check
 from graspmatch.database.store import load_database
 from graspmatch.fallback import (
     COMPACT_MIN_AREA_M2,
-    FAST_RELAX_STEPS,
     RELAX_POSES,
     attempts,
     compact_triangles,
@@ -24,7 +23,7 @@ from graspmatch.fallback import (
     relax_steps,
 )
 from graspmatch.hand.model import HandModel
-from graspmatch.params import Params
+from graspmatch.params import FAST_RELAX_STEPS, Params
 from graspmatch.pipeline import synthesize
 from graspmatch.sampling import OrientedPoints
 from helpers import DATA
@@ -90,12 +89,12 @@ def test_compact_triangles_are_smaller_thumb_triangles():
         assert compact_triangles(rec, 0, NAMES) == []
 
 
-def _grasp(Q: float, achieved: list[str], pen: float = 0.0) -> dict:
-    return {
-        "quality": {"Q": Q},
-        "contacts": [{"name": n, "achieved": True} for n in achieved],
-        "max_penetration_m": pen,
-    }
+def _grasp(Q: float, achieved: list[str], pen: float = 0.0) -> SimpleNamespace:
+    return SimpleNamespace(
+        quality=SimpleNamespace(Q=Q),
+        contacts=[SimpleNamespace(name=n, achieved=True) for n in achieved],
+        max_penetration_m=pen,
+    )
 
 
 def test_is_sound():
@@ -162,13 +161,13 @@ def test_fallback_stops_at_the_first_sound_grasp():
     assert len(out) == 5 and not messages
 
 
-def _valid(g: dict) -> bool:
-    near = [c for c in g["contacts"] if abs(c["distance"]) <= 5e-3]
+def _valid(g) -> bool:
+    near = [c for c in g.contacts if abs(c.distance) <= 5e-3]
     return (
-        g["quality"]["Q"] > 0
-        and g["max_penetration_m"] <= 5e-3
+        g.quality.Q > 0
+        and g.max_penetration_m <= 5e-3
         and len(near) >= 3
-        and any(c["name"].startswith("thumb") for c in near)
+        and any(c.name.startswith("thumb") for c in near)
     )
 
 
@@ -181,14 +180,17 @@ def test_thin_rod_gets_a_reported_relaxed_grasp():
     valid = [g for g in r.grasps if _valid(g)]
     assert valid
     for g in r.grasps:
-        assert "relaxed" in g or "fallback" in g
-        if "relaxed" in g:
-            st = g["relaxed"]
+        assert g.relaxed or g.fallback
+        if g.relaxed:
+            st = g.relaxed
             assert st["step"] in [s.name for s in FAST_RELAX_STEPS]
             assert st["contact_distance_tol_m"] > Params().contact_distance_tol_m
             assert 0 < st["contact_min_fraction"] < 1
     assert any(c.get("relaxed") for c in r.candidates)
-    assert all(math.isfinite(g["quality"]["Q"]) and g["quality"]["Q"] > 0 for g in r.grasps)
+    assert all(math.isfinite(g.quality.Q) and g.quality.Q > 0 for g in r.grasps)
+    # and grasps.json says so
+    data = r.to_json()
+    assert any(g.get("relaxed") for g in data["grasps"])
 
 
 @pytest.mark.skipif(not DATA.is_dir(), reason=f"shared real data absent ({DATA})")

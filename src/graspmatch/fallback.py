@@ -4,15 +4,15 @@ The paper's pipeline (Sec. III-C) keeps an alignment only when *every* contact o
 pose lies within 1 cm of the object with a normal within 1 rad.  On objects unlike any database
 object (bowls, cups, markers, cutlery) that leaves nothing.  Rather than fail, fast mode goes on in
 documented steps, each reported in ``grasps.json`` (a grasp's ``relaxed`` field, and the
-result's ``relaxed`` list) and on stderr, never silently:
+candidate's in ``candidates``) and on stderr, never silently:
 
 1. *further down the E^w ranking*, with the paper's tolerances: every remaining database pose,
    best E^w first, and for each of the best :data:`RELAX_POSES` ``Params.compact_triangles`` (fast mode:
-   :data:`FAST_COMPACT_TRIANGLES`) smaller alignment triangles of its contacts
+   2) smaller alignment triangles of its contacts
    (:func:`compact_triangles`): the paper picks "one of the largest possible triangles" for early
    rejection only, and on an object thinner than that triangle it rejects every alignment
    before the contact check can look at one.  Reported as ``fallback: {...}``, not relaxed;
-2. the relaxation steps of ``Params.relax_steps`` (fast mode: :data:`FAST_RELAX_STEPS`), in
+2. the relaxation steps of ``Params.relax_steps`` (fast mode: :data:`~graspmatch.params.FAST_RELAX_STEPS`), in
    order, each over the best :data:`RELAX_POSES` poses by E^w: a wider contact distance and
    normal tolerance, a fraction of the pose's contacts that may miss (the alignment
    triangle's never), and more smaller alignment triangles.  Reported as ``relaxed: {...}``.
@@ -36,13 +36,6 @@ import numpy as np
 from graspmatch.database.record import GraspRecord
 from graspmatch.params import Params, RelaxStep
 
-#: Fast mode's relaxation steps, in order (ours; the paper's tolerances are 1 cm and 1 rad, all
-#: contacts).  Each widens one notch; the last lets half of a pose's contacts miss, so that a
-#: pose recorded on a larger object can still close on a smaller or thinner one.
-FAST_RELAX_STEPS: tuple[RelaxStep, ...] = (
-    RelaxStep("contacts-2cm-75%", 0.02, 1.4, 0.75, compact_triangles=2),
-    RelaxStep("contacts-3cm-50%", 0.03, 1.57, 0.5, compact_triangles=4),
-)
 #: The relaxation steps try the best this many poses by E^w (ours: bounds the fallback's time).
 RELAX_POSES = 10
 #: A sound grasp has at least this many contacts achieved (within ``CONTACT_ACHIEVED_M``) ...
@@ -53,33 +46,31 @@ SOUND_MAX_PENETRATION_M = 5e-3
 COMPACT_MIN_AREA_M2 = 2e-4
 
 
-#: Fast mode: smaller alignment triangles per pose tried with the paper's tolerances (ours).
-FAST_COMPACT_TRIANGLES = 2
-
-
 def n_compact(params: Params) -> int:
-    """Smaller alignment triangles per pose with the paper's tolerances (its own, else its mode's)."""
-    if params.compact_triangles is not None:
-        return int(params.compact_triangles)
-    return FAST_COMPACT_TRIANGLES if params.mode == "fast" else 0
+    """Smaller alignment triangles per pose with the paper's tolerances (``Params.compact_triangles``;
+    its mode's preset: paper 0, fast 2)."""
+    return int(params.compact_triangles or 0)
 
 
 def relax_steps(params: Params) -> tuple[RelaxStep, ...]:
-    """The relaxation steps of a parameter set (its own, else its mode's)."""
-    if params.relax_steps is not None:
-        return tuple(params.relax_steps)
-    return FAST_RELAX_STEPS if params.mode == "fast" else ()
+    """The relaxation steps of a parameter set (``Params.relax_steps``; its mode's preset: paper
+    none, fast :data:`~graspmatch.params.FAST_RELAX_STEPS`)."""
+    return tuple(params.relax_steps or ())
 
 
-def is_sound(grasp: dict[str, Any], contact_names: list[str]) -> bool:
-    """Whether a grasp dict (as in ``grasps.json``) is sound (module docstring)."""
-    achieved = [c for c in grasp["contacts"] if c["achieved"]]
-    thumb = any(c["name"].startswith("thumb") for c in achieved)
+def _Q(grasp: Any) -> float:
+    return 0.0 if grasp.quality is None else float(grasp.quality.Q)
+
+
+def is_sound(grasp: Any, contact_names: list[str]) -> bool:
+    """Whether a grasp (:class:`graspmatch.grasp.Grasp`) is sound (module docstring)."""
+    achieved = [c for c in grasp.contacts if c.achieved]
+    thumb = any(c.name.startswith("thumb") for c in achieved)
     return (
-        grasp["quality"]["Q"] > 0
+        _Q(grasp) > 0
         and len(achieved) >= SOUND_MIN_CONTACTS
         and thumb
-        and grasp["max_penetration_m"] <= SOUND_MAX_PENETRATION_M
+        and (grasp.max_penetration_m or 0.0) <= SOUND_MAX_PENETRATION_M
     )
 
 
@@ -133,7 +124,7 @@ def attempts(
     params: Params,
     poses: int,
     extra_poses: int,
-    grasps: list[dict[str, Any]],
+    grasps: list[Any],
     contact_names: list[str],
     warn: Any = None,
 ) -> Iterator[Attempt]:
@@ -143,7 +134,7 @@ def attempts(
     and while no grasp is sound, every remaining pose and the relaxation steps."""
     first = scores[: poses + extra_poses]
     for pi, s in enumerate(first):
-        if pi >= poses and any(g["quality"]["Q"] > 0 for g in grasps):
+        if pi >= poses and any(_Q(g) > 0 for g in grasps):
             return
         yield Attempt(s, db.record(s.pose), params, pi >= poses, None, None)
     steps = relax_steps(params)
