@@ -179,6 +179,7 @@ def test_thin_rod_gets_a_reported_relaxed_grasp():
         r = synthesize(rod, seed=0)
     valid = [g for g in r.grasps if _valid(g)]
     assert valid
+    assert is_sound(r.grasps[0], NAMES)  # fast mode ranks the sound grasps first
     for g in r.grasps:
         assert g.relaxed or g.fallback
         if g.relaxed:
@@ -197,4 +198,4 @@ def test_thin_rod_gets_a_reported_relaxed_grasp():
 @pytest.mark.parametrize("mesh", ["grab_objects/bowl.stl", "ycb/040_large_marker.ply"])
 def test_real_objects_the_stages_missed_get_a_valid_grasp(mesh):
     r = synthesize(DATA / mesh, units="m", seed=0)
-    assert any(_valid(g) for g in r.grasps)
+    assert _valid(r.grasps[0])

@@ -29,6 +29,7 @@ field                  ``paper``                ``fast``
                                                 tolerances)
 ``relax_steps``        ``()``                   :data:`FAST_RELAX_STEPS`: then these documented
                                                 contact-tolerance relaxations, each reported
+``rank_sound_first``   False: rank by Q         True: sound grasps first, then by Q
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -87,6 +88,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "extra_poses": 0,
         "compact_triangles": 0,
         "relax_steps": (),
+        "rank_sound_first": False,
     },
     "fast": {
         "search": "indexed",
@@ -95,6 +97,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "extra_poses": 5,
         "compact_triangles": 2,
         "relax_steps": FAST_RELAX_STEPS,
+        "rank_sound_first": True,
     },
 }
 
@@ -197,6 +200,9 @@ class Params:
     #: unlikely matches" (Sec. III-C.1), and its size alone rejects objects thinner than it.
     #: None: the mode's (paper: 0, fast: 2).
     compact_triangles: int | None = None
+    #: Rank the sound grasps (:func:`graspmatch.fallback.is_sound`) before the others, each group
+    #: by Q; the paper ranks by Q alone.  None: the mode's (paper: False, fast: True).
+    rank_sound_first: bool | None = None
 
     # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------
     #: (ours) A potential contact point of a posed hand within this distance of the surface is a

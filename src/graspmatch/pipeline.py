@@ -307,7 +307,12 @@ def synthesize(
             for c in candidates
         )
         raise NoGraspError(f"no grasp survived alignment and pruning for {obj.name} ({stages})", candidates)
-    ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: -_Q(g))
+    if params.rank_sound_first:  # graspmatch.fallback.is_sound: sound grasps first, each by Q
+        from graspmatch.fallback import is_sound
+
+        ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: (not is_sound(g, names), -_Q(g)))
+    else:
+        ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: -_Q(g))
     rejected = [g for g in grasps if _Q(g) <= 0]
     if top is not None:
         ranked = ranked[:top]
