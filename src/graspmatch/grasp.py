@@ -217,6 +217,12 @@ class Grasp(Section):
     glb: str | None = None
     description: str | None = None
     # --- optional extension sections (typed, default None) go here
+    #: The coverage fallback's relaxation step this grasp needed (issue 13, :mod:`graspmatch.fallback`:
+    #: step name, index, contact tolerances, fraction of contacts, alignment triangle); None: none.
+    relaxed: dict[str, Any] | None = None
+    #: The fallback step without relaxation that found it (further down the E^w ranking, or a
+    #: smaller alignment triangle of the pose, with the paper's tolerances); None: neither.
+    fallback: dict[str, Any] | None = None
 
     _source: Path | None = PrivateAttr(default=None)
 

@@ -22,6 +22,14 @@ field                  ``paper``                ``fast``
                        the joints only          to clear penetration
 ``extra_poses``        0                        5: when the first ``candidate_poses`` give no
                                                 grasp with Q > 0, go on down the E^w ranking
+``compact_triangles``  0                        2: when no grasp is sound (issue 13,
+                                                :mod:`graspmatch.fallback`), the rest of the
+                                                ranking, and the best poses again with this
+                                                many smaller alignment triangles (the paper's
+                                                tolerances)
+``relax_steps``        ``()``                   :data:`FAST_RELAX_STEPS`: then these documented
+                                                contact-tolerance relaxations, each reported
+``rank_sound_first``   False: rank by Q         True: sound grasps first, then by Q
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -29,7 +37,7 @@ A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overri
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, Literal
 
 CM = 0.01  # metres per centimetre
@@ -39,11 +47,58 @@ Mode = Literal["paper", "fast"]
 Search = Literal["paper", "indexed"]
 Tendons = Literal["paper", "anatomical"]
 
+@dataclass(frozen=True)
+class RelaxStep:
+    """One documented relaxation step of the coverage fallback (ours, :mod:`graspmatch.fallback`).
+
+    Attributes:
+        name: short name reported in ``grasps.json`` (``relaxed.step``) and on stderr.
+        contact_distance_tol_m: contact distance tolerance of pruning (a) [m] (paper: 1 cm);
+            the refinement also moves contacts up to this far outside (``refine_max_gap_m``).
+        contact_normal_tol_rad: contact normal tolerance of pruning (a) [rad] (paper: 1 rad).
+        contact_min_fraction: fraction of the pose's contacts that must pass (paper: all).
+        compact_triangles: besides the record's alignment triangle, this many smaller
+            triangles of its contacts (each with a thumb contact) are tried, for objects
+            thinner than the record's triangle.
+    """
+
+    name: str
+    contact_distance_tol_m: float
+    contact_normal_tol_rad: float
+    contact_min_fraction: float
+    compact_triangles: int = 0
+
+
+#: Fast mode's relaxation steps, in order (ours; the paper's tolerances are 1 cm and 1 rad, all
+#: contacts).  Each widens one notch; the last lets half of a pose's contacts miss, so that a
+#: pose recorded on a larger object can still close on a smaller or thinner one.
+FAST_RELAX_STEPS: tuple[RelaxStep, ...] = (
+    RelaxStep("contacts-2cm-75%", 0.02, 1.4, 0.75, compact_triangles=2),
+    RelaxStep("contacts-3cm-50%", 0.03, 1.57, 0.5, compact_triangles=4),
+)
+
+
 #: Every difference between the modes (module docstring).  A preset field left at None in
 #: :class:`Params` takes its mode's value here.
 MODE_PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {"search": "paper", "tendons": "paper", "refine_wrist": False, "extra_poses": 0},
-    "fast": {"search": "indexed", "tendons": "anatomical", "refine_wrist": True, "extra_poses": 5},
+    "paper": {
+        "search": "paper",
+        "tendons": "paper",
+        "refine_wrist": False,
+        "extra_poses": 0,
+        "compact_triangles": 0,
+        "relax_steps": (),
+        "rank_sound_first": False,
+    },
+    "fast": {
+        "search": "indexed",
+        "tendons": "anatomical",
+        "refine_wrist": True,
+        "extra_poses": 5,
+        "compact_triangles": 2,
+        "relax_steps": FAST_RELAX_STEPS,
+        "rank_sound_first": True,
+    },
 }
 
 
@@ -133,6 +188,22 @@ class Params:
     #: Number of tilted wrenches around the vertical one (ours).
     task_tilt_count: int = 4
 
+    # --- issue 13: coverage fallback (ours; graspmatch.fallback) --------------------------------
+    #: Fraction of a pose's contacts that must pass pruning (a) (the alignment triangle's always
+    #: must).  The paper: all (1.0); only the fallback's relaxation steps lower it.
+    contact_min_fraction: float = 1.0
+    #: Relaxation steps of the fallback, tried in order when no sound grasp is left (see
+    #: :mod:`graspmatch.fallback`); None: the mode's (paper: none, fast: :data:`FAST_RELAX_STEPS`).
+    relax_steps: tuple[RelaxStep, ...] | None = None
+    #: Smaller alignment triangles of a pose's contacts tried (with the paper's tolerances) after
+    #: the record's own gives no sound grasp; the paper's triangle serves "early rejection of
+    #: unlikely matches" (Sec. III-C.1), and its size alone rejects objects thinner than it.
+    #: None: the mode's (paper: 0, fast: 2).
+    compact_triangles: int | None = None
+    #: Rank the sound grasps (:func:`graspmatch.fallback.is_sound`) before the others, each group
+    #: by Q; the paper ranks by Q alone.  None: the mode's (paper: False, fast: True).
+    rank_sound_first: bool | None = None
+
     # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------
     #: (ours) A potential contact point of a posed hand within this distance of the surface is a
     #: contact of the record (the paper: points "close to" the object): 5 mm.
@@ -171,7 +242,9 @@ class Params:
 
     def as_dict(self) -> dict[str, Any]:
         """Every field but ``extra``, JSON-ready (the ``parameters`` of ``grasps.json``)."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "extra"}
+        out["relax_steps"] = [asdict(st) for st in out["relax_steps"] or ()]
+        return out
 
 
 #: The paper's method as written.

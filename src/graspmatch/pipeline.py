@@ -20,7 +20,6 @@ import numpy as np
 import trimesh
 
 from graspmatch._version import __version__
-from graspmatch.database.record import GraspRecord
 from graspmatch.database.store import Database, load_database
 from graspmatch.errors import NoGraspError, OptionError
 from graspmatch.grasp import GRASPS_FORMAT, VERSION, Contact, Grasp, HandRef, Match, ObjectRef, Quality
@@ -184,7 +183,7 @@ def synthesize(
     t = time.perf_counter()
     scores = match_scores(db, query, params)
     seconds["match"] = time.perf_counter() - t
-    chosen = scores[: poses + int(params.extra_poses or 0)]
+    from graspmatch.fallback import attempts, warn
 
     # --- align, prune, cluster, refine, evaluate
     sdf = obj.distance_arrays
@@ -213,18 +212,17 @@ def synthesize(
     names = hand.contact_names
     candidates: list[dict[str, Any]] = []
     grasps: list[Grasp] = []
+    plan = attempts(scores, db, params, poses, int(params.extra_poses or 0), grasps, names, warn)
     t_align = t_cluster = t_refine = t_quality = 0.0
-    for pi, score in enumerate(chosen):
-        if pi >= poses and any(g.quality is not None and g.quality.Q > 0 for g in grasps):
-            break  # the extra poses are only tried while no grasp can hold the task
-        note(f"align {score.pose}", pi / len(chosen))
-        rec: GraspRecord = db.record(score.pose)
+    for pi, att in enumerate(plan):  # graspmatch.fallback: the extra poses, the fallback steps
+        score, rec, p_att = att.score, att.record, att.params
+        note(f"align {score.pose}", min(pi / max(poses, 1), 1.0))
         t = time.perf_counter()
-        al = align_pose(rec, obj, query.points, query.features, params, hand=hand, surface=surface, index=index)
+        al = align_pose(rec, obj, query.points, query.features, p_att, hand=hand, surface=surface, index=index)
         t_align += time.perf_counter() - t
         entry = {
             "pose": score.pose,
-            "extra": pi >= poses,
+            "extra": att.extra,
             "E": score.E,
             "Ew": score.Ew,
             "triangles_tested": int(al.n_triangles_tested),
@@ -233,6 +231,8 @@ def synthesize(
             "alignments": int(al.n_valid),
             "clusters": 0,
             "clustered": False,
+            **({"relaxed": att.relaxed} if att.relaxed else {}),
+            **({"fallback": att.fallback} if att.fallback else {}),
         }
         candidates.append(entry)
         if al.n_valid == 0:
@@ -258,7 +258,7 @@ def synthesize(
                 sdf,
                 skin_segment=skin.segment,
                 skin_local=skin.local,
-                params=params,
+                params=p_att,
                 optimise_wrist=bool(params.refine_wrist),
             )
             t_refine += time.perf_counter() - t
@@ -294,6 +294,8 @@ def synthesize(
                 contacts_desired=len(rec.contact_ids),
                 max_penetration_m=float(ref.max_penetration_m),
                 match=Match(E=score.E, Ew=score.Ew),
+                relaxed=att.relaxed,
+                fallback=att.fallback,
             )
             ev = evaluate(g, obj, task=task_obj, tendons=tendon_model, hand=hand, properties=props, epsilon=False)
             g.quality = Quality(
@@ -312,7 +314,12 @@ def synthesize(
             for c in candidates
         )
         raise NoGraspError(f"no grasp survived alignment and pruning for {obj.name} ({stages})", candidates)
-    ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: -_Q(g))
+    if params.rank_sound_first:  # graspmatch.fallback.is_sound: sound grasps first, each by Q
+        from graspmatch.fallback import is_sound
+
+        ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: (not is_sound(g, names), -_Q(g)))
+    else:
+        ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: -_Q(g))
     rejected = [g for g in grasps if _Q(g) <= 0]
     if top is not None:
         ranked = ranked[:top]
