@@ -200,8 +200,8 @@ def render_grasps_file(
             if spec.path is not None:
                 try:
                     objects[spec] = load_object(spec.path, units=spec.units, up=spec.up)
-                except InputFileError as e:  # name the grasps file that points to the mesh
-                    raise GraspFileError(grasps_json, f"object mesh {e}") from None
+                except InputFileError as e:  # name the grasps file that points to the mesh too
+                    raise type(e)(e.path, f"{e.problem} (the object mesh of {grasps_json})") from None
             else:
                 shape = _primitive(json.loads(spec.shape or "{}"))
                 objects[spec] = object_from_mesh(shape, name="shape", units="m", up=spec.up)
