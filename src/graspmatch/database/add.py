@@ -56,12 +56,14 @@ from graspmatch.hand.model import HandModel, HandParams
 from graspmatch.objects import GraspObject, load_object
 from graspmatch.params import Params
 from graspmatch.region import Region, load_region, region_from_dict
+from graspmatch.transforms import apply_T
 
 FloatArray = np.ndarray
 
 #: Default distance within which a potential contact point is a contact [m] (Params, 5 mm).
 DEFAULT_CONTACT_DISTANCE_M = Params().record_contact_distance_m
-#: Fewest contacts a record needs (three make an alignment triangle, Sec. III-C.1).
+#: Fewest contacts a record needs (three make an alignment triangle, Sec. III-C.1).  Not a Params
+#: field: a structural minimum of the record format, not a tuning constant.
 MIN_CONTACTS = 3
 #: Record names: letters, digits, ``_``, ``-`` and ``.`` (they are file names).
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")
@@ -136,7 +138,7 @@ def find_contacts(
     if not distance_m > 0:
         raise OptionError(f"contact distance must be positive, got {distance_m} m")
     T = np.asarray(T_object_hand, dtype=np.float64)
-    P = hand.contact_positions(np.asarray(q, dtype=np.float64)) @ T[:3, :3].T + T[:3, 3]
+    P = apply_T(T, hand.contact_positions(np.asarray(q, dtype=np.float64)))
     sd = obj.signed_distance(P)
     ids = np.flatnonzero(np.abs(sd.distance) <= distance_m)
     return FoundContacts(
