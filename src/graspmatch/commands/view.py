@@ -36,12 +36,7 @@ def view_cmd(
         typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): {len(res.data['grasps'])} grasp(s) of "
                    f"{res.name}; open it in a browser, no server needed")
         return
-    try:
-        server = ViewerServer(res, port=port)
-    except OSError as e:  # e.g. the port is in use
-        from graspmatch.errors import OptionError
-
-        raise OptionError(f"--port {port}: cannot serve on it ({e.strerror or e})") from None
+    server = ViewerServer(res, port=port)
     typer.echo(f"graspmatch view: serving {folder} at {server.url}  (Ctrl+C to stop)")
     if not no_browser:
         import webbrowser
