@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -195,13 +193,8 @@ def test_bad_shape() -> None:
         cluster_rotations(np.zeros((10, 9)))
 
 
-def test_fast_for_a_thousand_alignments() -> None:
+def test_a_thousand_alignments_same_answer_for_every_seed() -> None:
+    # speed is measured by benchmarks, not asserted here (CI machines differ)
     R, _ = _planted(3, [400, 350, 250], 0.1, seed=12)
-    cluster_rotations(R, seed=0)  # warm up
-    times = []
-    for s in range(3):
-        t = time.perf_counter()
-        cluster_rotations(R, seed=s)
-        times.append(time.perf_counter() - t)
-    # the target is <= 50 ms (about 15 ms measured); the margin absorbs a loaded test machine
-    assert min(times) < 0.15
+    ks = {cluster_rotations(R, seed=s).k for s in range(3)}
+    assert ks == {3}

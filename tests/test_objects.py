@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 import warnings
 from pathlib import Path
 
@@ -373,15 +372,12 @@ def test_ycb_objects(name: str) -> None:
     assert 0.06 < obj.extents_m.max() < 0.2
 
 
-def test_ycb_signed_distance_speed() -> None:
+def test_ycb_signed_distance_near_the_surface() -> None:
     obj = load_object(need_data("ycb") / "006_mustard_bottle.ply", units="m")
     pts, _ = trimesh.sample.sample_surface(obj.mesh, 2000, seed=0)
     q = pts + np.random.default_rng(0).normal(size=pts.shape) * 0.003
     obj.signed_distance(q[:10])  # build the tree
-    t = time.perf_counter()
-    res = obj.signed_distance(q)
-    dt = time.perf_counter() - t
-    assert dt < 0.1, f"{dt:.3f} s for 2000 points"
+    res = obj.signed_distance(q)  # its speed is measured by benchmarks, not asserted here
     assert np.abs(res.distance).max() < 0.02
 
 

@@ -219,18 +219,13 @@ def test_start_outside_limits_is_clipped() -> None:
 
 
 # --------------------------------------------------------------------------- behaviour
-def test_deterministic_and_fast() -> None:
-    import time
-
+def test_deterministic() -> None:
     sdf = cylinder_sdf(0.024)
     q0 = curl(1.0, 1.2, 0.6)
     a = refine_grasp(HAND, q0, T_OH, PADS, sdf)
-    t = time.perf_counter()
     b = refine_grasp(HAND, q0, T_OH, PADS, sdf)
-    dt = time.perf_counter() - t
     assert np.array_equal(a.q, b.q) and a.iterations == b.iterations
     assert 0 < a.iterations <= Params().ik_iterations
-    assert dt < 0.1  # about 8 ms measured
 
 
 def test_queries_only_samples_near_the_surface() -> None:
