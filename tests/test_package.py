@@ -104,3 +104,15 @@ def test_no_import_cycles() -> None:
 def test_the_cycle_finder_finds_a_cycle() -> None:
     graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert _cycles(graph) == [["a", "b", "c"]]
+
+
+def test_cli_start_up_imports_no_heavy_module() -> None:
+    """``graspmatch --help`` stays fast (issue 11): the CLI and its command modules import heavy
+    libraries only inside the commands that need them."""
+    import subprocess
+    import sys
+
+    heavy = ("numpy", "scipy", "trimesh", "pydantic", "rich", "highspy", "matplotlib", "moderngl", "playwright")
+    code = f"import sys, graspmatch, graspmatch.cli; print([m for m in {heavy!r} if m in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

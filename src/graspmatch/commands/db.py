@@ -24,30 +24,32 @@ import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
-from rich.console import Console
-from rich.markup import escape
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
-from graspmatch.database.record import GraspRecord
-from graspmatch.database.store import Database, builtin_database_path, load_database
-from graspmatch.params import Params
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
 
-DatabaseOpt = Annotated[
-    str, typer.Option("--database", "-d", help="'builtin' or a database folder")
-]
+    from graspmatch.database.record import GraspRecord
+    from graspmatch.database.store import Database
+    from graspmatch.params import Params
+
+DatabaseOpt = Annotated[str, typer.Option("--database", "-d", help="'builtin' or a database folder")]
 
 
 def _stderr() -> Console:
+    from rich.console import Console
+
     return Console(stderr=True)
 
 
 def _stdout() -> Console:
     """Console for tables on stdout (160 columns wide when not a terminal, e.g. piped)."""
+    from rich.console import Console
+
     c = Console()
     return c if c.is_terminal else Console(width=160)
 
@@ -67,25 +69,41 @@ def warnings_to_stderr() -> Iterator[None]:
 
 def progress_bar(console: Console | None = None) -> Progress:
     """A rich progress bar on stderr (transient)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     return Progress(
-        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("{task.fields[item]}"), TimeElapsedColumn(),
-        console=console or _stderr(), transient=True,
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[item]}"),
+        TimeElapsedColumn(),
+        console=console or _stderr(),
+        transient=True,
     )
 
 
 def database_root(database: str) -> Path:
     """Folder of ``--database`` (``builtin`` is the shipped one)."""
+    from graspmatch.database.store import builtin_database_path
+
     return builtin_database_path() if database == "builtin" else Path(database).expanduser()
 
 
-def build_cache(db: Database, params: Params | None = None, *, force: bool = False, prune: bool = False,
-                console: Console | None = None) -> tuple[Path, bool]:
+def build_cache(
+    db: Database,
+    params: Params | None = None,
+    *,
+    force: bool = False,
+    prune: bool = False,
+    console: Console | None = None,
+) -> tuple[Path, bool]:
     """Build (or reuse) the feature and weight cache of ``db``, with a progress bar on stderr.
 
     Returns the cache file and whether it was rebuilt.  With ``prune``, the database's other
     caches (other content hashes) in its own ``cache/`` folder are removed.
     """
+    from graspmatch.params import Params
+
     params = params if params is not None else Params()
     cache = db.cache_path(params)
     rebuilt = force or not cache.exists()
@@ -123,14 +141,20 @@ def build_cache(db: Database, params: Params | None = None, *, force: bool = Fal
 
 def records_table(db: Database) -> Table:
     """Rich table of a database's records."""
+    from rich.table import Table
+
     t = Table(title=f"{db.name} ({len(db)} grasps) - {db.root}")
     columns: tuple[tuple[str, dict[str, Any]], ...] = (
-        ("name", {}), ("object", {}), ("grasp type", {}), ("contacts", {"justify": "right"}), ("region", {}))
+        ("name", {}),
+        ("object", {}),
+        ("grasp type", {}),
+        ("contacts", {"justify": "right"}),
+        ("region", {}),
+    )
     for col, kw in columns:
         t.add_column(col, **kw)
     for r in db.records:
-        t.add_row(r.name, r.object.mesh, r.grasp_type, str(len(r.contacts)),
-                  "yes" if r.region is not None else "no")
+        t.add_row(r.name, r.object.mesh, r.grasp_type, str(len(r.contacts)), "yes" if r.region is not None else "no")
     return t
 
 
@@ -140,6 +164,10 @@ def _fmt_vec(v: Any, scale: float = 1.0, digits: int = 1) -> str:
 
 def show_record(console: Console, db: Database, rec: GraspRecord) -> None:
     """Print a record summary: object, region, hand, contacts, triangle, pose, provenance."""
+    import numpy as np
+    from rich.markup import escape
+    from rich.table import Table
+
     o = rec.object
     path = db.root / "records" / f"{rec.name}.json"
     console.print(f"[bold]{escape(rec.name)}[/bold]  grasp type: {escape(rec.grasp_type)}  ({escape(str(path))})")
@@ -153,8 +181,9 @@ def show_record(console: Console, db: Database, rec: GraspRecord) -> None:
     for col in ("id", "name", "position (mm)", "normal", "triangle"):
         t.add_column(col, justify="right" if col == "id" else "left")
     for c in rec.contacts:
-        t.add_row(str(c.id), c.name, _fmt_vec(c.position, 1000.0), _fmt_vec(c.normal, 1.0, 2),
-                  "*" if c.id in tri else "")
+        t.add_row(
+            str(c.id), c.name, _fmt_vec(c.position, 1000.0), _fmt_vec(c.normal, 1.0, 2), "*" if c.id in tri else ""
+        )
     console.print(t)
     names = {c.id: c.name for c in rec.contacts}
     src = "stored" if rec.alignment_triangle is not None else "largest area"
@@ -187,6 +216,8 @@ def build_cmd(
     force: Annotated[bool, typer.Option("--force", help="rebuild the cache even if it is up to date")] = False,
 ) -> None:
     """Regenerate the built-in database (--builtin) and/or build the feature and weight cache."""
+    from graspmatch.database.store import builtin_database_path, load_database
+
     root = directory if directory is not None else builtin_database_path()
     err = _stderr()
     t0 = time.perf_counter()
@@ -214,6 +245,8 @@ def build_cmd(
 @db_app.command("list")
 def list_cmd(database: DatabaseOpt = "builtin") -> None:
     """List the records: name, object, grasp type, contact count, region."""
+    from graspmatch.database.store import load_database
+
     db = load_database(database_root(database))
     _stdout().print(records_table(db))
 
@@ -221,6 +254,8 @@ def list_cmd(database: DatabaseOpt = "builtin") -> None:
 @db_app.command("show")
 def show_cmd(name: Annotated[str, typer.Argument(help="record name")], database: DatabaseOpt = "builtin") -> None:
     """Show one record: contacts with names, alignment triangle, pose."""
+    from graspmatch.database.store import load_database
+
     db = load_database(database_root(database))
     show_record(_stdout(), db, db.record(name))
 
@@ -263,16 +298,30 @@ def add_cmd(
 
     p = read_pose_file(pose)
     with _stderr().status("finding contacts"), warnings_to_stderr():
-        rec = add_grasp(database, mesh, p.T, p.q, name=name, units=units, up=up,
-                        region=region, grasp_type=grasp_type, hand=p.hand.params(),
-                        contact_distance_m=contact_distance / 1000.0, mass_kg=mass, replace=replace,
-                        provenance={"pose_file": str(pose)})
+        rec = add_grasp(
+            database,
+            mesh,
+            p.T,
+            p.q,
+            name=name,
+            units=units,
+            up=up,
+            region=region,
+            grasp_type=grasp_type,
+            hand=p.hand.params(),
+            contact_distance_m=contact_distance / 1000.0,
+            mass_kg=mass,
+            replace=replace,
+            provenance={"pose_file": str(pose)},
+        )
     names = ", ".join(c.name for c in rec.contacts)
     typer.echo(f"added {rec.name} to {database}: {len(rec.contacts)} contacts ({names})")
     pen = float(rec.provenance.get("max_contact_penetration_m", 0.0))
     if pen > contact_distance / 1000.0:
-        _stderr().print(f"[yellow]warning:[/yellow] a potential contact point is {pen * 1000:.1f} mm inside "
-                        "the object; check the pose")
+        _stderr().print(
+            f"[yellow]warning:[/yellow] a potential contact point is {pen * 1000:.1f} mm inside "
+            "the object; check the pose"
+        )
     typer.echo("the feature cache is rebuilt on the next 'graspmatch db build' or 'graspmatch match'")
 
 

@@ -12,22 +12,30 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+if TYPE_CHECKING:
+    pass
 
 
 def experiments_cmd(
     out: Annotated[Path, typer.Option("--out", help="Folder for report.md, report.html, figures and CSV files.")],
     quick: Annotated[bool, typer.Option("--quick", help="Reduced run (few objects and queries), for tests.")] = False,
     seed: Annotated[int, typer.Option(help="Seed of every random step.")] = 0,
-    data: Annotated[Path | None, typer.Option(help="Shared data folder with ycb/ and grab_objects/ "
-                                                   "(default: $GRASPMATCH_DATA or ../shared/data).")] = None,
+    data: Annotated[
+        Path | None,
+        typer.Option(
+            help="Shared data folder with ycb/ and grab_objects/ (default: $GRASPMATCH_DATA or ../shared/data)."
+        ),
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:
     """Reproduce the paper's results section (Sec. VI) on our data and write a report."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
     from graspmatch.errors import OptionError
     from graspmatch.experiments import ExperimentConfig, find_data_dir, run_experiments
 
@@ -36,8 +44,9 @@ def experiments_cmd(
         raise OptionError(f"--data {data}: no such folder")
     err = Console(stderr=True)
     t0 = time.perf_counter()
-    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err,
-                  disable=quiet, transient=True) as prog:
+    with Progress(
+        TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err, disable=quiet, transient=True
+    ) as prog:
         bar = prog.add_task("experiments", total=1.0)
 
         def note(stage: str, frac: float) -> None:
@@ -45,8 +54,10 @@ def experiments_cmd(
 
         run_experiments(out, ExperimentConfig.make(quick=quick, seed=seed, data_dir=data_dir), progress=note)
     if not quiet:
-        err.print(f"experiments done in {time.perf_counter() - t0:.0f} s"
-                  + ("" if data_dir else " (real meshes skipped: no shared data folder)"))
+        err.print(
+            f"experiments done in {time.perf_counter() - t0:.0f} s"
+            + ("" if data_dir else " (real meshes skipped: no shared data folder)")
+        )
     typer.echo(str(out / "report.md"))
     typer.echo(str(out / "report.html"))
 

@@ -15,24 +15,28 @@ bottle (whole).  ``--region`` takes a region JSON file or JSON string (object fr
 from __future__ import annotations
 
 import json
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
 
-from graspmatch.match import PoseScore
-from graspmatch.params import Params
-from graspmatch.query import Query, load_query
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from graspmatch.match import PoseScore
+    from graspmatch.params import Params
+    from graspmatch.query import Query
 
 
-def match_query(query: Query, database: str = "builtin", params: Params | None = None,
-                console: Console | None = None) -> list[PoseScore]:
+def match_query(
+    query: Query, database: str = "builtin", params: Params | None = None, console: Console | None = None
+) -> list[PoseScore]:
     """E and E^w of every pose of ``database`` against ``query``, best first (progress on stderr)."""
+    from rich.console import Console
+
     from graspmatch.commands.db import build_cache, database_root
     from graspmatch.database.store import load_database
     from graspmatch.match import match_scores, query_features
+    from graspmatch.params import Params
 
     params = params if params is not None else Params()
     err = console or Console(stderr=True)
@@ -48,18 +52,26 @@ def register(app: typer.Typer) -> None:
 
     @app.command("match")
     def match_cmd(
-        mesh: Annotated[str | None, typer.Argument(
-            help="mesh file or builtin:NAME (default: builtin:spray_bottle)")] = None,
+        mesh: Annotated[
+            str | None, typer.Argument(help="mesh file or builtin:NAME (default: builtin:spray_bottle)")
+        ] = None,
         units: Annotated[str, typer.Option("--units", help="mesh units: auto, m, cm, mm")] = "auto",
         up: Annotated[str, typer.Option("--up", help="mesh up axis: auto, +z, +y, ...")] = "auto",
-        region: Annotated[str | None, typer.Option(
-            "--region", help="REGION.json, a JSON string, or 'builtin' (a built-in object's part)")] = None,
+        region: Annotated[
+            str | None,
+            typer.Option("--region", help="REGION.json, a JSON string, or 'builtin' (a built-in object's part)"),
+        ] = None,
         database: Annotated[str, typer.Option("--database", "-d", help="'builtin' or a database folder")] = "builtin",
         as_json: Annotated[bool, typer.Option("--json", help="print a JSON list of {pose, E, Ew} (metres)")] = False,
         top: Annotated[int | None, typer.Option("--top", min=1, help="show only the best N poses")] = None,
     ) -> None:
         """Which database grasps fit this object? Every pose with E and E^w, best first."""
+        from rich.console import Console
+        from rich.markup import escape
+        from rich.table import Table
+
         from graspmatch.commands.db import warnings_to_stderr
+        from graspmatch.query import load_query
 
         with warnings_to_stderr():
             query = load_query(mesh, units, up, region)
@@ -70,8 +82,11 @@ def register(app: typer.Typer) -> None:
             typer.echo(json.dumps([s.as_dict() for s in scores]))
             return
         obj = query.object
-        t = Table(title=escape(f"{query.label} ({len(obj.mesh.faces)} faces, {query.region_label}) "
-                               f"against database {database}"))
+        t = Table(
+            title=escape(
+                f"{query.label} ({len(obj.mesh.faces)} faces, {query.region_label}) against database {database}"
+            )
+        )
         t.add_column("rank", justify="right")
         t.add_column("pose")
         t.add_column("E^w (mm)", justify="right")

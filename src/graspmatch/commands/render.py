@@ -19,17 +19,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
 
 from graspmatch.errors import GraspFileError, InputFileError, OptionError
-from graspmatch.hand.model import HandModel, HandParams
-from graspmatch.transforms import UP_AXES, make_T, rotation_world_object
 
 if TYPE_CHECKING:
-    from graspmatch.grasp import Grasp
+    import numpy as np
 
-FloatArray = np.ndarray
+    from graspmatch.grasp import Grasp
+    from graspmatch.hand.model import HandModel, HandParams
+
+    FloatArray = np.ndarray
 
 
 @dataclass(frozen=True)
@@ -107,6 +107,8 @@ def _primitive(shape: dict[str, Any]) -> Any:
     """A trimesh primitive [m] from a ``shape`` record (centred on the object-frame origin)."""
     import trimesh
 
+    from graspmatch.transforms import UP_AXES, make_T, rotation_world_object
+
     kind = shape.get("type")
     if kind == "cylinder":
         mesh = trimesh.creation.cylinder(radius=float(shape["radius_m"]), height=float(shape["height_m"]), sections=96)
@@ -121,6 +123,8 @@ def _primitive(shape: dict[str, Any]) -> Any:
     if kind == "sphere":
         return trimesh.creation.icosphere(subdivisions=4, radius=float(shape["radius_m"]))
     if kind == "box":
+        import numpy as np
+
         ext = np.asarray(shape["extents_m"], dtype=float)
         if ext.shape != (3,):
             raise ValueError("box extents_m must be 3 numbers")
@@ -184,6 +188,7 @@ def render_grasps_file(
         The PNG paths written, in file order.
     """
     from graspmatch.hand.geometry import posed_meshes
+    from graspmatch.hand.model import HandModel
     from graspmatch.objects import load_object, object_from_mesh
     from graspmatch.render import render_grasp_png
 
