@@ -87,6 +87,7 @@ def _mutations():
             for k in path[:-1]:
                 node = node[k]
             node[path[-1]] = value
+
         return f
 
     return {
@@ -146,7 +147,9 @@ def test_grasps_json_entries_load_as_grasp_files(tmp_path, example_dict) -> None
     v2_only = ("object", "hand", "format", "version", "task", "mu", "tendons", "mode")
     entry = {k: v for k, v in example_dict.items() if k not in v2_only}
     doc = {
-        "format": "graspmatch.grasps", "version": 1, "object": example_dict["object"],
+        "format": "graspmatch.grasps",
+        "version": 1,
+        "object": example_dict["object"],
         "grasps": [{**entry, "rank": 1}, {**entry, "rank": 2, "hand": {"side": "left"}}],
     }
     p = _write(tmp_path, doc, "grasps.json")
@@ -182,8 +185,12 @@ def test_rotation_world_object() -> None:
 def test_from_arrays_round_trip() -> None:
     g = example_grasp()
     h = Grasp.from_arrays(
-        q=g.q, T_object_hand=g.T, contact_ids=g.contact_ids, contact_positions=g.contact_positions,
-        contact_normals=g.contact_normals * 3.0, object=g.object,
+        q=g.q,
+        T_object_hand=g.T,
+        contact_ids=g.contact_ids,
+        contact_positions=g.contact_positions,
+        contact_normals=g.contact_normals * 3.0,
+        object=g.object,
     )
     assert np.allclose(h.contact_normals, g.contact_normals)
     assert [c.name for c in h.contacts] == [c.name for c in g.contacts]

@@ -79,8 +79,9 @@ def test_outputs_re_evaluate_exactly_and_glbs(spray, spray_out):
         assert ev.quality.Q == pytest.approx(mine.quality.Q, rel=1e-9)
         assert ev.epsilon.epsilon == pytest.approx(mine.quality.epsilon, rel=1e-9, abs=1e-12)
         # the mesh the file names (loaded by the object loader) gives the same mass properties
-        bare = gf.model_copy(update={"object": gf.object.model_copy(update={"center_of_mass": None,
-                                                                           "torque_scale_m": None})})
+        bare = gf.model_copy(
+            update={"object": gf.object.model_copy(update={"center_of_mass": None, "torque_scale_m": None})}
+        )
         ev2 = evaluate(bare)
         assert ev2.object.com_source == "mesh"
         assert ev2.quality.Q == pytest.approx(mine.quality.Q, rel=1e-9)
@@ -150,8 +151,22 @@ def test_python_api_matches_the_json(spray):
     d = r.to_json()
     assert d["grasps"] == json.loads(json.dumps(d["grasps"]))  # plain JSON data
     assert d["grasps"] == [g.to_json() for g in spray.grasps]
-    old_fields = {"pose", "cluster", "cluster_size", "quality", "T_object_hand", "joint_angles", "contacts",
-                  "contacts_achieved", "contacts_desired", "max_penetration_m", "match", "hand", "object", "rank"}
+    old_fields = {
+        "pose",
+        "cluster",
+        "cluster_size",
+        "quality",
+        "T_object_hand",
+        "joint_angles",
+        "contacts",
+        "contacts_achieved",
+        "contacts_desired",
+        "max_penetration_m",
+        "match",
+        "hand",
+        "object",
+        "rank",
+    }
     new_fields = {"task", "mu", "tendons", "mode", "format", "version"}
     assert old_fields | new_fields <= set(d["grasps"][0])
     assert set(d["grasps"][0]["quality"]) == {"Q", "alphas", "epsilon", "reason"}

@@ -42,8 +42,7 @@ def builtin_object(name: str, up: str = "+z") -> GraspObject:
     return object_from_mesh(SHAPES[name].build(), name=name, units="m", up=up)
 
 
-def load_query(mesh: str | None = None, units: str = "auto", up: str = "auto",
-               region: str | None = None) -> Query:
+def load_query(mesh: str | None = None, units: str = "auto", up: str = "auto", region: str | None = None) -> Query:
     """The query of ``graspmatch match``: a mesh file or ``builtin:NAME`` (default: the spray
     bottle), and optionally a region (a JSON file or string, or ``builtin``)."""
     from graspmatch.objects import load_object
@@ -54,7 +53,7 @@ def load_query(mesh: str | None = None, units: str = "auto", up: str = "auto",
     if spec.startswith(BUILTIN_PREFIX):
         from graspmatch.database.shapes import SHAPES
 
-        name = spec[len(BUILTIN_PREFIX):]
+        name = spec[len(BUILTIN_PREFIX) :]
         obj = builtin_object(name)
         shape_region = SHAPES[name].region
     else:

@@ -59,16 +59,20 @@ def _check_record(root: Path, path: Path, rec: GraspRecord, params: Params) -> l
     tri = rec.triangle()  # stored, else the largest-area one: the triangle alignment uses
     missing = [i for i in tri if i not in ids]
     if missing:
-        out.append(Problem(where, f"alignment triangle ids {missing} are not contacts of the record "
-                           f"(contacts: {ids})"))
+        out.append(Problem(where, f"alignment triangle ids {missing} are not contacts of the record (contacts: {ids})"))
     elif len(set(tri)) != 3:
         out.append(Problem(where, f"alignment triangle {list(tri)} repeats a contact"))
     else:
         P = {c.id: np.asarray(c.position) for c in rec.contacts}
         area = 0.5 * np.linalg.norm(np.cross(P[tri[1]] - P[tri[0]], P[tri[2]] - P[tri[0]]))
         if area < params.min_triangle_area_m2:  # the floor alignment applies (align.pose_triangle)
-            out.append(Problem(where, f"alignment triangle {list(tri)} is degenerate (area {area * 1e4:.3g} "
-                               f"cm^2, below {params.min_triangle_area_m2 * 1e4:.3g} cm^2)"))
+            out.append(
+                Problem(
+                    where,
+                    f"alignment triangle {list(tri)} is degenerate (area {area * 1e4:.3g} "
+                    f"cm^2, below {params.min_triangle_area_m2 * 1e4:.3g} cm^2)",
+                )
+            )
     mesh = (root / rec.object.mesh).resolve()
     if not mesh.is_file():
         out.append(Problem(where, f"mesh {rec.object.mesh} not found (looked for {mesh})"))
@@ -89,9 +93,14 @@ def _check_record(root: Path, path: Path, rec: GraspRecord, params: Params) -> l
     far = np.flatnonzero(np.abs(d) > params.contact_distance_tol_m)
     for k in far:
         c = rec.contacts[k]
-        out.append(Problem(where, f"contact {c.id} ({c.name}) is {d[k] * 1000:+.1f} mm from the object "
-                           f"surface (more than {params.contact_distance_tol_m * 1000:.0f} mm: wrong "
-                           "units or pose?)"))
+        out.append(
+            Problem(
+                where,
+                f"contact {c.id} ({c.name}) is {d[k] * 1000:+.1f} mm from the object "
+                f"surface (more than {params.contact_distance_tol_m * 1000:.0f} mm: wrong "
+                "units or pose?)",
+            )
+        )
     return out
 
 

@@ -50,8 +50,9 @@ class PinnedDatabase(Database):
         self._objects = db._objects
         self._feats = [feats[p] for p in poses]
 
-    def pose_features(self, params: Params | None = None,
-                      progress: Callable[[str], None] | None = None) -> list[PoseFeatures]:
+    def pose_features(
+        self, params: Params | None = None, progress: Callable[[str], None] | None = None
+    ) -> list[PoseFeatures]:
         """The chosen poses' features and weights, as computed for the full database."""
         return list(self._feats)
 
@@ -107,16 +108,27 @@ class QueryRun:
     def summary(self) -> dict[str, Any]:
         """The run's results, JSON-ready, without its (non-deterministic) timings."""
         return {
-            "object": self.key[0], "partial": self.key[1], "mode": self.mode, "tendons": self.tendons,
+            "object": self.key[0],
+            "partial": self.key[1],
+            "mode": self.mode,
+            "tendons": self.tendons,
             "candidates": self.candidates,
-            "n_candidates": self.n_candidates(), "best_Q": self.best_Q(), "error": self.error,
+            "n_candidates": self.n_candidates(),
+            "best_Q": self.best_Q(),
+            "error": self.error,
             "grasps": [_grasp_summary(g) for g in self.all_grasps],
         }
 
 
 def _grasp_summary(g: dict[str, Any]) -> dict[str, Any]:
-    return {"pose": g["pose"], "cluster": g["cluster"], "rank": g.get("rank"), "Q": g["quality"]["Q"],
-            "reason": g["quality"]["reason"], "contacts": achieved_contacts(g)}
+    return {
+        "pose": g["pose"],
+        "cluster": g["cluster"],
+        "rank": g.get("rank"),
+        "Q": g["quality"]["Q"],
+        "reason": g["quality"]["reason"],
+        "contacts": achieved_contacts(g),
+    }
 
 
 def run_query(
@@ -140,24 +152,36 @@ def run_query(
     variant = tendons or str(Params.preset(mode).tendons)
     t0 = time.perf_counter()
     try:
-        res = synthesize(obj, region=region, database=db, poses=poses, seed=seed, mode=mode, tendons=tendons,
-                         mass_kg=mass_kg)
+        res = synthesize(
+            obj, region=region, database=db, poses=poses, seed=seed, mode=mode, tendons=tendons, mass_kg=mass_kg
+        )
     except NoGraspError as e:
         seconds = time.perf_counter() - t0
-        cands = getattr(e, "candidates", None) or _candidates_without_alignments(obj, region, db, poses, seed, mode,
-                                                                                 str(e))
+        cands = getattr(e, "candidates", None) or _candidates_without_alignments(
+            obj, region, db, poses, seed, mode, str(e)
+        )
         return QueryRun(key, mode, variant, seconds, {}, cands, [], [], error=str(e))
     seconds = time.perf_counter() - t0
-    return QueryRun(key, mode, variant, seconds, dict(res.seconds), res.candidates,
-                    [g.to_json() for g in res.grasps], [g.to_json() for g in res.rejected], result=res)
+    return QueryRun(
+        key,
+        mode,
+        variant,
+        seconds,
+        dict(res.seconds),
+        res.candidates,
+        [g.to_json() for g in res.grasps],
+        [g.to_json() for g in res.rejected],
+        result=res,
+    )
 
 
 #: The per-pose stage counts in the pipeline's NoGraspError message.
 _STAGES = re.compile(r"(\w+): (\d+) triangle matches, (\d+) after the contact check, (\d+) after the collision check")
 
 
-def _candidates_without_alignments(obj: Any, region: Region | None, db: Database, poses: int, seed: int,
-                                   mode: str, message: str = "") -> list[dict[str, Any]]:
+def _candidates_without_alignments(
+    obj: Any, region: Region | None, db: Database, poses: int, seed: int, mode: str, message: str = ""
+) -> list[dict[str, Any]]:
     """Candidate poses of a run whose every alignment was pruned: scores from the (seeded)
     matching step, stage counts read from the pipeline's message when it states them."""
     from graspmatch.match import match_scores, query_features
@@ -225,8 +249,11 @@ def reevaluate(
     from graspmatch.quality import evaluate
 
     ref = result.object
-    o = obj if obj is not None else resolve_object(ref["path"] or f"builtin:{ref['name']}", units=ref["units"],
-                                                    up=ref["up"])
+    o = (
+        obj
+        if obj is not None
+        else resolve_object(ref["path"] or f"builtin:{ref['name']}", units=ref["units"], up=ref["up"])
+    )
     grasp = Grasp.model_validate(g)
     contacts = [c.model_copy(update={"achieved": c.achieved and not (drop and drop(c.name))}) for c in grasp.contacts]
     grasp = grasp.model_copy(update={"contacts": contacts})
