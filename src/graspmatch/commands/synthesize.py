@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
+
+if TYPE_CHECKING:
+    pass
 
 
 def synthesize_cmd(
@@ -46,6 +46,10 @@ def synthesize_cmd(
     """Synthesise natural whole-hand grasps for MESH, ranked by task quality Q."""
     from contextlib import nullcontext
 
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
     from graspmatch._checks import SYNTHESIS_RESULT, check_mass, print_warnings, staged_output
     from graspmatch.pipeline import synthesize, write_outputs
 
@@ -53,14 +57,17 @@ def synthesize_cmd(
     err = Console(stderr=True)
     # --out is checked now, written to a temporary folder and renamed when complete
     staged = staged_output(out, SYNTHESIS_RESULT, force=force) if out is not None else nullcontext(None)
-    with staged as tmp, Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TimeElapsedColumn(),
-        console=err,
-        disable=quiet or json_out,
-        transient=True,
-    ) as prog:
+    with (
+        staged as tmp,
+        Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            TimeElapsedColumn(),
+            console=err,
+            disable=quiet or json_out,
+            transient=True,
+        ) as prog,
+    ):
         bar = prog.add_task("synthesize", total=1.0)
 
         def note(stage: str, frac: float) -> None:
