@@ -386,14 +386,14 @@ def test_record_future_version(tmp_path):
 
 
 def test_database_order_names_a_missing_record(monkeypatch, capsys, tmp_path):
-    import graspmatch.commands.match as match_cmd
+    import graspmatch.query as query_mod
 
     d = _db_copy(tmp_path)
     meta = json.loads((d / "database.json").read_text())
     (d / "database.json").write_text(json.dumps({**meta, "order": [*meta["order"], "ghost"]}))
     with pytest.raises(DatabaseError, match=re.escape("order lists 'ghost', but there is no records/ghost.json")):
         load_database(d)
-    monkeypatch.setattr(match_cmd, "load_query", lambda *a, **k: None)  # the query is not the point here
+    monkeypatch.setattr(query_mod, "load_query", lambda *a, **k: None)  # the query is not the point here
     code, _, err = run(monkeypatch, capsys, "match", "--database", d)
     assert code == 2 and "ghost" in one_error_line(err, d / "database.json")
 
