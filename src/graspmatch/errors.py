@@ -51,3 +51,7 @@ class NoGraspError(GraspmatchError):
     def __init__(self, message: str, candidates: list | None = None) -> None:
         super().__init__(message)
         self.candidates = list(candidates or [])
+
+
+class SimulationError(GraspmatchError):
+    """A physics simulation cannot be set up or run (no volume, no decomposition, divergence)."""

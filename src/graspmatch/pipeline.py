@@ -102,6 +102,8 @@ def synthesize(
     tendons: str | None = None,
     extra_poses: int | None = None,
     progress: Progress | None = None,
+    simulate: bool = False,
+    rank: str = "q",
 ) -> SynthesisResult:
     """Synthesise ranked grasps for an object (see the module docstring).
 
@@ -129,6 +131,10 @@ def synthesize(
             (ours; default :data:`EXTRA_POSES` in fast mode, 0 in paper mode).  Candidates tried
             this way are marked ``"extra": true``.
         progress: callback(stage, fraction) for progress display.
+        simulate: also simulate every ranked grasp in MuJoCo (:mod:`graspmatch.simulate`); each
+            grasp gets a ``simulation`` object (held, held_directions, per direction results).
+        rank: ``"q"`` (the paper's order, by Q) or ``"sim"`` (implies ``simulate``: by held
+            directions, then held under gravity, then Q).
 
     Raises:
         NoGraspError: when a stage removes every candidate (the message says which).
@@ -151,6 +157,8 @@ def synthesize(
         raise OptionError(f"--mode must be 'paper' or 'fast', not {mode!r}")
     if poses < 1:
         raise OptionError(f"--poses must be at least 1, got {poses}")
+    if rank not in ("q", "sim"):
+        raise OptionError(f"--rank must be 'q' or 'sim', not {rank!r}")
     params = Params(mode=mode, seed=seed)  # type: ignore[arg-type]
     tendons = tendons or ("paper" if mode == "paper" else "anatomical")
     if tendons not in ("paper", "anatomical"):
@@ -349,7 +357,15 @@ def synthesize(
     parameters.update(
         poses=poses, task=str(task), tendons=tendons, database=str(db.root), contact_achieved_m=CONTACT_ACHIEVED_M
     )
-    return SynthesisResult(obj_ref, ranked, rejected, candidates, parameters, seconds, obj.mesh, hand)
+    result = SynthesisResult(obj_ref, ranked, rejected, candidates, parameters, seconds, obj.mesh, hand)
+    if simulate or rank == "sim":
+        from graspmatch.simulate import simulate_result
+
+        t = time.perf_counter()
+        simulate_result(result, mass_kg=mass, mu=params.mu, rank=rank, progress=progress)
+        seconds["simulate"] = time.perf_counter() - t
+        seconds["total"] = time.perf_counter() - t0
+    return result
 
 
 def write_outputs(result: SynthesisResult, out: str | Path) -> list[Path]:

@@ -10,7 +10,7 @@ file's folder unless absolute, and is scaled by ``object.units`` (m, cm, mm); ``
 (cylinder, sphere or box in metres, as :func:`graspmatch.grasp_file.example_grasp` does).
 
 Writes ``grasp_01.png``, ``grasp_02.png``, ... in file order (best first), captioned
-``#rank pose  Q=...``.
+``#rank pose  Q=...`` (and ``held 6/6`` / ``not held 2/6`` when the grasp has a ``simulation``).
 """
 
 from __future__ import annotations
@@ -75,6 +75,7 @@ class GraspToRender:
     hand: HandParams
     contacts_object: FloatArray
     object: ObjectSpec
+    simulation: str | None = None
 
     @property
     def caption(self) -> str:
@@ -85,6 +86,8 @@ class GraspToRender:
         text = " ".join(parts)
         if self.Q is not None:
             text += f"  Q={self.Q:.4g}"
+        if self.simulation:
+            text += f"  {self.simulation}"
         return text
 
 
@@ -212,6 +215,11 @@ def _grasp(path: Path, index: int, g: Any, default_object: Any, hand_default: An
             Q = None
     rank = g.get("rank")
     rank = int(rank) if isinstance(rank, int | float) and not isinstance(rank, bool) else None
+    sim = g.get("simulation")
+    held = None
+    if isinstance(sim, Mapping):  # graspmatch.simulate's result: held under gravity, of 6 directions
+        held = ("sim error" if sim.get("error") else
+                f"{'held' if sim.get('held') else 'not held'} {sim.get('held_directions', 0)}/6")
     return GraspToRender(
         index=index,
         rank=rank,
@@ -222,6 +230,7 @@ def _grasp(path: Path, index: int, g: Any, default_object: Any, hand_default: An
         hand=hand,
         contacts_object=np.array(pts).reshape(-1, 3),
         object=_object_spec(path, where, g.get("object", default_object)),
+        simulation=held,
     )
 
 

@@ -36,6 +36,13 @@ def synthesize_cmd(
             "default: paper in paper mode, anatomical in fast mode."
         ),
     ] = None,
+    simulate: Annotated[
+        bool, typer.Option("--simulate", help="Also simulate each ranked grasp in MuJoCo (held under gravity).")
+    ] = False,
+    rank: Annotated[
+        str, typer.Option("--rank", help="'q' (by task quality, the paper's order) or 'sim' (by held directions "
+                          "in simulation, then held, then Q; implies --simulate).")
+    ] = "q",
     out: Annotated[Path | None, typer.Option(help="Write grasps.json and grasp_NN.glb into this folder.")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print grasps.json on stdout instead of the table.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
@@ -71,6 +78,8 @@ def synthesize_cmd(
             mode=mode,
             tendons=tendons,
             progress=note,
+            simulate=simulate,
+            rank=rank,
         )
     if out is not None:
         write_outputs(res, out)
@@ -79,9 +88,14 @@ def synthesize_cmd(
         return
     con = Console()
     table = Table(title=f"Grasps for {res.object['name']} ({mode} mode, {res.seconds['total']:.2f} s)")
-    for col in ("rank", "pose", "cluster", "Q", "contacts", "max pen. (mm)"):
+    simulated = any("simulation" in g for g in res.grasps)
+    sim_cols = ("held", "held dirs") if simulated else ()
+    for col in ("rank", "pose", "cluster", "Q", "contacts", "max pen. (mm)", *sim_cols):
         table.add_column(col, justify="right" if col != "pose" else "left")
     for g in res.grasps:
+        s = g.get("simulation") or {}
+        held = "error" if s.get("error") else "yes" if s.get("held") else "no"
+        sim_cells = (held, f"{s.get('held_directions', 0)}/6") if simulated else ()
         table.add_row(
             str(g["rank"]),
             g["pose"],
@@ -89,6 +103,7 @@ def synthesize_cmd(
             f"{g['quality']['Q']:.3g}",
             f"{g['contacts_achieved']}/{g['contacts_desired']}",
             f"{1000 * g['max_penetration_m']:.1f}",
+            *sim_cells,
         )
     con.print(table)
     if res.rejected:

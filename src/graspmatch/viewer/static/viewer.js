@@ -311,7 +311,9 @@ function fillTables() {
     const tr = document.createElement('tr');
     tr.dataset.rank = String(g.rank);
     tr.className = 'grasp-row';
-    tr.innerHTML = `<td class="num">${esc(g.rank)}</td><td>${esc(g.pose)}<span class="muted"> c${esc(g.cluster)}</span></td>`
+    tr.innerHTML = `<td class="num">${esc(g.rank)}</td><td>${esc(g.pose)}<span class="muted"> c${esc(g.cluster)}</span>`
+      + (g.simulation ? ` <span class="${g.simulation.held ? 'yes' : 'no'}">${g.simulation.error ? 'sim error' : (g.simulation.held ? 'held' : 'not held')}</span>` : '')
+      + '</td>'
       + `<td class="num">${esc(num(q.Q))}</td><td class="alphas">${esc(alphaCells(q.alphas))}</td>`
       + `<td class="num">${esc(g.contacts_achieved)}/${esc(g.contacts_desired)}</td>`;
     tr.addEventListener('click', () => select(g.rank));
@@ -325,6 +327,11 @@ function fillTables() {
     + `<td class="small">${esc((g.quality || {}).reason || '')}</td></tr>`).join('');
   $('footer').textContent = `graspmatch ${d.graspmatch_version || ''} \u00b7 three.js r${THREE.REVISION}`
     + (EMBED ? ' \u00b7 exported page (self-contained)' : ' \u00b7 served');
+}
+
+function simText(s) {
+  if (s.error) return `error: ${s.error}`;
+  return `${s.held ? 'held' : 'not held'} under gravity, ${s.held_directions}/6 directions held`;
 }
 
 function fillDetails(g) {
@@ -343,6 +350,7 @@ function fillDetails(g) {
       <dt>shape match E<sup>w</sup></dt><dd>${esc(num(match.Ew, 3))}</dd>
       <dt>cluster size</dt><dd>${esc(g.cluster_size ?? '\u2013')}</dd>
       ${q.reason ? `<dt>note</dt><dd>${esc(q.reason)}</dd>` : ''}
+      ${g.simulation ? `<dt>simulation</dt><dd class="${g.simulation.held ? 'yes' : 'no'}">${esc(simText(g.simulation))}</dd>` : ''}
     </dl>
     <h3>&alpha; per task wrench</h3><table class="small"><tbody>${alphas}</tbody></table>
     <h3>Contacts</h3><table class="small"><tbody>${contacts}</tbody></table>`;
