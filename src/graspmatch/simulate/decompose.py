@@ -150,10 +150,10 @@ def convex_pieces(mesh: trimesh.Trimesh, *, name: str = "object", use_cache: boo
     V = np.asarray(mesh.vertices, dtype=np.float64)
     if len(mesh.faces) == 0 or not np.isfinite(V).all():
         raise SimulationError(f"{name}: the mesh has no faces or non-finite vertices; nothing to simulate")
-    hull_volume = 0.0
     try:
-        hull_volume = float(mesh.convex_hull.volume)
-    except Exception:
+        with np.errstate(all="ignore"):
+            hull_volume = float(mesh.convex_hull.volume)
+    except Exception:  # qhull fails on a flat point set
         hull_volume = 0.0
     if hull_volume < MIN_PIECE_VOLUME_M3:
         raise SimulationError(f"{name}: the mesh encloses no volume (flat or degenerate); it cannot be a solid body")

@@ -1,0 +1,356 @@
+"""MuJoCo validation: the scene matches our hand, the sanity ladder, bad input, the CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from helpers import invoke
+from scipy.optimize import least_squares
+
+mujoco = pytest.importorskip("mujoco")
+
+from graspmatch.errors import SimulationError  # noqa: E402
+from graspmatch.hand.model import FINGERS, JOINT_INDEX, JOINT_NAMES, SEGMENT_NAMES, HandModel, HandParams  # noqa: E402
+from graspmatch.hand.tendons import load_tendon_model  # noqa: E402
+from graspmatch.simulate import run as simrun  # noqa: E402
+from graspmatch.simulate import sim_sort_key, simulate_result  # noqa: E402
+from graspmatch.simulate.decompose import convex_pieces  # noqa: E402
+from graspmatch.simulate.run import Simulator, prepare_object  # noqa: E402
+from graspmatch.simulate.scene import SATURATION_RAD, actuator_gains, build_scene, compile_scene  # noqa: E402
+
+HAND = HandModel()
+#: Hand-frame columns of world x, y, z for a palm-up hand (palm normal = hand +y = world +z).
+R_WORLD_HAND_PALM_UP = np.column_stack([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+def _pinch(side_m: float = 0.04) -> tuple[np.ndarray, np.ndarray, float]:
+    """Joint angles, T_object_hand and cube side of a thumb-index pinch of a cube (object frame =
+    cube frame: x along the pinch line, the palm toward +z so a dropped cube falls away from it)."""
+    lim = HAND.joint_limits
+    q = HAND.zero_pose()
+    for f in FINGERS[1:]:  # the other fingers curled out of the way
+        for k, v in (("mcp_flex", 85), ("pip_flex", 100), ("dip_flex", 60)):
+            q[JOINT_INDEX[f"{f}_{k}"]] = np.deg2rad(v)
+    ii = np.array([HAND.contact_id("index_distal_pad")])
+    ti = np.array([HAND.contact_id("thumb_distal_pad")])
+    names = (
+        "index_mcp_flex",
+        "index_mcp_abd",
+        "index_pip_flex",
+        "index_dip_flex",
+        "thumb_cmc_flex",
+        "thumb_cmc_abd",
+        "thumb_mcp_flex",
+        "thumb_mcp_abd",
+        "thumb_ip_flex",
+    )
+    idx = [JOINT_INDEX[n] for n in names]
+
+    def res(x: np.ndarray) -> np.ndarray:
+        qq = q.copy()
+        qq[idx] = x
+        pi, ni = HAND.contact_positions(qq, ii)[0], HAND.contact_outward(qq, ii)[0]
+        pt, nt = HAND.contact_positions(qq, ti)[0], HAND.contact_outward(qq, ti)[0]
+        return np.r_[pt - pi - side_m * ni, 0.03 * (nt + ni)]
+
+    sol = least_squares(res, np.deg2rad([30, 0, 30, 10, 20, 0, 10, 0, 10]), bounds=(lim[idx, 0], lim[idx, 1]))
+    q[idx] = sol.x
+    pi, pt = HAND.contact_positions(q, ii)[0], HAND.contact_positions(q, ti)[0]
+    a = (pt - pi) / np.linalg.norm(pt - pi)
+    c = 0.5 * (pi + pt)
+    z = np.array([0.06, 0.0, 0.0]) - c
+    z -= a * (a @ z)
+    z /= np.linalg.norm(z)
+    T_hand_obj = np.eye(4)
+    T_hand_obj[:3, :3] = np.column_stack([a, np.cross(z, a), z])
+    T_hand_obj[:3, 3] = c
+    return q, np.linalg.inv(T_hand_obj), float(np.linalg.norm(pt - pi)) - 0.001
+
+
+def _cube(side: float) -> trimesh.Trimesh:
+    return trimesh.creation.box(extents=(side, side, side))
+
+
+def _palm_up() -> tuple[np.ndarray, np.ndarray, trimesh.Trimesh]:
+    """A 6 x 6 x 3 cm box lying on the palm of an upturned hand, thumb spread out of the way."""
+    from graspmatch.hand.geometry import local_meshes
+
+    V = np.asarray(local_meshes(HAND)[0].vertices)
+    x0 = 0.06
+    top = V[(np.abs(V[:, 0] - x0) < 0.03) & (np.abs(V[:, 2]) < 0.03), 1].max()
+    T = np.eye(4)
+    T[:3, :3] = R_WORLD_HAND_PALM_UP
+    T[:3, 3] = -R_WORLD_HAND_PALM_UP @ np.array([x0, top + 0.0155, 0.0])
+    q = HAND.zero_pose()
+    q[JOINT_INDEX["thumb_cmc_abd"]] = np.deg2rad(-50)
+    q[JOINT_INDEX["thumb_cmc_flex"]] = np.deg2rad(-20)
+    return q, T, trimesh.creation.box(extents=(0.06, 0.06, 0.03))
+
+
+# ------------------------------------------------------------------ the scene is our hand
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_mujoco_kinematics_match_hand_model(side: str) -> None:
+    hand = HandModel(HandParams(side=side))
+    T = np.eye(4)
+    T[:3, :3] = trimesh.transformations.euler_matrix(0.3, -0.5, 1.1)[:3, :3]
+    T[:3, 3] = [0.3, 0.1, -0.2]
+    box = _cube(0.05)
+    spec = build_scene(
+        hand,
+        load_tendon_model("anatomical"),
+        [(box.vertices, box.faces)],
+        mass_kg=0.1,
+        com_object=np.zeros(3),
+        inertia_object=np.eye(3) * 1e-4,
+        R_world_object=np.eye(3),
+        T_object_hand=T,
+        mu=0.5,
+    )
+    m = compile_scene(spec)
+    d = mujoco.MjData(m)
+    lim = hand.joint_limits
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        q = rng.uniform(lim[:, 0], lim[:, 1])
+        for j, n in enumerate(JOINT_NAMES):
+            d.qpos[m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)]] = q[j]
+            jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
+            assert m.jnt_range[jid] == pytest.approx(lim[j])
+        mujoco.mj_kinematics(m, d)
+        kin = hand.forward(q)
+        for i, s in enumerate(SEGMENT_NAMES):
+            b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"hand_{s}")
+            Tw = T @ kin.T_hand_segment[i]
+            np.testing.assert_allclose(d.xpos[b], Tw[:3, 3], atol=1e-7)
+            np.testing.assert_allclose(d.xmat[b].reshape(3, 3), Tw[:3, :3], atol=1e-7)
+
+
+def test_actuators_come_from_the_tendon_capacity() -> None:
+    tendons = load_tendon_model("anatomical")
+    kp, frange = actuator_gains(tendons)
+    tr = tendons.torque_range()
+    np.testing.assert_allclose(frange, tr)
+    np.testing.assert_allclose(kp * SATURATION_RAD, np.maximum(-tr[:, 0], tr[:, 1]))
+    flex = [JOINT_INDEX[n] for n in JOINT_NAMES if n.endswith("_flex")]
+    assert np.all(tr[flex, 1] > -tr[flex, 0])  # flexors stronger than extensors
+    m = compile_scene(
+        build_scene(
+            HAND,
+            tendons,
+            [(_cube(0.04).vertices, _cube(0.04).faces)],
+            mass_kg=0.1,
+            com_object=np.zeros(3),
+            inertia_object=np.eye(3) * 1e-4,
+            R_world_object=np.eye(3),
+            T_object_hand=np.eye(4),
+            mu=0.5,
+        )
+    )
+    assert m.nu == 21
+    np.testing.assert_allclose(m.actuator_forcerange, tr)
+    np.testing.assert_allclose(m.actuator_gainprm[:, 0], kp)
+
+
+# ------------------------------------------------------------------ the sanity ladder
+def test_palm_up_box_is_held_under_minus_z_not_plus_z() -> None:
+    q, T, box = _palm_up()
+    s = Simulator(prepare_object(box, 0.1, np.eye(3)), HAND, mu=0.5).run(q, T)
+    assert "error" not in s
+    assert s["held"] is True
+    assert s["directions"]["-z"]["held"] and s["directions"]["-z"]["displacement_m"] < 0.01
+    assert not s["directions"]["+z"]["held"] and s["directions"]["+z"]["displacement_m"] > 0.5  # flew off
+    assert s["held_directions"] < 6
+
+
+def test_pinch_of_a_light_cube_holds_with_friction_and_slips_without() -> None:
+    q, T, side = _pinch()
+    obj = prepare_object(_cube(side), 0.03, np.eye(3))
+    held = Simulator(obj, HAND, mu=0.5).run(q, T)
+    slippery = Simulator(obj, HAND, mu=0.01).run(q, T)
+    assert held["held"] is True and held["held_directions"] == 6
+    assert held["directions"]["-z"]["displacement_m"] < 0.01
+    assert slippery["held"] is False
+    assert slippery["directions"]["-z"]["displacement_m"] > 0.1
+    assert slippery["mu"] == 0.01 and held["mu"] == 0.5
+
+
+def test_fingers_3_cm_off_the_object_do_not_hold() -> None:
+    q, T, side = _pinch()
+    T_off = T.copy()
+    T_off[2, 3] += 0.03  # the hand 3 cm above the cube (the palm side): the pads miss it
+    s = Simulator(prepare_object(_cube(side), 0.03, np.eye(3)), HAND, mu=0.5).run(q, T_off)
+    assert s["held"] is False and s["held_directions"] == 0
+    assert s["directions"]["-z"]["displacement_m"] > 1.0  # free fall for 1 s: 4.9 m
+
+
+def test_result_fields_and_units() -> None:
+    q, T, side = _pinch()
+    s = Simulator(prepare_object(_cube(side), 0.03, np.eye(3)), HAND).run(q, T, duration_s=0.2)
+    assert set(s["directions"]) == {"+x", "-x", "+y", "-y", "+z", "-z"}
+    for v in s["directions"].values():
+        assert v["held"] == (v["displacement_m"] < 0.02 and v["rotation_deg"] < 20.0)
+    assert s["held_directions"] == sum(v["held"] for v in s["directions"].values())
+    assert s["duration_s"] == 0.2 and s["mass_kg"] == 0.03 and s["settle_drift_m"] < 0.005
+
+
+# ------------------------------------------------------------------ decomposition and bad input
+def test_convex_mesh_is_not_decomposed_and_concave_one_is_cached(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path))
+    p = convex_pieces(_cube(0.05))
+    assert not p.decomposed and len(p.pieces) == 1
+    a = trimesh.creation.box(extents=(0.08, 0.02, 0.02))
+    b = trimesh.creation.box(extents=(0.02, 0.08, 0.02))
+    b.apply_translation((0.03, 0.03, 0.0))
+    L = trimesh.boolean.union([a, b])
+    first = convex_pieces(L)
+    assert first.decomposed and not first.cached and len(first.pieces) >= 2
+    assert list((tmp_path / "coacd").glob(f"{first.key}.npz"))
+    again = convex_pieces(L)
+    assert again.cached and len(again.pieces) == len(first.pieces)
+    vol = sum(trimesh.Trimesh(v, f).volume for v, f in first.pieces)
+    assert vol == pytest.approx(L.volume, rel=0.15)  # the pieces cover the L, not its hull
+
+
+def test_flat_mesh_and_bad_mass_are_clear_errors() -> None:
+    flat = trimesh.Trimesh(
+        vertices=[[0, 0, 0], [0.05, 0, 0], [0, 0.05, 0], [0.05, 0.05, 0]], faces=[[0, 1, 2], [1, 3, 2]]
+    )
+    with pytest.raises(SimulationError, match="no volume"):
+        prepare_object(flat, 0.1, np.eye(3), name="sheet")
+    with pytest.raises(SimulationError, match="mass"):
+        prepare_object(_cube(0.04), 0.0, np.eye(3))
+
+
+def test_diverging_simulation_is_an_error_not_held(monkeypatch: pytest.MonkeyPatch) -> None:
+    q, T, side = _pinch()
+    monkeypatch.setattr(simrun, "MAX_SPEED_M_S", 1e-9)  # any motion now counts as exploding
+    s = Simulator(prepare_object(_cube(side), 0.03, np.eye(3)), HAND).run(q, T, duration_s=0.1)
+    assert s["held"] is False and "diverged" in s["error"]
+
+
+# ------------------------------------------------------------------ ranking and the result hook
+def _result(tmp_path: Path):
+    from graspmatch.pipeline import SynthesisResult
+
+    q, T, side = _pinch()
+    T_off = T.copy()
+    T_off[2, 3] += 0.03
+    mesh = _cube(side)
+
+    def g(Tg: np.ndarray, Q: float, rank: int) -> dict:
+        return {
+            "rank": rank,
+            "pose": "pinch",
+            "cluster": 0,
+            "quality": {"Q": Q},
+            "T_object_hand": Tg.tolist(),
+            "joint_angles": HAND.angles_to_dict(q),
+            "contacts": [],
+            "contacts_achieved": 2,
+            "contacts_desired": 2,
+            "max_penetration_m": 0.0,
+        }
+
+    obj = {"path": None, "name": "cube", "units": "m", "up": "+z", "mass_kg": 0.03}
+    return SynthesisResult(
+        obj, [g(T_off, 2.0, 1), g(T, 1.0, 2)], [], [], {"mu": 0.5, "tendons": "anatomical"}, {}, mesh, HAND
+    )
+
+
+def test_simulate_result_ranks_by_simulation(tmp_path: Path) -> None:
+    res = simulate_result(_result(tmp_path), rank="q", duration_s=0.5)
+    assert [g["quality"]["Q"] for g in res.grasps] == [2.0, 1.0]  # the paper's order kept
+    assert [g["simulation"]["held"] for g in res.grasps] == [False, True]
+    assert res.parameters["simulation"]["rank"] == "q" and res.parameters["simulation"]["squeeze_deg"] == 10.0
+    res = simulate_result(_result(tmp_path), rank="sim", duration_s=0.5)
+    assert [g["quality"]["Q"] for g in res.grasps] == [1.0, 2.0]
+    assert [g["rank"] for g in res.grasps] == [1, 2]
+    assert sorted(res.grasps, key=sim_sort_key) == res.grasps
+    json.dumps(res.to_json())  # plain JSON
+
+
+def test_simulate_result_rejects_unknown_rank(tmp_path: Path) -> None:
+    from graspmatch.errors import OptionError
+
+    with pytest.raises(OptionError, match="rank"):
+        simulate_result(_result(tmp_path), rank="best")
+
+
+# ------------------------------------------------------------------ the command
+def _folder(tmp_path: Path) -> Path:
+    res = _result(tmp_path)
+    d = tmp_path / "out"
+    d.mkdir()
+    res.mesh.export(d / "object.ply")
+    data = res.to_json()
+    data["object"] = {**data["object"], "path": "object.ply"}
+    (d / "grasps.json").write_text(json.dumps(data))
+    return d
+
+
+def test_simulate_command_writes_simulation_json(tmp_path: Path) -> None:
+    from graspmatch.commands import simulate
+
+    d = _folder(tmp_path)
+    code, r = invoke([simulate], "simulate", d, "--duration", "0.5", "--quiet")
+    assert code == 0, r.output
+    assert "held" in r.output and "simulation.json" in r.output.replace("\n", "")
+    out = json.loads((d / "simulation.json").read_text())
+    assert out["format"] == "graspmatch.simulation" and out["protocol"]["mu"] == 0.5
+    assert [g["simulation"]["held"] for g in out["grasps"]] == [False, True]
+    code, r = invoke(
+        [simulate], "simulate", d / "grasps.json", "--index", "1", "--mu", "0.01", "--json", "--duration", "0.5"
+    )
+    assert code == 0, r.output
+    one = json.loads(r.output)
+    assert [g["index"] for g in one["grasps"]] == [1] and one["grasps"][0]["simulation"]["held"] is False
+
+
+def test_export_mjcf_opens_in_mujoco(tmp_path: Path) -> None:
+    from graspmatch.commands import simulate
+
+    d = _folder(tmp_path)
+    code, r = invoke([simulate], "simulate", d, "--index", "1", "--export-mjcf", tmp_path / "scene.xml")
+    assert code == 0, r.output
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "scene.xml"))
+    assert m.nu == 21 and m.nkey == 1 and (tmp_path / "scene_meshes" / "hand_palm.stl").is_file()
+    data = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, data, 0)
+    mujoco.mj_forward(m, data)
+    assert data.ncon > 0  # the exported grasp touches the cube
+
+
+def test_simulate_command_bad_input(tmp_path: Path) -> None:
+    from graspmatch.commands import simulate
+
+    code, r = invoke([simulate], "simulate", tmp_path / "nothing")
+    assert code == 2 and "no such file or folder" in str(r.exception)
+    d = _folder(tmp_path)
+    code, r = invoke([simulate], "simulate", d, "--index", "7")
+    assert code == 2 and "out of range" in str(r.exception)
+    (d / "grasps.json").write_text("{")
+    code, r = invoke([simulate], "simulate", d)
+    assert code == 2 and "not valid JSON" in str(r.exception)
+
+
+def test_render_caption_shows_held(tmp_path: Path) -> None:
+    from graspmatch.commands.render import read_grasps_for_render
+
+    d = _folder(tmp_path)
+    data = json.loads((d / "grasps.json").read_text())
+    data["grasps"][0]["simulation"] = {"held": True, "held_directions": 5}
+    data["grasps"][1]["simulation"] = {"held": False, "held_directions": 2}
+    (d / "grasps.json").write_text(json.dumps(data))
+    caps = [g.caption for g in read_grasps_for_render(d / "grasps.json")]
+    assert caps[0].endswith("held 5/6") and caps[1].endswith("not held 2/6")
