@@ -5,22 +5,21 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 import trimesh
-from helpers import invoke
 from scipy.optimize import least_squares
 
-mujoco = pytest.importorskip("mujoco")
-
-from graspmatch.errors import SimulationError  # noqa: E402
-from graspmatch.hand.model import FINGERS, JOINT_INDEX, JOINT_NAMES, SEGMENT_NAMES, HandModel, HandParams  # noqa: E402
-from graspmatch.hand.tendons import load_tendon_model  # noqa: E402
-from graspmatch.simulate import run as simrun  # noqa: E402
-from graspmatch.simulate import sim_sort_key, simulate_result  # noqa: E402
-from graspmatch.simulate.decompose import convex_pieces  # noqa: E402
-from graspmatch.simulate.run import Simulator, prepare_object  # noqa: E402
-from graspmatch.simulate.scene import SATURATION_RAD, actuator_gains, build_scene, compile_scene  # noqa: E402
+from graspmatch.errors import SimulationError
+from graspmatch.hand.model import FINGERS, JOINT_INDEX, JOINT_NAMES, SEGMENT_NAMES, HandModel, HandParams
+from graspmatch.hand.tendons import load_tendon_model
+from graspmatch.simulate import run as simrun
+from graspmatch.simulate import sim_sort_key, simulate_result
+from graspmatch.simulate.decompose import convex_pieces
+from graspmatch.simulate.run import Simulator, prepare_object
+from graspmatch.simulate.scene import SATURATION_RAD, actuator_gains, build_scene, compile_scene
+from helpers import invoke
 
 HAND = HandModel()
 #: Hand-frame columns of world x, y, z for a palm-up hand (palm normal = hand +y = world +z).
