@@ -406,6 +406,12 @@ def run_experiments(
     note("real meshes", 0.8)
     _real_meshes(R, db, cols, params, can_render, note)
 
+    # ------------------------------------------------------------ physical validation (MuJoCo)
+    note("physical validation (MuJoCo)", 0.9)
+    from graspmatch.experiments.simulation import experiment_section
+
+    R.results["simulation"], R.timings["simulation"] = experiment_section(config.data_dir, config.quick, config.seed)
+
     R.timings["total_s"] = time.perf_counter() - t_start
     note("report", 0.97)
     (out / "results.json").write_text(json.dumps(_jsonable(R.results), indent=1) + "\n")

@@ -84,6 +84,9 @@ def build_report(R: Any) -> Document:  # R: ExperimentResults
     _fig21(doc, res)
     _task(doc, res, figs)
     _real(doc, res, figs)
+    from graspmatch.experiments.simulation import write_section
+
+    write_section(doc, res.get("simulation"))
     _timings(doc, res, tim)
     return doc
 

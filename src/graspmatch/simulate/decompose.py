@@ -6,9 +6,9 @@ its surface split into convex pieces.  :func:`convex_pieces` returns them:
 * a mesh that is already convex (trimesh's ``is_convex``) is its own single piece (no
   decomposition);
 * otherwise CoACD (Wei et al. 2022) decomposes it with :data:`COACD_OPTIONS`.  Scans are first
-  reduced to at most :data:`DECIMATE_FACES` faces by quadric decimation (``fast_simplification``)
-  when it is installed: CoACD's cost grows with the face count and a 16k-face YCB scan takes
-  about 80 s at CoACD's own defaults on this machine, against the 20 s the issue allows.
+  reduced to at most :data:`DECIMATE_FACES` faces by quadric decimation (``fast_simplification``,
+  skipped if it is not installed): CoACD's cost grows with the face count, and the 16k-face YCB
+  mustard bottle takes about 80 s at CoACD's own defaults on this machine.
 
 Pieces are cached by a SHA-256 of the mesh's vertex and face arrays and of the options, as one
 ``.npz`` file in ``platformdirs.user_cache_dir("graspmatch")/coacd``, so each mesh is decomposed
@@ -34,27 +34,28 @@ from graspmatch.errors import SimulationError
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-#: CoACD options (ours, chosen for speed at grasp scale): concavity threshold 0.05 (CoACD's
-#: default), at most 16 pieces of at most 64 hull vertices each (collision cost grows with both),
-#: a lighter tree search than CoACD's default (60 iterations of 10 nodes instead of 150 of 20) and
-#: no manifold pre-processing (our loader has already repaired the mesh; the pre-processing
-#: remeshes at a coarse voxel resolution and costs most of the time).
+#: CoACD options (ours, chosen for speed at grasp scale): concavity threshold 0.08 (CoACD's default
+#: 0.05 splits a YCB mug into the same 16 pieces but takes twice as long), at most 16 pieces of at
+#: most 64 hull vertices each (collision cost grows with both), a lighter tree search than CoACD's
+#: default (30 iterations of 10 nodes, depth 2, instead of 150 of 20, depth 3), and no manifold
+#: pre-processing (our loader has already repaired the mesh; the pre-processing remeshes at a
+#: coarse voxel resolution and costs most of the time).
 COACD_OPTIONS: dict[str, object] = {
-    "threshold": 0.05,
+    "threshold": 0.08,
     "max_convex_hull": 16,
     "preprocess_mode": "off",
-    "resolution": 1000,
+    "resolution": 500,
     "mcts_nodes": 10,
-    "mcts_iterations": 60,
-    "mcts_max_depth": 3,
+    "mcts_iterations": 30,
+    "mcts_max_depth": 2,
     "merge": True,
     "decimate": True,
     "max_ch_vertex": 64,
     "seed": 0,
 }
-#: Meshes with more faces are decimated to this many before CoACD (when fast_simplification is
-#: available).  3000 faces keep the shape of a YCB scan to well under a millimetre.
-DECIMATE_FACES = 3000
+#: Meshes with more faces are decimated to this many before CoACD (fast_simplification's quadric
+#: decimation); 2000 faces keep a YCB scan's shape to about a millimetre.
+DECIMATE_FACES = 2000
 #: A piece whose convex hull encloses less than this is dropped [m^3] (1 mm^3: slivers).
 MIN_PIECE_VOLUME_M3 = 1e-9
 #: Bump when the decomposition recipe changes, so old cache entries are not reused.

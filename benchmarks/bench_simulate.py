@@ -1,0 +1,94 @@
+"""Benchmark: physical validation in MuJoCo on real meshes, fast and paper mode, in one run.
+
+For 11 YCB scans and 4 GRAB objects from ``../shared/data`` (whole object, default options,
+built-in database), synthesises in each mode with ``simulate=True`` and prints: the fraction of
+top grasps (by Q) held under gravity and their mean held directions, the fraction of all ranked
+grasps held, and the same for the top grasp by ``--rank sim``; then the speed figures: convex
+decomposition time per mesh (uncached, CPU and wall seconds) and the wall time of one grasp's
+6 directions with the decomposition cached.
+
+    python benchmarks/bench_simulate.py [--modes fast,paper] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+import warnings
+from pathlib import Path
+
+from graspmatch.experiments.simulation import (
+    OBJECT_HEADER,
+    SIM_OBJECTS,
+    SUMMARY_HEADER,
+    object_rows,
+    run_simulation,
+    summary_rows,
+)
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+def _print_table(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> None:
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
+    for r in (header, *rows):
+        print("  ".join(str(x).ljust(w) for x, w in zip(r, widths, strict=True)))
+    print()
+
+
+def decomposition_times() -> list[tuple[str, int, int, float, float]]:
+    """(mesh, faces, pieces, cpu s, wall s) of an uncached decomposition of each mesh."""
+    from graspmatch.objects import load_object
+    from graspmatch.simulate.decompose import convex_pieces
+
+    out = []
+    for f, up in SIM_OBJECTS:
+        if not (DATA / f).is_file():
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            o = load_object(DATA / f, units="m", up=up)
+        t, w = time.process_time(), time.perf_counter()
+        p = convex_pieces(o.mesh, use_cache=False)
+        out.append((f, len(o.mesh.faces), len(p.pieces) if p.decomposed else 0, time.process_time() - t,
+                    time.perf_counter() - w))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--modes", default="fast,paper")
+    ap.add_argument("--json", type=Path, default=None, help="also write the numbers to this file")
+    ap.add_argument("--no-decomposition-timing", action="store_true")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    if not DATA.is_dir():
+        raise SystemExit(f"no shared data folder at {DATA}")
+    modes = tuple(m.strip() for m in args.modes.split(","))
+    t0 = time.perf_counter()
+    sim = run_simulation(DATA, modes=modes, progress=lambda s, f: print(f"[{time.perf_counter() - t0:6.0f} s] {s}",
+                                                                       flush=True))
+    print("\nTop grasp held under gravity (world -z), built-in database, whole objects, default options")
+    _print_table(SUMMARY_HEADER, summary_rows(sim))
+    _print_table(OBJECT_HEADER, object_rows(sim))
+    print(f"Human grasps: {sim['human']}\n")
+    per_grasp = [s for r in sim["objects"] for s in (r.get("seconds") or {}).get("per_grasp", []) if s]
+    if per_grasp:
+        print(f"one grasp's 6 directions (decomposition cached, wall, {len(per_grasp)} grasps): median "
+              f"{statistics.median(per_grasp):.2f} s, max {max(per_grasp):.2f} s")
+    dec = [] if args.no_decomposition_timing else decomposition_times()
+    if dec:
+        print("\nconvex decomposition, uncached (CPU s / wall s):")
+        for f, nf, npc, c, w in dec:
+            print(f"  {f:34s} {nf:6d} faces  {npc:3d} pieces  {c:6.1f} / {w:6.1f}")
+    if args.json:
+        sim["decomposition"] = [{"file": f, "faces": nf, "pieces": npc, "cpu_s": c, "wall_s": w}
+                                for f, nf, npc, c, w in dec]
+        args.json.write_text(json.dumps(sim, indent=1) + "\n")
+    print(f"\ntotal {time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

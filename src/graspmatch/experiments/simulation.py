@@ -1,0 +1,219 @@
+"""Physical validation on real meshes: do the synthesised grasps hold the object in MuJoCo?
+
+For each mesh (YCB scans and GRAB objects from ``../shared/data``, whole object, default options,
+built-in database) and each mode (fast, paper), one synthesis with ``simulate=True``: every ranked
+grasp is simulated once with the fixed protocol of :mod:`graspmatch.simulate`.  From that one run:
+
+* **by Q** (the paper's order): the top grasp held under gravity (world -z) and its held
+  directions (of 6); also the fraction of all ranked grasps held;
+* **by simulation** (``--rank sim``: held directions, then held, then Q): the same for the top
+  grasp of that order (the same simulations, re-ordered: no second run).
+
+Human grasps (YCB-Affordance, posed on our hand) are the reference once the human-database import
+exists; until then the section says they are not available.
+
+:func:`run_simulation` computes (used by ``graspmatch experiments`` and
+``benchmarks/bench_simulate.py``); :func:`write_section` adds the report section.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+Progress = Callable[[str, float], None]
+
+#: Meshes of the measurement: (file under the data folder, up axis).  The 12 of
+#: :data:`graspmatch.experiments.runner.REAL_OBJECTS` plus three more YCB objects, so that 11
+#: YCB scans and 4 GRAB objects are measured.
+SIM_OBJECTS: tuple[tuple[str, str], ...] = (
+    ("ycb/054_softball.ply", "+z"),
+    ("ycb/055_baseball.ply", "+z"),
+    ("ycb/056_tennis_ball.ply", "+z"),
+    ("ycb/057_racquetball.ply", "+z"),
+    ("ycb/025_mug.ply", "+z"),
+    ("ycb/002_master_chef_can.ply", "+z"),
+    ("ycb/005_tomato_soup_can.ply", "+z"),
+    ("ycb/006_mustard_bottle.ply", "+z"),
+    ("ycb/010_potted_meat_can.ply", "+z"),
+    ("ycb/013_apple.ply", "+z"),
+    ("ycb/061_foam_brick.ply", "+z"),
+    ("grab_objects/lightbulb.stl", "+x"),
+    ("grab_objects/waterbottle.stl", "+z"),
+    ("grab_objects/mouse.stl", "+z"),
+    ("grab_objects/phone.stl", "+y"),
+)
+#: What the quick run keeps.
+QUICK_SIM_OBJECTS = ("ycb/055_baseball.ply", "grab_objects/mouse.stl")
+HUMAN_REFERENCE = (
+    "not available: the YCB-Affordance human grasps are not yet importable as a grasp database "
+    "(the human-database issue is open), so no human grasps were posed on our hand and simulated"
+)
+
+
+def _top(grasps: list[dict[str, Any]], key: Callable[[dict[str, Any]], Any]) -> dict[str, Any] | None:
+    return min(grasps, key=key) if grasps else None
+
+
+def run_simulation(
+    data_dir: str | Path,
+    *,
+    modes: tuple[str, ...] = ("fast", "paper"),
+    objects: tuple[tuple[str, str], ...] = SIM_OBJECTS,
+    seed: int = 0,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Synthesise and simulate each mesh in each mode (module docstring); JSON-ready numbers.
+
+    Returns:
+        ``{"objects": [{"file", "mode", "error", "ranked", "held_all", "top_q": {...},
+        "top_sim": {...}, "seconds": {...}}, ...], "summary": {mode: {...}}, "human": str,
+        "missing": [...]}``.
+    """
+    from graspmatch.errors import GraspmatchError
+    from graspmatch.objects import load_object
+    from graspmatch.pipeline import synthesize
+    from graspmatch.simulate import protocol, sim_sort_key
+
+    note = progress or (lambda stage, frac: None)
+    data = Path(data_dir)
+    missing = [f for f, _ in objects if not (data / f).is_file()]
+    chosen = [(f, up) for f, up in objects if f not in missing]
+    rows: list[dict[str, Any]] = []
+    n = len(chosen) * len(modes)
+    for i, (f, up) in enumerate(chosen):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            obj = load_object(data / f, units="m", up=up, name=Path(f).stem)
+        for j, mode in enumerate(modes):
+            note(f"simulation: {f} ({mode})", (i * len(modes) + j) / max(n, 1))
+            row: dict[str, Any] = {"file": f, "mode": mode, "error": None}
+            t0 = time.perf_counter()
+            try:
+                res = synthesize(obj, mode=mode, seed=seed, simulate=True)
+            except GraspmatchError as e:
+                row.update(error=str(e), ranked=0)
+                rows.append(row)
+                continue
+            gs = res.grasps
+            sims = [g["simulation"] for g in gs]
+
+            def brief(g: dict[str, Any] | None) -> dict[str, Any] | None:
+                if g is None:
+                    return None
+                s = g["simulation"]
+                dz = (s.get("directions") or {}).get("-z") or {}
+                return {"pose": g["pose"], "Q": g["quality"]["Q"], "held": bool(s.get("held")),
+                        "held_directions": int(s.get("held_directions", 0)), "error": s.get("error"),
+                        "displacement_m": dz.get("displacement_m"), "rotation_deg": dz.get("rotation_deg")}
+
+            row.update(
+                ranked=len(gs),
+                mass_kg=res.object["mass_kg"],
+                held_all=float(np.mean([bool(s.get("held")) for s in sims])) if sims else None,
+                errors=sum(1 for s in sims if s.get("error")),
+                top_q=brief(_top(gs, lambda g: -g["quality"]["Q"])),
+                top_sim=brief(_top(gs, sim_sort_key)),
+                seconds={"synthesize": res.seconds["total"] - res.seconds.get("simulate", 0.0),
+                         "simulate": res.seconds.get("simulate", 0.0),
+                         "per_grasp": [s.get("seconds") for s in sims], "wall": time.perf_counter() - t0},
+            )
+            rows.append(row)
+    summary: dict[str, Any] = {}
+    for mode in modes:
+        ok = [r for r in rows if r["mode"] == mode and r.get("top_q")]
+        summary[mode] = {
+            "objects": len([r for r in rows if r["mode"] == mode]),
+            "with_grasps": len(ok),
+            "top_q_held": sum(r["top_q"]["held"] for r in ok),
+            "top_q_mean_held_directions": float(np.mean([r["top_q"]["held_directions"] for r in ok])) if ok else None,
+            "all_ranked_held": float(np.mean([r["held_all"] for r in ok])) if ok else None,
+            "top_sim_held": sum(r["top_sim"]["held"] for r in ok),
+            "top_sim_mean_held_directions": (float(np.mean([r["top_sim"]["held_directions"] for r in ok]))
+                                             if ok else None),
+        }
+    return {"objects": rows, "summary": summary, "human": HUMAN_REFERENCE, "missing": missing,
+            "protocol": protocol(), "data_dir": str(data)}
+
+
+def experiment_section(data_dir: Path | None, quick: bool, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The section's numbers (deterministic for a seed) and its timings, for ``graspmatch experiments``.
+
+    ``quick``: two meshes, fast mode only.
+    """
+    if data_dir is None or not Path(data_dir).is_dir():
+        return {"skipped": "the shared data folder (../shared/data) is absent; no real meshes simulated"}, {}
+    objects = tuple(o for o in SIM_OBJECTS if not quick or o[0] in QUICK_SIM_OBJECTS)
+    sim = run_simulation(data_dir, modes=("fast",) if quick else ("fast", "paper"), objects=objects, seed=seed)
+    timings = {f"{r['mode']}|{r['file']}": r.pop("seconds") for r in sim["objects"] if "seconds" in r}
+    return sim, timings
+
+
+def _frac(k: int, n: int) -> str:
+    return f"{k}/{n} ({100.0 * k / n:.0f} %)" if n else "-"
+
+
+def summary_rows(sim: dict[str, Any]) -> list[tuple[str, ...]]:
+    """The headline table: per mode, top grasp by Q and by simulation."""
+    rows = []
+    for mode, s in sim["summary"].items():
+        n = s["objects"]
+        rows.append((mode, str(n), str(s["with_grasps"]), _frac(s["top_q_held"], n),
+                     "-" if s["top_q_mean_held_directions"] is None else f"{s['top_q_mean_held_directions']:.2f}",
+                     "-" if s["all_ranked_held"] is None else f"{100 * s['all_ranked_held']:.0f} %",
+                     _frac(s["top_sim_held"], n),
+                     "-" if s["top_sim_mean_held_directions"] is None else f"{s['top_sim_mean_held_directions']:.2f}"))
+    return rows
+
+
+SUMMARY_HEADER = ("mode", "objects", "with a ranked grasp", "top by Q held (-z)", "top by Q: mean held dirs",
+                  "all ranked grasps held", "top by sim held (-z)", "top by sim: mean held dirs")
+
+
+def object_rows(sim: dict[str, Any]) -> list[tuple[str, ...]]:
+    """One row per mesh and mode."""
+    out = []
+    for r in sim["objects"]:
+        if r.get("error") or not r.get("top_q"):
+            out.append((r["file"], r["mode"], "0", "-", "-", "-", "-", r.get("error") or "no ranked grasp"))
+            continue
+        tq, ts = r["top_q"], r["top_sim"]
+
+        def cell(t: dict[str, Any]) -> str:
+            return f"{t['pose']}: {'held' if t['held'] else 'not held'} {t['held_directions']}/6"
+
+        dz = tq["displacement_m"]
+        out.append((r["file"], r["mode"], str(r["ranked"]), cell(tq), "-" if dz is None else f"{1000 * dz:.0f}",
+                    cell(ts), f"{100 * r['held_all']:.0f} %", tq["error"] or ""))
+    return out
+
+
+OBJECT_HEADER = ("mesh", "mode", "ranked", "top by Q", "top by Q: -z displacement (mm)", "top by sim",
+                 "ranked grasps held", "note")
+
+
+def write_section(doc: Any, sim: dict[str, Any] | None) -> None:
+    """Add the report section ("Physical validation in MuJoCo") to a report Document."""
+    doc.h(1, "Physical validation in MuJoCo")
+    if sim is None:
+        return
+    if "skipped" in sim:
+        doc.p(f"Skipped: {sim['skipped']}.")
+        return
+    p = sim["protocol"]
+    doc.p(f"Every ranked grasp simulated once (MuJoCo, `graspmatch.simulate`): squeeze {p['squeeze_deg']:g} deg of "
+          f"extra flexion, settle {p['settle_s']:g} s with the object welded, then gravity along each of "
+          f"{', '.join(p['directions'])} for 1 s from the same start; held when the centre moves < "
+          f"{100 * p['held_displacement_m']:g} cm and the object turns < {p['held_rotation_deg']:g} deg. "
+          "Built-in database, whole objects, default options, mu = 0.5, mass volume x 500 kg/m^3.")
+    doc.table(SUMMARY_HEADER, summary_rows(sim), "Top grasp held under gravity (world -z) per mesh.")
+    doc.table(OBJECT_HEADER, object_rows(sim))
+    doc.p(f"Human grasps (reference): {sim['human']}.")
+
+
+__all__ = ["SIM_OBJECTS", "experiment_section", "run_simulation", "write_section"]
