@@ -1,0 +1,56 @@
+"""MuJoCo validation on real data and through the whole pipeline."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from helpers import DATA
+
+from graspmatch.simulate import sim_sort_key
+from graspmatch.simulate.decompose import convex_pieces
+
+MUSTARD = DATA / "ycb" / "006_mustard_bottle.ply"
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+@pytest.mark.skipif(not MUSTARD.is_file(), reason=f"real data absent: {MUSTARD}")
+def test_scan_decomposes_into_pieces_that_cover_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from graspmatch.objects import load_object
+
+    monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        obj = load_object(MUSTARD, units="m")
+    assert len(obj.mesh.faces) > 16000 and not obj.mesh.is_convex
+    p = convex_pieces(obj.mesh)
+    assert p.decomposed and 2 <= len(p.pieces) <= 16
+    hulls = [trimesh.Trimesh(v, f) for v, f in p.pieces]
+    assert all(h.is_convex for h in hulls)
+    vol = sum(h.volume for h in hulls)
+    assert obj.mesh.volume * 0.9 < vol < obj.mesh.convex_hull.volume * 1.05
+    lo, hi = obj.mesh.bounds
+    for h in hulls:
+        assert np.all(h.bounds[0] >= lo - 0.003) and np.all(h.bounds[1] <= hi + 0.003)
+    assert convex_pieces(obj.mesh).cached
+
+
+def test_synthesize_rank_sim_orders_by_simulation() -> None:
+    from graspmatch.pipeline import synthesize
+
+    res = synthesize(None, top=3, rank="sim")  # the built-in spray bottle
+    assert res.grasps and all("simulation" in g for g in res.grasps)
+    assert res.parameters["simulation"]["rank"] == "sim"
+    assert [g["rank"] for g in res.grasps] == list(range(1, len(res.grasps) + 1))
+    assert sorted(res.grasps, key=sim_sort_key) == res.grasps
+    for g in res.grasps:
+        s = g["simulation"]
+        assert s.get("error") or set(s["directions"]) == {"+x", "-x", "+y", "-y", "+z", "-z"}
+    assert res.seconds["simulate"] > 0
