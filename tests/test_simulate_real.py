@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from helpers import DATA
 
 from graspmatch.simulate import sim_sort_key
 from graspmatch.simulate.decompose import convex_pieces
+from helpers import DATA
 
 MUSTARD = DATA / "ycb" / "006_mustard_bottle.ply"
 
