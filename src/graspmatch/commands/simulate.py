@@ -94,7 +94,6 @@ def simulate_cmd(
         def note(stage: str, frac: float) -> None:
             prog.update(bar, description=stage, completed=frac)
 
-        hands: dict[object, HandModel] = {}
         if export_mjcf is not None:
             e = entries[0]
             hand = HandModel(e.hand)
@@ -102,13 +101,28 @@ def simulate_cmd(
             p = spec.write(export_mjcf)
             typer.echo(f"wrote {p} and {len(spec.assets)} mesh file(s) in {p.parent / (p.stem + '_meshes')}")
             return
-        sims = []
+        sims: list[dict] = [{} for _ in entries]
+        by_hand: dict[object, list[int]] = {}
         for k, e in enumerate(entries):
-            hand = hands.setdefault(e.hand, HandModel(e.hand))
-            note(f"simulate grasp {k + 1}/{len(entries)}", k / len(entries))
-            sims += simulate_grasps(
-                sim_obj, hand, [(e.q, e.T_object_hand)], mu=mu_v, duration_s=duration, tendons=tendons
+            by_hand.setdefault(e.hand, []).append(k)
+        done = 0
+        for hp, ks in by_hand.items():  # one compiled scene per hand size
+
+            def step(stage: str, frac: float, base: int = done, n: int = len(ks)) -> None:
+                note(f"simulate grasp {base + round(frac * n) + 1}/{len(entries)}", (base + frac * n) / len(entries))
+
+            res = simulate_grasps(
+                sim_obj,
+                HandModel(hp),
+                [(entries[k].q, entries[k].T_object_hand) for k in ks],
+                mu=mu_v,
+                duration_s=duration,
+                tendons=tendons,
+                progress=step,
             )
+            for k, r in zip(ks, res, strict=True):
+                sims[k] = r
+            done += len(ks)
     payload = {
         "source": inp.path.name,
         "object": {
