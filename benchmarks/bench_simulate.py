@@ -57,6 +57,29 @@ def decomposition_times() -> list[tuple[str, int, int, float, float]]:
     return out
 
 
+def grasp_timing(repeats: int = 3) -> tuple[float, float, int]:
+    """Median wall and CPU seconds of one grasp's 6 directions (mustard bottle, top grasp, decomposition
+    cached, scene compiled), and the number of threads MuJoCo's rollout used."""
+    from graspmatch.objects import load_object
+    from graspmatch.pipeline import synthesize
+    from graspmatch.simulate.run import Simulator, _n_threads, prepare_object
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        o = load_object(DATA / "ycb" / "006_mustard_bottle.ply", units="m", up="+z")
+    res = synthesize(o, top=1)
+    g = res.grasps[0]
+    sim = Simulator(prepare_object(o.mesh, res.object["mass_kg"], o.R_world_object), res.hand)
+    q = res.hand.angles_from_dict(g["joint_angles"])
+    walls, cpus = [], []
+    for _ in range(repeats):
+        t, w = time.process_time(), time.perf_counter()
+        sim.run(q, g["T_object_hand"])
+        walls.append(time.perf_counter() - w)
+        cpus.append(time.process_time() - t)
+    return statistics.median(walls), statistics.median(cpus), _n_threads()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--modes", default="fast,paper")
@@ -78,6 +101,10 @@ def main() -> None:
     if per_grasp:
         print(f"one grasp's 6 directions (decomposition cached, wall, {len(per_grasp)} grasps): median "
               f"{statistics.median(per_grasp):.2f} s, max {max(per_grasp):.2f} s")
+    if (DATA / "ycb" / "006_mustard_bottle.ply").is_file():
+        w, c, nt = grasp_timing()
+        print(f"one grasp's 6 directions, mustard bottle top grasp, scene compiled: wall {w:.2f} s, CPU {c:.2f} s "
+              f"({nt} rollout threads)")
     dec = [] if args.no_decomposition_timing else decomposition_times()
     if dec:
         print("\nconvex decomposition, uncached (CPU s / wall s):")
