@@ -353,3 +353,52 @@ def test_render_caption_shows_held(tmp_path: Path) -> None:
     (d / "grasps.json").write_text(json.dumps(data))
     caps = [g.caption for g in read_grasps_for_render(d / "grasps.json")]
     assert caps[0].endswith("held 5/6") and caps[1].endswith("not held 2/6")
+
+
+def test_experiments_section_reports_the_fractions() -> None:
+    from graspmatch.experiments.report import Document
+    from graspmatch.experiments.simulation import write_section
+    from graspmatch.simulate import protocol
+
+    def row(f: str, held: bool, dirs: int, sim_held: bool) -> dict:
+        t = {
+            "pose": "mug",
+            "Q": 1.0,
+            "held": held,
+            "held_directions": dirs,
+            "error": None,
+            "displacement_m": 0.004,
+            "rotation_deg": 1.0,
+        }
+        return {
+            "file": f,
+            "mode": "fast",
+            "error": None,
+            "ranked": 2,
+            "held_all": 0.5,
+            "top_q": t,
+            "top_sim": {**t, "held": sim_held, "held_directions": 6 if sim_held else dirs},
+        }
+
+    rows = [row("a.ply", True, 6, True), row("b.ply", False, 2, True), row("c.ply", False, 0, False)]
+    sim = {
+        "objects": rows,
+        "human": "not available",
+        "protocol": protocol(),
+        "summary": {
+            "fast": {
+                "objects": 3,
+                "with_grasps": 3,
+                "top_q_held": 1,
+                "top_q_mean_held_directions": 8 / 3,
+                "all_ranked_held": 0.5,
+                "top_sim_held": 2,
+                "top_sim_mean_held_directions": 4.0,
+            }
+        },
+    }
+    doc = Document("t")
+    write_section(doc, sim)
+    text = doc.markdown()
+    assert "Physical validation in MuJoCo" in text and "1/3 (33 %)" in text and "2/3 (67 %)" in text
+    assert "2.67" in text and "not available" in text
