@@ -52,8 +52,15 @@ def decomposition_times() -> list[tuple[str, int, int, float, float]]:
             o = load_object(DATA / f, units="m", up=up)
         t, w = time.process_time(), time.perf_counter()
         p = convex_pieces(o.mesh, use_cache=False)
-        out.append((f, len(o.mesh.faces), len(p.pieces) if p.decomposed else 0, time.process_time() - t,
-                    time.perf_counter() - w))
+        out.append(
+            (
+                f,
+                len(o.mesh.faces),
+                len(p.pieces) if p.decomposed else 0,
+                time.process_time() - t,
+                time.perf_counter() - w,
+            )
+        )
     return out
 
 
@@ -91,28 +98,34 @@ def main() -> None:
         raise SystemExit(f"no shared data folder at {DATA}")
     modes = tuple(m.strip() for m in args.modes.split(","))
     t0 = time.perf_counter()
-    sim = run_simulation(DATA, modes=modes, progress=lambda s, f: print(f"[{time.perf_counter() - t0:6.0f} s] {s}",
-                                                                       flush=True))
+    sim = run_simulation(
+        DATA, modes=modes, progress=lambda s, f: print(f"[{time.perf_counter() - t0:6.0f} s] {s}", flush=True)
+    )
     print("\nTop grasp held under gravity (world -z), built-in database, whole objects, default options")
     _print_table(SUMMARY_HEADER, summary_rows(sim))
     _print_table(OBJECT_HEADER, object_rows(sim))
     print(f"Human grasps: {sim['human']}\n")
     per_grasp = [s for r in sim["objects"] for s in (r.get("seconds") or {}).get("per_grasp", []) if s]
     if per_grasp:
-        print(f"one grasp's 6 directions (decomposition cached, wall, {len(per_grasp)} grasps): median "
-              f"{statistics.median(per_grasp):.2f} s, max {max(per_grasp):.2f} s")
+        print(
+            f"one grasp's 6 directions (decomposition cached, wall, {len(per_grasp)} grasps): median "
+            f"{statistics.median(per_grasp):.2f} s, max {max(per_grasp):.2f} s"
+        )
     if (DATA / "ycb" / "006_mustard_bottle.ply").is_file():
         w, c, nt = grasp_timing()
-        print(f"one grasp's 6 directions, mustard bottle top grasp, scene compiled: wall {w:.2f} s, CPU {c:.2f} s "
-              f"({nt} rollout threads)")
+        print(
+            f"one grasp's 6 directions, mustard bottle top grasp, scene compiled: wall {w:.2f} s, CPU {c:.2f} s "
+            f"({nt} rollout threads)"
+        )
     dec = [] if args.no_decomposition_timing else decomposition_times()
     if dec:
         print("\nconvex decomposition, uncached (CPU s / wall s):")
         for f, nf, npc, c, w in dec:
             print(f"  {f:34s} {nf:6d} faces  {npc:3d} pieces  {c:6.1f} / {w:6.1f}")
     if args.json:
-        sim["decomposition"] = [{"file": f, "faces": nf, "pieces": npc, "cpu_s": c, "wall_s": w}
-                                for f, nf, npc, c, w in dec]
+        sim["decomposition"] = [
+            {"file": f, "faces": nf, "pieces": npc, "cpu_s": c, "wall_s": w} for f, nf, npc, c, w in dec
+        ]
         args.json.write_text(json.dumps(sim, indent=1) + "\n")
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")
 

@@ -40,8 +40,12 @@ def synthesize_cmd(
         bool, typer.Option("--simulate", help="Also simulate each ranked grasp in MuJoCo (held under gravity).")
     ] = False,
     rank: Annotated[
-        str, typer.Option("--rank", help="'q' (by task quality, the paper's order) or 'sim' (by held directions "
-                          "in simulation, then held, then Q; implies --simulate).")
+        str,
+        typer.Option(
+            "--rank",
+            help="'q' (by task quality, the paper's order) or 'sim' (by held directions "
+            "in simulation, then held, then Q; implies --simulate).",
+        ),
     ] = "q",
     out: Annotated[Path | None, typer.Option(help="Write grasps.json and grasp_NN.glb into this folder.")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print grasps.json on stdout instead of the table.")] = False,

@@ -108,9 +108,15 @@ def run_simulation(
                     return None
                 s = g["simulation"]
                 dz = (s.get("directions") or {}).get("-z") or {}
-                return {"pose": g["pose"], "Q": g["quality"]["Q"], "held": bool(s.get("held")),
-                        "held_directions": int(s.get("held_directions", 0)), "error": s.get("error"),
-                        "displacement_m": dz.get("displacement_m"), "rotation_deg": dz.get("rotation_deg")}
+                return {
+                    "pose": g["pose"],
+                    "Q": g["quality"]["Q"],
+                    "held": bool(s.get("held")),
+                    "held_directions": int(s.get("held_directions", 0)),
+                    "error": s.get("error"),
+                    "displacement_m": dz.get("displacement_m"),
+                    "rotation_deg": dz.get("rotation_deg"),
+                }
 
             row.update(
                 ranked=len(gs),
@@ -119,9 +125,12 @@ def run_simulation(
                 errors=sum(1 for s in sims if s.get("error")),
                 top_q=brief(_top(gs, lambda g: -g["quality"]["Q"])),
                 top_sim=brief(_top(gs, sim_sort_key)),
-                seconds={"synthesize": res.seconds["total"] - res.seconds.get("simulate", 0.0),
-                         "simulate": res.seconds.get("simulate", 0.0),
-                         "per_grasp": [s.get("seconds") for s in sims], "wall": time.perf_counter() - t0},
+                seconds={
+                    "synthesize": res.seconds["total"] - res.seconds.get("simulate", 0.0),
+                    "simulate": res.seconds.get("simulate", 0.0),
+                    "per_grasp": [s.get("seconds") for s in sims],
+                    "wall": time.perf_counter() - t0,
+                },
             )
             rows.append(row)
     summary: dict[str, Any] = {}
@@ -134,11 +143,18 @@ def run_simulation(
             "top_q_mean_held_directions": float(np.mean([r["top_q"]["held_directions"] for r in ok])) if ok else None,
             "all_ranked_held": float(np.mean([r["held_all"] for r in ok])) if ok else None,
             "top_sim_held": sum(r["top_sim"]["held"] for r in ok),
-            "top_sim_mean_held_directions": (float(np.mean([r["top_sim"]["held_directions"] for r in ok]))
-                                             if ok else None),
+            "top_sim_mean_held_directions": (
+                float(np.mean([r["top_sim"]["held_directions"] for r in ok])) if ok else None
+            ),
         }
-    return {"objects": rows, "summary": summary, "human": HUMAN_REFERENCE, "missing": missing,
-            "protocol": protocol(), "data_dir": str(data)}
+    return {
+        "objects": rows,
+        "summary": summary,
+        "human": HUMAN_REFERENCE,
+        "missing": missing,
+        "protocol": protocol(),
+        "data_dir": str(data),
+    }
 
 
 def experiment_section(data_dir: Path | None, quick: bool, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -163,16 +179,31 @@ def summary_rows(sim: dict[str, Any]) -> list[tuple[str, ...]]:
     rows = []
     for mode, s in sim["summary"].items():
         n = s["objects"]
-        rows.append((mode, str(n), str(s["with_grasps"]), _frac(s["top_q_held"], n),
-                     "-" if s["top_q_mean_held_directions"] is None else f"{s['top_q_mean_held_directions']:.2f}",
-                     "-" if s["all_ranked_held"] is None else f"{100 * s['all_ranked_held']:.0f} %",
-                     _frac(s["top_sim_held"], n),
-                     "-" if s["top_sim_mean_held_directions"] is None else f"{s['top_sim_mean_held_directions']:.2f}"))
+        rows.append(
+            (
+                mode,
+                str(n),
+                str(s["with_grasps"]),
+                _frac(s["top_q_held"], n),
+                "-" if s["top_q_mean_held_directions"] is None else f"{s['top_q_mean_held_directions']:.2f}",
+                "-" if s["all_ranked_held"] is None else f"{100 * s['all_ranked_held']:.0f} %",
+                _frac(s["top_sim_held"], n),
+                "-" if s["top_sim_mean_held_directions"] is None else f"{s['top_sim_mean_held_directions']:.2f}",
+            )
+        )
     return rows
 
 
-SUMMARY_HEADER = ("mode", "objects", "with a ranked grasp", "top by Q held (-z)", "top by Q: mean held dirs",
-                  "all ranked grasps held", "top by sim held (-z)", "top by sim: mean held dirs")
+SUMMARY_HEADER = (
+    "mode",
+    "objects",
+    "with a ranked grasp",
+    "top by Q held (-z)",
+    "top by Q: mean held dirs",
+    "all ranked grasps held",
+    "top by sim held (-z)",
+    "top by sim: mean held dirs",
+)
 
 
 def object_rows(sim: dict[str, Any]) -> list[tuple[str, ...]]:
@@ -188,13 +219,31 @@ def object_rows(sim: dict[str, Any]) -> list[tuple[str, ...]]:
             return f"{t['pose']}: {'held' if t['held'] else 'not held'} {t['held_directions']}/6"
 
         dz = tq["displacement_m"]
-        out.append((r["file"], r["mode"], str(r["ranked"]), cell(tq), "-" if dz is None else f"{1000 * dz:.0f}",
-                    cell(ts), f"{100 * r['held_all']:.0f} %", tq["error"] or ""))
+        out.append(
+            (
+                r["file"],
+                r["mode"],
+                str(r["ranked"]),
+                cell(tq),
+                "-" if dz is None else f"{1000 * dz:.0f}",
+                cell(ts),
+                f"{100 * r['held_all']:.0f} %",
+                tq["error"] or "",
+            )
+        )
     return out
 
 
-OBJECT_HEADER = ("mesh", "mode", "ranked", "top by Q", "top by Q: -z displacement (mm)", "top by sim",
-                 "ranked grasps held", "note")
+OBJECT_HEADER = (
+    "mesh",
+    "mode",
+    "ranked",
+    "top by Q",
+    "top by Q: -z displacement (mm)",
+    "top by sim",
+    "ranked grasps held",
+    "note",
+)
 
 
 def write_section(doc: Any, sim: dict[str, Any] | None) -> None:
@@ -206,11 +255,13 @@ def write_section(doc: Any, sim: dict[str, Any] | None) -> None:
         doc.p(f"Skipped: {sim['skipped']}.")
         return
     p = sim["protocol"]
-    doc.p(f"Every ranked grasp simulated once (MuJoCo, `graspmatch.simulate`): squeeze {p['squeeze_deg']:g} deg of "
-          f"extra flexion, settle {p['settle_s']:g} s with the object welded, then gravity along each of "
-          f"{', '.join(p['directions'])} for 1 s from the same start; held when the centre moves < "
-          f"{100 * p['held_displacement_m']:g} cm and the object turns < {p['held_rotation_deg']:g} deg. "
-          "Built-in database, whole objects, default options, mu = 0.5, mass volume x 500 kg/m^3.")
+    doc.p(
+        f"Every ranked grasp simulated once (MuJoCo, `graspmatch.simulate`): squeeze {p['squeeze_deg']:g} deg of "
+        f"extra flexion, settle {p['settle_s']:g} s with the object welded, then gravity along each of "
+        f"{', '.join(p['directions'])} for 1 s from the same start; held when the centre moves < "
+        f"{100 * p['held_displacement_m']:g} cm and the object turns < {p['held_rotation_deg']:g} deg. "
+        "Built-in database, whole objects, default options, mu = 0.5, mass volume x 500 kg/m^3."
+    )
     doc.table(SUMMARY_HEADER, summary_rows(sim), "Top grasp held under gravity (world -z) per mesh.")
     doc.table(OBJECT_HEADER, object_rows(sim))
     doc.p(f"Human grasps (reference): {sim['human']}.")
