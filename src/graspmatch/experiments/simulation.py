@@ -78,7 +78,7 @@ def run_simulation(
     from graspmatch.errors import GraspmatchError
     from graspmatch.objects import load_object
     from graspmatch.pipeline import synthesize
-    from graspmatch.simulate import protocol, sim_sort_key
+    from graspmatch.simulate import grasp_field, grasp_Q, protocol, sim_sort_key
 
     note = progress or (lambda stage, frac: None)
     data = Path(data_dir)
@@ -101,16 +101,16 @@ def run_simulation(
                 rows.append(row)
                 continue
             gs = res.grasps
-            sims = [g["simulation"] for g in gs]
+            sims = [grasp_field(g, "simulation") or {} for g in gs]
 
             def brief(g: dict[str, Any] | None) -> dict[str, Any] | None:
                 if g is None:
                     return None
-                s = g["simulation"]
+                s = grasp_field(g, "simulation") or {}
                 dz = (s.get("directions") or {}).get("-z") or {}
                 return {
-                    "pose": g["pose"],
-                    "Q": g["quality"]["Q"],
+                    "pose": grasp_field(g, "pose"),
+                    "Q": grasp_Q(g),
                     "held": bool(s.get("held")),
                     "held_directions": int(s.get("held_directions", 0)),
                     "error": s.get("error"),
@@ -123,7 +123,7 @@ def run_simulation(
                 mass_kg=res.object["mass_kg"],
                 held_all=float(np.mean([bool(s.get("held")) for s in sims])) if sims else None,
                 errors=sum(1 for s in sims if s.get("error")),
-                top_q=brief(_top(gs, lambda g: -g["quality"]["Q"])),
+                top_q=brief(_top(gs, lambda g: -grasp_Q(g))),
                 top_sim=brief(_top(gs, sim_sort_key)),
                 seconds={
                     "synthesize": res.seconds["total"] - res.seconds.get("simulate", 0.0),

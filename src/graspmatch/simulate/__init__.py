@@ -55,12 +55,32 @@ from graspmatch.simulate.run import (
 RANKS = ("q", "sim")
 
 
-def sim_sort_key(g: dict[str, Any]) -> tuple[float, float, float]:
+def grasp_field(g: Any, name: str) -> Any:
+    """A field of a grasp, whether the grasp is a ``grasps.json`` dict or a pydantic model."""
+    return g.get(name) if isinstance(g, dict) else getattr(g, name, None)
+
+
+def set_grasp_field(g: Any, name: str, value: Any) -> None:
+    """Set a field of a grasp dict or model (``simulation``, ``rank``)."""
+    if isinstance(g, dict):
+        g[name] = value
+    else:
+        setattr(g, name, value)
+
+
+def grasp_Q(g: Any) -> float:
+    """The grasp's task quality Q (0 when absent)."""
+    q = grasp_field(g, "quality")
+    v = q.get("Q") if isinstance(q, dict) else getattr(q, "Q", None)
+    return float(v or 0.0)
+
+
+def sim_sort_key(g: Any) -> tuple[float, float, float]:
     """Order of ``rank="sim"``: held directions, then held (world -z), then Q; errors last."""
-    s = g.get("simulation") or {}
+    s = grasp_field(g, "simulation") or {}
     if s.get("error"):
-        return (1.0, 0.0, -float(g["quality"]["Q"]))
-    return (-float(s.get("held_directions", 0)), -float(bool(s.get("held"))), -float(g["quality"]["Q"]))
+        return (1.0, 0.0, -grasp_Q(g))
+    return (-float(s.get("held_directions", 0)), -float(bool(s.get("held"))), -grasp_Q(g))
 
 
 def simulate_result(
@@ -87,6 +107,8 @@ def simulate_result(
         rank: ``"q"`` or ``"sim"``.
         progress: callback(stage, fraction).
     """
+    import numpy as np
+
     from graspmatch.errors import OptionError, SimulationError
     from graspmatch.hand.tendons import load_tendon_model
     from graspmatch.objects import rotation_world_object
@@ -104,14 +126,17 @@ def simulate_result(
         sims = [{"error": str(e), "held": False, "held_directions": 0} for _ in result.grasps]
     else:
         hand = result.hand
-        pairs = [(hand.angles_from_dict(g["joint_angles"]), g["T_object_hand"]) for g in result.grasps]
+        pairs = [
+            (hand.angles_from_dict(grasp_field(g, "joint_angles")), np.asarray(grasp_field(g, "T_object_hand")))
+            for g in result.grasps
+        ]
         sims = simulate_grasps(obj, hand, pairs, mu=mu_v, duration_s=duration_s, tendons=tendons, progress=progress)
     for g, s in zip(result.grasps, sims, strict=True):
-        g["simulation"] = s
+        set_grasp_field(g, "simulation", s)
     if rank == "sim":
         result.grasps.sort(key=sim_sort_key)
         for r, g in enumerate(result.grasps, 1):
-            g["rank"] = r
+            set_grasp_field(g, "rank", r)
     result.parameters["simulation"] = {
         **protocol(),
         "mu": mu_v,
@@ -131,8 +156,11 @@ __all__ = [
     "RANKS",
     "SQUEEZE_RAD",
     "SimObject",
+    "grasp_Q",
+    "grasp_field",
     "prepare_object",
     "protocol",
+    "set_grasp_field",
     "sim_sort_key",
     "simulate_grasp",
     "simulate_grasps",
