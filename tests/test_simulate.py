@@ -402,3 +402,16 @@ def test_experiments_section_reports_the_fractions() -> None:
     text = doc.markdown()
     assert "Physical validation in MuJoCo" in text and "1/3 (33 %)" in text and "2/3 (67 %)" in text
     assert "2.67" in text and "not available" in text
+
+
+def test_experiments_section_skips_without_data(tmp_path: Path) -> None:
+    from graspmatch.experiments.report import Document
+    from graspmatch.experiments.simulation import experiment_section, write_section
+
+    sim, timings = experiment_section(None, quick=True, seed=0)
+    assert "absent" in sim["skipped"] and timings == {}
+    doc = Document("t")
+    write_section(doc, sim)
+    assert "Skipped: the shared data folder" in doc.markdown()
+    sim2, _ = experiment_section(tmp_path, quick=True, seed=0)  # a folder without the meshes
+    assert sim2["objects"] == [] and len(sim2["missing"]) == 2
