@@ -223,6 +223,9 @@ class Grasp(Section):
     #: The fallback step without relaxation that found it (further down the E^w ranking, or a
     #: smaller alignment triangle of the pose, with the paper's tolerances); None: neither.
     fallback: dict[str, Any] | None = None
+    #: MuJoCo physical validation (issue 10, :func:`graspmatch.simulate.run.simulate_grasp`):
+    #: ``held``, ``held_directions``, per-direction displacement and rotation, or ``error``.
+    simulation: dict[str, Any] | None = None
 
     _source: Path | None = PrivateAttr(default=None)
 

@@ -96,6 +96,8 @@ def synthesize(
     tendons: str | None = None,
     extra_poses: int | None = None,
     progress: Progress | None = None,
+    simulate: bool = False,
+    rank: str = "q",
 ) -> SynthesisResult:
     """Synthesise ranked grasps for an object (see the module docstring).
 
@@ -122,6 +124,10 @@ def synthesize(
             (ours; default: the mode's, 5 in fast mode, 0 in paper mode).  Candidates tried this
             way are marked ``"extra": true``.
         progress: callback(stage, fraction) for progress display.
+        simulate: also simulate every ranked grasp in MuJoCo (:mod:`graspmatch.simulate`); each
+            grasp gets a ``simulation`` object (held, held_directions, per direction results).
+        rank: ``"q"`` (the paper's order, by Q) or ``"sim"`` (implies ``simulate``: by held
+            directions, then held under gravity, then Q).
 
     Raises:
         NoGraspError: when a stage removes every candidate (the message says which).
@@ -148,6 +154,8 @@ def synthesize(
     if top is not None and top < 1:
         raise OptionError(f"--top must be at least 1, got {top}")
     check_seed(seed)
+    if rank not in ("q", "sim"):
+        raise OptionError(f"--rank must be 'q' or 'sim', not {rank!r}")
     if tendons not in (None, "paper", "anatomical"):
         raise OptionError(f"--tendons must be 'paper' or 'anatomical', not {tendons!r}")
     changes: dict[str, Any] = {"seed": seed, "candidate_poses": poses}
@@ -334,9 +342,17 @@ def synthesize(
     parameters = params.as_dict()
     parameters.update(poses=poses, task=task_name, database=str(db.root))
     notes = synthesis_warnings(task_obj.wrenches, params.mu, [_Q(g) for g in ranked])
-    return SynthesisResult(
+    result = SynthesisResult(
         obj_ref.model_dump(mode="json"), ranked, rejected, candidates, parameters, seconds, obj.mesh, hand, notes
     )
+    if simulate or rank == "sim":
+        from graspmatch.simulate import simulate_result
+
+        t = time.perf_counter()
+        simulate_result(result, mass_kg=mass, mu=params.mu, rank=rank, progress=progress)
+        seconds["simulate"] = time.perf_counter() - t
+        seconds["total"] = time.perf_counter() - t0
+    return result
 
 
 def _Q(g: Grasp) -> float:

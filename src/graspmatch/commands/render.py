@@ -8,7 +8,7 @@ grasp's ``object.units`` and ``object.up``.  An object without a mesh file may g
 ``shape`` (cylinder, sphere or box in metres, as :func:`graspmatch.example.example_grasp` does).
 
 Writes ``grasp_01.png``, ``grasp_02.png``, ... in file order (best first), captioned
-``#rank pose  Q=...``.
+``#rank pose  Q=...`` (and ``held 6/6`` / ``not held 2/6`` when the grasp has a ``simulation``).
 """
 
 from __future__ import annotations
@@ -76,6 +76,7 @@ class GraspToRender:
     hand: HandParams
     contacts_object: FloatArray
     object: ObjectSpec
+    simulation: str | None = None
 
     @property
     def caption(self) -> str:
@@ -86,6 +87,8 @@ class GraspToRender:
         text = " ".join(parts)
         if self.Q is not None:
             text += f"  Q={self.Q:.4g}"
+        if self.simulation:
+            text += f"  {self.simulation}"
         return text
 
 
@@ -158,9 +161,19 @@ def read_grasps_for_render(path: str | Path) -> list[GraspToRender]:
                 hand=g.hand.params(),
                 contacts_object=g.contact_positions,
                 object=_object_spec(path, f"grasp {i}", g),
+                simulation=_held_caption(g.simulation),
             )
         )
     return out
+
+
+def _held_caption(sim: dict[str, Any] | None) -> str | None:
+    """``held 6/6`` / ``not held 2/6`` / ``sim error`` from a grasp's ``simulation``, if any."""
+    if not sim:
+        return None
+    if sim.get("error"):
+        return "sim error"
+    return f"{'held' if sim.get('held') else 'not held'} {sim.get('held_directions', 0)}/6"
 
 
 def parse_size(text: str) -> tuple[int, int]:

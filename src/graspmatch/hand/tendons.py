@@ -118,6 +118,13 @@ class TendonModel:
         """Indices of the tendons acting on ``digit``."""
         return np.array([i for i, f in enumerate(self.fingers) if f == digit], dtype=np.int64)
 
+    def torque_range(self) -> FloatArray:
+        """(21, 2) smallest and largest torque each DOF can get alone [N m] (every other free);
+        the simulation's actuator limits (:mod:`graspmatch.simulate.scene`)."""
+        MP = self.MP
+        return np.column_stack([np.minimum(MP, 0).sum(axis=1), np.maximum(MP, 0).sum(axis=1)])
+
+
 def read_table() -> tuple[TendonRow, ...]:
     """The 133 printed entries of Table III from the package's ``tendons.csv``."""
     text = read_text("tendons.csv")
@@ -125,8 +132,13 @@ def read_table() -> tuple[TendonRow, ...]:
     for r in csv.DictReader(io.StringIO(text)):
         rows.append(
             TendonRow(
-                r["finger"], r["tendon"], r["muscle"], float(r["relative_tension"]), r["joint"],
-                r["motion"], float(r["moment_arm_mm"]),
+                r["finger"],
+                r["tendon"],
+                r["muscle"],
+                float(r["relative_tension"]),
+                r["joint"],
+                r["motion"],
+                float(r["moment_arm_mm"]),
             )
         )
     return tuple(rows)
@@ -139,20 +151,24 @@ def _apply_variant(rows: tuple[TendonRow, ...], variant: str) -> list[TendonRow]
     for r in rows:
         # A2: PI II (ring) and PI III (little) print DIP 2.6 / PIP 1.6; PI I prints PIP 2.6 / DIP 1.6.
         if r.tendon in ("PI2", "PI3") and r.joint in ("PIP", "DIP") and r.motion == "ext":
-            r = TendonRow(r.finger, r.tendon, r.muscle, r.relative_tension,
-                          "PIP" if r.joint == "DIP" else "DIP", r.motion, r.moment_arm_mm)
+            r = TendonRow(
+                r.finger,
+                r.tendon,
+                r.muscle,
+                r.relative_tension,
+                "PIP" if r.joint == "DIP" else "DIP",
+                r.motion,
+                r.moment_arm_mm,
+            )
         # A7: Dorsal Interosseus IV inserts on the ulnar side of the ring finger.
         if r.finger == "little" and r.tendon == "DI4":
-            r = TendonRow("ring", r.tendon, r.muscle, r.relative_tension, r.joint, r.motion,
-                          r.moment_arm_mm)
+            r = TendonRow("ring", r.tendon, r.muscle, r.relative_tension, r.joint, r.motion, r.moment_arm_mm)
         # A8: Dorsal Interosseus II pulls the middle finger radially (abduction in our convention).
         if r.finger == "middle" and r.tendon == "DI2" and r.motion == "add":
-            r = TendonRow(r.finger, r.tendon, r.muscle, r.relative_tension, r.joint, "abd",
-                          r.moment_arm_mm)
+            r = TendonRow(r.finger, r.tendon, r.muscle, r.relative_tension, r.joint, "abd", r.moment_arm_mm)
         # A12: FDP's MCP adduction arm, 6 mm for middle/ring/little, takes the index value.
         if r.tendon == "FDP" and r.finger != "index" and r.joint == "MCP" and r.motion == "add":
-            r = TendonRow(r.finger, r.tendon, r.muscle, r.relative_tension, r.joint, r.motion,
-                          _FDP_INDEX_ADD_MM)
+            r = TendonRow(r.finger, r.tendon, r.muscle, r.relative_tension, r.joint, r.motion, _FDP_INDEX_ADD_MM)
         out.append(r)
     return out
 
