@@ -373,6 +373,44 @@ def test_epsilon_known_cases() -> None:
     assert ferrari_canny_epsilon(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3), torque_scale_m=rho).reason
 
 
+def test_epsilon_equals_the_full_hull_on_random_grasps() -> None:
+    """The expanding subset hull gives the full hull's epsilon (to 1e-9) on random grasps: 2-10
+    contacts on spheres, boxes and flat patches, normals tilted, three friction coefficients."""
+    from graspmatch.quality.epsilon import full_hull_epsilon
+
+    rng = np.random.default_rng(11)
+    n_positive = 0
+    for case in range(24):
+        m = int(rng.integers(2, 11))
+        d = rng.normal(size=(m, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        kind = case % 3
+        if kind == 0:  # sphere of radius 3-6 cm
+            p, n = rng.uniform(0.03, 0.06) * d, d
+        elif kind == 1:  # on the faces of a box, face normals
+            k = np.argmax(np.abs(d), axis=1)
+            n = np.zeros((m, 3))
+            n[np.arange(m), k] = np.sign(d[np.arange(m), k])
+            p = 0.04 * d / np.abs(d[np.arange(m), k])[:, None]
+        else:  # one-sided patch: often no force closure
+            p = np.c_[rng.uniform(-0.03, 0.03, (m, 2)), np.zeros(m)]
+            n = np.tile([0.0, 0.0, 1.0], (m, 1))
+        n = n + 0.2 * rng.normal(size=(m, 3))
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        mu = (0.3, 0.5, 1.0)[case % 3]
+        com = 0.005 * rng.normal(size=3)
+        rho = float(np.linalg.norm(p - com, axis=1).max())
+        e = ferrari_canny_epsilon(p, n, com, torque_scale_m=rho, mu=mu)
+        W = primitive_wrenches(p, n, com, mu=mu, n_edges=8, torque_scale_m=rho)
+        if np.linalg.matrix_rank(W - W.mean(axis=0), tol=1e-9) < 6:
+            assert e.epsilon == 0.0
+            continue
+        ref = max(full_hull_epsilon(W), 0.0)
+        assert e.epsilon == pytest.approx(ref if ref > 1e-10 else 0.0, abs=1e-9)
+        n_positive += e.epsilon > 0
+    assert n_positive >= 8  # the cases include force-closure grasps
+
+
 def test_epsilon_of_the_example_and_fig26() -> None:
     g = example_grasp()
     e = ferrari_canny_epsilon(g.contact_positions, g.contact_normals, np.zeros(3),

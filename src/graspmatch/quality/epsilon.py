@@ -15,6 +15,18 @@ contact may push with a unit normal force.
   facet of that hull: the largest wrench norm the grasp can resist in every direction.  It is 0
   when the origin is not strictly inside (no force closure) or the hull is degenerate (fewer than
   7 affinely independent wrenches, e.g. too few contacts).
+
+Computation (ours): the hull of all ``m x n_edges`` wrenches in 6-D has thousands of facets (about
+9000 for 14 contacts, 0.1-0.3 s with Qhull) although only the facet nearest the origin matters.
+:func:`ferrari_canny_epsilon` finds that facet on the hull of a growing *subset* S of the wrenches
+(the expanding-polytope idea of collision detection, EPA): conv(S) lies inside conv(W), so its
+nearest facet (distance d, outward unit normal u) gives a lower bound d; the support value
+``h(u) = max_w u . w`` over *all* wrenches gives an upper bound (the half-space ``u . x <= h(u)``
+holds all of W, so epsilon <= h(u)).  When ``h(u) <= d + SUPPORT_TOL`` the two agree and epsilon =
+d; otherwise the wrenches that lie beyond the nearest facets are added to S and the hull is
+rebuilt.  S starts as the supports along the 12 coordinate half-axes; it ends with 20-70
+of the 100-160 wrenches of a whole-hand grasp.  The value equals the full hull's
+(:func:`full_hull_epsilon`) to round-off (tested to 1e-9 on random grasps).
 """
 
 from __future__ import annotations
@@ -34,6 +46,10 @@ FloatArray = NDArray[np.float64]
 DEFAULT_CONE_EDGES = 8
 #: The origin counts as inside when it is farther than this from every facet (wrench units).
 INSIDE_TOL = 1e-10
+#: A wrench counts as beyond a facet of the subset's hull when farther than this (wrench units).
+SUPPORT_TOL = 1e-12
+#: Facets (nearest first) whose support points are added to the subset per round.
+FACETS_PER_ROUND = 32
 
 
 @dataclass(frozen=True)
@@ -117,12 +133,53 @@ def ferrari_canny_epsilon(
     if np.linalg.matrix_rank(W - W.mean(axis=0), tol=1e-9) < 6:
         return EpsilonResult(0.0, torque_scale_m, n_edges, "the wrench space is degenerate (rank < 6)")
     try:
-        hull = ConvexHull(W)
+        dist = _nearest_facet_distance(W)
     except QhullError:
-        return EpsilonResult(0.0, torque_scale_m, n_edges, "the wrench space is degenerate (Qhull)")
-    # facets: normal . x + offset <= 0 inside, unit normals; distance of the origin = -offset
-    dist = -hull.equations[:, -1]
-    eps = float(dist.min())
-    if eps <= INSIDE_TOL:
+        try:
+            dist = full_hull_epsilon(W)
+        except QhullError:
+            return EpsilonResult(0.0, torque_scale_m, n_edges, "the wrench space is degenerate (Qhull)")
+    if dist <= INSIDE_TOL:
         return EpsilonResult(0.0, torque_scale_m, n_edges, "no force closure (origin not inside)")
-    return EpsilonResult(eps, torque_scale_m, n_edges)
+    return EpsilonResult(float(dist), torque_scale_m, n_edges)
+
+
+def full_hull_epsilon(W: FloatArray) -> float:
+    """Signed distance from the origin to the nearest facet of the hull of all wrenches W (k, 6)
+    (negative when the origin is outside); the reference for :func:`ferrari_canny_epsilon`."""
+    hull = ConvexHull(W)
+    # facets: normal . x + offset <= 0 inside, unit normals; distance of the origin = -offset
+    return float((-hull.equations[:, -1]).min())
+
+
+def _nearest_facet_distance(W: FloatArray) -> float:
+    """:func:`full_hull_epsilon` by the expanding subset hull (module docstring).
+
+    Raises QhullError when even the full set is degenerate for Qhull.
+    """
+    dirs = np.vstack([np.eye(6), -np.eye(6)])
+    start = np.unique(np.argmax(dirs @ W.T, axis=1))
+    in_s = np.zeros(len(W), dtype=bool)
+    in_s[start] = True
+    try:
+        hull = ConvexHull(W[start])
+    except QhullError:  # the axis supports span less than 6-D: start from every wrench
+        return full_hull_epsilon(W)
+    for _ in range(len(W) + 1):
+        eq = hull.equations
+        dist = -eq[:, -1]
+        # nearest facets first; ties by facet order (Qhull's facet list is deterministic)
+        near = np.argsort(dist, kind="stable")[:FACETS_PER_ROUND]
+        h = eq[near, :6] @ W.T  # (f, k) heights of every wrench over each facet's plane
+        beyond = h.max(axis=1) > dist[near] + SUPPORT_TOL
+        if not beyond[0]:
+            return float(dist[near[0]])  # certified: the nearest facet is a facet of conv(W)
+        add = np.unique(np.argmax(h[beyond], axis=1))
+        add = add[~in_s[add]]
+        if len(add) == 0:  # beyond only by round-off of points already in S
+            return float(dist[near[0]])
+        in_s[add] = True
+        # rebuilt, not updated: Qhull's incremental mode exits the process on some precision
+        # errors of nearly symmetric grasps (scipy 1.17)
+        hull = ConvexHull(W[in_s])
+    return full_hull_epsilon(W)

@@ -1,0 +1,160 @@
+"""Benchmark: does the best grasp depend on the seed?  (issue 11, item 4)
+
+Runs :func:`graspmatch.pipeline.synthesize` for seeds 0..N-1 on real YCB scans from
+``../shared/data/ycb`` and prints, per scan, each seed's best Q, its pose, the candidate poses (the
+first ``--poses`` by E^w) and the valid alignments per candidate pose; then the three figures the
+issue names:
+
+* **Q ratio**: the worst seed's best Q over the best seed's (target >= 0.7);
+* **same candidates**: seeds whose candidate poses (as a set) are the modal set (target >= 9/10);
+* **same best pose**: seeds whose best grasp's pose is the modal one, or whose hand placement (wrist
+  pose ``T_object_hand``) is within 1 cm and 15 deg of the modal placement (target >= 8/10).  The
+  modal placement is the medoid of the best-grasp placements of the seeds with the modal pose.
+
+    python benchmarks/bench_stability.py [--seeds 10] [--mode fast] [--jobs 2] [--scans a,b,...]
+
+Scans run in parallel worker processes (``--jobs``); the figures do not depend on it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+import warnings
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+#: Hand-sized YCB scans (16k faces each): bottles, boxes, cans, fruit, balls, a mug.
+SCANS = (
+    "004_sugar_box",
+    "005_tomato_soup_can",
+    "006_mustard_bottle",
+    "010_potted_meat_can",
+    "013_apple",
+    "025_mug",
+    "054_softball",
+    "055_baseball",
+)
+#: Placement tolerances of "the same grasp" (issue 11).
+PLACE_M = 0.01
+PLACE_RAD = math.radians(15.0)
+
+
+def run_one(scan: str, seed: int, mode: str, poses: int) -> dict[str, Any]:
+    """One synthesis; the figures the table needs (best Q 0 and pose None when nothing holds)."""
+    from graspmatch.errors import NoGraspError
+    from graspmatch.pipeline import synthesize
+
+    warnings.simplefilter("ignore")
+    t0 = time.perf_counter()
+    c0 = time.process_time()
+    try:
+        r = synthesize(str(DATA / "ycb" / f"{scan}.ply"), units="m", mode=mode, seed=seed, poses=poses)
+    except NoGraspError as e:
+        cands = e.candidates
+        return {"scan": scan, "seed": seed, "Q": 0.0, "pose": None, "T": None,
+                "candidates": [c["pose"] for c in cands if not c.get("extra")],
+                "alignments": {c["pose"]: c["alignments"] for c in cands},
+                "wall": time.perf_counter() - t0, "cpu": time.process_time() - c0}
+    best = r.grasps[0] if r.grasps else None
+    return {
+        "scan": scan,
+        "seed": seed,
+        "Q": float(best["quality"]["Q"]) if best else 0.0,
+        "pose": best["pose"] if best else None,
+        "T": np.asarray(best["T_object_hand"]) if best else None,
+        "candidates": [c["pose"] for c in r.candidates if not c["extra"]],
+        "alignments": {c["pose"]: c["alignments"] for c in r.candidates},
+        "wall": time.perf_counter() - t0,
+        "cpu": time.process_time() - c0,
+    }
+
+
+def placement_distance(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
+    """(translation [m], rotation angle [rad]) between two wrist poses."""
+    dt = float(np.linalg.norm(A[:3, 3] - B[:3, 3]))
+    c = (np.trace(A[:3, :3].T @ B[:3, :3]) - 1.0) / 2.0
+    return dt, float(math.acos(max(-1.0, min(1.0, c))))
+
+
+def figures(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The issue's three figures for the runs of one scan."""
+    n = len(runs)
+    qs = [r["Q"] for r in runs]
+    qmax = max(qs)
+    q_ratio = min(qs) / qmax if qmax > 0 else 0.0
+    sets = Counter(frozenset(r["candidates"]) for r in runs)
+    modal_set, n_same_set = sets.most_common(1)[0]
+    poses = Counter(r["pose"] for r in runs)
+    modal_pose, _ = poses.most_common(1)[0]
+    modal = [r for r in runs if r["pose"] == modal_pose and r["T"] is not None]
+    ref = None
+    if modal:  # medoid of the modal pose's placements
+        def cost(a: dict[str, Any]) -> float:
+            return sum(placement_distance(a["T"], b["T"])[0] / PLACE_M
+                       + placement_distance(a["T"], b["T"])[1] / PLACE_RAD for b in modal)
+        ref = min(modal, key=cost)["T"]
+    same = 0
+    for r in runs:
+        if r["pose"] is not None and r["pose"] == modal_pose:
+            same += 1
+        elif ref is not None and r["T"] is not None:
+            dt, da = placement_distance(r["T"], ref)
+            same += dt <= PLACE_M and da <= PLACE_RAD
+    return {"n": n, "q_ratio": q_ratio, "q_min": min(qs), "q_max": qmax, "same_set": n_same_set,
+            "modal_set": sorted(modal_set), "same_pose": same, "modal_pose": modal_pose}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--mode", default="fast", choices=("fast", "paper"))
+    ap.add_argument("--poses", type=int, default=5)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--scans", default=",".join(SCANS), help="comma-separated YCB scan names")
+    args = ap.parse_args()
+    scans = [s for s in args.scans.split(",") if s]
+    missing = [s for s in scans if not (DATA / "ycb" / f"{s}.ply").exists()]
+    if missing:
+        raise SystemExit(f"scans not found under {DATA / 'ycb'}: {', '.join(missing)}")
+    jobs = [(s, k) for s in scans for k in range(args.seeds)]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as ex:
+        futs = [ex.submit(run_one, s, k, args.mode, args.poses) for s, k in jobs]
+        results = [f.result() for f in futs]
+    wall = time.perf_counter() - t0
+    print(f"mode {args.mode}, seeds 0..{args.seeds - 1}, {len(scans)} scans, {wall:.0f} s wall "
+          f"({args.jobs} jobs), median per run {np.median([r['wall'] for r in results]):.2f} s wall, "
+          f"{np.median([r['cpu'] for r in results]):.2f} s CPU")
+    summary = []
+    for s in scans:
+        runs = sorted((r for r in results if r["scan"] == s), key=lambda r: r["seed"])
+        print(f"\n## {s}")
+        print(f"{'seed':>4}  {'best Q':>8}  {'best pose':14s} candidate poses (valid alignments)")
+        for r in runs:
+            al = ", ".join(f"{p} {r['alignments'].get(p, 0)}" for p in r["candidates"])
+            print(f"{r['seed']:>4}  {r['Q']:8.2f}  {str(r['pose']):14s} {al}")
+        f = figures(runs)
+        summary.append((s, f))
+        print(f"Q ratio {f['q_ratio']:.2f} (min {f['q_min']:.2f}, max {f['q_max']:.2f}); same candidates "
+              f"{f['same_set']}/{f['n']}; same best pose/placement {f['same_pose']}/{f['n']} "
+              f"(modal {f['modal_pose']})")
+    n = args.seeds
+    print(f"\n| scan | Q ratio (>= 0.7) | same candidates (>= {math.ceil(0.9 * n)}/{n}) | "
+          f"same best pose (>= {math.ceil(0.8 * n)}/{n}) |")
+    print("|---|---|---|---|")
+    for s, f in summary:
+        print(f"| {s} | {f['q_ratio']:.2f} | {f['same_set']}/{n} | {f['same_pose']}/{n} ({f['modal_pose']}) |")
+    ok = [f["q_ratio"] >= 0.7 and f["same_set"] >= 0.9 * n and f["same_pose"] >= 0.8 * n for _, f in summary]
+    print(f"\nscans meeting all three: {sum(ok)}/{len(ok)}")
+
+
+if __name__ == "__main__":
+    main()
