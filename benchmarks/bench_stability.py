@@ -59,10 +59,17 @@ def run_one(scan: str, seed: int, mode: str, poses: int) -> dict[str, Any]:
         r = synthesize(str(DATA / "ycb" / f"{scan}.ply"), units="m", mode=mode, seed=seed, poses=poses)
     except NoGraspError as e:
         cands = e.candidates
-        return {"scan": scan, "seed": seed, "Q": 0.0, "pose": None, "T": None,
-                "candidates": [c["pose"] for c in cands if not c.get("extra")],
-                "alignments": {c["pose"]: c["alignments"] for c in cands},
-                "wall": time.perf_counter() - t0, "cpu": time.process_time() - c0}
+        return {
+            "scan": scan,
+            "seed": seed,
+            "Q": 0.0,
+            "pose": None,
+            "T": None,
+            "candidates": [c["pose"] for c in cands if not c.get("extra")],
+            "alignments": {c["pose"]: c["alignments"] for c in cands},
+            "wall": time.perf_counter() - t0,
+            "cpu": time.process_time() - c0,
+        }
     best = r.grasps[0] if r.grasps else None
     return {
         "scan": scan,
@@ -97,9 +104,13 @@ def figures(runs: list[dict[str, Any]]) -> dict[str, Any]:
     modal = [r for r in runs if r["pose"] == modal_pose and r["T"] is not None]
     ref = None
     if modal:  # medoid of the modal pose's placements
+
         def cost(a: dict[str, Any]) -> float:
-            return sum(placement_distance(a["T"], b["T"])[0] / PLACE_M
-                       + placement_distance(a["T"], b["T"])[1] / PLACE_RAD for b in modal)
+            return sum(
+                placement_distance(a["T"], b["T"])[0] / PLACE_M + placement_distance(a["T"], b["T"])[1] / PLACE_RAD
+                for b in modal
+            )
+
         ref = min(modal, key=cost)["T"]
     same = 0
     for r in runs:
@@ -108,8 +119,16 @@ def figures(runs: list[dict[str, Any]]) -> dict[str, Any]:
         elif ref is not None and r["T"] is not None:
             dt, da = placement_distance(r["T"], ref)
             same += dt <= PLACE_M and da <= PLACE_RAD
-    return {"n": n, "q_ratio": q_ratio, "q_min": min(qs), "q_max": qmax, "same_set": n_same_set,
-            "modal_set": sorted(modal_set), "same_pose": same, "modal_pose": modal_pose}
+    return {
+        "n": n,
+        "q_ratio": q_ratio,
+        "q_min": min(qs),
+        "q_max": qmax,
+        "same_set": n_same_set,
+        "modal_set": sorted(modal_set),
+        "same_pose": same,
+        "modal_pose": modal_pose,
+    }
 
 
 def main() -> None:
@@ -130,9 +149,11 @@ def main() -> None:
         futs = [ex.submit(run_one, s, k, args.mode, args.poses) for s, k in jobs]
         results = [f.result() for f in futs]
     wall = time.perf_counter() - t0
-    print(f"mode {args.mode}, seeds 0..{args.seeds - 1}, {len(scans)} scans, {wall:.0f} s wall "
-          f"({args.jobs} jobs), median per run {np.median([r['wall'] for r in results]):.2f} s wall, "
-          f"{np.median([r['cpu'] for r in results]):.2f} s CPU")
+    print(
+        f"mode {args.mode}, seeds 0..{args.seeds - 1}, {len(scans)} scans, {wall:.0f} s wall "
+        f"({args.jobs} jobs), median per run {np.median([r['wall'] for r in results]):.2f} s wall, "
+        f"{np.median([r['cpu'] for r in results]):.2f} s CPU"
+    )
     summary = []
     for s in scans:
         runs = sorted((r for r in results if r["scan"] == s), key=lambda r: r["seed"])
@@ -143,12 +164,16 @@ def main() -> None:
             print(f"{r['seed']:>4}  {r['Q']:8.2f}  {str(r['pose']):14s} {al}")
         f = figures(runs)
         summary.append((s, f))
-        print(f"Q ratio {f['q_ratio']:.2f} (min {f['q_min']:.2f}, max {f['q_max']:.2f}); same candidates "
-              f"{f['same_set']}/{f['n']}; same best pose/placement {f['same_pose']}/{f['n']} "
-              f"(modal {f['modal_pose']})")
+        print(
+            f"Q ratio {f['q_ratio']:.2f} (min {f['q_min']:.2f}, max {f['q_max']:.2f}); same candidates "
+            f"{f['same_set']}/{f['n']}; same best pose/placement {f['same_pose']}/{f['n']} "
+            f"(modal {f['modal_pose']})"
+        )
     n = args.seeds
-    print(f"\n| scan | Q ratio (>= 0.7) | same candidates (>= {math.ceil(0.9 * n)}/{n}) | "
-          f"same best pose (>= {math.ceil(0.8 * n)}/{n}) |")
+    print(
+        f"\n| scan | Q ratio (>= 0.7) | same candidates (>= {math.ceil(0.9 * n)}/{n}) | "
+        f"same best pose (>= {math.ceil(0.8 * n)}/{n}) |"
+    )
     print("|---|---|---|---|")
     for s, f in summary:
         print(f"| {s} | {f['q_ratio']:.2f} | {f['same_set']}/{n} | {f['same_pose']}/{n} ({f['modal_pose']}) |")

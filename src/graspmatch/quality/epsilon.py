@@ -91,9 +91,8 @@ def primitive_wrenches(
     n = n / np.linalg.norm(n, axis=1, keepdims=True)
     t1, t2 = tangent_basis(n)
     phi = 2.0 * np.pi * np.arange(n_edges) / n_edges
-    f = (
-        -n[:, None, :]
-        + mu * (np.cos(phi)[None, :, None] * t1[:, None, :] + np.sin(phi)[None, :, None] * t2[:, None, :])
+    f = -n[:, None, :] + mu * (
+        np.cos(phi)[None, :, None] * t1[:, None, :] + np.sin(phi)[None, :, None] * t2[:, None, :]
     )  # (m, e, 3)
     r = p - np.asarray(center_of_mass, dtype=np.float64).reshape(1, 3)
     tau = np.cross(r[:, None, :], f) / torque_scale_m
@@ -127,9 +126,7 @@ def ferrari_canny_epsilon(
     p = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     if len(p) == 0:
         return EpsilonResult(0.0, torque_scale_m, n_edges, "no contacts")
-    W = primitive_wrenches(
-        p, normals_out, center_of_mass, mu=mu, n_edges=n_edges, torque_scale_m=torque_scale_m
-    )
+    W = primitive_wrenches(p, normals_out, center_of_mass, mu=mu, n_edges=n_edges, torque_scale_m=torque_scale_m)
     if np.linalg.matrix_rank(W - W.mean(axis=0), tol=1e-9) < 6:
         return EpsilonResult(0.0, torque_scale_m, n_edges, "the wrench space is degenerate (rank < 6)")
     try:
