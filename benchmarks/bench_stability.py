@@ -161,7 +161,7 @@ def main() -> None:
         print(f"{'seed':>4}  {'best Q':>8}  {'best pose':14s} candidate poses (valid alignments)")
         for r in runs:
             al = ", ".join(f"{p} {r['alignments'].get(p, 0)}" for p in r["candidates"])
-            print(f"{r['seed']:>4}  {r['Q']:8.2f}  {str(r['pose']):14s} {al}")
+            print(f"{r['seed']:>4}  {r['Q']:8.2f}  {r['pose']!s:14s} {al}")
         f = figures(runs)
         summary.append((s, f))
         print(

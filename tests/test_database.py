@@ -501,10 +501,15 @@ def test_cli_build_builtin_into_folder(tmp_path, monkeypatch):
     shipped = load_database()
     copy = load_database(root)
     assert copy.names == shipped.names
+    # Tolerance 1e-6 (m for positions and translations, unitless for rotation entries): the
+    # records come out of a bisection and an IK solve, whose last bits differ between CPUs and
+    # BLAS builds (1.8e-9 m measured on a second machine); 1 um is 5000 times below the 0.5 cm
+    # triangle tolerance, so any record within it aligns and scores as the shipped one.  The
+    # discrete choices (which contacts) must be identical.
     for a, b in zip(copy.records, shipped.records, strict=True):
         assert a.contact_ids.tolist() == b.contact_ids.tolist(), a.name
-        np.testing.assert_allclose(a.T, b.T, atol=1e-9)
-        np.testing.assert_allclose(a.contact_positions, b.contact_positions, atol=1e-9)
+        np.testing.assert_allclose(a.T, b.T, rtol=0, atol=1e-6, err_msg=a.name)
+        np.testing.assert_allclose(a.contact_positions, b.contact_positions, rtol=0, atol=1e-6, err_msg=a.name)
 
 
 def test_main_prints_errors_with_exit_code_2():
