@@ -54,6 +54,7 @@ import numpy as np
 
 from graspmatch.align.descriptors import FloatArray, IntArray, PoseTriangle, _matches, triangle_descriptors
 from graspmatch.align.index import PointIndex
+from graspmatch.align.keyed import keyed_order, keyed_uniform
 from graspmatch.align.pruning import _Kept, _Pruner
 from graspmatch.params import Params
 
@@ -118,8 +119,9 @@ class _TriangleSearch:
         X, N = index.points.points, index.points.normals
         G = self.G = index.grid
         ng = self.ng = len(G)
-        rng = np.random.default_rng([params.seed, 4])
-        self.hubs = hubs = np.sort(rng.choice(ng, size=min(ng, max_hubs), replace=False))
+        # hubs: the grid points with the smallest keyed numbers (a uniform subset that a point
+        # entering or leaving the grid changes by that point only)
+        self.hubs = hubs = np.sort(keyed_order(params.seed, 4, G)[: min(ng, max_hubs)])
         if ng < 3:
             return
         tol_e, tol_g = params.triangle_edge_tol_m, params.triangle_angle_tol_rad
@@ -147,7 +149,6 @@ class _TriangleSearch:
         D2 += sq[None, :]
         buf = np.empty_like(D2)
         inband = np.empty(D2.shape, dtype=bool)
-        draw = np.random.default_rng([params.seed, 2])
         self.bands = []
         n_band = []
         for r, v in ((r_ab, 1), (r_ac, 2)):
@@ -158,7 +159,9 @@ class _TriangleSearch:
             fl = np.flatnonzero(inband)  # hub-major
             hi = fl // ng  # row in hubs
             oi = fl - hi * ng  # grid point
-            self.bands.append((r, float(self.sin_slack[v]), hi, oi, draw.random(len(fl), dtype=np.float32)))
+            # each (hub, point) pair's thinning number depends on the two points only
+            u = keyed_uniform(params.seed, 2 * v, G[hubs[hi]], G[oi]).astype(np.float32)
+            self.bands.append((r, float(self.sin_slack[v]), hi, oi, u))
             n_band.append(np.bincount(hi, minlength=len(hubs)))
         band_total = float(np.dot(n_band[0], n_band[1]))
         if band_total == 0:
@@ -323,7 +326,11 @@ def _shell_pairs(
 
 
 def _shuffled(a: IntArray, seed: list[int]) -> IntArray:
-    return a[np.random.default_rng(seed).permutation(len(a))]
+    """Matches (k, 3) in a random order keyed by each triangle's point indices (module
+    :mod:`graspmatch.align.keyed`): the first n of them are the same whatever other matches
+    the pool holds."""
+    stream = 1 if len(seed) < 3 else 100 + seed[2]
+    return a[keyed_order(seed[0], stream, a[:, 0], a[:, 1], a[:, 2])]
 
 
 def _fast_rounds(

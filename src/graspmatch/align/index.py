@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from graspmatch.align.descriptors import FloatArray, IntArray
+from graspmatch.align.keyed import keyed_order
 from graspmatch.errors import OptionError
 from graspmatch.params import Params
 from graspmatch.sampling import OrientedPoints
@@ -28,11 +29,12 @@ GRID_FRACTION = 0.5
 def _grid_subsample(
     X: FloatArray,
     h: float,
-    rng: np.random.Generator,
     max_points: int,
+    seed: int = 0,
 ) -> IntArray:
     """Sorted indices of one point per voxel of side h (coarsened until at most ``max_points``)."""
-    order = rng.permutation(len(X))
+    # a random order keyed by point index (graspmatch.align.keyed), not drawn by position
+    order = keyed_order(seed, 3, np.arange(len(X)))
     Xo = X[order] - X.min(axis=0)
     for _ in range(8):
         k = np.floor(Xo / h).astype(np.int64)
@@ -136,8 +138,7 @@ def index_points(
         raise OptionError(f"grid_m must be positive, got {grid_m}")
     X = np.asarray(points.points, dtype=np.float64)
     S = np.asarray(surface.points, dtype=np.float64)
-    rng = np.random.default_rng([params.seed, 3])
-    grid = _grid_subsample(X, h, rng, max_grid_points) if len(X) else np.zeros(0, np.int64)
+    grid = _grid_subsample(X, h, max_grid_points, params.seed) if len(X) else np.zeros(0, np.int64)
     if len(S):
         bound = DistanceBound.build(S)
     else:
