@@ -54,8 +54,10 @@ def main() -> None:
     db = load_database()
     base = Params(seed=args.seed)
     names = args.objects.split(",") if args.objects else None
-    head = (f"{'object':20s} {'pose':15s} {'paper s':>8s} {'valid':>6s} {'fast s':>8s} "
-            f"{'valid':>6s} {'t ratio':>7s} {'v ratio':>7s}")
+    head = (
+        f"{'object':20s} {'pose':15s} {'paper s':>8s} {'valid':>6s} {'fast s':>8s} "
+        f"{'valid':>6s} {'t ratio':>7s} {'v ratio':>7s}"
+    )
     tot = {"paper": 0.0, "fast": 0.0}
     valid = {"paper": 0, "fast": 0}
     rows = 0
@@ -65,8 +67,10 @@ def main() -> None:
         t1 = time.perf_counter()
         idx = index_points(q.points, base)
         t2 = time.perf_counter()
-        print(f"\n{qname}: {len(obj.mesh.faces)} faces, {len(q.points)} points, "
-              f"{len(q.features)} features ({t1 - t0:.2f} s), index {1e3 * (t2 - t1):.0f} ms")
+        print(
+            f"\n{qname}: {len(obj.mesh.faces)} faces, {len(q.points)} points, "
+            f"{len(q.features)} features ({t1 - t0:.2f} s), index {1e3 * (t2 - t1):.0f} ms"
+        )
         print(head)
         for score in match_scores(db, q, base)[: args.poses]:
             rec = db.record(score.pose)
@@ -83,14 +87,18 @@ def main() -> None:
                 valid[mode] += r.n_valid
             rows += 1
             vr = res["fast"].n_valid / max(res["paper"].n_valid, 1)
-            print(f"{qname:20s} {rec.name:15s} {sec['paper']:8.3f} {res['paper'].n_valid:6d} "
-                  f"{sec['fast']:8.3f} {res['fast'].n_valid:6d} "
-                  f"{sec['paper'] / sec['fast']:7.2f} {vr:7.2f}")
+            print(
+                f"{qname:20s} {rec.name:15s} {sec['paper']:8.3f} {res['paper'].n_valid:6d} "
+                f"{sec['fast']:8.3f} {res['fast'].n_valid:6d} "
+                f"{sec['paper'] / sec['fast']:7.2f} {vr:7.2f}"
+            )
     if rows:
-        print(f"\n{rows} poses: paper {tot['paper']:.2f} s, {valid['paper']} valid; fast "
-              f"{tot['fast']:.2f} s, {valid['fast']} valid; time ratio paper/fast "
-              f"{tot['paper'] / tot['fast']:.2f}; mean per pose paper {tot['paper'] / rows:.3f} s, "
-              f"fast {tot['fast'] / rows:.3f} s")
+        print(
+            f"\n{rows} poses: paper {tot['paper']:.2f} s, {valid['paper']} valid; fast "
+            f"{tot['fast']:.2f} s, {valid['fast']} valid; time ratio paper/fast "
+            f"{tot['paper'] / tot['fast']:.2f}; mean per pose paper {tot['paper'] / rows:.3f} s, "
+            f"fast {tot['fast'] / rows:.3f} s"
+        )
 
 
 if __name__ == "__main__":

@@ -53,8 +53,9 @@ def main() -> None:
     print(f"oriented points: {len(pts)}  median {statistics.median(t_pts):.3f} s")
     print(f"object features: {len(feats)}  median {statistics.median(t_feat):.3f} s")
     med = statistics.median(total)
-    print(f"total median {med:.3f} s over {args.repeats} repeats (target <= 1 s): "
-          + ("OK" if med <= 1.0 else "TOO SLOW"))
+    print(
+        f"total median {med:.3f} s over {args.repeats} repeats (target <= 1 s): " + ("OK" if med <= 1.0 else "TOO SLOW")
+    )
 
 
 if __name__ == "__main__":

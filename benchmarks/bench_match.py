@@ -50,8 +50,10 @@ def main() -> None:
         t_score.append(t2 - t1)
         t_total.append(t2 - t0)
         n_feat = len(qf.features)
-    print(f"{len(qf.points)} oriented points, {n_feat} features; best pose {scores[0].pose} "
-          f"(E^w {scores[0].Ew * 1000:.4f} mm)")
+    print(
+        f"{len(qf.points)} oriented points, {n_feat} features; best pose {scores[0].pose} "
+        f"(E^w {scores[0].Ew * 1000:.4f} mm)"
+    )
     print(f"query features: median {statistics.median(t_feat) * 1000:.0f} ms")
     print(f"scores (17 poses): median {statistics.median(t_score) * 1000:.1f} ms")
     print(f"total per query: median {statistics.median(t_total) * 1000:.0f} ms over {args.repeats} repeats")

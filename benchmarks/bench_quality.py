@@ -23,9 +23,17 @@ from graspmatch.quality import ferrari_canny_epsilon, grasp_quality, gravity_tas
 #: The 12-contact grasp: three contacts per finger except the little finger, thumb pad and
 #: proximal phalanx, one palm point.
 TWELVE = (
-    "index_distal_pad", "index_middle_palmar", "index_proximal_palmar_distal",
-    "middle_distal_pad", "middle_middle_palmar", "ring_distal_pad", "ring_middle_palmar",
-    "little_distal_pad", "little_middle_palmar", "thumb_distal_pad", "thumb_proximal_palmar",
+    "index_distal_pad",
+    "index_middle_palmar",
+    "index_proximal_palmar_distal",
+    "middle_distal_pad",
+    "middle_middle_palmar",
+    "ring_distal_pad",
+    "ring_middle_palmar",
+    "little_distal_pad",
+    "little_middle_palmar",
+    "thumb_distal_pad",
+    "thumb_proximal_palmar",
     "palm_distal_middle",
 )
 
@@ -57,17 +65,27 @@ def main() -> None:
 
         def run(s: np.ndarray = s):  # type: ignore[no-untyped-def]
             return grasp_quality(
-                hand, g.q, g.T, g.contact_ids[s], g.contact_normals[s], task,
-                center_of_mass_object=np.zeros(3), contact_positions_object=g.contact_positions[s],
+                hand,
+                g.q,
+                g.T,
+                g.contact_ids[s],
+                g.contact_normals[s],
+                task,
+                center_of_mass_object=np.zeros(3),
+                contact_positions_object=g.contact_positions[s],
             )
 
         ms = _median_ms(run, args.repeats)
         r = run()
-        print(f"quality, gravity task ({len(task.wrenches)} LPs), {label}: median {ms:.2f} ms "
-              f"over {args.repeats} runs  (Q = {r.Q:.3f})")
+        print(
+            f"quality, gravity task ({len(task.wrenches)} LPs), {label}: median {ms:.2f} ms "
+            f"over {args.repeats} runs  (Q = {r.Q:.3f})"
+        )
         eps_ms = _median_ms(
             lambda s=s: ferrari_canny_epsilon(
-                g.contact_positions[s], g.contact_normals[s], np.zeros(3),
+                g.contact_positions[s],
+                g.contact_normals[s],
+                np.zeros(3),
                 torque_scale_m=g.object.torque_scale_m,
             ),
             max(20, args.repeats // 10),

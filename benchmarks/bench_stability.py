@@ -70,7 +70,7 @@ def run_one(scan: str, seed: int, mode: str, poses: int) -> dict[str, Any]:
             "wall": time.perf_counter() - t0,
             "cpu": time.process_time() - c0,
         }
-    best = r.grasps[0] if r.grasps else None
+    best = _plain(r.grasps[0]) if r.grasps else None
     return {
         "scan": scan,
         "seed": seed,
@@ -82,6 +82,11 @@ def run_one(scan: str, seed: int, mode: str, poses: int) -> dict[str, Any]:
         "wall": time.perf_counter() - t0,
         "cpu": time.process_time() - c0,
     }
+
+
+def _plain(g: Any) -> dict[str, Any]:
+    """A grasp as grasps.json's dict (the pipeline returns dicts or pydantic models by version)."""
+    return g if isinstance(g, dict) else g.model_dump(mode="json")
 
 
 def placement_distance(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:

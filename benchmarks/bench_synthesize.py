@@ -41,8 +41,9 @@ def main() -> None:
             runs = []
             for _ in range(args.repeats):
                 try:
-                    r = synthesize(mesh, units="m", region=None if region is None else json.dumps(region),
-                                   mode=mode, seed=0)
+                    r = synthesize(
+                        mesh, units="m", region=None if region is None else json.dumps(region), mode=mode, seed=0
+                    )
                 except NoGraspError as e:
                     print(f"{label:32s} {mode:5s} no grasp: {e}")
                     break
@@ -53,8 +54,10 @@ def main() -> None:
             stages = {k: statistics.median(r.seconds[k] for r in runs) for k in runs[0].seconds}
             totals[mode] = stages["total"]
             valid = {c["pose"]: c["alignments"] for c in runs[0].candidates}
-            print(f"{label:32s} {mode:5s} total {stages['total']:6.2f} s  "
-                  + "  ".join(f"{k} {v:.3f}" for k, v in stages.items() if k != "total"))
+            print(
+                f"{label:32s} {mode:5s} total {stages['total']:6.2f} s  "
+                + "  ".join(f"{k} {v:.3f}" for k, v in stages.items() if k != "total")
+            )
             print(f"{'':32s} {'':5s} valid alignments per pose: {valid}  ranked grasps: {len(runs[0].grasps)}")
         print(f"{label:32s} fast/paper time ratio {totals['fast'] / totals['paper']:.2f}\n")
 

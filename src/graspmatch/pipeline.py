@@ -93,6 +93,7 @@ def synthesize(
     mu: float | None = None,
     tendons: str | None = None,
     extra_poses: int | None = None,
+    jobs: int | None = None,
     progress: Progress | None = None,
 ) -> SynthesisResult:
     """Synthesise ranked grasps for an object (see the module docstring).
@@ -119,19 +120,21 @@ def synthesize(
             E^w ranking for up to this many more poses, stopping at the first that gives one
             (ours; default: the mode's, 5 in fast mode, 0 in paper mode).  Candidates tried this
             way are marked ``"extra": true``.
+        jobs: worker processes for the candidate poses (None or 0: every core; 1: none).  Each
+            pose's alignment, clustering, refinement and quality depend only on the query and the
+            pose, so the result is the same for any number of jobs; the stage seconds are then
+            summed over the workers.
         progress: callback(stage, fraction) for progress display.
 
     Raises:
         NoGraspError: when a stage removes every candidate (the message says which).
     """
-    from graspmatch.align import align_pose, index_points
-    from graspmatch.cluster import cluster_rotations
+    from graspmatch.align import index_points
     from graspmatch.hand.tendons import load_tendon_model
     from graspmatch.objects import UNIT_SCALES, UP_AXES
-    from graspmatch.quality import ObjectProperties, evaluate, grasp_epsilon
+    from graspmatch.quality import ObjectProperties, grasp_epsilon
     from graspmatch.quality.epsilon import torque_scale_from_vertices
     from graspmatch.quality.task import mass_from_volume, resolve_task
-    from graspmatch.refine import refine_grasp
     from graspmatch.region import Region, load_region
 
     if units != "auto" and units not in UNIT_SCALES:
@@ -180,7 +183,6 @@ def synthesize(
     chosen = scores[: poses + int(params.extra_poses or 0)]
 
     # --- align, prune, cluster, refine, evaluate
-    sdf = obj.distance_arrays
     skin = surface_samples(hand)
     t = time.perf_counter()
     # contacts are checked against the whole object's oriented points, triangles come from the region
@@ -202,99 +204,46 @@ def synthesize(
         torque_scale_m=rho,
         region=None if reg is None else reg.model_dump(exclude_none=True),
     )
-    hand_ref = HandRef.of(hand.params)
-    names = hand.contact_names
+    ctx = _PoseContext(
+        db=db,
+        obj=obj,
+        query=query,
+        params=params,
+        hand=hand,
+        index=index,
+        skin=skin,
+        seed=seed,
+        obj_ref=obj_ref,
+        hand_ref=HandRef.of(hand.params),
+        task_name=task_name,
+        task_obj=task_obj,
+        tendon_model=tendon_model,
+        props=props,
+        poses=poses,
+    )
     candidates: list[dict[str, Any]] = []
     grasps: list[Grasp] = []
-    t_align = t_cluster = t_refine = t_quality = 0.0
-    for pi, score in enumerate(chosen):
-        if pi >= poses and any(g.quality is not None and g.quality.Q > 0 for g in grasps):
+    stage_s = {"align": 0.0, "cluster": 0.0, "refine": 0.0, "quality": 0.0}
+
+    def collect(work: tuple[dict[str, Any], list[Grasp], dict[str, float]]) -> None:
+        candidates.append(work[0])
+        grasps.extend(work[1])
+        for k, v in work[2].items():
+            stage_s[k] += v
+
+    # the first `poses` candidates are independent: in parallel (results in E^w order, the same
+    # for any number of jobs); the extra poses one at a time, while no grasp holds the task
+    first = chosen[:poses]
+    n_jobs = min(resolve_jobs(jobs), len(first))
+    for k, work in enumerate(_map_poses(ctx, list(enumerate(first)), n_jobs)):
+        note(f"align {first[k].pose}", (k + 1) / len(chosen))
+        collect(work)
+    for pi in range(poses, len(chosen)):
+        if any(g.quality is not None and g.quality.Q > 0 for g in grasps):
             break  # the extra poses are only tried while no grasp can hold the task
-        note(f"align {score.pose}", pi / len(chosen))
-        rec: GraspRecord = db.record(score.pose)
-        t = time.perf_counter()
-        al = align_pose(rec, obj, query.points, query.features, params, hand=hand, surface=surface, index=index)
-        t_align += time.perf_counter() - t
-        entry = {
-            "pose": score.pose,
-            "extra": pi >= poses,
-            "E": score.E,
-            "Ew": score.Ew,
-            "triangles_tested": int(al.n_triangles_tested),
-            "triangle_matches": int(al.n_triangle_matches),
-            "after_contact_check": int(al.n_after_contact_check),
-            "alignments": int(al.n_valid),
-            "clusters": 0,
-            "clustered": False,
-        }
-        candidates.append(entry)
-        if al.n_valid == 0:
-            continue
-        t = time.perf_counter()
-        cl = cluster_rotations(
-            al.T_object_hand[:, :3, :3],
-            seed=seed,
-            max_k=params.max_clusters,
-            min_to_cluster=params.min_alignments_to_cluster,
-        )
-        t_cluster += time.perf_counter() - t
-        entry["clusters"] = int(cl.k) if cl.clustered else 0
-        entry["clustered"] = bool(cl.clustered)
-        for ci, a in enumerate(cl.representatives):
-            T0 = al.T_object_hand[a]
-            t = time.perf_counter()
-            ref = refine_grasp(
-                hand,
-                rec.q,
-                T0,
-                rec.contact_ids,
-                sdf,
-                skin_segment=skin.segment,
-                skin_local=skin.local,
-                params=params,
-                optimise_wrist=bool(params.refine_wrist),
-            )
-            t_refine += time.perf_counter() - t
-            t = time.perf_counter()
-            q, T = ref.q, ref.T_object_hand
-            P = apply_T(T, hand.contact_positions(q, rec.contact_ids))
-            d, _closest, normal = sdf(P)
-            ok = np.abs(d) <= params.contact_achieved_m
-            g = Grasp(
-                object=obj_ref,
-                hand=hand_ref,
-                task=task_name,
-                mu=params.mu,
-                tendons=cast(Any, params.tendons),
-                mode=params.mode,
-                T_object_hand=np.asarray(T).tolist(),
-                joint_angles=hand.angles_to_dict(q),
-                contacts=[
-                    Contact(
-                        id=int(i),
-                        name=names[int(i)],
-                        position=P[k].tolist(),
-                        normal=normal[k].tolist(),
-                        distance=float(d[k]),
-                        achieved=bool(ok[k]),
-                    )
-                    for k, i in enumerate(rec.contact_ids)
-                ],
-                pose=score.pose,
-                cluster=int(ci),
-                cluster_size=int(cl.sizes[ci]) if cl.clustered else 1,
-                contacts_achieved=int(ok.sum()),
-                contacts_desired=len(rec.contact_ids),
-                max_penetration_m=float(ref.max_penetration_m),
-                match=Match(E=score.E, Ew=score.Ew),
-            )
-            ev = evaluate(g, obj, task=task_obj, tendons=tendon_model, hand=hand, properties=props, epsilon=False)
-            g.quality = Quality(
-                Q=float(ev.quality.Q), alphas=[float(x) for x in ev.quality.alphas], reason=ev.quality.reason
-            )  # epsilon: below, for the ranked grasps only (a 6-D hull each)
-            t_quality += time.perf_counter() - t
-            grasps.append(g)
-    seconds.update(align=t_align, cluster=t_cluster, refine=t_refine, quality=t_quality)
+        note(f"align {chosen[pi].pose}", pi / len(chosen))
+        collect(_pose_grasps(ctx, pi, chosen[pi]))
+    seconds.update(stage_s)
     seconds["total"] = time.perf_counter() - t0
     note("done", 1.0)
 
@@ -322,6 +271,186 @@ def synthesize(
     return SynthesisResult(
         obj_ref.model_dump(mode="json"), ranked, rejected, candidates, parameters, seconds, obj.mesh, hand
     )
+
+
+def resolve_jobs(jobs: int | None) -> int:
+    """Worker processes for ``jobs`` (None or 0: every core this process may run on)."""
+    import os
+
+    if jobs is None or jobs == 0:
+        try:
+            return max(1, len(os.sched_getaffinity(0)))
+        except AttributeError:  # not on Linux
+            return max(1, os.cpu_count() or 1)
+    if jobs < 0:
+        raise OptionError(f"--jobs must be 0 (all cores) or a positive number, got {jobs}")
+    return int(jobs)
+
+
+@dataclass(eq=False)
+class _PoseContext:
+    """What every candidate pose's work reads (built once per query, shared by the workers)."""
+
+    db: Database
+    obj: GraspObject
+    query: Any
+    params: Params
+    hand: HandModel
+    index: Any
+    skin: Any
+    seed: int
+    obj_ref: ObjectRef
+    hand_ref: HandRef
+    task_name: str
+    task_obj: Any
+    tendon_model: Any
+    props: Any
+    poses: int
+
+
+_CTX: _PoseContext | None = None  # the context the forked workers inherit
+
+
+def _pose_work(item: tuple[int, Any]) -> tuple[dict[str, Any], list[Grasp], dict[str, float]]:
+    assert _CTX is not None
+    return _pose_grasps(_CTX, *item)
+
+
+def _map_poses(ctx: _PoseContext, items: list[tuple[int, Any]], n_jobs: int) -> Any:
+    """:func:`_pose_grasps` over the items in order, in ``n_jobs`` forked processes (in this
+    process when 1, or where fork is unavailable)."""
+    import multiprocessing as mp
+
+    if n_jobs <= 1 or len(items) <= 1 or "fork" not in mp.get_all_start_methods():
+        yield from (_pose_grasps(ctx, *it) for it in items)
+        return
+    global _CTX
+    ctx.obj.signed_distance(np.zeros((1, 3)))  # build the distance tree once, before forking
+    _CTX = ctx
+    try:
+        with mp.get_context("fork").Pool(n_jobs) as pool:
+            yield from pool.imap(_pose_work, items)
+    finally:
+        _CTX = None
+
+
+def _pose_grasps(ctx: _PoseContext, pi: int, score: Any) -> tuple[dict[str, Any], list[Grasp], dict[str, float]]:
+    """Align, prune, cluster, refine and evaluate one candidate pose: (its candidates entry, its
+    grasps, seconds per stage).  Depends only on the query and the pose, not on other poses."""
+    from graspmatch.align import align_pose
+    from graspmatch.cluster import cluster_rotations
+    from graspmatch.quality import evaluate
+    from graspmatch.refine import refine_grasp
+
+    db, obj, query, params, hand, index, skin, seed = (
+        ctx.db,
+        ctx.obj,
+        ctx.query,
+        ctx.params,
+        ctx.hand,
+        ctx.index,
+        ctx.skin,
+        ctx.seed,
+    )
+    obj_ref, hand_ref, task_name, task_obj, tendon_model, props, poses = (
+        ctx.obj_ref,
+        ctx.hand_ref,
+        ctx.task_name,
+        ctx.task_obj,
+        ctx.tendon_model,
+        ctx.props,
+        ctx.poses,
+    )
+    sdf = obj.distance_arrays
+    surface = query.surface
+    names = hand.contact_names
+    grasps: list[Grasp] = []
+    t_align = t_cluster = t_refine = t_quality = 0.0
+    rec: GraspRecord = db.record(score.pose)
+    t = time.perf_counter()
+    al = align_pose(rec, obj, query.points, query.features, params, hand=hand, surface=surface, index=index)
+    t_align += time.perf_counter() - t
+    entry = {
+        "pose": score.pose,
+        "extra": pi >= poses,
+        "E": score.E,
+        "Ew": score.Ew,
+        "triangles_tested": int(al.n_triangles_tested),
+        "triangle_matches": int(al.n_triangle_matches),
+        "after_contact_check": int(al.n_after_contact_check),
+        "alignments": int(al.n_valid),
+        "clusters": 0,
+        "clustered": False,
+    }
+    seconds = {"align": t_align, "cluster": 0.0, "refine": 0.0, "quality": 0.0}
+    if al.n_valid == 0:
+        return entry, grasps, seconds
+    t = time.perf_counter()
+    cl = cluster_rotations(
+        al.T_object_hand[:, :3, :3],
+        seed=seed,
+        max_k=params.max_clusters,
+        min_to_cluster=params.min_alignments_to_cluster,
+    )
+    t_cluster += time.perf_counter() - t
+    entry["clusters"] = int(cl.k) if cl.clustered else 0
+    entry["clustered"] = bool(cl.clustered)
+    for ci, a in enumerate(cl.representatives):
+        T0 = al.T_object_hand[a]
+        t = time.perf_counter()
+        ref = refine_grasp(
+            hand,
+            rec.q,
+            T0,
+            rec.contact_ids,
+            sdf,
+            skin_segment=skin.segment,
+            skin_local=skin.local,
+            params=params,
+            optimise_wrist=bool(params.refine_wrist),
+        )
+        t_refine += time.perf_counter() - t
+        t = time.perf_counter()
+        q, T = ref.q, ref.T_object_hand
+        P = apply_T(T, hand.contact_positions(q, rec.contact_ids))
+        d, _closest, normal = sdf(P)
+        ok = np.abs(d) <= params.contact_achieved_m
+        g = Grasp(
+            object=obj_ref,
+            hand=hand_ref,
+            task=task_name,
+            mu=params.mu,
+            tendons=cast(Any, params.tendons),
+            mode=params.mode,
+            T_object_hand=np.asarray(T).tolist(),
+            joint_angles=hand.angles_to_dict(q),
+            contacts=[
+                Contact(
+                    id=int(i),
+                    name=names[int(i)],
+                    position=P[k].tolist(),
+                    normal=normal[k].tolist(),
+                    distance=float(d[k]),
+                    achieved=bool(ok[k]),
+                )
+                for k, i in enumerate(rec.contact_ids)
+            ],
+            pose=score.pose,
+            cluster=int(ci),
+            cluster_size=int(cl.sizes[ci]) if cl.clustered else 1,
+            contacts_achieved=int(ok.sum()),
+            contacts_desired=len(rec.contact_ids),
+            max_penetration_m=float(ref.max_penetration_m),
+            match=Match(E=score.E, Ew=score.Ew),
+        )
+        ev = evaluate(g, obj, task=task_obj, tendons=tendon_model, hand=hand, properties=props, epsilon=False)
+        g.quality = Quality(
+            Q=float(ev.quality.Q), alphas=[float(x) for x in ev.quality.alphas], reason=ev.quality.reason
+        )  # epsilon: below, for the ranked grasps only (a 6-D hull each)
+        t_quality += time.perf_counter() - t
+        grasps.append(g)
+    seconds.update(cluster=t_cluster, refine=t_refine, quality=t_quality)
+    return entry, grasps, seconds
 
 
 def _Q(g: Grasp) -> float:

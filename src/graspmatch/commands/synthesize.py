@@ -28,6 +28,10 @@ def synthesize_cmd(
     poses: Annotated[int, typer.Option(help="Candidate poses to align (paper Table II: 5).")] = 5,
     top: Annotated[int | None, typer.Option(help="Keep at most N ranked grasps.")] = None,
     seed: Annotated[int, typer.Option(help="Seed of every random step.")] = 0,
+    jobs: Annotated[
+        int,
+        typer.Option(help="Worker processes for the candidate poses (0: every core); results do not depend on it."),
+    ] = 0,
     mode: Annotated[str, typer.Option(help="'fast' (default) or 'paper' (the paper's method as written).")] = "fast",
     tendons: Annotated[
         str | None,
@@ -70,6 +74,7 @@ def synthesize_cmd(
             seed=seed,
             mode=mode,
             tendons=tendons,
+            jobs=jobs,
             progress=note,
         )
     if out is not None:
