@@ -49,7 +49,7 @@ INSIDE_TOL = 1e-10
 #: A wrench counts as beyond a facet of the subset's hull when farther than this (wrench units).
 SUPPORT_TOL = 1e-12
 #: Facets (nearest first) whose support points are added to the subset per round.
-FACETS_PER_ROUND = 32
+FACETS_PER_ROUND = 4
 
 
 @dataclass(frozen=True)
