@@ -150,9 +150,13 @@ def main() -> None:
         raise SystemExit(f"scans not found under {DATA / 'ycb'}: {', '.join(missing)}")
     jobs = [(s, k) for s in scans for k in range(args.seeds)]
     t0 = time.perf_counter()
+    results = []
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as ex:
         futs = [ex.submit(run_one, s, k, args.mode, args.poses) for s, k in jobs]
-        results = [f.result() for f in futs]
+        for f in futs:  # one line per run as it completes (in order), for long runs
+            r = f.result()
+            results.append(r)
+            print(f"{r['scan']} seed {r['seed']}: best Q {r['Q']:.2f} {r['pose']}, {r['wall']:.1f} s", flush=True)
     wall = time.perf_counter() - t0
     print(
         f"mode {args.mode}, seeds 0..{args.seeds - 1}, {len(scans)} scans, {wall:.0f} s wall "
