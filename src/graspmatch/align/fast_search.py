@@ -43,6 +43,13 @@ An indexed search that builds only triangles whose two edges at one vertex alrea
    E^w on 4 built-in and 3 YCB objects, 35 poses): fast mode was never below paper mode on any
    pose and found 5.1 times its valid alignments in total (1853 vs 360), in 1.5 times its time
    (0.12 vs 0.08 s per pose: 3.5 times less per valid alignment).
+
+Every random choice of the search (the grid's order, the hubs, each shell entry's thinning number,
+the order in which matches are pruned) is *keyed by item* (:mod:`graspmatch.align.keyed`): a
+number per point, pair or triangle, a hash of the seed and its indices.  A point that moves across
+a voxel boundary or a pair that enters the float32 distance band by the last bit (other CPUs, BLAS
+builds, a 1e-7 m change of the mesh) then changes its own membership only; with positional draws
+it shifted every later item onto another number and changed the counts as much as a new seed.
 """
 
 from __future__ import annotations
