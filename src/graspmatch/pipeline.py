@@ -122,8 +122,8 @@ def synthesize(
             way are marked ``"extra": true``.
         jobs: worker processes for the candidate poses (None or 0: every core; 1: none).  Each
             pose's alignment, clustering, refinement and quality depend only on the query and the
-            pose, so the result is the same for any number of jobs; the stage seconds are then
-            summed over the workers.
+            pose, so the result is the same for any number of jobs; the stage seconds (align,
+            cluster, refine, quality) are then each stage's share of the parallel wall time.
         progress: callback(stage, fraction) for progress display.
 
     Raises:
@@ -235,9 +235,14 @@ def synthesize(
     # for any number of jobs); the extra poses one at a time, while no grasp holds the task
     first = chosen[:poses]
     n_jobs = min(resolve_jobs(jobs), len(first))
+    t_par = time.perf_counter()
     for k, work in enumerate(_map_poses(ctx, list(enumerate(first)), n_jobs)):
         note(f"align {first[k].pose}", (k + 1) / len(chosen))
         collect(work)
+    if n_jobs > 1:  # stage seconds as shares of the parallel section's wall time (by worker time)
+        wall, busy = time.perf_counter() - t_par, sum(stage_s.values())
+        for k in stage_s:
+            stage_s[k] *= wall / busy if busy > 0 else 0.0
     for pi in range(poses, len(chosen)):
         if any(g.quality is not None and g.quality.Q > 0 for g in grasps):
             break  # the extra poses are only tried while no grasp can hold the task
