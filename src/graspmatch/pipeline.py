@@ -10,6 +10,7 @@ and times them.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -95,6 +96,7 @@ def synthesize(
     mu: float | None = None,
     tendons: str | None = None,
     extra_poses: int | None = None,
+    jobs: int | None = None,
     progress: Progress | None = None,
     simulate: bool = False,
     rank: str = "q",
@@ -123,6 +125,10 @@ def synthesize(
             E^w ranking for up to this many more poses, stopping at the first that gives one
             (ours; default: the mode's, 5 in fast mode, 0 in paper mode).  Candidates tried this
             way are marked ``"extra": true``.
+        jobs: worker processes for the candidate poses (None or 0: every core; 1: none).  Each
+            pose's alignment, clustering, refinement and quality depend only on the query and the
+            pose, so the result is the same for any number of jobs; the stage seconds (align,
+            cluster, refine, quality) are then each stage's share of the parallel wall time.
         progress: callback(stage, fraction) for progress display.
         simulate: also simulate every ranked grasp in MuJoCo (:mod:`graspmatch.simulate`); each
             grasp gets a ``simulation`` object (held, held_directions, per direction results).
@@ -133,14 +139,12 @@ def synthesize(
         NoGraspError: when a stage removes every candidate (the message says which).
     """
     from graspmatch._checks import check_seed, synthesis_warnings
-    from graspmatch.align import align_pose, index_points
-    from graspmatch.cluster import cluster_rotations
+    from graspmatch.align import index_points
     from graspmatch.hand.tendons import load_tendon_model
     from graspmatch.objects import UNIT_SCALES, UP_AXES
-    from graspmatch.quality import ObjectProperties, evaluate, grasp_epsilon
+    from graspmatch.quality import ObjectProperties, grasp_epsilon
     from graspmatch.quality.epsilon import torque_scale_from_vertices
     from graspmatch.quality.task import mass_from_volume, resolve_task
-    from graspmatch.refine import refine_grasp
     from graspmatch.region import Region, load_region
 
     if units != "auto" and units not in UNIT_SCALES:
@@ -194,7 +198,6 @@ def synthesize(
     from graspmatch.fallback import attempts, warn
 
     # --- align, prune, cluster, refine, evaluate
-    sdf = obj.distance_arrays
     skin = surface_samples(hand)
     t = time.perf_counter()
     # contacts are checked against the whole object's oriented points, triangles come from the region
@@ -216,102 +219,52 @@ def synthesize(
         torque_scale_m=rho,
         region=None if reg is None else reg.model_dump(exclude_none=True),
     )
-    hand_ref = HandRef.of(hand.params)
-    names = hand.contact_names
+    ctx = _PoseContext(
+        db=db,
+        obj=obj,
+        query=query,
+        params=params,
+        hand=hand,
+        index=index,
+        skin=skin,
+        seed=seed,
+        obj_ref=obj_ref,
+        hand_ref=HandRef.of(hand.params),
+        task_name=task_name,
+        task_obj=task_obj,
+        tendon_model=tendon_model,
+        props=props,
+        poses=poses,
+    )
     candidates: list[dict[str, Any]] = []
     grasps: list[Grasp] = []
-    plan = attempts(scores, db, params, poses, int(params.extra_poses or 0), grasps, names, warn)
-    t_align = t_cluster = t_refine = t_quality = 0.0
-    for pi, att in enumerate(plan):  # graspmatch.fallback: the extra poses, the fallback steps
-        score, rec, p_att = att.score, att.record, att.params
-        note(f"align {score.pose}", min(pi / max(poses, 1), 1.0))
-        t = time.perf_counter()
-        al = align_pose(rec, obj, query.points, query.features, p_att, hand=hand, surface=surface, index=index)
-        t_align += time.perf_counter() - t
-        entry = {
-            "pose": score.pose,
-            "extra": att.extra,
-            "E": score.E,
-            "Ew": score.Ew,
-            "triangles_tested": int(al.n_triangles_tested),
-            "triangle_matches": int(al.n_triangle_matches),
-            "after_contact_check": int(al.n_after_contact_check),
-            "alignments": int(al.n_valid),
-            "clusters": 0,
-            "clustered": False,
-            **({"relaxed": att.relaxed} if att.relaxed else {}),
-            **({"fallback": att.fallback} if att.fallback else {}),
-        }
-        candidates.append(entry)
-        if al.n_valid == 0:
-            continue
-        t = time.perf_counter()
-        cl = cluster_rotations(
-            al.T_object_hand[:, :3, :3],
-            seed=seed,
-            max_k=params.max_clusters,
-            min_to_cluster=params.min_alignments_to_cluster,
-        )
-        t_cluster += time.perf_counter() - t
-        entry["clusters"] = int(cl.k) if cl.clustered else 0
-        entry["clustered"] = bool(cl.clustered)
-        for ci, a in enumerate(cl.representatives):
-            T0 = al.T_object_hand[a]
-            t = time.perf_counter()
-            ref = refine_grasp(
-                hand,
-                rec.q,
-                T0,
-                rec.contact_ids,
-                sdf,
-                skin_segment=skin.segment,
-                skin_local=skin.local,
-                params=p_att,
-                optimise_wrist=bool(params.refine_wrist),
-            )
-            t_refine += time.perf_counter() - t
-            t = time.perf_counter()
-            q, T = ref.q, ref.T_object_hand
-            P = apply_T(T, hand.contact_positions(q, rec.contact_ids))
-            d, _closest, normal = sdf(P)
-            ok = np.abs(d) <= params.contact_achieved_m
-            g = Grasp(
-                object=obj_ref,
-                hand=hand_ref,
-                task=task_name,
-                mu=params.mu,
-                tendons=cast(Any, params.tendons),
-                mode=params.mode,
-                T_object_hand=np.asarray(T).tolist(),
-                joint_angles=hand.angles_to_dict(q),
-                contacts=[
-                    Contact(
-                        id=int(i),
-                        name=names[int(i)],
-                        position=P[k].tolist(),
-                        normal=normal[k].tolist(),
-                        distance=float(d[k]),
-                        achieved=bool(ok[k]),
-                    )
-                    for k, i in enumerate(rec.contact_ids)
-                ],
-                pose=score.pose,
-                cluster=int(ci),
-                cluster_size=int(cl.sizes[ci]) if cl.clustered else 1,
-                contacts_achieved=int(ok.sum()),
-                contacts_desired=len(rec.contact_ids),
-                max_penetration_m=float(ref.max_penetration_m),
-                match=Match(E=score.E, Ew=score.Ew),
-                relaxed=att.relaxed,
-                fallback=att.fallback,
-            )
-            ev = evaluate(g, obj, task=task_obj, tendons=tendon_model, hand=hand, properties=props, epsilon=False)
-            g.quality = Quality(
-                Q=float(ev.quality.Q), alphas=[float(x) for x in ev.quality.alphas], reason=ev.quality.reason
-            )  # epsilon: below, for the ranked grasps only (a 6-D hull each)
-            t_quality += time.perf_counter() - t
-            grasps.append(g)
-    seconds.update(align=t_align, cluster=t_cluster, refine=t_refine, quality=t_quality)
+    stage_s = {"align": 0.0, "cluster": 0.0, "refine": 0.0, "quality": 0.0}
+
+    def collect(work: tuple[dict[str, Any], list[Grasp], dict[str, float]]) -> None:
+        candidates.append(work[0])
+        grasps.extend(work[1])
+        for k, v in work[2].items():
+            stage_s[k] += v
+
+    # graspmatch.fallback plans the attempts: the first `poses` candidates, then the extra poses
+    # and the fallback steps, each decided by looking at the grasps found so far.  The first
+    # `poses` are independent: in parallel (results in E^w order, the same for any number of
+    # jobs); the rest one at a time.
+    plan = attempts(scores, db, params, poses, int(params.extra_poses or 0), grasps, hand.contact_names, warn)
+    first = list(itertools.islice(plan, min(poses, len(scores))))
+    n_jobs = min(resolve_jobs(jobs), len(first))
+    t_par = time.perf_counter()
+    for k, work in enumerate(_map_poses(ctx, first, n_jobs)):
+        note(f"align {first[k].score.pose}", min((k + 1) / max(poses, 1), 1.0))
+        collect(work)
+    if n_jobs > 1:  # stage seconds as shares of the parallel section's wall time (by worker time)
+        wall, busy = time.perf_counter() - t_par, sum(stage_s.values())
+        for k in stage_s:
+            stage_s[k] *= wall / busy if busy > 0 else 0.0
+    for att in plan:  # the extra poses and fallback steps, while nothing holds (graspmatch.fallback)
+        note(f"align {att.score.pose}", 1.0)
+        collect(_pose_grasps(ctx, att))
+    seconds.update(stage_s)
     seconds["total"] = time.perf_counter() - t0
     note("done", 1.0)
 
@@ -325,7 +278,7 @@ def synthesize(
     if params.rank_sound_first:  # graspmatch.fallback.is_sound: sound grasps first, each by Q
         from graspmatch.fallback import is_sound
 
-        ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: (not is_sound(g, names), -_Q(g)))
+        ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: (not is_sound(g, hand.contact_names), -_Q(g)))
     else:
         ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: -_Q(g))
     rejected = [g for g in grasps if _Q(g) <= 0]
@@ -353,6 +306,189 @@ def synthesize(
         seconds["simulate"] = time.perf_counter() - t
         seconds["total"] = time.perf_counter() - t0
     return result
+
+
+def resolve_jobs(jobs: int | None) -> int:
+    """Worker processes for ``jobs`` (None or 0: every core this process may run on)."""
+    import os
+
+    if jobs is None or jobs == 0:
+        try:
+            return max(1, len(os.sched_getaffinity(0)))
+        except AttributeError:  # not on Linux
+            return max(1, os.cpu_count() or 1)
+    if jobs < 0:
+        raise OptionError(f"--jobs must be 0 (all cores) or a positive number, got {jobs}")
+    return int(jobs)
+
+
+@dataclass(eq=False)
+class _PoseContext:
+    """What every candidate pose's work reads (built once per query, shared by the workers)."""
+
+    db: Database
+    obj: GraspObject
+    query: Any
+    params: Params
+    hand: HandModel
+    index: Any
+    skin: Any
+    seed: int
+    obj_ref: ObjectRef
+    hand_ref: HandRef
+    task_name: str
+    task_obj: Any
+    tendon_model: Any
+    props: Any
+    poses: int
+
+
+_CTX: _PoseContext | None = None  # the context the forked workers inherit
+
+
+def _pose_work(att: Any) -> tuple[dict[str, Any], list[Grasp], dict[str, float]]:
+    assert _CTX is not None
+    return _pose_grasps(_CTX, att)
+
+
+def _map_poses(ctx: _PoseContext, items: list[Any], n_jobs: int) -> Any:
+    """:func:`_pose_grasps` over the items in order, in ``n_jobs`` forked processes (in this
+    process when 1, or where fork is unavailable)."""
+    import multiprocessing as mp
+
+    if n_jobs <= 1 or len(items) <= 1 or "fork" not in mp.get_all_start_methods():
+        yield from (_pose_grasps(ctx, it) for it in items)
+        return
+    global _CTX
+    ctx.obj.signed_distance(np.zeros((1, 3)))  # build the distance tree once, before forking
+    _CTX = ctx
+    try:
+        with mp.get_context("fork").Pool(n_jobs) as pool:
+            yield from pool.imap(_pose_work, items)
+    finally:
+        _CTX = None
+
+
+def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Grasp], dict[str, float]]:
+    """Align, prune, cluster, refine and evaluate one attempt (a candidate pose with its
+    parameters, :class:`graspmatch.fallback.Attempt`): (its candidates entry, its grasps, seconds
+    per stage).  Depends only on the query and the attempt, not on other poses."""
+    from graspmatch.align import align_pose
+    from graspmatch.cluster import cluster_rotations
+    from graspmatch.quality import evaluate
+    from graspmatch.refine import refine_grasp
+
+    obj, query, params, hand, index, skin, seed = (
+        ctx.obj,
+        ctx.query,
+        ctx.params,
+        ctx.hand,
+        ctx.index,
+        ctx.skin,
+        ctx.seed,
+    )
+    obj_ref, hand_ref, task_name, task_obj, tendon_model, props = (
+        ctx.obj_ref,
+        ctx.hand_ref,
+        ctx.task_name,
+        ctx.task_obj,
+        ctx.tendon_model,
+        ctx.props,
+    )
+    score, rec, p_att = att.score, att.record, att.params  # p_att: this attempt's tolerances
+    sdf = obj.distance_arrays
+    surface = query.surface
+    names = hand.contact_names
+    grasps: list[Grasp] = []
+    t_align = t_cluster = t_refine = t_quality = 0.0
+    t = time.perf_counter()
+    al = align_pose(rec, obj, query.points, query.features, p_att, hand=hand, surface=surface, index=index)
+    t_align += time.perf_counter() - t
+    entry = {
+        "pose": score.pose,
+        "extra": att.extra,
+        "E": score.E,
+        "Ew": score.Ew,
+        "triangles_tested": int(al.n_triangles_tested),
+        "triangle_matches": int(al.n_triangle_matches),
+        "after_contact_check": int(al.n_after_contact_check),
+        "alignments": int(al.n_valid),
+        "clusters": 0,
+        "clustered": False,
+        **({"relaxed": att.relaxed} if att.relaxed else {}),
+        **({"fallback": att.fallback} if att.fallback else {}),
+    }
+    seconds = {"align": t_align, "cluster": 0.0, "refine": 0.0, "quality": 0.0}
+    if al.n_valid == 0:
+        return entry, grasps, seconds
+    t = time.perf_counter()
+    cl = cluster_rotations(
+        al.T_object_hand[:, :3, :3],
+        seed=seed,
+        max_k=params.max_clusters,
+        min_to_cluster=params.min_alignments_to_cluster,
+    )
+    t_cluster += time.perf_counter() - t
+    entry["clusters"] = int(cl.k) if cl.clustered else 0
+    entry["clustered"] = bool(cl.clustered)
+    for ci, a in enumerate(cl.representatives):
+        T0 = al.T_object_hand[a]
+        t = time.perf_counter()
+        ref = refine_grasp(
+            hand,
+            rec.q,
+            T0,
+            rec.contact_ids,
+            sdf,
+            skin_segment=skin.segment,
+            skin_local=skin.local,
+            params=p_att,
+            optimise_wrist=bool(params.refine_wrist),
+        )
+        t_refine += time.perf_counter() - t
+        t = time.perf_counter()
+        q, T = ref.q, ref.T_object_hand
+        P = apply_T(T, hand.contact_positions(q, rec.contact_ids))
+        d, _closest, normal = sdf(P)
+        ok = np.abs(d) <= params.contact_achieved_m
+        g = Grasp(
+            object=obj_ref,
+            hand=hand_ref,
+            task=task_name,
+            mu=params.mu,
+            tendons=cast(Any, params.tendons),
+            mode=params.mode,
+            T_object_hand=np.asarray(T).tolist(),
+            joint_angles=hand.angles_to_dict(q),
+            contacts=[
+                Contact(
+                    id=int(i),
+                    name=names[int(i)],
+                    position=P[k].tolist(),
+                    normal=normal[k].tolist(),
+                    distance=float(d[k]),
+                    achieved=bool(ok[k]),
+                )
+                for k, i in enumerate(rec.contact_ids)
+            ],
+            pose=score.pose,
+            cluster=int(ci),
+            cluster_size=int(cl.sizes[ci]) if cl.clustered else 1,
+            contacts_achieved=int(ok.sum()),
+            contacts_desired=len(rec.contact_ids),
+            max_penetration_m=float(ref.max_penetration_m),
+            match=Match(E=score.E, Ew=score.Ew),
+            relaxed=att.relaxed,
+            fallback=att.fallback,
+        )
+        ev = evaluate(g, obj, task=task_obj, tendons=tendon_model, hand=hand, properties=props, epsilon=False)
+        g.quality = Quality(
+            Q=float(ev.quality.Q), alphas=[float(x) for x in ev.quality.alphas], reason=ev.quality.reason
+        )  # epsilon: below, for the ranked grasps only (a 6-D hull each)
+        t_quality += time.perf_counter() - t
+        grasps.append(g)
+    seconds.update(cluster=t_cluster, refine=t_refine, quality=t_quality)
+    return entry, grasps, seconds
 
 
 def _Q(g: Grasp) -> float:

@@ -43,6 +43,13 @@ An indexed search that builds only triangles whose two edges at one vertex alrea
    E^w on 4 built-in and 3 YCB objects, 35 poses): fast mode was never below paper mode on any
    pose and found 5.1 times its valid alignments in total (1853 vs 360), in 1.5 times its time
    (0.12 vs 0.08 s per pose: 3.5 times less per valid alignment).
+
+Every random choice of the search (the grid's order, the hubs, each shell entry's thinning number,
+the order in which matches are pruned) is *keyed by item* (:mod:`graspmatch.align.keyed`): a
+number per point, pair or triangle, a hash of the seed and its indices.  A point that moves across
+a voxel boundary or a pair that enters the float32 distance band by the last bit (other CPUs, BLAS
+builds, a 1e-7 m change of the mesh) then changes its own membership only; with positional draws
+it shifted every later item onto another number and changed the counts as much as a new seed.
 """
 
 from __future__ import annotations
@@ -54,6 +61,7 @@ import numpy as np
 
 from graspmatch.align.descriptors import FloatArray, IntArray, PoseTriangle, _matches, triangle_descriptors
 from graspmatch.align.index import PointIndex
+from graspmatch.align.keyed import keyed_order, keyed_uniform
 from graspmatch.align.pruning import _Kept, _Pruner
 from graspmatch.params import Params
 
@@ -104,8 +112,9 @@ class _TriangleSearch:
         X, N = index.points.points, index.points.normals
         G = self.G = index.grid
         ng = self.ng = len(G)
-        rng = np.random.default_rng([params.seed, 4])
-        self.hubs = hubs = np.sort(rng.choice(ng, size=min(ng, max_hubs), replace=False))
+        # hubs: the grid points with the smallest keyed numbers (a uniform subset that a point
+        # entering or leaving the grid changes by that point only)
+        self.hubs = hubs = np.sort(keyed_order(params.seed, 4, G)[: min(ng, max_hubs)])
         if ng < 3:
             return
         tol_e, tol_g = params.triangle_edge_tol_m, params.triangle_angle_tol_rad
@@ -133,7 +142,6 @@ class _TriangleSearch:
         D2 += sq[None, :]
         buf = np.empty_like(D2)
         inband = np.empty(D2.shape, dtype=bool)
-        draw = np.random.default_rng([params.seed, 2])
         self.bands = []
         n_band = []
         for r, v in ((r_ab, 1), (r_ac, 2)):
@@ -144,7 +152,9 @@ class _TriangleSearch:
             fl = np.flatnonzero(inband)  # hub-major
             hi = fl // ng  # row in hubs
             oi = fl - hi * ng  # grid point
-            self.bands.append((r, float(self.sin_slack[v]), hi, oi, draw.random(len(fl), dtype=np.float32)))
+            # each (hub, point) pair's thinning number depends on the two points only
+            u = keyed_uniform(params.seed, 2 * v, G[hubs[hi]], G[oi]).astype(np.float32)
+            self.bands.append((r, float(self.sin_slack[v]), hi, oi, u))
             n_band.append(np.bincount(hi, minlength=len(hubs)))
         band_total = float(np.dot(n_band[0], n_band[1]))
         if band_total == 0:
@@ -314,7 +324,11 @@ def _shell_pairs(
 
 
 def _shuffled(a: IntArray, seed: list[int]) -> IntArray:
-    return a[np.random.default_rng(seed).permutation(len(a))]
+    """Matches (k, 3) in a random order keyed by each triangle's point indices (module
+    :mod:`graspmatch.align.keyed`): the first n of them are the same whatever other matches
+    the pool holds."""
+    stream = 1 if len(seed) < 3 else 100 + seed[2]
+    return a[keyed_order(seed[0], stream, a[:, 0], a[:, 1], a[:, 2])]
 
 
 def _fast_rounds(
