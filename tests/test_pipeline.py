@@ -163,9 +163,9 @@ def test_fast_mode_goes_on_down_the_ranking_when_nothing_holds():
     region = json.dumps(SHAPES["spray_bottle"].region)
     # on the spray bottle's neck the best pose by E^w (mouse) has no valid alignment
     with pytest.raises(NoGraspError, match="mouse") as ex:
-        synthesize("builtin:spray_bottle", region=region, poses=1, extra_poses=0)
+        synthesize("builtin:spray_bottle", region=region, poses=1, extra_poses=0, fallback=False)
     assert [c["pose"] for c in ex.value.candidates] == ["mouse"] and ex.value.candidates[0]["alignments"] == 0
-    r = synthesize("builtin:spray_bottle", region=region, poses=1)
+    r = synthesize("builtin:spray_bottle", region=region, poses=1, fallback=False)
     assert r.candidates[0]["pose"] == "mouse" and not r.candidates[0]["extra"]
     assert r.candidates[0]["alignments"] == 0
     # extra poses (at most 5, fast mode's preset) are tried in E^w order while no grasp holds the
@@ -175,5 +175,5 @@ def test_fast_mode_goes_on_down_the_ranking_when_nothing_holds():
     last = r.candidates[-1]["pose"]
     assert {g.pose for g in r.grasps} <= {last}
     assert r.grasps or len(r.candidates) == 1 + 5
-    r2 = synthesize("builtin:spray_bottle", region=region, poses=1, extra_poses=2)
+    r2 = synthesize("builtin:spray_bottle", region=region, poses=1, extra_poses=2, fallback=False)
     assert [c["pose"] for c in r2.candidates] == [c["pose"] for c in r.candidates[:3]]

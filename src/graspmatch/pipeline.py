@@ -92,6 +92,7 @@ def synthesize(
     mu: float | None = None,
     tendons: str | None = None,
     extra_poses: int | None = None,
+    fallback: bool = True,
     progress: Progress | None = None,
 ) -> SynthesisResult:
     """Synthesise ranked grasps for an object (see the module docstring).
@@ -118,6 +119,8 @@ def synthesize(
             E^w ranking for up to this many more poses, stopping at the first that gives one
             (ours; default: the mode's, 5 in fast mode, 0 in paper mode).  Candidates tried this
             way are marked ``"extra": true``.
+        fallback: False turns off the coverage fallback of :mod:`graspmatch.fallback` (smaller
+            alignment triangles and relaxation steps when no grasp is sound; fast mode only).
         progress: callback(stage, fraction) for progress display.
 
     Raises:
@@ -147,6 +150,8 @@ def synthesize(
     for name, value in (("mu", mu), ("tendons", tendons), ("extra_poses", extra_poses)):
         if value is not None:
             changes[name] = value
+    if not fallback:  # graspmatch.fallback off: no smaller triangles, no relaxation steps
+        changes.update(compact_triangles=0, relax_steps=())
     params = Params.preset(mode, **changes)
     tendon_model = load_tendon_model(cast(Any, params.tendons))
     seconds: dict[str, float] = {}
