@@ -186,7 +186,7 @@ def test_fast_mode_goes_on_down_the_ranking_when_nothing_holds():
 
     def run(**kw):
         try:
-            r = synthesize("builtin:spray_bottle", region=region, poses=1, **kw)
+            r = synthesize("builtin:spray_bottle", region=region, poses=1, fallback=False, **kw)
         except NoGraspError as e:
             return e.candidates, [], []
         return r.candidates, r.grasps, r.rejected

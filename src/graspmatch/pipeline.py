@@ -97,6 +97,7 @@ def synthesize(
     tendons: str | None = None,
     extra_poses: int | None = None,
     jobs: int | None = None,
+    fallback: bool = True,
     progress: Progress | None = None,
     simulate: bool = False,
     rank: str = "q",
@@ -129,6 +130,8 @@ def synthesize(
             pose's alignment, clustering, refinement and quality depend only on the query and the
             pose, so the result is the same for any number of jobs; the stage seconds (align,
             cluster, refine, quality) are then each stage's share of the parallel wall time.
+        fallback: False turns off the coverage fallback of :mod:`graspmatch.fallback` (smaller
+            alignment triangles and relaxation steps when no grasp is sound; fast mode only).
         progress: callback(stage, fraction) for progress display.
         simulate: also simulate every ranked grasp in MuJoCo (:mod:`graspmatch.simulate`); each
             grasp gets a ``simulation`` object (held, held_directions, per direction results).
@@ -166,6 +169,8 @@ def synthesize(
     for name, value in (("mu", mu), ("tendons", tendons), ("extra_poses", extra_poses)):
         if value is not None:
             changes[name] = value
+    if not fallback:  # graspmatch.fallback off: no smaller triangles, no relaxation steps
+        changes.update(compact_triangles=0, relax_steps=())
     params = Params.preset(mode, **changes)
     tendon_model = load_tendon_model(cast(Any, params.tendons))
     seconds: dict[str, float] = {}
