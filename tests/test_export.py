@@ -53,6 +53,7 @@ def written(tmp_path_factory):
         contacts,
         contact_names=["thumb_pad", "index_pad"],
         extras={"up": "+z"},
+        hand_geometry="rigid",
     )
     return out, hand, q, T, box, contacts
 
@@ -136,7 +137,7 @@ def test_materials_and_extras(written):
 def test_no_contacts_and_bad_input(tmp_path):
     hand = HandModel()
     path = write_grasp_glb(
-        tmp_path / "g.glb", trimesh.creation.icosphere(), hand, np.zeros(21), np.eye(4)
+        tmp_path / "g.glb", trimesh.creation.icosphere(), hand, np.zeros(21), np.eye(4), hand_geometry="rigid"
     )
     nodes = read_glb_nodes(path)
     assert not any(n.startswith("contact_") for n in nodes)

@@ -1,4 +1,4 @@
-"""One grasp as a binary glTF (GLB) file: the object and the posed hand.
+"""One grasp as a binary glTF (GLB) file: the object, the posed hand and its animation.
 
 Conventions of the file
 -----------------------
@@ -6,14 +6,26 @@ Conventions of the file
   uses them.  glTF declares +y up; we do not rotate the object to meet that, so a viewer may
   need to turn the scene so the object's own up axis (stored in the scene extras as ``up`` when
   given) points up.
-* Nodes (all children of the scene root, identity transforms, geometry already in place):
+* Nodes:
 
   - ``object``: the object mesh, a neutral grey-blue PBR material;
-  - ``hand_<segment>``: one closed mesh per hand segment (``hand_palm``,
-    ``hand_index_proximal``, ...), skin-coloured PBR material;
+  - the hand's skeleton: ``wrist`` (its transform is ``T_object_hand``) and under it one joint
+    per degree of freedom, named as the joint angles (``index_mcp_abd`` -> ``index_mcp_flex``
+    -> ``index_pip_flex`` -> ``index_dip_flex``, ..., ``thumb_ip_flex``;
+    :data:`graspmatch.export.skinned.JOINT_NODE_NAMES`).  Each joint turns about one local axis;
+    the static transforms are the final grasp;
+  - the hand's geometry, skin-coloured PBR material, either (``hand_geometry="skinned"``, the
+    default) ``hand``: one smooth watertight mesh bound by the glTF skin ``hand_skin`` to the 22
+    joints (:mod:`graspmatch.export.skinned`), or (``"rigid"``) ``hand_<segment>``: one closed
+    mesh per segment (``hand_palm``, ``hand_index_proximal``, ...), each a child of the joint
+    that carries it;
   - ``contact_<name>``: optional small red spheres at the contact points (these names do *not*
-    start with ``hand``, so ``hand*`` nodes are exactly the hand's geometry).
+    start with ``hand``, and the joints' do not either, so ``hand*`` nodes are exactly the
+    hand's geometry).
 
+* Animation ``reach_and_grasp`` (unless omitted): linear samplers on the wrist's translation and
+  rotation and each joint's rotation, 30 keys per second, ending on the static pose
+  (:mod:`graspmatch.export.animation`).
 * Scene extras: ``{"units": "m", "frame": "object", ...}`` plus anything passed as ``extras``.
 """
 
@@ -21,15 +33,16 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import cast
+from typing import TYPE_CHECKING, Literal, cast
 
 import numpy as np
 import trimesh
-from trimesh.visual.material import PBRMaterial
 
 from graspmatch.errors import InputFileError
-from graspmatch.hand.geometry import posed_meshes
-from graspmatch.hand.model import FloatArray, HandModel
+from graspmatch.hand.model import SEGMENT_NAMES, FloatArray, HandModel
+
+if TYPE_CHECKING:
+    from graspmatch.export.animation import HandAnimation
 
 #: Base colours (linear RGBA 0-1) of the materials.
 SKIN_RGBA = (0.87, 0.66, 0.53, 1.0)
@@ -39,25 +52,31 @@ CONTACT_RGBA = (0.90, 0.05, 0.05, 1.0)
 #: Radius of a contact marker sphere [m] (4 mm: visible at hand scale, smaller than a finger pad).
 CONTACT_MARKER_RADIUS_M = 0.004
 
-
-def _material(name: str, rgba: tuple[float, float, float, float], roughness: float) -> PBRMaterial:
-    return PBRMaterial(
-        name=name,
-        baseColorFactor=[round(255 * c) for c in rgba],
-        metallicFactor=0.0,
-        roughnessFactor=roughness,
-        doubleSided=True,
-    )
+HandGeometry = Literal["skinned", "rigid"]
+HAND_GEOMETRIES: tuple[str, ...] = ("skinned", "rigid")
 
 
-def _with_material(mesh: trimesh.Trimesh, material: PBRMaterial) -> trimesh.Trimesh:
-    out = trimesh.Trimesh(
-        vertices=np.asarray(mesh.vertices, dtype=np.float64),
-        faces=np.asarray(mesh.faces, dtype=np.int64),
-        process=False,
-    )
-    out.visual = trimesh.visual.TextureVisuals(material=material)
-    return out
+def _quat(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions (x, y, z, w) of rotations (..., 3, 3), w >= 0."""
+    from scipy.spatial.transform import Rotation
+
+    shape = R.shape[:-2]
+    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
+    q *= np.where(q[:, 3:4] < 0, -1.0, 1.0)
+    return q.reshape(*shape, 4)
+
+
+def _continuous(q: np.ndarray) -> np.ndarray:
+    """Flip signs along axis 0 so neighbouring quaternions are in the same hemisphere."""
+    q = q.copy()
+    for i in range(1, len(q)):
+        flip = np.einsum("...k,...k->...", q[i], q[i - 1]) < 0
+        q[i][flip] *= -1.0
+    return q
+
+
+def _object_normals(mesh: trimesh.Trimesh) -> np.ndarray:
+    return np.asarray(mesh.vertex_normals, dtype=np.float64)
 
 
 def write_grasp_glb(
@@ -70,6 +89,8 @@ def write_grasp_glb(
     *,
     contact_names: Sequence[str] | None = None,
     extras: Mapping[str, object] | None = None,
+    hand_geometry: HandGeometry = "skinned",
+    animation: HandAnimation | None = None,
 ) -> Path:
     """Write one grasp as a GLB file.
 
@@ -83,47 +104,107 @@ def write_grasp_glb(
             4 mm red spheres named ``contact_<name>``.
         contact_names: optional m names for the contact nodes (default ``00``, ``01``, ...).
         extras: JSON-serialisable values stored in the scene extras (e.g. ``{"up": "+z"}``).
+        hand_geometry: ``"skinned"`` (one smooth skinned mesh) or ``"rigid"`` (16 segment meshes).
+        animation: a :class:`~graspmatch.export.animation.HandAnimation` stored as the animation
+            ``reach_and_grasp`` (its last key must be this grasp); None: no animation.
 
     Returns:
         The path written.
     """
+    from graspmatch.export.glb import GLBWriter
+    from graspmatch.export.skinned import JOINT_NODE_NAMES, local_joint_transforms, segment_joint, skinned_hand
+
     path = Path(path)
     T = np.asarray(T_object_hand, dtype=np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise ValueError(f"T_object_hand must be a finite (4, 4) matrix, got shape {T.shape}")
-    scene = trimesh.Scene()
-    scene.add_geometry(
-        _with_material(object_mesh, _material("object", OBJECT_RGBA, 0.6)),
-        node_name="object",
-        geom_name="object",
+    if hand_geometry not in HAND_GEOMETRIES:
+        raise ValueError(f"hand_geometry must be one of {', '.join(HAND_GEOMETRIES)}, not {hand_geometry!r}")
+    q = np.asarray(q, dtype=np.float64)
+    g = GLBWriter()
+    obj_mat = g.material("object", OBJECT_RGBA, 0.6)
+    skin_mat = g.material("skin", SKIN_RGBA, 0.75)
+    om = g.mesh(
+        "object",
+        np.asarray(object_mesh.vertices),
+        np.asarray(object_mesh.faces),
+        obj_mat,
+        normals=_object_normals(object_mesh),
     )
-    skin = _material("skin", SKIN_RGBA, 0.75)
-    for name, mesh in posed_meshes(hand, q, T).items():
-        scene.add_geometry(_with_material(mesh, skin), node_name=name, geom_name=name)
+    g.node("object", mesh=om)
+
+    # skeleton: static transforms are the final grasp
+    L = local_joint_transforms(hand, q)
+    L[0] = T
+    quats = _quat(L[:, :3, :3])
+    joint_nodes: list[int] = []
+    parents = _joint_parents()
+    for j, name in enumerate(JOINT_NODE_NAMES):
+        parent = None if parents[j] < 0 else joint_nodes[parents[j]]
+        joint_nodes.append(g.node(name, parent=parent, translation=L[j, :3, 3], rotation=quats[j]))
+
+    if hand_geometry == "skinned":
+        sk = skinned_hand(hand)
+        hm = g.mesh("hand", sk.vertices, sk.faces, skin_mat, normals=sk.normals, joints=sk.joints, weights=sk.weights)
+        skin = g.skin("hand_skin", joint_nodes, sk.inverse_bind, skeleton=joint_nodes[0])
+        g.node("hand", mesh=hm, skin=skin)
+    else:
+        from graspmatch.hand.geometry import local_meshes
+
+        carrier = segment_joint(hand)
+        S = hand.mirror
+        for i, mesh in enumerate(local_meshes(hand)):
+            V = np.asarray(mesh.vertices) @ S.T
+            F = np.asarray(mesh.faces)
+            if hand.params.side == "left":
+                F = F[:, ::-1]
+            name = f"hand_{SEGMENT_NAMES[i]}"
+            m = g.mesh(name, V, F, skin_mat, normals=np.asarray(mesh.vertex_normals) @ S.T)
+            g.node(name, parent=joint_nodes[carrier[i]], mesh=m)
+
     if contact_points_object is not None:
         pts = np.asarray(contact_points_object, dtype=np.float64).reshape(-1, 3)
-        names = (
-            [f"{i:02d}" for i in range(len(pts))] if contact_names is None else list(contact_names)
-        )
+        names = [f"{i:02d}" for i in range(len(pts))] if contact_names is None else list(contact_names)
         if len(names) != len(pts):
             raise ValueError(f"{len(names)} contact names for {len(pts)} contact points")
-        red = _material("contact", CONTACT_RGBA, 0.5)
+        red = g.material("contact", CONTACT_RGBA, 0.5)
         ball = trimesh.creation.icosphere(subdivisions=2, radius=CONTACT_MARKER_RADIUS_M)
+        bm = g.mesh("contact", np.asarray(ball.vertices), np.asarray(ball.faces), red, normals=np.asarray(ball.vertex_normals))
         for name, p in zip(names, pts, strict=True):
-            m = ball.copy()
-            m.apply_translation(p)
-            node = f"contact_{name}"
-            scene.add_geometry(_with_material(m, red), node_name=node, geom_name=node)
-    scene.metadata.update({"units": "m", "frame": "object", **dict(extras or {})})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    scene.export(str(path), file_type="glb")
-    return path
+            g.node(f"contact_{name}", mesh=bm, translation=p)
+
+    if animation is not None:
+        _add_animation(g, hand, animation, joint_nodes)
+    g.gltf["scenes"][0]["extras"] = {"units": "m", "frame": "object", **dict(extras or {})}
+    return g.write(path)
+
+
+def _joint_parents() -> list[int]:
+    from graspmatch.export.skinned import _node_order
+
+    return _node_order(HandModel())[1]
+
+
+def _add_animation(g: object, hand: HandModel, anim: HandAnimation, joint_nodes: list[int]) -> None:
+    from graspmatch.export.glb import GLBWriter
+    from graspmatch.export.skinned import local_joint_transforms
+
+    assert isinstance(g, GLBWriter)
+    L = np.stack([local_joint_transforms(hand, qi) for qi in anim.q])  # (n, 22, 4, 4)
+    L[:, 0] = anim.T_object_hand
+    Q = _continuous(_quat(L[:, :, :3, :3]))
+    channels = [(joint_nodes[0], "translation", L[:, 0, :3, 3])]
+    for j, node in enumerate(joint_nodes):
+        channels.append((node, "rotation", Q[:, j]))
+    g.animation(anim.name, anim.times, channels)
 
 
 def read_glb_nodes(path: str | Path) -> dict[str, trimesh.Trimesh]:
     """Read a GLB file back: node name -> mesh with the node's transform applied [file units].
 
-    Vertices are not merged or reordered, so vertex counts match what was written.
+    Vertices are not merged or reordered, so vertex counts match what was written.  A skinned
+    mesh is posed by its skin at the joints' static transforms (linear blend skinning), so the
+    skinned hand comes back in the grasp pose.
     """
     path = Path(path)
     if not path.is_file():
@@ -138,4 +219,35 @@ def read_glb_nodes(path: str | Path) -> dict[str, trimesh.Trimesh]:
         mesh = scene.geometry[geom].copy()
         mesh.apply_transform(T)
         out[str(node)] = mesh
+    try:
+        out.update(_skinned_nodes(path))
+    except (ValueError, KeyError, IndexError) as e:
+        raise InputFileError(path, f"unreadable skin ({e})") from e
+    return out
+
+
+def _skinned_nodes(path: Path) -> dict[str, trimesh.Trimesh]:
+    """Skinned mesh nodes posed by their skins at the static joint transforms."""
+    from graspmatch.export.glb import accessor_array, node_world_matrices, read_glb
+
+    doc, blob = read_glb(path)
+    if not doc.get("skins"):
+        return {}
+    world = node_world_matrices(doc)
+    out: dict[str, trimesh.Trimesh] = {}
+    for node in doc["nodes"]:
+        if "skin" not in node or "mesh" not in node:
+            continue
+        skin = doc["skins"][node["skin"]]
+        ibm = accessor_array(doc, blob, skin["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
+        M = world[skin["joints"]] @ ibm
+        prim = doc["meshes"][node["mesh"]]["primitives"][0]
+        a = prim["attributes"]
+        V = accessor_array(doc, blob, a["POSITION"]).astype(np.float64)
+        J = accessor_array(doc, blob, a["JOINTS_0"]).astype(np.int64)
+        W = accessor_array(doc, blob, a["WEIGHTS_0"]).astype(np.float64)
+        F = accessor_array(doc, blob, prim["indices"]).astype(np.int64).reshape(-1, 3)
+        B = np.einsum("nk,nkij->nij", W, M[J][:, :, :3, :])
+        P = np.einsum("nij,nj->ni", B[:, :, :3], V) + B[:, :, 3]
+        out[node["name"]] = trimesh.Trimesh(P, F, process=False)
     return out
