@@ -352,11 +352,20 @@ def synthesize(
     return SynthesisResult(obj_ref, ranked, rejected, candidates, parameters, seconds, obj.mesh, hand)
 
 
-def write_outputs(result: SynthesisResult, out: str | Path) -> list[Path]:
-    """Write ``grasps.json`` and ``grasp_NN.glb`` into ``out``; the mesh is copied beside them."""
+def write_outputs(
+    result: SynthesisResult, out: str | Path, *, hand_geometry: str = "skinned", animation: bool = True
+) -> list[Path]:
+    """Write ``grasps.json`` and ``grasp_NN.glb`` into ``out``; the mesh is copied beside them.
+
+    ``hand_geometry`` (``skinned``/``rigid``) and ``animation`` (the ``reach_and_grasp``
+    animation, its summary stored per grasp as ``animation``) are passed to the GLB writer; each
+    grasp also gets its OpenXR hand joints (``openxr``, :mod:`graspmatch.export.openxr`).
+    """
     import json
 
+    from graspmatch.export.animation import reach_and_grasp
     from graspmatch.export.gltf import write_grasp_glb
+    from graspmatch.export.openxr import openxr_joints
 
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
@@ -368,8 +377,10 @@ def write_outputs(result: SynthesisResult, out: str | Path) -> list[Path]:
             g["object"] = {**g["object"], "path": mesh_path.name, "units": "m"}
     data["object"] = {**data["object"], "path": mesh_path.name, "units": "m", "source_path": result.object["path"]}
     written = []
+    obj = object_from_mesh(result.mesh, name=str(result.object.get("name") or "object")) if animation else None
     for i, g in enumerate(data["grasps"], 1):
         q = result.hand.angles_from_dict(g["joint_angles"])
+        anim = reach_and_grasp(result.hand, q, np.asarray(g["T_object_hand"]), obj) if obj is not None else None
         P = np.array([c["position"] for c in g["contacts"] if c["achieved"]]).reshape(-1, 3)
         names = [c["name"] for c in g["contacts"] if c["achieved"]]
         p = write_grasp_glb(
@@ -380,8 +391,13 @@ def write_outputs(result: SynthesisResult, out: str | Path) -> list[Path]:
             np.asarray(g["T_object_hand"]),
             P,
             contact_names=names,
+            hand_geometry=hand_geometry,  # type: ignore[arg-type]
+            animation=anim,
         )
         g["glb"] = p.name
+        g["openxr"] = openxr_joints(result.hand, q, np.asarray(g["T_object_hand"]))
+        if anim is not None:
+            g["animation"] = anim.summary()
         written.append(p)
     tmp = d / "grasps.json.tmp"
     tmp.write_text(json.dumps(data, indent=1) + "\n")

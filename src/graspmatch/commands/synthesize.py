@@ -37,12 +37,21 @@ def synthesize_cmd(
         ),
     ] = None,
     out: Annotated[Path | None, typer.Option(help="Write grasps.json and grasp_NN.glb into this folder.")] = None,
+    hand_geometry: Annotated[
+        str, typer.Option(help="Hand in the GLB files: 'skinned' (one smooth skinned mesh) or 'rigid' (16 parts).")
+    ] = "skinned",
+    no_animation: Annotated[
+        bool, typer.Option("--no-animation", help="Leave the reach_and_grasp animation out of the GLB files.")
+    ] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print grasps.json on stdout instead of the table.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:
     """Synthesise natural whole-hand grasps for MESH, ranked by task quality Q."""
+    from graspmatch.errors import OptionError
     from graspmatch.pipeline import synthesize, write_outputs
 
+    if hand_geometry not in ("skinned", "rigid"):
+        raise OptionError(f"--hand-geometry must be 'skinned' or 'rigid', not {hand_geometry!r}")
     err = Console(stderr=True)
     with Progress(
         TextColumn("{task.description}"),
@@ -73,7 +82,7 @@ def synthesize_cmd(
             progress=note,
         )
     if out is not None:
-        write_outputs(res, out)
+        write_outputs(res, out, hand_geometry=hand_geometry, animation=not no_animation)
     if json_out:
         typer.echo(json.dumps(res.to_json(), indent=1))
         return

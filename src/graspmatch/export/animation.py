@@ -206,6 +206,9 @@ class _Probe:
         self.order = np.argsort(self.group, kind="stable")
         self.starts = np.searchsorted(self.group[self.order], np.arange(len(centres)))
         self.centres = centres
+        # group radius at the bind pose, with room for the skin's stretch in any pose (ours)
+        dist = np.linalg.norm(V - V[centres][self.group], axis=1)
+        self.radius = 1.5 * np.maximum.reduceat(dist[self.order], self.starts) + 3e-3
         # a k-d tree of the object's face centres bounds the distance from below cheaply
         from scipy.spatial import cKDTree
 
@@ -234,21 +237,17 @@ class _Probe:
         """Deepest penetration (n,) [m] and a lower bound of the clearance (n,) [m] per key."""
         pens, clears = [], []
         for Ti, qi in zip(T, q, strict=True):
-            V = self.skin.posed(self.hand, qi, Ti)[0]
-            C = V[self.centres]
-            Vs = V[self.order]
-            dist = np.linalg.norm(Vs - C[self.group[self.order]], axis=1)
-            radius = np.maximum.reduceat(dist, self.starts)
+            C = self.skin.posed(self.hand, qi, Ti, vertices=self.centres)[0]
             box = np.linalg.norm(np.maximum(np.maximum(self.lo - C, C - self.hi), 0.0), axis=1)
-            lower = box - radius
+            lower = box - self.radius
             near = np.nonzero(lower < PROBE_MARGIN_M)[0]
             dc = self._sdf(C[near])
-            lower[near] = np.maximum(lower[near], dc - radius[near])
-            full = near[dc - radius[near] < PROBE_MARGIN_M]
+            lower[near] = np.maximum(lower[near], dc - self.radius[near])
+            full = near[dc - self.radius[near] < PROBE_MARGIN_M]
             pen = 0.0
             if len(full):
-                members = np.isin(self.group, full)
-                d = self._sdf(V[members])
+                members = np.nonzero(np.isin(self.group, full))[0]
+                d = self._sdf(self.skin.posed(self.hand, qi, Ti, vertices=members)[0])
                 pen = max(0.0, float(-d.min()))
                 lower[full] = np.inf
                 clear = min(float(d.min()), float(lower.min()))

@@ -71,7 +71,7 @@ def _continuous(q: np.ndarray) -> np.ndarray:
     q = q.copy()
     for i in range(1, len(q)):
         flip = np.einsum("...k,...k->...", q[i], q[i - 1]) < 0
-        q[i][flip] *= -1.0
+        q[i, flip] *= -1.0
     return q
 
 
@@ -190,7 +190,7 @@ def _add_animation(g: object, hand: HandModel, anim: HandAnimation, joint_nodes:
     from graspmatch.export.skinned import local_joint_transforms
 
     assert isinstance(g, GLBWriter)
-    L = np.stack([local_joint_transforms(hand, qi) for qi in anim.q])  # (n, 22, 4, 4)
+    L = local_joint_transforms(hand, anim.q)  # (n, 22, 4, 4)
     L[:, 0] = anim.T_object_hand
     Q = _continuous(_quat(L[:, :, :3, :3]))
     channels = [(joint_nodes[0], "translation", L[:, 0, :3, 3])]

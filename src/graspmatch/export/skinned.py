@@ -54,9 +54,6 @@ from graspmatch.hand.model import (
     FloatArray,
     HandModel,
     HandParams,
-    _rot_axis,
-    _rot_y,
-    _rot_z,
     THUMB_CMC_FLEX_AXIS,
 )
 
@@ -104,6 +101,12 @@ CHAINS: tuple[tuple[str, tuple[str, ...]], ...] = tuple(
 def _node_order(hand: HandModel) -> tuple[list[str], list[int], list[tuple[int, int]]]:
     """Joint names in kinematic order, each joint's parent (index into the list, -1 for the wrist),
     and for each DOF node its (segment index, position within the segment's DOFs)."""
+    return _node_order_cached(hand.params.length_m, hand.params.breadth_m)
+
+
+@lru_cache(maxsize=8)
+def _node_order_cached(length: float, breadth: float) -> tuple[list[str], list[int], list[tuple[int, int]]]:
+    hand = HandModel(HandParams(length, breadth, "right"))
     names, parents, which = [WRIST], [-1], [(0, -1)]
     last_of_segment = {0: 0}
     for i, seg in enumerate(hand.segments):
@@ -128,36 +131,31 @@ JOINT_NODE_NAMES: tuple[str, ...] = joint_node_names()
 N_JOINTS = len(JOINT_NODE_NAMES)  # 22
 
 
-def _local_dof_rotation(hand: HandModel, seg_i: int, k: int, q: FloatArray) -> FloatArray:
-    """Local rotation of DOF node k of segment seg_i (right-hand chain), rest rotation folded in
-    the first DOF node."""
-    seg = hand.segments[seg_i]
-    d, ax, sg = seg.dofs[k], seg.axes[k], seg.signs[k]
-    a = sg * q[d]
-    if ax == "y":
-        R = _rot_y(a)
-    elif ax == "z":
-        R = _rot_z(a)
-    else:
-        R = _rot_axis(THUMB_CMC_FLEX_AXIS, a)
-    return seg.rest @ R if k == 0 else R
-
-
 def local_joint_transforms(hand: HandModel, q: FloatArray) -> FloatArray:
-    """(22, 4, 4) local transform of each skeleton joint in its parent joint (the wrist's is the
-    identity), mirrored for a left hand (``S L S``, a proper rotation)."""
-    names, _parents, which = _node_order(hand)
+    """Local transform of each skeleton joint in its parent joint (the wrist's is the identity),
+    mirrored for a left hand (``S L S``, a proper rotation): (22, 4, 4) for q (21,), or
+    (n, 22, 4, 4) for q (n, 21)."""
     q = np.asarray(q, dtype=float)
-    L = np.tile(np.eye(4), (len(names), 1, 1))
+    Q = np.atleast_2d(q)
+    names, _parents, which = _node_order(hand)
+    n = len(Q)
+    L = np.tile(np.eye(4), (n, len(names), 1, 1))
+    unit = {"y": np.array([0.0, 1.0, 0.0]), "z": np.array([0.0, 0.0, 1.0]), "cmc": THUMB_CMC_FLEX_AXIS}
     for j in range(1, len(names)):
         seg_i, k = which[j]
-        L[j, :3, :3] = _local_dof_rotation(hand, seg_i, k, q)
+        seg = hand.segments[seg_i]
+        u = unit[seg.axes[k]]
+        a = seg.signs[k] * Q[:, seg.dofs[k]]
+        K = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+        R = np.eye(3)[None] + np.sin(a)[:, None, None] * K + (1.0 - np.cos(a))[:, None, None] * (K @ K)
         if k == 0:
-            L[j, :3, 3] = hand.segments[seg_i].offset
+            R = seg.rest[None] @ R
+            L[:, j, :3, 3] = seg.offset
+        L[:, j, :3, :3] = R
     if hand.params.side == "left":
         S = np.diag([1.0, 1.0, -1.0, 1.0])
         L = S @ L @ S
-    return L
+    return L[0] if q.ndim == 1 else L
 
 
 def joint_transforms(hand: HandModel, q: FloatArray) -> FloatArray:
