@@ -52,7 +52,7 @@ MAX_PENETRATION_M = 2e-3
 #: Phase boundaries as fractions of the duration (ours).
 T_SHAPE_START, T_PREGRASP, T_CLOSE = 0.2, 0.55, 0.75
 #: Pre-shape openings tried, smallest first (fraction of the way from final back to open).
-OPENINGS = (0.4, 0.7, 1.0)
+OPENINGS = (0.4, 1.0)
 
 #: An open, relaxed hand (degrees, ours): fingers slightly flexed and spread, thumb out of the
 #: palm plane.
@@ -190,14 +190,15 @@ class _Probe:
     queried vertex by vertex.
     """
 
-    def __init__(self, hand: HandModel, obj: Any) -> None:
+    def __init__(self, hand: HandModel, obj: Any, stride: int = 1) -> None:
         from graspmatch.export.skinned import skinned_hand
 
         self.hand = hand
         self.skin = skinned_hand(hand)
         self.obj = obj
         self.lo, self.hi = np.asarray(obj.mesh.bounds[0]), np.asarray(obj.mesh.bounds[1])
-        V = self.skin.vertices
+        self.subset = np.arange(0, len(self.skin.vertices), stride)
+        V = self.skin.vertices[self.subset]
         rng = np.random.default_rng(0)
         centres = rng.choice(len(V), size=min(N_PROBE_CENTRES, len(V)), replace=False)
         # nearest centre of each vertex (bind pose)
@@ -205,9 +206,10 @@ class _Probe:
         self.group = np.argmin(d2, axis=1)
         self.order = np.argsort(self.group, kind="stable")
         self.starts = np.searchsorted(self.group[self.order], np.arange(len(centres)))
-        self.centres = centres
+        self.centres = self.subset[centres]
+        self.centre_local = centres
         # group radius at the bind pose, with room for the skin's stretch in any pose (ours)
-        dist = np.linalg.norm(V - V[centres][self.group], axis=1)
+        dist = np.linalg.norm(V - V[self.centre_local][self.group], axis=1)
         self.radius = 1.5 * np.maximum.reduceat(dist[self.order], self.starts) + 3e-3
         # a k-d tree of the object's face centres bounds the distance from below cheaply
         from scipy.spatial import cKDTree
@@ -246,7 +248,7 @@ class _Probe:
             full = near[dc - self.radius[near] < PROBE_MARGIN_M]
             pen = 0.0
             if len(full):
-                members = np.nonzero(np.isin(self.group, full))[0]
+                members = self.subset[np.isin(self.group, full)]
                 d = self._sdf(self.skin.posed(self.hand, qi, Ti, vertices=members)[0])
                 pen = max(0.0, float(-d.min()))
                 lower[full] = np.inf
@@ -261,6 +263,8 @@ class _Probe:
 #: Skin vertex groups of the penetration probe, and the margin below which a group is checked
 #: vertex by vertex [m] (ours).
 N_PROBE_CENTRES = 160
+#: Planning looks at every PLAN_STRIDE-th skin vertex; the chosen plan is checked at all of them.
+PLAN_STRIDE = 8
 PROBE_MARGIN_M = 1e-3
 
 
@@ -306,7 +310,7 @@ def reach_and_grasp(
     """
     qf = np.asarray(q_final, dtype=float)
     Tf = np.asarray(T_object_hand, dtype=float)
-    probe = _Probe(hand, obj)
+    probe = _Probe(hand, obj, stride=PLAN_STRIDE)
 
     def closest(P: FloatArray) -> tuple[FloatArray, FloatArray]:
         r = obj.signed_distance(P)
@@ -335,7 +339,9 @@ def reach_and_grasp(
         approach = min(approach + (MIN_START_CLEARANCE_M - clear[0]) + 0.005, MAX_APPROACH_M)
         plan = keyframes(hand, qf, Tf, direction, opening, approach, fps, duration_s)
         pen, clear = probe.frames(plan[1], plan[2])
+    # the chosen plan, checked at every vertex of the skin
     times, T, q = plan
+    pen, clear = _Probe(hand, obj).frames(T, q)
     return HandAnimation(
         times=times,
         T_object_hand=T,
