@@ -6,8 +6,8 @@ Timeline (``DURATION_S`` = 1.2 s sampled at ``FPS`` = 30, 37 keys, linear interp
   :data:`APPROACH_M` (15 cm) back to :data:`PREGRASP_M` (2 cm) back, keeping the final
   orientation; the fingers go from an open, relaxed hand (:data:`OPEN_POSE_DEG`) to the
   *pre-shape* between 0.2 and 0.55.  The pre-shape keeps the final grasp's ab/adduction and
-  thumb opposition and opens every flexion by a fraction ``opening`` of the way back to the open
-  hand.
+  thumb opposition (the thumb's CMC angles) and opens every other flexion by a fraction
+  ``opening`` of the way back to the open hand.
 * 0.55 - 0.75: the pre-shaped hand moves the last 2 cm into its final place.
 * 0.75 - 1.0: the fingers close to the final joint angles.  All digits start together and turn
   at the same angular speed, so each stops on reaching its final angles, where its contacts are;
@@ -69,8 +69,10 @@ OPEN_POSE_DEG: dict[str, float] = {
     "thumb_ip_flex": 5.0,
 }
 
-#: Joints that open for the pre-shape (flexions); ab/adductions keep their final values.
-FLEX_JOINTS = tuple(i for i, n in enumerate(JOINT_NAMES) if n.endswith("_flex"))
+#: Joints that open for the pre-shape: the flexions, but for the thumb's base (its CMC turns the
+#: thenar eminence, which lies against the object in power grasps); the rest keep their final
+#: values.
+FLEX_JOINTS = tuple(i for i, n in enumerate(JOINT_NAMES) if n.endswith("_flex") and not n.startswith("thumb_cmc"))
 DIGIT_JOINTS: dict[str, tuple[int, ...]] = {d: tuple(i for i, n in enumerate(JOINT_NAMES) if n.startswith(d)) for d in DIGITS}
 
 
