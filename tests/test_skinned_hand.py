@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import shutil
 import subprocess
@@ -204,7 +205,7 @@ def test_openxr_joints_follow_the_specification(hand):
     P = np.array([j["object"]["position"] for j in joints])
     R = Rotation.from_quat([j["object"]["orientation"] for j in joints]).as_matrix()
     for chain in DIGIT_CHAINS.values():
-        for a, b in zip(chain[:-1], chain[1:], strict=True):
+        for a, b in itertools.pairwise(chain):
             bone = (P[a] - P[b]) / np.linalg.norm(P[a] - P[b])
             assert bone @ R[a][:, 2] > 0.999, XR_HAND_JOINTS[a]
     palm_dorsal = -(T[:3, :3] @ np.array([0.0, 1.0, 0.0]))

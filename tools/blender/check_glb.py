@@ -21,16 +21,14 @@ def main(path: str, out: str) -> None:
     bpy.ops.import_scene.gltf(filepath=path)
     scene = bpy.context.scene
     arms = [o for o in scene.objects if o.type == "ARMATURE"]
-    skinned = [
-        o for o in scene.objects if o.type == "MESH" and any(m.type == "ARMATURE" for m in o.modifiers)
-    ]
+    skinned = [o for o in scene.objects if o.type == "MESH" and any(m.type == "ARMATURE" for m in o.modifiers)]
     actions = list(bpy.data.actions)
     fps = scene.render.fps / scene.render.fps_base
     seconds = [(a.frame_range[1] - a.frame_range[0]) / fps for a in actions]
     verts = np.zeros((0, 3))
     faces = np.zeros((0, 3), dtype=np.int64)
     if skinned and actions:
-        last = int(round(actions[0].frame_range[1]))
+        last = round(actions[0].frame_range[1])
         scene.frame_set(last)
         dg = bpy.context.evaluated_depsgraph_get()
         ob = skinned[0].evaluated_get(dg)

@@ -56,9 +56,7 @@ def export_openxr_cmd(
         try:
             h = g.get("hand") or {}
             hand = HandModel(
-                HandParams(
-                    float(h.get("length_m", 0.185)), float(h.get("breadth_m", 0.085)), h.get("side", "right")
-                )
+                HandParams(float(h.get("length_m", 0.185)), float(h.get("breadth_m", 0.085)), h.get("side", "right"))
             )
             q = hand.angles_from_dict(g["joint_angles"])
             T = np.asarray(g["T_object_hand"], dtype=float)

@@ -73,8 +73,9 @@ OPEN_POSE_DEG: dict[str, float] = {
 #: thenar eminence, which lies against the object in power grasps); the rest keep their final
 #: values.
 FLEX_JOINTS = tuple(i for i, n in enumerate(JOINT_NAMES) if n.endswith("_flex") and not n.startswith("thumb_cmc"))
-DIGIT_JOINTS: dict[str, tuple[int, ...]] = {d: tuple(i for i, n in enumerate(JOINT_NAMES) if n.startswith(d)) for d in DIGITS}
-
+DIGIT_JOINTS: dict[str, tuple[int, ...]] = {
+    d: tuple(i for i, n in enumerate(JOINT_NAMES) if n.startswith(d)) for d in DIGITS
+}
 
 
 @dataclass(frozen=True)
@@ -153,7 +154,7 @@ def keyframes(
     duration_s: float = DURATION_S,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Key times (n,), wrist poses (n, 4, 4) and joint angles (n, 21) of one plan."""
-    n = int(round(duration_s * fps)) + 1
+    n = round(duration_s * fps) + 1
     times = np.arange(n) / fps
     u = times / times[-1]
     qf = np.asarray(q_final, dtype=float)

@@ -169,7 +169,9 @@ def write_grasp_glb(
             raise ValueError(f"{len(names)} contact names for {len(pts)} contact points")
         red = g.material("contact", CONTACT_RGBA, 0.5)
         ball = trimesh.creation.icosphere(subdivisions=2, radius=CONTACT_MARKER_RADIUS_M)
-        bm = g.mesh("contact", np.asarray(ball.vertices), np.asarray(ball.faces), red, normals=np.asarray(ball.vertex_normals))
+        bm = g.mesh(
+            "contact", np.asarray(ball.vertices), np.asarray(ball.faces), red, normals=np.asarray(ball.vertex_normals)
+        )
         for name, p in zip(names, pts, strict=True):
             g.node(f"contact_{name}", mesh=bm, translation=p)
 

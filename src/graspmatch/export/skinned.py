@@ -51,10 +51,10 @@ from graspmatch.hand.model import (
     JOINT_NAMES,
     SEGMENT_INDEX,
     SEGMENT_NAMES,
+    THUMB_CMC_FLEX_AXIS,
     FloatArray,
     HandModel,
     HandParams,
-    THUMB_CMC_FLEX_AXIS,
 )
 
 #: Marching-cubes grid spacing [m] (ours): 2 mm keeps the chord error of the thinnest capsule
@@ -170,7 +170,7 @@ def joint_transforms(hand: HandModel, q: FloatArray) -> FloatArray:
 
 def segment_joint(hand: HandModel) -> NDArray[np.int64]:
     """(16,) index of the skeleton joint that carries each segment."""
-    names, _parents, which = _node_order(hand)
+    _names, _parents, which = _node_order(hand)
     out = np.zeros(len(SEGMENT_NAMES), dtype=np.int64)
     for j, (seg_i, _k) in enumerate(which):
         if j > 0:
@@ -332,7 +332,7 @@ class SkinnedHand:
         N /= np.linalg.norm(N, axis=1, keepdims=True)
         return V, N
 
-    def posed_mesh(self, hand: HandModel, q: FloatArray, T_object_hand: FloatArray | None = None):  # noqa: ANN201
+    def posed_mesh(self, hand: HandModel, q: FloatArray, T_object_hand: FloatArray | None = None):
         """The posed skin as a trimesh (object frame if ``T_object_hand`` is given)."""
         import trimesh
 
