@@ -230,3 +230,37 @@ def test_openxr_bone_lengths_do_not_depend_on_the_grasp(hand):
     P = np.array([j["object"]["position"] for j in openxr_joints(big, np.zeros(21), np.eye(4))["joints"]])
     L_big = np.concatenate([np.linalg.norm(np.diff(P[list(c)], axis=0), axis=1) for c in DIGIT_CHAINS.values()])
     assert np.all(L_big > ref)  # a larger hand has longer bones
+
+
+def test_export_openxr_command(tmp_path):
+    from graspmatch.commands import export_openxr
+    from helpers import invoke
+
+    hand = HandModel()
+    q, T = _grasp(hand)
+    grasps = {
+        "format": "graspmatch.grasps",
+        "grasps": [
+            {
+                "rank": r,
+                "pose": "mug",
+                "T_object_hand": T.tolist(),
+                "joint_angles": hand.angles_to_dict(q),
+                "hand": {"length_m": 0.185, "breadth_m": 0.085, "side": "right"},
+            }
+            for r in (1, 2)
+        ],
+    }
+    path = tmp_path / "grasps.json"
+    path.write_text(json.dumps(grasps))
+    code, res = invoke([export_openxr], "export-openxr", path, "--out", tmp_path / "xr")
+    assert code == 0, res.output
+    files = sorted((tmp_path / "xr").glob("grasp_*.openxr.json"))
+    assert [f.name for f in files] == ["grasp_01.openxr.json", "grasp_02.openxr.json"]
+    doc = json.loads(files[0].read_text())
+    assert doc["extension"] == "XR_EXT_hand_tracking" and len(doc["joints"]) == 26
+    assert doc["joints"] == openxr_joints(hand, q, T)["joints"]
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"grasps": [{"joint_angles": {}}]}')
+    code, res = invoke([export_openxr], "export-openxr", bad)
+    assert code == 2 and "bad.json" in str(res.exception) and "T_object_hand" in str(res.exception)

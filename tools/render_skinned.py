@@ -59,6 +59,9 @@ def main(out: Path, folders: list[Path]) -> None:
                 ("closed", n),
             ]
             tiles = []
+            # one camera for the strip, chosen with the hand at its start (the widest scene)
+            start = skin.posed_mesh(hand, anim.q[0], anim.T_object_hand[0])
+            _, view = render_grasp_image(obj.mesh, {"hand": start}, None, "", up, SIZE)
             for label, f in picks:
                 mesh = skin.posed_mesh(hand, anim.q[f], anim.T_object_hand[f])
                 tile, _ = render_grasp_image(
