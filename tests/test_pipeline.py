@@ -76,7 +76,8 @@ def test_outputs_are_valid_grasp_files_and_glbs(spray, spray_out):
         nodes = read_glb_nodes(spray_out / g["glb"])
         assert "object" in nodes
         hand = [n for n in nodes if n.startswith("hand")]
-        assert len(hand) == 16  # palm + 15 finger and thumb segments
+        assert hand == ["hand"]  # one skinned hand (the default; --hand-geometry rigid gives 16 parts)
+        assert g["animation"]["name"] == "reach_and_grasp" and len(g["openxr"]["joints"]) == 26
         assert np.allclose(nodes["object"].bounds, spray.mesh.bounds, atol=1e-6)
 
 
