@@ -27,7 +27,17 @@ def _root() -> None:
 
 
 #: Command modules, in help order.
-COMMAND_MODULES = ("synthesize", "quality", "match", "db", "render", "simulate", "experiments", "view")
+COMMAND_MODULES = (
+    "synthesize",
+    "quality",
+    "match",
+    "db",
+    "render",
+    "simulate",
+    "experiments",
+    "view",
+    "export_openxr",
+)
 
 
 def _register_all() -> None:

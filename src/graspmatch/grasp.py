@@ -226,6 +226,12 @@ class Grasp(Section):
     #: MuJoCo physical validation (issue 10, :func:`graspmatch.simulate.run.simulate_grasp`):
     #: ``held``, ``held_directions``, per-direction displacement and rotation, or ``error``.
     simulation: dict[str, Any] | None = None
+    #: OpenXR hand joints (issue 16, :func:`graspmatch.export.openxr.openxr_joints`), written
+    #: with the GLB files.
+    openxr: dict[str, Any] | None = None
+    #: The GLB's ``reach_and_grasp`` animation summary (issue 16,
+    #: :meth:`graspmatch.export.animation.HandAnimation.summary`): max penetration, clearance.
+    animation: dict[str, Any] | None = None
 
     _source: Path | None = PrivateAttr(default=None)
 

@@ -500,11 +500,20 @@ def _Q(g: Grasp) -> float:
     return g.quality.Q if g.quality is not None else 0.0
 
 
-def write_outputs(result: SynthesisResult, out: str | Path) -> list[Path]:
-    """Write ``grasps.json`` and ``grasp_NN.glb`` into ``out``; the mesh is copied beside them."""
+def write_outputs(
+    result: SynthesisResult, out: str | Path, *, hand_geometry: str = "skinned", animation: bool = True
+) -> list[Path]:
+    """Write ``grasps.json`` and ``grasp_NN.glb`` into ``out``; the mesh is copied beside them.
+
+    ``hand_geometry`` (``skinned``/``rigid``) and ``animation`` (the ``reach_and_grasp``
+    animation, its summary stored per grasp as ``animation``) are passed to the GLB writer; each
+    grasp also gets its OpenXR hand joints (``openxr``, :mod:`graspmatch.export.openxr`).
+    """
     import json
 
+    from graspmatch.export.animation import reach_and_grasp
     from graspmatch.export.gltf import write_grasp_glb
+    from graspmatch.export.openxr import openxr_joints
 
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
@@ -520,7 +529,9 @@ def write_outputs(result: SynthesisResult, out: str | Path) -> list[Path]:
 
     written = []
     ranked = []
+    obj = object_from_mesh(result.mesh, name=str(result.object.get("name") or "object")) if animation else None
     for i, g in enumerate(result.grasps, 1):
+        anim = reach_and_grasp(result.hand, g.q, g.T, obj) if obj is not None else None
         p = write_grasp_glb(
             d / f"grasp_{i:02d}.glb",
             result.mesh,
@@ -529,8 +540,13 @@ def write_outputs(result: SynthesisResult, out: str | Path) -> list[Path]:
             g.T,
             g.contact_positions,
             contact_names=[c.name for c in g.touching()],
+            hand_geometry=hand_geometry,  # type: ignore[arg-type]
+            animation=anim,
         )
-        ranked.append(moved(g, glb=p.name).to_json())
+        extra = {"openxr": openxr_joints(result.hand, g.q, g.T)}
+        if anim is not None:
+            extra["animation"] = anim.summary()
+        ranked.append(moved(g, glb=p.name, **extra).to_json())
         written.append(p)
     data["grasps"] = ranked
     data["rejected"] = [moved(g).to_json() for g in result.rejected]

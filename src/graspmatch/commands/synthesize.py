@@ -57,6 +57,12 @@ def synthesize_cmd(
     force: Annotated[
         bool, typer.Option("--force", help="Write into a non-empty --out folder that holds other files.")
     ] = False,
+    hand_geometry: Annotated[
+        str, typer.Option(help="Hand in the GLB files: 'skinned' (one smooth skinned mesh) or 'rigid' (16 parts).")
+    ] = "skinned",
+    no_animation: Annotated[
+        bool, typer.Option("--no-animation", help="Leave the reach_and_grasp animation out of the GLB files.")
+    ] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print grasps.json on stdout instead of the table.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:
@@ -71,6 +77,10 @@ def synthesize_cmd(
     from graspmatch.pipeline import synthesize, write_outputs
 
     check_mass(mass)
+    from graspmatch.errors import OptionError
+
+    if hand_geometry not in ("skinned", "rigid"):
+        raise OptionError(f"--hand-geometry must be 'skinned' or 'rigid', not {hand_geometry!r}")
     err = Console(stderr=True)
     # --out is checked now, written to a temporary folder and renamed when complete
     staged = staged_output(out, SYNTHESIS_RESULT, force=force) if out is not None else nullcontext(None)
@@ -109,7 +119,7 @@ def synthesize_cmd(
             rank=rank,
         )
         if tmp is not None:
-            write_outputs(res, tmp)
+            write_outputs(res, tmp, hand_geometry=hand_geometry, animation=not no_animation)
     print_warnings(res.warnings)
     if json_out:
         typer.echo(json.dumps(res.to_json(), indent=1))
