@@ -46,7 +46,7 @@ def scan_out(tmp_path_factory):
 
     res = synthesize(str(SCAN), units="m", poses=2, top=2, seed=0)
     out = tmp_path_factory.mktemp("scan")
-    write_outputs(res, out)
+    write_outputs(res, out, animation=True)
     return out, json.loads((out / "grasps.json").read_text()), res
 
 

@@ -90,7 +90,8 @@ def test_outputs_re_evaluate_exactly_and_glbs(spray, spray_out):
         assert "object" in nodes
         hand = [n for n in nodes if n.startswith("hand")]
         assert hand == ["hand"]  # one skinned hand (the default; --hand-geometry rigid gives 16 parts)
-        assert g["animation"]["name"] == "reach_and_grasp" and len(g["openxr"]["joints"]) == 26
+        assert len(g["openxr"]["joints"]) == 26
+        assert g.get("animation") is None  # opt-in (synthesize --animation); tests/test_grasp_assets.py
         assert np.allclose(nodes["object"].bounds, spray.mesh.bounds, atol=1e-6)
 
 

@@ -501,7 +501,7 @@ def _Q(g: Grasp) -> float:
 
 
 def write_outputs(
-    result: SynthesisResult, out: str | Path, *, hand_geometry: str = "skinned", animation: bool = True
+    result: SynthesisResult, out: str | Path, *, hand_geometry: str = "skinned", animation: bool = False
 ) -> list[Path]:
     """Write ``grasps.json`` and ``grasp_NN.glb`` into ``out``; the mesh is copied beside them.
 

@@ -60,8 +60,13 @@ def synthesize_cmd(
     hand_geometry: Annotated[
         str, typer.Option(help="Hand in the GLB files: 'skinned' (one smooth skinned mesh) or 'rigid' (16 parts).")
     ] = "skinned",
-    no_animation: Annotated[
-        bool, typer.Option("--no-animation", help="Leave the reach_and_grasp animation out of the GLB files.")
+    animation: Annotated[
+        bool,
+        typer.Option(
+            "--animation/--no-animation",
+            help="Add the reach_and_grasp animation to the GLB files (off by default for now: its "
+            "collision-checked planning costs seconds per grasp).",
+        ),
     ] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print grasps.json on stdout instead of the table.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
@@ -119,7 +124,7 @@ def synthesize_cmd(
             rank=rank,
         )
         if tmp is not None:
-            write_outputs(res, tmp, hand_geometry=hand_geometry, animation=not no_animation)
+            write_outputs(res, tmp, hand_geometry=hand_geometry, animation=animation)
     print_warnings(res.warnings)
     if json_out:
         typer.echo(json.dumps(res.to_json(), indent=1))
