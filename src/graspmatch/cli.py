@@ -29,7 +29,7 @@ def _root() -> None:
 
 
 #: Command modules, in help order.
-COMMAND_MODULES = ("synthesize", "quality", "match", "db", "render", "experiments", "view")
+COMMAND_MODULES = ("synthesize", "batch", "quality", "match", "db", "render", "experiments", "view")
 
 
 def _register_all() -> None:
