@@ -20,8 +20,9 @@ import pytest
 
 from graspmatch.errors import GraspFileError, InputFileError, OptionError
 from graspmatch.export.gltf import read_glb_nodes
-from graspmatch.viewer import ThreeNotFoundError, ViewerServer, export_html, find_three, load_result_folder
-from graspmatch.viewer._three import PAGE_IMPORTS, inline_import_map, module_sources, specifier_path
+from graspmatch.viewer import LAYERS, ResultScene, ViewerServer, export_html, load_result_folder
+from graspmatch.viewer.export import SECONDS_PER_GRASP
+from graspmatch.viewer.server import start_viser, stop_viser
 from helpers import synthesis_folder
 
 CLI = [sys.executable, "-c", "from graspmatch.cli import main; main()"]
@@ -42,10 +43,26 @@ def _copy(src: Path, dst: Path, **object_fields: object) -> Path:
     return dst
 
 
-def _import_map(page: str) -> dict[str, str]:
-    m = re.search(r'<script type="importmap">\s*(.*?)\s*</script>', page, re.S)
-    assert m, "no import map in the page"
-    return json.loads(m.group(1))["imports"]
+def _recording(page: str) -> dict:
+    """The scene recording embedded in an exported page (viser's format: zstd + msgpack)."""
+    import msgspec
+    import zstandard
+
+    m = re.search(r'window.__VISER_EMBED_DATA__="([^"]+)"', page)
+    assert m, "no embedded scene in the page"
+    raw = base64.b64decode(m.group(1))
+    inner = zstandard.ZstdDecompressor().decompress(raw[8:], max_output_size=int.from_bytes(raw[:8], "little"))
+    n = int.from_bytes(inner[:8], "little")
+    return msgspec.msgpack.decode(inner[8 : 8 + n])
+
+
+def _visible_at(rec: dict, t: float) -> dict[str, bool]:
+    """Node name -> visibility after every message up to time t."""
+    vis: dict[str, bool] = {}
+    for tm, msg in rec["messages"]:
+        if tm <= t + 1e-9 and msg.get("type") == "SetSceneNodeVisibilityMessage":
+            vis[msg["name"]] = bool(msg["visible"])
+    return vis
 
 
 def _get(url: str) -> tuple[int, str, bytes]:
@@ -117,59 +134,76 @@ def test_bad_folders_are_named(result_dir: Path, tmp_path: Path) -> None:
         load_result_folder(d)
 
 
-# ------------------------------------------------------------------ three.js
+# ------------------------------------------------------------------ scene
 
 
-def test_find_three_reports_how_to_install(tmp_path: Path) -> None:
-    three = find_three()
-    assert re.fullmatch(r"\d+\.\d+\.\d+", three.version)
-    assert "MIT" in three.license_text()
-    with pytest.raises(ThreeNotFoundError, match="npm ci --prefix"):
-        find_three(tmp_path)
+def test_scene_shows_one_grasp_at_a_time_and_toggles_layers(result_dir: Path) -> None:
+    res = load_result_folder(result_dir)
+    server = start_viser(0)
+    try:
+        scene = ResultScene.build(server, res)
+        n = len(res.data["grasps"])
+        assert scene.ranks == list(range(1, n + 1))
+        get = server.scene.get_handle_by_name
+        for layer in ("hand", "contacts", "normals", "labels"):
+            assert get(f"/{layer}") is not None
+            assert all(get(f"/{layer}/g{r:02d}") is not None for r in scene.ranks), layer
+        assert get("/object") is not None and get("/region") is None and not scene.has_region
+        assert scene.shown == 1 and get("/hand/g01").visible and not get("/hand/g02").visible
+        scene.show(2)
+        assert scene.shown == 2
+        assert [get(f"/hand/g{r:02d}").visible for r in scene.ranks] == [r == 2 for r in scene.ranks]
+        assert get("/contacts/g02").visible and not get("/contacts/g01").visible
+        # every desired contact of the grasp has a marker, achieved or missed
+        g2 = res.data["grasps"][1]
+        for c in g2["contacts"]:
+            assert get(f"/contacts/g02/{c['name']}") is not None
+        assert not get("/normals").visible  # normals start hidden
+        for layer in LAYERS:
+            scene.set_layer(layer, False)
+        assert not get("/hand").visible and not get("/contacts").visible
+        with pytest.raises(KeyError):
+            scene.show(n + 1)
+        # the camera looks at the grasp from outside it
+        cam = scene.camera
+        obj = read_glb_nodes(result_dir / "grasp_01.glb")["object"]
+        assert np.linalg.norm(cam.look_at - obj.bounds.mean(axis=0)) < np.linalg.norm(obj.extents)
+        assert np.linalg.norm(cam.position - cam.look_at) > 0.5 * np.linalg.norm(obj.extents)
+    finally:
+        stop_viser(server)
 
 
-def test_inlined_modules_form_a_closed_graph() -> None:
-    """Every import in every inlined module names a module of the import map (no relative or URL imports)."""
-    sources = module_sources(find_three())
-    assert set(PAGE_IMPORTS) <= set(sources)
-    assert "three/build/three.core.js" in sources
-    spec_re = re.compile(r"""(?:^|[;}\n])\s*(?:import|export)\b[^'"();]*?\bfrom\s*['"]([^'"]+)['"]""")
-    seen = set()
-    for name, text in sources.items():
-        for spec in spec_re.findall(text):
-            seen.add(spec)
-            assert spec in sources, f"{name} imports {spec!r}, which the import map lacks"
-    assert {"three", "three/build/three.core.js"} <= seen
-    assert specifier_path("three/addons/loaders/GLTFLoader.js") == "examples/jsm/loaders/GLTFLoader.js"
-    urls = inline_import_map(find_three())
-    assert all(u.startswith("data:text/javascript;base64,") for u in urls.values())
-    core = base64.b64decode(urls["three/build/three.core.js"].split(",", 1)[1])
-    assert core == (find_three().root / "build/three.core.js").read_bytes()
+def test_region_layer_holds_the_region_faces(result_dir: Path, tmp_path: Path) -> None:
+    glb = read_glb_nodes(result_dir / "grasp_01.glb")["object"]
+    z_mid = float(glb.bounds[:, 2].mean())
+    spec = {"name": "top", "halfspace": {"point": [0.0, 0.0, z_mid], "normal": [0.0, 0.0, 1.0]}}
+    res = load_result_folder(_copy(result_dir, tmp_path / "r", region=spec))
+    server = start_viser(0)
+    try:
+        scene = ResultScene.build(server, res)
+        handle = server.scene.get_handle_by_name("/region")
+        assert scene.has_region and handle is not None
+        assert len(handle.faces) == len(res.region["faces"])
+        # every region vertex lies on the upper half (lifted 0.3 mm off the surface at most)
+        assert handle.vertices[:, 2].min() > glb.bounds[0, 2] - 1e-3
+    finally:
+        stop_viser(server)
 
 
 # ------------------------------------------------------------------ server
 
 
-def test_server_serves_the_folder_files_and_nothing_else(result_dir: Path) -> None:
+def test_server_serves_viser_client_on_localhost(result_dir: Path) -> None:
     with ViewerServer(result_dir) as s:
         assert s.url == f"http://127.0.0.1:{s.port}/" and s.port > 0
         status, ctype, body = _get(s.url)
         assert status == 200 and ctype.startswith("text/html")
-        page = body.decode()
-        imports = _import_map(page)
-        assert imports == {"three": "/_three/build/three.module.js", "three/addons/": "/_three/examples/jsm/"}
-        assert "window.__GRASPMATCH_EMBED__ = null;" in page
-        for name in ("grasps.json", "grasp_01.glb"):
-            status, ctype, body = _get(s.url + name)
-            assert status == 200 and body == (result_dir / name).read_bytes(), name
-        assert _get(s.url + "grasp_01.glb")[1] == "model/gltf-binary"
-        assert _get(s.url + "_viewer/region.json")[2] == b"null"
-        status, ctype, body = _get(s.url + "_three/examples/jsm/loaders/GLTFLoader.js")
-        assert status == 200 and ctype.startswith("text/javascript") and b"class GLTFLoader" in body
-        for bad in ("object.ply", "_three/package.json", "_three/../package.json",
-                    "_three/%2e%2e/%2e%2e/%2e%2e/pyproject.toml", "_three/../../static/viewer.js",
-                    "_three/..%2f..%2fstatic%2fviewer.js", "%2e%2e/grasps.json", "nothing.glb"):
-            assert _get(s.url + bad)[0] == 404, bad
+        assert b"<html" in body.lower() and b"__VISER_EMBED_DATA__" not in body  # live, not a recording
+        assert s.shown == 1
+        s.show(2)
+        assert s.shown == 2 and "Grasp #2" in s.details.content
+        assert set(s.buttons) == set(s.scene.ranks)
+        s.toggles["hand"].value = False
     with pytest.raises(urllib.error.URLError):
         urllib.request.urlopen(s.url, timeout=2)  # closed: the port is released
 
@@ -182,23 +216,26 @@ def test_busy_port_is_an_option_error(result_dir: Path) -> None:
 # ------------------------------------------------------------------ export
 
 
-def test_export_is_one_file_with_the_folder_bytes_and_three_inlined(result_dir: Path, tmp_path: Path) -> None:
+def test_export_is_one_file_with_the_grasps_on_its_timeline(result_dir: Path, tmp_path: Path) -> None:
     out = export_html(result_dir, tmp_path / "sub" / "grasps.html")
     text = out.read_text(encoding="utf-8")
-    imports = _import_map(text)
-    assert set(PAGE_IMPORTS) <= set(imports)
-    assert all(u.startswith("data:text/javascript;base64,") for u in imports.values())
-    embed = json.loads(re.search(r"window.__GRASPMATCH_EMBED__ = (.*?);\n", text).group(1).replace("<\\/", "</"))
-    res = load_result_folder(result_dir)
-    assert set(embed["files"]) == {*res.files, "_viewer/region.json"}
-    for name in res.files:
-        assert base64.b64decode(embed["files"][name]) == (result_dir / name).read_bytes(), name
-    # Nothing the browser would fetch: no src/href to anything but data: URLs, no fetch of a URL.
-    assert not re.search(r"""(?:src|href)\s*=\s*["']?(?!data:)[a-z]+:""", text, re.I)
+    data = json.loads((result_dir / "grasps.json").read_text())
+    n = len(data["grasps"])
+    rec = _recording(text)
+    assert rec["durationSeconds"] == pytest.approx(n * SECONDS_PER_GRASP)
+    names = {m.get("name") for _, m in rec["messages"]}
+    assert {"/object", "/hand", "/contacts", "/normals"} <= names
+    assert {f"/hand/g{r:02d}" for r in range(1, n + 1)} <= names
+    for k in range(n):  # grasp k+1 alone on screen from t = k * SECONDS_PER_GRASP
+        vis = _visible_at(rec, k * SECONDS_PER_GRASP)
+        assert [vis.get(f"/hand/g{r:02d}") for r in range(1, n + 1)] == [r == k + 1 for r in range(1, n + 1)], k
+    # the ranked list panel lists every grasp with its Q
+    panel = re.search(r'<div id="graspmatch-panel">.*?</div>', text, re.S).group(0)
+    assert panel.count("<tr data-rank=") == n
+    assert f"{data['grasps'][0]['quality']['Q']:.3g}" in panel
+    # nothing the browser would fetch: no src/href to anything but data: URLs
     assert not re.search(r"""<(?:script|link|img)[^>]+(?:src|href)\s*=\s*["'](?!data:)""", text, re.I)
-    assert text.count("<script") == 3  # import map, embed data, page module
-    assert "three.js authors" in text  # three's MIT licence travels with its code
-    assert 1.0e6 < out.stat().st_size < 20e6
+    assert 0.5e6 < out.stat().st_size < 20e6
     with pytest.raises(InputFileError, match="is a folder"):
         export_html(result_dir, tmp_path)
 
@@ -208,25 +245,27 @@ def test_export_is_one_file_with_the_folder_bytes_and_three_inlined(result_dir: 
 
 def test_cli_export_and_errors(result_dir: Path, tmp_path: Path) -> None:
     out = tmp_path / "v.html"
-    r = subprocess.run([*CLI, "view", str(result_dir), "--export", str(out)],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [*CLI, "view", str(result_dir), "--export", str(out)], capture_output=True, text=True, timeout=120
+    )
     assert r.returncode == 0, r.stderr
     assert out.is_file() and f"wrote {out}" in r.stdout
+    assert "viser" not in r.stdout.splitlines()[0]  # viser's own banner is not printed
     r = subprocess.run([*CLI, "view", str(tmp_path / "nope")], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert "nope: no such folder" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_cli_serves_on_a_printed_free_port(result_dir: Path) -> None:
-    proc = subprocess.Popen([*CLI, "view", str(result_dir), "--no-browser"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [*CLI, "view", str(result_dir), "--no-browser"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     try:
         line = proc.stdout.readline()
         m = re.search(r"(http://127\.0\.0\.1:(\d+)/)", line)
         assert m, f"no URL printed: {line!r} {proc.stderr.read() if proc.poll() is not None else ''}"
-        status, _, body = _get(m.group(1))
-        assert status == 200 and b"<canvas id=\"view\"" in body
-        assert _get(m.group(1) + "grasps.json")[2] == (result_dir / "grasps.json").read_bytes()
+        status, ctype, _ = _get(m.group(1))
+        assert status == 200 and ctype.startswith("text/html")
     finally:
         proc.terminate()
         proc.wait(timeout=10)

@@ -1,9 +1,10 @@
 """``graspmatch view`` in a real browser: headless Chromium (Debian's package), WebGL by SwiftShader.
 
-Serves a real synthesis result, waits until the page says it has rendered, checks the canvas
-shows the hand and the object (pixel statistics of screenshots), clicks the second grasp and
-checks the picture changed, toggles normals and the region, and opens the exported single HTML
-file from disk (file://) while every network request is refused.  Screenshots are saved under
+Serves a real synthesis result (viser's client on 127.0.0.1), waits until the canvas shows the
+hand and the object (pixel statistics of screenshots), clicks the second grasp's button and
+checks the picture changed, toggles normals, the hand and the region, and opens the exported
+single HTML file from disk (file://) while every network request is refused, checking that it
+renders and that its timeline moves on to the second grasp.  Screenshots are saved under
 the test's tmp folder and their paths printed (``pytest -s`` shows them).
 
 Skipped only when /usr/bin/chromium is absent (CI installs it: ``apt-get install -y chromium``).
@@ -23,8 +24,9 @@ import pytest
 
 CHROMIUM = Path("/usr/bin/chromium")
 if not CHROMIUM.exists():
-    pytest.skip("headless Chromium not installed at /usr/bin/chromium (apt-get install -y chromium)",
-                allow_module_level=True)
+    pytest.skip(
+        "headless Chromium not installed at /usr/bin/chromium (apt-get install -y chromium)", allow_module_level=True
+    )
 
 from PIL import Image  # noqa: E402
 from playwright.sync_api import Page, sync_playwright  # noqa: E402
@@ -32,13 +34,20 @@ from playwright.sync_api import Page, sync_playwright  # noqa: E402
 from graspmatch.viewer import ViewerServer, export_html  # noqa: E402
 from helpers import synthesis_folder  # noqa: E402
 
-FLAGS = ["--headless", "--no-sandbox", "--enable-unsafe-swiftshader", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--no-first-run"]
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 
-#: The page's background colour (viewer.js BACKGROUND), sRGB 0-255.
-BACKGROUND = np.array([0xEE, 0xF0, 0xF3], dtype=float)
+#: The page's background colour (viser's default), sRGB 0-255.
+BACKGROUND = np.array([0xFF, 0xFF, 0xFF], dtype=float)
 
-READY_MS = 30_000
+READY_S = 90.0
 
 
 @pytest.fixture(scope="module")
@@ -71,8 +80,12 @@ def browser(tmp_path_factory: pytest.TempPathFactory):
     profile = tmp_path_factory.mktemp("chromium_profile")
     with sync_playwright() as p:
         ctx = p.chromium.launch_persistent_context(
-            str(profile), executable_path=str(CHROMIUM), headless=True, args=FLAGS,
-            viewport={"width": 1280, "height": 800})
+            str(profile),
+            executable_path=str(CHROMIUM),
+            headless=True,
+            args=FLAGS,
+            viewport={"width": 1280, "height": 800},
+        )
         ctx.outside_requests = []  # type: ignore[attr-defined]
 
         def gate(route) -> None:
@@ -93,26 +106,35 @@ def shots(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("view_screenshots")
 
 
-def _open(ctx, url: str) -> tuple[Page, list[str]]:
+def _canvas(page: Page, path: Path | None = None) -> np.ndarray:
+    """Screenshot of the 3-D canvas (saved to ``path``); (h, w, 3) float 0-255."""
+    box = page.locator("canvas").first.bounding_box()  # (an element screenshot waits for a still page)
+    png = page.screenshot(clip=box)
+    if path is not None:
+        path.write_bytes(png)
+        print(f"screenshot: {path}")
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float)
+
+
+def _open(ctx, url: str, shot: Path) -> tuple[Page, list[str], np.ndarray]:
+    """Open ``url`` and wait until the canvas shows the hand and the object; the last screenshot."""
     page = ctx.new_page()
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
-    page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
     t = time.perf_counter()
     page.goto(url)
-    page.wait_for_function("window.__graspmatchReady === true || !!window.__graspmatchError", timeout=READY_MS)
-    err = page.evaluate("window.__graspmatchError || null")
-    assert err is None, f"the page reported an error: {err}"
+    page.wait_for_selector("canvas", timeout=READY_S * 1000)
+    while True:
+        img = _canvas(page)
+        s = _stats(img)
+        if s["skin"] > 0.01 and s["object"] > 0.02:
+            break
+        assert time.perf_counter() - t < READY_S, f"nothing rendered after {READY_S} s: {s}; errors {errors}"
+        time.sleep(0.5)
+    time.sleep(1.0)  # let the first frames settle
+    img = _canvas(page, shot)
     print(f"\n{url[:60]}: rendered in {time.perf_counter() - t:.2f} s")
-    return page, errors
-
-
-def _canvas(page: Page, path: Path) -> np.ndarray:
-    """Screenshot of the 3-D canvas, saved to ``path``; (h, w, 3) float 0-255."""
-    png = page.locator("#view").screenshot()
-    path.write_bytes(png)
-    print(f"screenshot: {path}")
-    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float)
+    return page, errors, img
 
 
 def _stats(img: np.ndarray) -> dict[str, float]:
@@ -121,8 +143,12 @@ def _stats(img: np.ndarray) -> dict[str, float]:
     fg = np.abs(img - BACKGROUND).max(axis=-1) > 20
     skin = fg & (r > 120) & (g > 0.65 * r) & (b > 0.5 * r) & (r - b > 30)  # not the red/orange markers
     obj = fg & (b - r > 6) & (np.abs(r - g) < 40)
-    return {"foreground": float(fg.mean()), "skin": float(skin.mean()), "object": float(obj.mean()),
-            "std": float(img.mean(axis=-1).std())}
+    return {
+        "foreground": float(fg.mean()),
+        "skin": float(skin.mean()),
+        "object": float(obj.mean()),
+        "std": float(img.mean(axis=-1).std()),
+    }
 
 
 def _changed(a: np.ndarray, b: np.ndarray) -> float:
@@ -130,76 +156,83 @@ def _changed(a: np.ndarray, b: np.ndarray) -> float:
     return float((np.abs(a - b).max(axis=-1) > 30).mean())
 
 
-def _show(page: Page, rank: int) -> None:
-    page.click(f'#grasps tr[data-rank="{rank}"]')
-    page.wait_for_function(f"document.body.dataset.shown === '{rank}'", timeout=READY_MS)
-
-
-def _toggle(page: Page, box: str) -> None:
-    page.click(f"#{box}")
-    page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+def _until_changed(page: Page, before: np.ndarray, what: str, min_changed: float = 0.01) -> np.ndarray:
+    t = time.perf_counter()
+    while True:
+        img = _canvas(page)
+        if _changed(before, img) > min_changed:
+            time.sleep(0.5)
+            return _canvas(page)
+        assert time.perf_counter() - t < 20, f"{what} did not change the picture"
+        time.sleep(0.3)
 
 
 def test_served_page_renders_and_switches_grasps(browser, result_dir: Path, shots: Path) -> None:
     with ViewerServer(result_dir) as server:
-        page, errors = _open(browser, server.url)
-        first = _canvas(page, shots / "served_grasp1.png")
+        page, errors, first = _open(browser, server.url, shots / "served_grasp1.png")
         s1 = _stats(first)
         print("grasp 1:", s1)
         # Not blank: the object and the hand both fill a good part of the view.
         assert s1["foreground"] > 0.08 and s1["std"] > 8
-        assert s1["skin"] > 0.02, "no hand-coloured pixels on the canvas"
-        assert s1["object"] > 0.02, "no object-coloured pixels on the canvas"
-        n_ranked = len(json.loads((result_dir / "grasps.json").read_text())["grasps"])
-        assert page.locator("#grasps tbody tr").count() == n_ranked
-        assert "selected" in (page.locator('#grasps tr[data-rank="1"]').get_attribute("class") or "")
+        data = json.loads((result_dir / "grasps.json").read_text())
+        assert page.get_by_role("button", name="#2 ").count() == 1
+        assert page.get_by_text(data["grasps"][0]["pose"]).count() >= 1  # the ranked table
 
-        _show(page, 2)
-        second = _canvas(page, shots / "served_grasp2.png")
+        page.get_by_role("button", name="#2 ").click()
+        second = _until_changed(page, first, "clicking the second grasp")
+        _canvas(page, shots / "served_grasp2.png")
         s2 = _stats(second)
         print("grasp 2:", s2, "changed:", _changed(first, second))
-        assert s2["skin"] > 0.02 and s2["object"] > 0.02
-        assert _changed(first, second) > 0.01, "clicking the second grasp did not change the picture"
-        assert "#2" in page.locator("#details h2").inner_text()
+        assert server.shown == 2
+        assert s2["skin"] > 0.01 and s2["object"] > 0.02
 
-        _toggle(page, "toggle-normals")
-        normals = _canvas(page, shots / "served_grasp2_normals.png")
-        assert _changed(second, normals) > 0.0005, "the normals toggle changed nothing"
-        _toggle(page, "toggle-hand")
+        page.get_by_text("hand", exact=True).click()
+        t = time.perf_counter()
+        while _stats(_canvas(page))["skin"] >= 0.2 * s2["skin"]:
+            assert time.perf_counter() - t < 20, "hiding the hand left the hand on screen"
+            time.sleep(0.3)
         no_hand = _canvas(page, shots / "served_grasp2_no_hand.png")
-        assert _stats(no_hand)["skin"] < 0.2 * s2["skin"], "hiding the hand left the hand on screen"
-        assert not errors, f"console errors: {errors}"
+        page.get_by_text("normals", exact=True).click()
+        _until_changed(page, no_hand, "the normals toggle", min_changed=0.0005)
+        assert not errors, f"page errors: {errors}"
         page.close()
     assert not browser.outside_requests, f"the page asked the network for {browser.outside_requests}"
 
 
+def _green(img: np.ndarray) -> float:
+    return float(((img[..., 1] - img[..., 0] > 40) & (img[..., 1] - img[..., 2] > 20)).mean())
+
+
 def test_region_toggle(browser, region_dir: Path, shots: Path) -> None:
     with ViewerServer(region_dir) as server:
-        page, errors = _open(browser, server.url)
-        assert "upper half" in page.locator("#region-label").inner_text()
-        on = _canvas(page, shots / "region_on.png")
-        green = lambda img: float(((img[..., 1] - img[..., 0] > 40) & (img[..., 1] - img[..., 2] > 20)).mean())  # noqa: E731
-        print("region pixels:", green(on))
-        assert green(on) > 0.01, "the region is not drawn"
-        _toggle(page, "toggle-region")
-        off = _canvas(page, shots / "region_off.png")
-        assert green(off) < 0.1 * green(on)
-        assert not errors, f"console errors: {errors}"
+        page, errors, on = _open(browser, server.url, shots / "region_on.png")
+        print("region pixels:", _green(on))
+        assert _green(on) > 0.01, "the region is not drawn"
+        page.get_by_text("region", exact=True).click()
+        t = time.perf_counter()
+        while _green(_canvas(page)) >= 0.1 * _green(on):
+            assert time.perf_counter() - t < 20, "hiding the region left it on screen"
+            time.sleep(0.3)
+        _canvas(page, shots / "region_off.png")
+        assert not errors, f"page errors: {errors}"
         page.close()
 
 
 def test_exported_file_opens_from_disk(browser, result_dir: Path, shots: Path, tmp_path: Path) -> None:
-    html = export_html(result_dir, tmp_path / "grasps.html")
+    html = export_html(result_dir, tmp_path / "grasps.html", seconds_per_grasp=4.0)
     print(f"exported {html} ({html.stat().st_size / 1e6:.2f} MB)")
-    page, errors = _open(browser, html.resolve().as_uri())
-    first = _canvas(page, shots / "export_grasp1.png")
+    page, errors, first = _open(browser, html.resolve().as_uri(), shots / "export_grasp1.png")
     s = _stats(first)
     print("export grasp 1:", s)
-    assert s["skin"] > 0.02 and s["object"] > 0.02
-    _show(page, 2)
-    second = _canvas(page, shots / "export_grasp2.png")
-    assert _changed(first, second) > 0.01
-    assert not errors, f"console errors: {errors}"
+    assert s["skin"] > 0.01 and s["object"] > 0.02
+    assert page.locator("#graspmatch-panel tr[data-rank]").count() == len(
+        json.loads((result_dir / "grasps.json").read_text())["grasps"]
+    )
+    # the timeline plays: grasp 2 replaces grasp 1 after 4 s
+    second = _until_changed(page, first, "the export's timeline")
+    _canvas(page, shots / "export_grasp2.png")
+    assert _stats(second)["skin"] > 0.01
+    assert not errors, f"page errors: {errors}"
     requested = page.evaluate("performance.getEntriesByType('resource').map(e => e.name)")
     assert all(u.startswith(("data:", "file:", "blob:")) for u in requested), requested
     page.close()

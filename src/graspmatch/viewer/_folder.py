@@ -89,8 +89,13 @@ def region_selection(root: Path, obj_ref: dict[str, Any]) -> dict[str, Any] | No
     from graspmatch.objects import load_object
     from graspmatch.region import region_from_dict
 
-    out: dict[str, Any] = {"spec": spec, "name": spec.get("name") if isinstance(spec, dict) else None,
-                           "faces": [], "n_faces": 0, "error": None}
+    out: dict[str, Any] = {
+        "spec": spec,
+        "name": spec.get("name") if isinstance(spec, dict) else None,
+        "faces": [],
+        "n_faces": 0,
+        "error": None,
+    }
     try:
         region = region_from_dict(spec, f"{root / GRASPS_JSON}: object.region", base_dir=root)
         mesh_path = root / str(obj_ref.get("path", "object.ply"))
@@ -142,5 +147,4 @@ def load_result_folder(path: str | Path) -> ResultFolder:
     obj_ref = data.get("object")
     if not isinstance(obj_ref, dict):
         raise GraspFileError(gj, "has no 'object' section")
-    return ResultFolder(root=root, data=data, files=tuple(dict.fromkeys(files)),
-                        region=region_selection(root, obj_ref))
+    return ResultFolder(root=root, data=data, files=tuple(dict.fromkeys(files)), region=region_selection(root, obj_ref))

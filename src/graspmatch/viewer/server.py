@@ -1,152 +1,220 @@
-"""A small local HTTP server for the viewer page (standard library only, 127.0.0.1).
+"""``graspmatch view DIR``: the result folder on a local viser server (127.0.0.1 only).
 
-Routes (GET and HEAD; everything else is 404 or 405):
+The page is viser's own client (shipped built in the viser wheel, nothing fetched from the
+network); the scene is :class:`graspmatch.viewer._scene.ResultScene`; the panel is viser GUI
+elements driven from Python:
 
-* ``/`` and ``/index.html``: the page (:func:`graspmatch.viewer.page.page_html`, served mode);
-* ``/grasps.json``, ``/grasp_NN.glb``: the folder's own files, as ``synthesize`` wrote them;
-* ``/_viewer/region.json``: the region's face selection (:mod:`graspmatch.viewer._folder`);
-* ``/_three/<path>``: files of the installed three.js package (``.js`` only).
-
-The server binds to 127.0.0.1 only; port 0 (the default) lets the system pick a free port.
+* the ranked list: a table (rank, pose, Q, alpha per task wrench, contacts achieved) and one
+  button per grasp (``#2 pose  Q ...``) that shows it;
+* the chosen grasp's details (Q, epsilon, alphas, each contact achieved or missed, penetration);
+* toggles: hand, contact points, normals, region (disabled, with the reason, without one), labels;
+* the grasps screened out with Q = 0, with their reasons.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
+import socket
 import threading
-from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from types import TracebackType
-from urllib.parse import unquote, urlsplit
+from typing import Any
 
 from graspmatch.errors import OptionError
-from graspmatch.viewer._folder import REGION_JSON, ResultFolder, load_result_folder
-from graspmatch.viewer._three import ThreePackage, find_three, served_import_map
-from graspmatch.viewer.page import page_html
+from graspmatch.viewer._folder import ResultFolder, load_result_folder
+from graspmatch.viewer._scene import ResultScene, _fmt, grasp_label
 
 #: The only address the viewer listens on.
 HOST = "127.0.0.1"
 
-#: URL prefix of the three.js package files.
-THREE_PREFIX = "/_three/"
 
-_TYPES = {
-    ".html": "text/html; charset=utf-8",
-    ".js": "text/javascript; charset=utf-8",
-    ".json": "application/json",
-    ".glb": "model/gltf-binary",
-}
+def _check_port(port: int) -> None:
+    if not 0 <= port <= 65535:
+        raise OptionError(f"--port must be 0 (any free port) or 1..65535, got {port}")
+    if port == 0:
+        return
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((HOST, port))
+        except OSError as e:
+            raise OptionError(
+                f"cannot listen on {HOST}:{port} ({e.strerror or e}); choose another --port, or 0 for any free port"
+            ) from None
+
+
+def start_viser(port: int = 0) -> Any:
+    """A quiet viser server on 127.0.0.1 (``port`` 0: any free port)."""
+    import viser
+
+    _check_port(port)
+    with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner of its own
+        server = viser.ViserServer(host=HOST, port=port, verbose=False)
+    server.gui.configure_theme(control_width="large", show_logo=False, show_share_button=False)
+    return server
+
+
+def stop_viser(server: Any) -> None:
+    """Stop a server made by :func:`start_viser` (quietly)."""
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(Exception):
+        server.stop()
+
+
+def ranked_table(data: dict[str, Any]) -> str:
+    """Markdown table of the ranked grasps: rank, pose, Q, alphas, contacts."""
+    lines = ["| # | pose | Q | α per task wrench | contacts |", "|---:|:---|---:|:---|---:|"]
+    for g in data["grasps"]:
+        q = g.get("quality") or {}
+        alphas = " · ".join(_fmt(a) for a in q.get("alphas") or [])
+        lines.append(
+            f"| {g['rank']} | {g['pose']} c{g.get('cluster', '')} | {_fmt(q.get('Q'))} | {alphas} | "
+            f"{g.get('contacts_achieved')}/{g.get('contacts_desired')} |"
+        )
+    return "\n".join(lines)
+
+
+def grasp_details(g: dict[str, Any]) -> str:
+    """Markdown details of one grasp."""
+    q = g.get("quality") or {}
+    pen = g.get("max_penetration_m")
+    rows = [
+        f"**Grasp #{g['rank']}: {g['pose']}, cluster {g.get('cluster')}**",
+        "",
+        f"Q {_fmt(q.get('Q'), 4)} · ε {_fmt(q.get('epsilon'))} · "
+        f"max penetration {_fmt(None if pen is None else 1000 * pen, 2)} mm · "
+        f"E<sup>w</sup> {_fmt((g.get('match') or {}).get('Ew'))}",
+        "",
+    ]
+    rows += ["| α | value |", "|:--|--:|"]
+    rows += [f"| α{i + 1} | {_fmt(a, 4)} |" for i, a in enumerate(q.get("alphas") or [])]
+    rows += ["", "| contact | | distance |", "|:--|:--|--:|"]
+    rows += [
+        f"| {c['name']} | {'achieved' if c.get('achieved') else 'missed'} | {_fmt(1000 * c['distance'], 2)} mm |"
+        for c in g.get("contacts") or []
+    ]
+    return "\n".join(rows)
 
 
 class ViewerServer:
-    """The viewer for one result folder, served on 127.0.0.1.
+    """The viewer for one result folder, served on 127.0.0.1 by viser.
 
-    Use as a context manager, or call :meth:`start` (background thread) / :meth:`serve_forever`
-    and :meth:`close`.
+    Serving starts in the constructor (viser's own background threads); use as a context
+    manager, or call :meth:`serve_forever` / :meth:`close`.
 
     Attributes:
         folder: the result folder shown.
-        port: the port actually bound.
+        port: the port bound.
         url: ``http://127.0.0.1:PORT/``.
+        scene: the :class:`ResultScene`.
     """
 
-    def __init__(self, folder: str | Path | ResultFolder, port: int = 0, three: ThreePackage | None = None) -> None:
+    def __init__(self, folder: str | Path | ResultFolder, port: int = 0) -> None:
         self.folder = folder if isinstance(folder, ResultFolder) else load_result_folder(folder)
-        self.three = three or find_three()
-        self._page = page_html(self.folder, self.three, served_import_map(THREE_PREFIX), "served").encode("utf-8")
-        if not 0 <= port <= 65535:
-            raise OptionError(f"--port must be 0 (any free port) or 1..65535, got {port}")
+        self._viser = start_viser(port)
+        self._closed = threading.Event()
         try:
-            self._httpd = ThreadingHTTPServer((HOST, port), self._handler_class())
-        except OSError as e:
-            raise OptionError(f"cannot listen on {HOST}:{port} ({e.strerror or e}); "
-                              "choose another --port, or 0 for any free port") from None
-        self._httpd.daemon_threads = True
-        self.port = int(self._httpd.server_address[1])
+            self.scene = ResultScene.build(self._viser, self.folder)
+            self._build_gui()
+        except BaseException:
+            stop_viser(self._viser)
+            raise
+        self.port = int(self._viser.get_port())
         self.url = f"http://{HOST}:{self.port}/"
-        self._thread: threading.Thread | None = None
+
+    # -- GUI
+
+    def _build_gui(self) -> None:
+        gui = self._viser.gui
+        data = self.folder.data
+        obj = data.get("object") or {}
+        params = data.get("parameters") or {}
+        bits = [f"**{self.folder.name}**: {len(data['grasps'])} ranked grasp(s)"]
+        if obj.get("mass_kg") is not None:
+            bits.append(f"mass {_fmt(obj['mass_kg'])} kg")
+        if params.get("mode"):
+            bits.append(f"{params['mode']} mode")
+        if params.get("task"):
+            bits.append(f"task {params['task']}")
+        gui.add_markdown(" · ".join(bits))
+        with gui.add_folder("Display"):
+            self.toggles = {
+                "hand": gui.add_checkbox("hand", True),
+                "contacts": gui.add_checkbox("contact points", True),
+                "normals": gui.add_checkbox("normals", False),
+                "region": gui.add_checkbox(
+                    "region" if self.scene.has_region else "region (none)",
+                    self.scene.has_region,
+                    disabled=not self.scene.has_region,
+                    hint=self.scene.region_note,
+                ),
+                "labels": gui.add_checkbox("labels", True),
+            }
+            for layer, box in self.toggles.items():
+                box.on_update(lambda _e, layer=layer, box=box: self.scene.set_layer(layer, box.value))
+            reset = gui.add_button("frame the grasp")
+            reset.on_click(lambda e: self._frame(e.client))
+        with gui.add_folder("Ranked grasps"):
+            gui.add_markdown(ranked_table(data))
+            self.buttons = {}
+            for g in data["grasps"]:
+                b = gui.add_button(grasp_label(g))
+                b.on_click(lambda _e, r=int(g["rank"]): self.show(r))
+                self.buttons[int(g["rank"])] = b
+        self.details = gui.add_markdown(grasp_details(self.scene.grasp(self.scene.ranks[0])))
+        rejected = data.get("rejected") or []
+        if rejected:
+            with gui.add_folder(f"Screened out (Q = 0): {len(rejected)}", expand_by_default=False):
+                lines = ["| pose | contacts | reason |", "|:--|--:|:--|"]
+                lines += [
+                    f"| {g['pose']} c{g.get('cluster')} | {g.get('contacts_achieved')}/"
+                    f"{g.get('contacts_desired')} | {(g.get('quality') or {}).get('reason') or ''} |"
+                    for g in rejected
+                ]
+                gui.add_markdown("\n".join(lines))
+
+    def _frame(self, client: Any) -> None:
+        cam = self.scene.camera
+        if client is None or cam is None:
+            return
+        with client.atomic():
+            client.camera.position = tuple(cam.position)
+            client.camera.look_at = tuple(cam.look_at)
+
+    def show(self, rank: int) -> None:
+        """Show grasp ``rank`` in every connected page."""
+        self.scene.show(rank)
+        self.details.content = grasp_details(self.scene.grasp(rank))
+
+    @property
+    def shown(self) -> int | None:
+        """The rank on screen."""
+        return self.scene.shown
 
     # -- lifecycle
 
     def start(self) -> ViewerServer:
-        """Serve in a background (daemon) thread; returns self."""
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._httpd.serve_forever, name="graspmatch-view", daemon=True)
-            self._thread.start()
+        """Kept for symmetry: serving already runs in background threads."""
         return self
 
     def serve_forever(self) -> None:
-        """Serve in this thread until :meth:`close` (from another thread) or KeyboardInterrupt."""
-        self._httpd.serve_forever()
+        """Block until :meth:`close` (from another thread) or KeyboardInterrupt."""
+        self._closed.wait()
 
     def close(self) -> None:
         """Stop serving and release the port."""
-        if self._thread is not None:
-            self._httpd.shutdown()
-            self._thread.join(timeout=5)
-            self._thread = None
-        self._httpd.server_close()
+        if not self._closed.is_set():
+            self._closed.set()
+            stop_viser(self._viser)
 
     def __enter__(self) -> ViewerServer:
-        return self.start()
+        return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         self.close()
-
-    # -- requests
-
-    def resolve(self, url_path: str) -> tuple[bytes, str] | None:
-        """Body and content type for a request path, or None for 404."""
-        path = unquote(urlsplit(url_path).path)
-        if path in ("/", "/index.html"):
-            return self._page, _TYPES[".html"]
-        if path.startswith(THREE_PREFIX):
-            rel = path[len(THREE_PREFIX):]
-            if not rel.endswith(".js"):
-                return None
-            try:
-                return self.three.file(rel).read_bytes(), _TYPES[".js"]
-            except (FileNotFoundError, OSError):
-                return None
-        name = path.lstrip("/")
-        if name == REGION_JSON or name in self.folder.files:
-            return self.folder.read(name), _TYPES.get(Path(name).suffix.lower(), "application/octet-stream")
-        return None
-
-    def _handler_class(self) -> type[BaseHTTPRequestHandler]:
-        server = self
-
-        class Handler(BaseHTTPRequestHandler):
-            server_version = "graspmatch-view"
-
-            def _answer(self, body: bool) -> None:
-                found = server.resolve(self.path)
-                if found is None:
-                    self.send_error(HTTPStatus.NOT_FOUND, "not part of this viewer")
-                    return
-                data, ctype = found
-                self.send_response(HTTPStatus.OK)
-                self.send_header("Content-Type", ctype)
-                self.send_header("Content-Length", str(len(data)))
-                self.send_header("Cache-Control", "no-store")
-                self.send_header("X-Content-Type-Options", "nosniff")
-                self.end_headers()
-                if body:
-                    self.wfile.write(data)
-
-            def do_GET(self) -> None:
-                self._answer(body=True)
-
-            def do_HEAD(self) -> None:
-                self._answer(body=False)
-
-            def log_message(self, format: str, *args: object) -> None:  # quiet: the CLI prints the URL
-                return
-
-        return Handler
 
 
 def serve(folder: str | Path | ResultFolder, port: int = 0) -> ViewerServer:
-    """Start serving ``folder`` in a background thread; ``close()`` the result when done."""
-    return ViewerServer(folder, port=port).start()
+    """Start serving ``folder``; ``close()`` the result when done."""
+    return ViewerServer(folder, port=port)
