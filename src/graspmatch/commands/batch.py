@@ -2,7 +2,7 @@
 
 Every option of ``graspmatch synthesize`` (except MESH, ``--out``, ``--json`` and ``--quiet``)
 is an option of ``batch`` too: the command's signature is built from ``synthesize``'s, so an
-option added there appears here without an edit.  See :mod:`graspmatch.batch`.
+option added there appears here without an edit.  See :mod:`graspmatch.catalogue`.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ def _batch_impl(
         TimeRemainingColumn,
     )
 
-    from graspmatch.batch import batch
+    from graspmatch.catalogue import batch
 
     options = {_RENAMED.get(k, k): v for k, v in synth_options.items()}
     err = Console(stderr=True)
