@@ -42,6 +42,7 @@ import re
 import shutil
 import time
 import uuid
+import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,6 +64,7 @@ SUMMARY_COLUMNS = (
     "object",
     "status",
     "reason",
+    "warnings",
     "pose",
     "Q",
     "contacts_achieved",
@@ -392,8 +394,10 @@ def run_object(job: dict[str, Any], database: Database | None = None) -> dict[st
     notes = []
     try:
         try:
-            res = synthesize(job["source"], **options)
-            write_outputs(res, tmp)
+            with warnings.catch_warnings(record=True) as caught:  # into the summary, not the worker's stderr
+                warnings.simplefilter("always")
+                res = synthesize(job["source"], **options)
+                write_outputs(res, tmp)
             del res
             data = json.loads((tmp / "grasps.json").read_text())
             row.update(_row_from_json(data))
@@ -401,6 +405,7 @@ def run_object(job: dict[str, Any], database: Database | None = None) -> dict[st
             row.update(status="error", reason=str(e), folder="")
         except Exception as e:  # any failure of one object is a row, never the end of the batch
             row.update(status="error", reason=f"{type(e).__name__}: {e}", folder="")
+        row["warnings"] = "; ".join(dict.fromkeys(str(w.message) for w in caught))
         if row["status"] == "ok":
             try:
                 _thumbnail(tmp, paths["thumb"])
