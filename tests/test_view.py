@@ -269,3 +269,60 @@ def test_cli_serves_on_a_printed_free_port(result_dir: Path) -> None:
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+# ------------------------------------------------------------------ glTF animations (issue 16's GLBs)
+
+
+def _with_animation(glb: bytes, name: str) -> bytes:
+    """``glb`` with a 1 s translation animation of its first node added (JSON and BIN chunks rewritten)."""
+    import struct
+
+    n_json = struct.unpack_from("<I", glb, 12)[0]
+    doc = json.loads(glb[20 : 20 + n_json])
+    rest = glb[20 + n_json :]
+    n_bin = struct.unpack_from("<I", rest, 0)[0]
+    binary = bytearray(rest[8 : 8 + n_bin])
+    while len(binary) % 4:
+        binary.append(0)
+    times = np.array([0.0, 1.0], np.float32).tobytes()
+    moves = np.array([[0, 0, 0], [0, 0, 0.05]], np.float32).tobytes()
+    views = doc.setdefault("bufferViews", [])
+    accessors = doc.setdefault("accessors", [])
+    for data, kind, extra in ((times, "SCALAR", {"min": [0.0], "max": [1.0]}), (moves, "VEC3", {})):
+        views.append({"buffer": 0, "byteOffset": len(binary), "byteLength": len(data)})
+        accessors.append({"bufferView": len(views) - 1, "componentType": 5126, "count": 2, "type": kind, **extra})
+        binary += data
+    doc["buffers"][0]["byteLength"] = len(binary)
+    t, v = len(accessors) - 2, len(accessors) - 1
+    doc["animations"] = [
+        {
+            "name": name,
+            "samplers": [{"input": t, "output": v, "interpolation": "LINEAR"}],
+            "channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}],
+        }
+    ]
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", len(binary), 0x004E4942) + bytes(binary)
+    return b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body
+
+
+def test_glb_animations_become_a_layer(result_dir: Path, tmp_path: Path) -> None:
+    from graspmatch.viewer._scene import glb_animation_names
+
+    d = _copy(result_dir, tmp_path / "anim")
+    assert glb_animation_names((d / "grasp_01.glb").read_bytes()) == []
+    (d / "grasp_01.glb").write_bytes(_with_animation((d / "grasp_01.glb").read_bytes(), "reach_and_grasp"))
+    assert glb_animation_names((d / "grasp_01.glb").read_bytes()) == ["reach_and_grasp"]
+    read_glb_nodes(d / "grasp_01.glb")  # still a valid GLB
+    with ViewerServer(d) as s:
+        assert s.scene.animations == {1: ["reach_and_grasp"]}
+        get = s._viser.scene.get_handle_by_name
+        assert get("/animation/g01") is not None and get("/animation/g02") is None
+        assert not get("/animation").visible  # off until asked for
+        assert "animation" in s.toggles and s.toggles["animation"].value is False
+        s.scene.set_layer("animation", True)
+        assert get("/animation").visible
+    with ViewerServer(result_dir) as s:
+        assert s.scene.animations == {} and "animation" not in s.toggles

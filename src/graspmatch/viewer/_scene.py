@@ -8,9 +8,12 @@ Scene tree (object frame, metres; viser's world up is set to the object's up axi
     /contacts/gNN        achieved contacts (red) and missed ones (orange), from grasps.json
     /normals/gNN         surface normals at the contacts, 40 mm arrows
     /labels/gNN          "#rank pose  Q" beside the grasp
+    /animation/gNN       the grasp's GLB as written, when it holds glTF animations (hidden at
+                         first): viser's client plays them in a loop (three.js AnimationMixer)
 
-A *layer* (``hand``, ``contacts``, ``normals``, ``labels``, ``region``) is shown or hidden by
-its parent node; a grasp by its ``gNN`` nodes.  Exactly one grasp is visible at a time.
+A *layer* (``hand``, ``contacts``, ``normals``, ``labels``, ``region``, ``animation``) is shown
+or hidden by its parent node; a grasp by its ``gNN`` nodes.  Exactly one grasp is visible at a
+time.
 """
 
 from __future__ import annotations
@@ -42,7 +45,24 @@ VIEW_ELEVATION_DEG = 25.0
 FOV_DEG = 40.0
 
 #: The layers a user can show or hide.
-LAYERS = ("hand", "contacts", "normals", "labels", "region")
+LAYERS = ("hand", "contacts", "normals", "labels", "region", "animation")
+
+
+def glb_animation_names(data: bytes) -> list[str]:
+    """Names of the glTF animations in GLB bytes (``[]`` for none or for bytes that are not a GLB)."""
+    import json
+    import struct
+
+    if len(data) < 20 or data[:4] != b"glTF":
+        return []
+    length, kind = struct.unpack_from("<II", data, 12)
+    if kind != 0x4E4F534A:  # "JSON"
+        return []
+    try:
+        doc = json.loads(data[20 : 20 + length])
+    except ValueError:
+        return []
+    return [str(a.get("name") or f"animation {i}") for i, a in enumerate(doc.get("animations") or [])]
 
 
 def node_name(rank: int) -> str:
@@ -136,6 +156,7 @@ class ResultScene:
     shown: int | None = None
     camera: CameraPose | None = None
     region_note: str | None = None
+    animations: dict[int, list[str]] = field(default_factory=dict)
     _layers: dict[str, Any] = field(default_factory=dict)
     _grasp_nodes: dict[int, list[Any]] = field(default_factory=dict)
 
@@ -158,7 +179,7 @@ class ResultScene:
         grasps = data["grasps"]
         object_mesh = None
         for name in LAYERS:
-            if name != "region":
+            if name not in ("region", "animation"):
                 self._layers[name] = scene.add_frame(f"/{name}", show_axes=False)
         first_hand = None
         for g in grasps:
@@ -225,6 +246,13 @@ class ResultScene:
                 )
             top = hv[np.argmax(hv @ up)]
             made.append(scene.add_label(f"/labels/{tag}", grasp_label(g), position=tuple(top + 0.01 * up)))
+            glb = (folder.root / g["glb"]).read_bytes()
+            names = glb_animation_names(glb)
+            if names:
+                if "animation" not in self._layers:
+                    self._layers["animation"] = scene.add_frame("/animation", show_axes=False, visible=False)
+                made.append(scene.add_glb(f"/animation/{tag}", glb, cast_shadow=False, receive_shadow=False))
+                self.animations[rank] = names
             self._grasp_nodes[rank] = made
         assert object_mesh is not None and first_hand is not None  # load_result_folder requires a grasp
         self._add_region(scene, object_mesh)
@@ -288,7 +316,7 @@ class ResultScene:
         self.shown = rank
 
     def set_layer(self, layer: str, visible: bool) -> None:
-        """Show or hide one of :data:`LAYERS` (a missing region layer is ignored)."""
+        """Show or hide one of :data:`LAYERS` (a missing region or animation layer is ignored)."""
         if layer not in LAYERS:
             raise KeyError(f"no layer {layer!r}; layers are {', '.join(LAYERS)}")
         if layer in self._layers:

@@ -149,6 +149,11 @@ class ViewerServer:
                 ),
                 "labels": gui.add_checkbox("labels", True),
             }
+            if self.scene.animations:
+                names = sorted({n for v in self.scene.animations.values() for n in v})
+                self.toggles["animation"] = gui.add_checkbox(
+                    "animation", False, hint=f"the GLB's glTF animation(s) {', '.join(names)}, played in a loop"
+                )
             for layer, box in self.toggles.items():
                 box.on_update(lambda _e, layer=layer, box=box: self.scene.set_layer(layer, box.value))
             reset = gui.add_button("frame the grasp")
