@@ -87,6 +87,22 @@ def test_inputs_folders_manifests_and_unique_names(tmp_path: Path) -> None:
         collect_inputs([tmp_path / "mass.csv"])
 
 
+def test_every_synthesize_option_is_a_batch_option() -> None:
+    """The batch command's options are built from synthesize's: a new synthesize option appears in batch."""
+    import inspect
+
+    from graspmatch.commands import batch as batch_cmd
+    from graspmatch.commands import synthesize as synth_cmd
+    from graspmatch.pipeline import synthesize
+
+    theirs = set(inspect.signature(synth_cmd.synthesize_cmd).parameters) - {"mesh", "out", "json_out", "quiet"}
+    ours = set(inspect.signature(batch_cmd.batch_cmd).parameters)
+    assert theirs <= ours
+    assert {"inputs", "out", "workers", "scheduler", "retry_failed", "quiet"} <= ours
+    keywords = set(inspect.signature(synthesize).parameters)
+    assert {batch_cmd._RENAMED.get(n, n) for n in theirs} <= keywords  # each reaches synthesize() by name
+
+
 def test_unknown_option_is_refused(tmp_path: Path) -> None:
     with pytest.raises(OptionError, match="unknown synthesize option"):
         graspmatch.batch(["builtin:mug"], tmp_path, workers=0, colour="red")
