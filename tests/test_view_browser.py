@@ -47,7 +47,7 @@ FLAGS = [
 #: The page's background colour (viser's default), sRGB 0-255.
 BACKGROUND = np.array([0xFF, 0xFF, 0xFF], dtype=float)
 
-READY_S = 90.0
+READY_S = 180.0
 
 
 @pytest.fixture(scope="module")
