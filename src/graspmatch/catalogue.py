@@ -504,8 +504,8 @@ def index_html(rows: list[dict[str, Any]]) -> str:
             cards.append(f'<a class="card" href="{e(target)}">{img}<div>{body}</div></a>')
         else:
             cards.append(
-                f'<div class="card error"><div class="noimg">error</div><div><b>{name}</b><br>'
-                f"{e(str(r.get('reason') or ''))}</div></div>"
+                f'<div class="card error"><div class="noimg">error</div><div><b>{name}</b>'
+                f'<div class="reason">{e(str(r.get("reason") or ""))}</div></div></div>'
             )
     n_ok = sum(r["status"] == "ok" for r in rows)
     return f"""<!doctype html>
@@ -518,6 +518,7 @@ body {{ font: 14px system-ui, sans-serif; margin: 1.5em; background: #f4f5f7; }}
 .card div {{ padding: 6px 8px; }}
 .card.error {{ border: 2px solid #c33; }}
 .noimg {{ height: 228px; display: flex; align-items: center; justify-content: center; color: #888; }}
+.reason {{ max-height: 7.5em; overflow: auto; padding: 0; }}
 </style></head><body>
 <h1>graspmatch batch</h1>
 <p>{n_ok} of {len(rows)} objects with grasps; {len(rows) - n_ok} failed (reasons in summary.csv).
