@@ -170,6 +170,18 @@ def test_rerun_skips_finished_and_redoes_on_change(done: tuple[Path, list[dict],
     assert len(json.loads((out / "mug" / "grasps.json").read_text())["grasps"]) == 1
 
 
+def test_warnings_of_an_object_go_into_its_row(tmp_path: Path) -> None:
+    from graspmatch.database.shapes import SHAPES
+
+    mesh = tmp_path / "phone.ply"
+    SHAPES["phone"].build().export(mesh)  # metres, but the file does not say so
+    (row,) = graspmatch.batch([mesh], tmp_path / "out", workers=0, **QUICK)
+    assert row["status"] == "ok", row["reason"]
+    assert "units not given; assumed metres" in row["warnings"]
+    with open(tmp_path / "out" / "summary.csv", newline="") as f:
+        assert "units not given" in next(csv.DictReader(f))["warnings"]
+
+
 def test_cli_exit_codes(tmp_path: Path) -> None:
     bad = _corrupt(tmp_path)
     r = subprocess.run(
