@@ -553,8 +553,15 @@ def _cluster_client(workers: int, scheduler: str | None):
             return Client(scheduler, timeout="20s"), None
         except OSError as e:
             raise OptionError(f"--scheduler {scheduler}: cannot connect ({e})") from None
+    # one thread per worker, also in the libraries that start their own (BLAS, Mesa's llvmpipe renderer)
+    single = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "LP_NUM_THREADS")}
     cluster = LocalCluster(
-        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+        env=single,
     )
     return Client(cluster), cluster
 
