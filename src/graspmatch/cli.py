@@ -29,6 +29,7 @@ def _root() -> None:
 #: Command modules, in help order.
 COMMAND_MODULES = (
     "synthesize",
+    "batch",
     "quality",
     "match",
     "db",

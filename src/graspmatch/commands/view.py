@@ -1,9 +1,10 @@
 """``graspmatch view DIR``: look at the ranked grasps in the browser and pick one.
 
-DIR is a ``graspmatch synthesize --out`` folder.  Serves the viewer page on 127.0.0.1 (a free
-port unless ``--port``; the URL is printed) and opens it in the default browser unless
-``--no-browser``.  ``--export FILE.html`` instead writes the same page as one self-contained file
-that opens from disk.  See :mod:`graspmatch.viewer`.
+DIR is a ``graspmatch synthesize --out`` folder.  Serves the viewer (viser's client, installed
+with the viser wheel: no Node.js) on 127.0.0.1 (a free port unless ``--port``; the URL is printed)
+and opens it in the default browser unless ``--no-browser``.  ``--export FILE.html`` instead writes
+one self-contained file that opens from disk, the grasps on its timeline.  See
+:mod:`graspmatch.viewer`.
 """
 
 from __future__ import annotations
@@ -24,7 +25,11 @@ def view_cmd(
     ] = False,
     export: Annotated[
         Path | None,
-        typer.Option("--export", help="Write one self-contained HTML file instead of serving.", metavar="FILE.html"),
+        typer.Option(
+            "--export",
+            help="Write one self-contained HTML file instead of serving (grasps on its timeline).",
+            metavar="FILE.html",
+        ),
     ] = None,
 ) -> None:
     """Show the ranked grasps of FOLDER in the browser (3-D hand and object, Q, alphas, contacts)."""
@@ -39,7 +44,8 @@ def view_cmd(
         path = export_html(res, export)
         typer.echo(
             f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): {len(res.data['grasps'])} grasp(s) of "
-            f"{res.name}; open it in a browser, no server needed"
+            f"{res.name}; open it in a browser, no server needed (play or scrub its timeline "
+            "to go through the grasps)"
         )
         return
     server = ViewerServer(res, port=port)
