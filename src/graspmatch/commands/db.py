@@ -40,7 +40,7 @@ from graspmatch.hand.model import HandModel
 from graspmatch.params import Params
 
 DatabaseOpt = Annotated[
-    str, typer.Option("--database", "-d", help="'builtin' or a database folder")
+    str, typer.Option("--database", "-d", help="'builtin', 'ycb-affordance' (once imported) or a database folder")
 ]
 
 
@@ -77,8 +77,10 @@ def progress_bar(console: Console | None = None) -> Progress:
 
 
 def database_root(database: str) -> Path:
-    """Folder of ``--database`` (``builtin`` is the shipped one)."""
-    return builtin_database_path() if database == "builtin" else Path(database).expanduser()
+    """Folder of ``--database`` (``builtin`` is the shipped one; ``ycb-affordance`` a built one)."""
+    from graspmatch.database.store import resolve_database_path
+
+    return resolve_database_path(database)
 
 
 def build_cache(db: Database, params: Params | None = None, *, force: bool = False, prune: bool = False,
@@ -395,4 +397,7 @@ def add_cmd(
 
 def register(app: typer.Typer) -> None:
     """Add the ``db`` command group to the CLI."""
+    from graspmatch.commands.db_import import register_import
+
+    register_import(db_app)
     app.add_typer(db_app, name="db")

@@ -60,6 +60,28 @@ def builtin_database_path() -> Path:
     return Path(__file__).resolve().parent.parent / "data" / "builtin_db"
 
 
+#: Databases users build locally (never shipped), by the name ``--database`` accepts.
+NAMED_DATABASES = ("ycb-affordance",)
+
+
+def named_database_path(name: str) -> Path:
+    """Where the locally built database ``name`` lives: ``<user data dir>/graspmatch/databases/NAME``
+    (platformdirs; on Linux ``$XDG_DATA_HOME/graspmatch/...``, default ``~/.local/share``)."""
+    from platformdirs import user_data_path
+
+    return user_data_path("graspmatch", appauthor=False) / "databases" / name
+
+
+def resolve_database_path(path: str | Path | None) -> Path:
+    """The folder of a ``--database`` value: ``None``/``"builtin"``, a named database (when no
+    folder of that name exists here), or a folder."""
+    if path in (None, "builtin"):
+        return builtin_database_path()
+    if str(path) in NAMED_DATABASES and not Path(path).exists():
+        return named_database_path(str(path))
+    return Path(path).expanduser()
+
+
 class Database:
     """A loaded grasp database (records in name order)."""
 
@@ -260,10 +282,15 @@ def restrict_points(obj: GraspObject, pts, region, base_dir: Path | None = None)
 
 
 def load_database(path: str | Path | None = None) -> Database:
-    """Load a database folder (``None`` or ``"builtin"`` for the shipped one)."""
-    root = builtin_database_path() if path in (None, "builtin") else Path(path)
+    """Load a database folder (``None`` or ``"builtin"`` for the shipped one, a name of
+    :data:`NAMED_DATABASES` for a locally built one)."""
+    root = resolve_database_path(path)
     meta_path = root / "database.json"
     if not meta_path.exists():
+        if str(path) in NAMED_DATABASES:
+            raise DatabaseError(
+                f"{root}: the {path} database is not built yet; build it with 'graspmatch db import {path}'"
+            )
         raise DatabaseError(
             f"{root}: not a graspmatch database (no database.json); build one with 'graspmatch db build'"
         )
