@@ -23,10 +23,16 @@ import_app = typer.Typer(help="Import grasps from another dataset into a databas
 @import_app.command("ycb-affordance")
 def ycb_affordance_cmd(
     grasps: Annotated[Path, typer.Option("--grasps", help="folder of YCB-Affordance grasp pickles")],
-    models: Annotated[Path, typer.Option("--models", help="YCB meshes: DIR/<id>.ply or DIR/<id>/google_16k/nontextured.ply")],
+    models: Annotated[
+        Path, typer.Option("--models", help="YCB meshes: DIR/<id>.ply or DIR/<id>/google_16k/nontextured.ply")
+    ],
     hand: Annotated[Path, typer.Option("--hand", help="GraspIt! ManoHand folder (ManoHand.xml in it or in raw/)")],
-    out: Annotated[Path | None, typer.Option("--out", help="database folder (default: the user data "
-                                                          "folder, found by --database ycb-affordance)")] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", help="database folder (default: the user data folder, found by --database ycb-affordance)"
+        ),
+    ] = None,
     processes: Annotated[int, typer.Option("--processes", min=1, help="worker processes")] = 2,
     no_iou: Annotated[bool, typer.Option("--no-iou", help="skip the retarget IoU figure (faster)")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bar and no table")] = False,
@@ -52,12 +58,16 @@ def ycb_affordance_cmd(
             if bar is not None:
                 bar.update(task, total=total, completed=done, item=item)
 
-        summary = import_ycb_affordance(grasps, models, hand, dest, processes=processes, with_iou=not no_iou,
-                                        progress=step, retargeter=rt)
+        summary = import_ycb_affordance(
+            grasps, models, hand, dest, processes=processes, with_iou=not no_iou, progress=step, retargeter=rt
+        )
     seconds = time.perf_counter() - t0
     n = len(summary.rows)
-    typer.echo(f"imported {len(summary.imported)} of {n} grasps into {summary.out} in {seconds:.0f} s "
-               f"({processes} process{'es' if processes > 1 else ''})")
+    typer.echo(
+        f"imported {len(summary.imported)} of {n} grasps into {summary.out} in {seconds:.0f} s "
+        f"({processes} process{'es' if processes > 1 else ''}; retargeting took "
+        f"{summary.cpu_seconds:.0f} CPU-seconds)"
+    )
     if quiet:
         return
     out_c = Console() if Console().is_terminal else Console(width=160)
@@ -73,8 +83,12 @@ def ycb_affordance_cmd(
         m = Table(title="imported grasps, medians")
         for col in ("keypoint RMS (mm)", "fingertip error (mm)", "contacts", "max penetration (mm)", "retarget IoU"):
             m.add_column(col, justify="right")
-        m.add_row(*(f"{med[k]:.3g}" if k in med else "-" for k in
-                    ("keypoint_rms_mm", "fingertip_error_mm", "contacts", "max_penetration_mm", "retarget_iou")))
+        m.add_row(
+            *(
+                f"{med[k]:.3g}" if k in med else "-"
+                for k in ("keypoint_rms_mm", "fingertip_error_mm", "contacts", "max_penetration_mm", "retarget_iou")
+            )
+        )
         out_c.print(m)
     typer.echo(f"per-grasp figures and skip reasons: {summary.out / 'import_summary.json'}")
 

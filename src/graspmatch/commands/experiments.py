@@ -26,6 +26,11 @@ def experiments_cmd(
     data: Annotated[Path | None, typer.Option(help="Shared data folder with ycb/ and grab_objects/ "
                                                    "(default: $GRASPMATCH_DATA or ../shared/data).")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
+    database: Annotated[str | None, typer.Option(
+        "--database", help="Human-grasp database ('ycb-affordance' or a folder): adds the leave-one-object-out "
+        "section against its human grasps, with the built-in database beside it.")] = None,
+    only_database: Annotated[bool, typer.Option(
+        "--only-database", help="Run only the --database section (report_human.md, human.json).")] = False,
 ) -> None:
     """Reproduce the paper's results section (Sec. VI) on our data and write a report."""
     from graspmatch.errors import OptionError
@@ -43,7 +48,16 @@ def experiments_cmd(
         def note(stage: str, frac: float) -> None:
             prog.update(bar, description=stage, completed=frac)
 
-        run_experiments(out, ExperimentConfig.make(quick=quick, seed=seed, data_dir=data_dir), progress=note)
+        if only_database:
+            if database is None:
+                raise OptionError("--only-database needs --database")
+            from graspmatch.experiments.human import write_human_report
+
+            write_human_report(out, database, data_dir=data_dir, seed=seed, poses=2 if quick else 5, progress=note)
+            typer.echo(str(out / "report_human.md"))
+            return
+        run_experiments(out, ExperimentConfig.make(quick=quick, seed=seed, data_dir=data_dir, database=database),
+                        progress=note)
     if not quiet:
         err.print(f"experiments done in {time.perf_counter() - t0:.0f} s"
                   + ("" if data_dir else " (real meshes skipped: no shared data folder)"))

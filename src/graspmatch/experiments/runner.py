@@ -98,12 +98,17 @@ class ExperimentConfig:
     timing_repeats: int = 3
     data_dir: Path | None = None
     render_size: tuple[int, int] = (480, 360)
+    #: a database of human grasps (``ycb-affordance`` or a folder) for the leave-one-object-out
+    #: section (:mod:`graspmatch.experiments.human`); None: not run
+    database: str | None = None
 
     @classmethod
-    def make(cls, quick: bool = False, seed: int = 0, data_dir: Path | None = None) -> ExperimentConfig:
+    def make(cls, quick: bool = False, seed: int = 0, data_dir: Path | None = None,
+             database: str | None = None) -> ExperimentConfig:
         if quick:
-            return cls(True, seed, poses=2, timing_repeats=1, data_dir=data_dir, render_size=(320, 240))
-        return cls(False, seed, data_dir=data_dir)
+            return cls(True, seed, poses=2, timing_repeats=1, data_dir=data_dir, render_size=(320, 240),
+                       database=database)
+        return cls(False, seed, data_dir=data_dir, database=database)
 
 
 @dataclass
@@ -405,6 +410,11 @@ def run_experiments(
     # ------------------------------------------------------------ real meshes
     note("real meshes", 0.8)
     _real_meshes(R, db, cols, params, can_render, note)
+    if config.database is not None:
+        from graspmatch.experiments.human import evaluate_human_database
+
+        R.results["human"] = evaluate_human_database(config.database, data_dir=config.data_dir, seed=config.seed,
+                                                     poses=config.poses, progress=note)
 
     R.timings["total_s"] = time.perf_counter() - t_start
     note("report", 0.97)

@@ -84,6 +84,10 @@ def build_report(R: Any) -> Document:  # R: ExperimentResults
     _fig21(doc, res)
     _task(doc, res, figs)
     _real(doc, res, figs)
+    if "human" in res:
+        from graspmatch.experiments.human import markdown_section
+
+        markdown_section(doc, res["human"])
     _timings(doc, res, tim)
     return doc
 

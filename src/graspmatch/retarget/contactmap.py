@@ -5,12 +5,14 @@ seed, :func:`object_samples`); a sample is in a grasp's map when it lies within 
 hand's surface (:func:`contact_map`); two maps compare by IoU (:func:`iou`).
 
 The hand's surface is given as triangles (a posed mesh).  The distance from each object sample to
-it is found in two steps: a KD-tree over points sampled on the hand's triangles about 1.5 mm apart
-(:func:`surface_points`, plus the vertices) gives an upper bound of the exact distance (a sample is on the surface),
-so a bound within 5 mm puts the object sample in the map; samples whose bound lies between 5 and
-8 mm get the exact point-to-triangle distance (libigl).  (A sample with a larger bound could only
-be within 5 mm if the hand points left a 2 mm hole, which 1 mm spacing does not.)  Object samples inside the hand farther than 5 mm from its skin are not counted
-(a penetration deeper than 5 mm; the retargeted grasps keep theirs under 2 mm).
+it is found in two steps: a KD-tree over points sampled on the hand's triangles about 1.5 mm
+apart (:func:`surface_points`, plus the vertices) gives an upper bound of the exact distance (the
+points lie on the surface), so a bound within 5 mm puts the object sample in the map; samples
+whose bound lies between 5 and 8 mm get the exact point-to-triangle distance (libigl).  (A
+sample with a larger bound is within 5 mm only where the hand points leave a 3 mm hole, which at
+this density happens with a probability of about 1e-6 per spot.)  Object samples inside the hand
+farther than 5 mm from its skin are not counted (a penetration deeper than 5 mm; the retargeted
+grasps keep theirs under 2 mm).
 """
 
 from __future__ import annotations
@@ -57,8 +59,9 @@ class LocalSurface:
         return np.einsum("nij,nj->ni", T[:, :3, :3], self.local) + T[:, :3, 3]
 
 
-def surface_points(parts: list[tuple[FloatArray, NDArray[np.int64]]], spacing_m: float = SURFACE_SPACING_M,
-                   seed: int = 0) -> LocalSurface:
+def surface_points(
+    parts: list[tuple[FloatArray, NDArray[np.int64]]], spacing_m: float = SURFACE_SPACING_M, seed: int = 0
+) -> LocalSurface:
     """Points about ``spacing_m`` apart on each part's triangles (vertices (n, 3) [m], faces)."""
     segs, locs = [], []
     for i, (V, F) in enumerate(parts):

@@ -17,8 +17,8 @@ Steps for one grasp (the source hand's palm pose ``T_object_palm`` and its DOF v
    nearest source contact point of the same digit is within 15 mm after the fit (at least the
    nearest one per touched digit).  When the source thumb does not touch (it lies off the surface
    in about 3 % of YCB-Affordance's grasps), our thumb's contact point nearest the surface is
-   closed too if it is within 3 cm (a record needs a thumb contact); the figures flag it.  The refinement moves them onto the surface and pushes
-   penetrating skin out, with a small wrist correction (at most 1.5 cm).  When that leaves no
+   closed too if it is within 3 cm (a record needs a thumb contact); the figures flag it.  The
+   refinement moves them onto the surface and pushes penetrating skin out, with a small wrist correction (at most 1.5 cm).  When that leaves no
    thumb contact or more than 2 mm of penetration, up to two more passes move the whole hand so
    that the thumb's point nearest the surface comes within 2 mm of it (our thumb reaches less far
    than the ManoHand's) and close again on the contacts made plus that thumb point.
@@ -37,7 +37,7 @@ our final hand against the source hand (:mod:`graspmatch.retarget.contactmap`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from graspmatch.errors import GraspmatchError
-from graspmatch.hand.model import DIGITS, SEGMENT_NAMES, HandModel
+from graspmatch.hand.model import DIGITS, SEGMENT_NAMES, HandModel, HandParams
 from graspmatch.objects import GraspObject
 from graspmatch.params import Params
 from graspmatch.retarget import contactmap
@@ -69,7 +69,10 @@ CLOSING_MAX_GAP_M = 0.01
 #: Closing passes at most: when the first leaves no thumb contact or too deep a penetration, the
 #: next moves the hand to bring the thumb's point nearest the surface within 2 mm of it and closes
 #: again with the contacts made and that thumb point as the desired contacts.
-CLOSING_PASSES = 3
+CLOSING_PASSES = 4
+#: Weight of penetrating skin rows in the later passes (the first uses the refinement's 3): lower,
+#: so that the thumb's pulp can reach the surface where the side of our thumb meets it first.
+RETRY_SKIN_WEIGHT = 1.0
 #: Largest wrist correction of the closing step [m].
 MAX_WRIST_SHIFT_M = 0.015
 #: Spacing of the skin samples for the closing and the penetration figure [m].
@@ -136,8 +139,11 @@ class Retargeter:
     @cached_property
     def anchors_hand(self) -> dict[str, FloatArray]:
         """Palm-fixed anchor points in our hand frame [m]."""
-        return {"anchor_wrist": np.zeros(3), "anchor_x": np.array([0.03, 0.0, 0.0]),
-                "anchor_z": np.array([0.0, 0.0, 0.03])}
+        return {
+            "anchor_wrist": np.zeros(3),
+            "anchor_x": np.array([0.03, 0.0, 0.0]),
+            "anchor_z": np.array([0.0, 0.0, 0.03]),
+        }
 
     @cached_property
     def keypoints(self) -> HandKeypoints:
@@ -177,36 +183,25 @@ class Retargeter:
         return contactmap.surface_points([(lk.vertices, lk.faces) for lk in self.source.links])
 
     @cached_property
-    def hand_map_surface(self) -> contactmap.LocalSurface:
-        from graspmatch.hand.geometry import local_meshes
-
-        return contactmap.surface_points([(m.vertices, m.faces) for m in local_meshes(self.hand)])
-
-    @cached_property
     def skin(self):
         from graspmatch.hand.geometry import surface_samples
 
         return surface_samples(self.hand, SKIN_SPACING_M)
 
     # ------------------------------------------------------------------ hand surfaces
-    def source_surface(self, dofs: FloatArray, T_object_palm: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+    def source_surface(
+        self, dofs: FloatArray, T_object_palm: FloatArray
+    ) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
         """Map points, vertices and faces of the posed source hand (object frame)."""
         Ts = [T_object_palm @ T for T in self.source.link_transforms(dofs)]
         V, F, _ = self.source.posed_mesh(dofs, T_object_palm)
         return self.source_map_surface.posed(Ts), V, F
 
-    def hand_surface(self, q: FloatArray, T_object_hand: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+    def hand_surface(
+        self, q: FloatArray, T_object_hand: FloatArray
+    ) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
         """Map points, vertices and faces of our posed hand (object frame, right hand)."""
-        from graspmatch.hand.geometry import local_meshes
-
-        kin = self.hand.forward(q)
-        Ts = [T_object_hand @ T for T in kin.T_hand_segment]
-        Vs, Fs, base = [], [], 0
-        for T, m in zip(Ts, local_meshes(self.hand), strict=True):
-            Vs.append(np.asarray(m.vertices) @ T[:3, :3].T + T[:3, 3])
-            Fs.append(np.asarray(m.faces, dtype=np.int64) + base)
-            base += len(m.vertices)
-        return self.hand_map_surface.posed(Ts), np.concatenate(Vs), np.concatenate(Fs)
+        return posed_hand_surface(self.hand, q, T_object_hand)
 
     def source_map(self, samples: FloatArray, dofs: FloatArray, T_object_palm: FloatArray) -> NDArray[np.bool_]:
         return contactmap.contact_map(samples, *self.source_surface(dofs, T_object_palm))
@@ -231,8 +226,12 @@ class Retargeter:
     # ------------------------------------------------------------------ one grasp
     def fit(self, dofs: FloatArray, T_object_palm: FloatArray):
         """Step 2: the keypoint fit (a :class:`~graspmatch.retarget.fit.PoseFit`) and the targets."""
-        tg = np.concatenate([self.source_kp.positions(dofs, T_object_palm),
-                             self.anchors_palm @ T_object_palm[:3, :3].T + T_object_palm[:3, 3]])
+        tg = np.concatenate(
+            [
+                self.source_kp.positions(dofs, T_object_palm),
+                self.anchors_palm @ T_object_palm[:3, :3].T + T_object_palm[:3, 3],
+            ]
+        )
         T0 = T_object_palm @ self.size.T_palm_hand
         return fit_pose(self.hand, self.keypoints, tg, T0, self.size.q_rest, self.weights), tg
 
@@ -296,10 +295,17 @@ class Retargeter:
         q, T = fit.q, fit.T_object_hand
         for closing in range(CLOSING_PASSES):
             ref = refine_grasp(
-                hand, q, T, desired_ids, obj.distance_arrays,
-                skin_segment=self.skin.segment, skin_local=self.skin.local,
+                hand,
+                q,
+                T,
+                desired_ids,
+                obj.distance_arrays,
+                skin_segment=self.skin.segment,
+                skin_local=self.skin.local,
                 params=Params().with_(refine_max_gap_m=CLOSING_MAX_GAP_M if closing == 0 else 0.03),
-                optimise_wrist=True, max_wrist_shift_m=MAX_WRIST_SHIFT_M,
+                optimise_wrist=True,
+                max_wrist_shift_m=MAX_WRIST_SHIFT_M,
+                skin_weight=3.0 if closing == 0 else RETRY_SKIN_WEIGHT,
             )
             q, T = ref.q, ref.T_object_hand
             found = find_contacts(obj, hand, q, T, CONTACT_DISTANCE_M)
@@ -308,17 +314,20 @@ class Retargeter:
             has_thumb = bool(np.isin(ids, thumb_ids).any())
             if (len(ids) >= 3 and has_thumb and pen <= MAX_PENETRATION_M) or closing == CLOSING_PASSES - 1:
                 break
-            # another pass: hold the contacts made and close the thumb's point nearest the surface,
-            # first moving the whole hand toward it (our thumb reaches less far than the ManoHand's)
+            # another pass: hold the contacts made and close the thumb's pulp onto the surface; from
+            # the third pass on, first move the whole hand to bring the thumb's point nearest the
+            # surface within 2 mm of it (our thumb reaches less far than the ManoHand's)
             extra: list[int] = []
             if not has_thumb:
-                k = int(thumb_ids[np.argmin(np.abs(found.all_distances[thumb_ids]))])
-                p = hand.contact_positions(q, np.array([k])) @ T[:3, :3].T + T[:3, 3]
-                sdk = obj.signed_distance(p)
-                step = (sdk.closest[0] - p[0]) * max(0.0, 1.0 - 0.002 / max(float(sdk.distance[0]), 1e-9))
-                T = T.copy()
-                T[:3, 3] += step
-                extra = [k]
+                gaps = np.abs(found.all_distances[thumb_ids])
+                extra = thumb_ids[gaps <= CLOSING_MAX_GAP_M].tolist() or [int(thumb_ids[np.argmin(gaps)])]
+                if closing >= 1:
+                    k = int(thumb_ids[np.argmin(gaps)])
+                    p = hand.contact_positions(q, np.array([k])) @ T[:3, :3].T + T[:3, 3]
+                    sdk = obj.signed_distance(p)
+                    step = (sdk.closest[0] - p[0]) * max(0.0, 1.0 - 0.002 / max(float(sdk.distance[0]), 1e-9))
+                    T = T.copy()
+                    T[:3, 3] += step
             desired_ids = np.array(sorted(set(ids.tolist()) | set(extra)), dtype=np.int64)
         names = [hand.contact_names[i] for i in ids]
         if len(ids) < 3:
@@ -326,8 +335,10 @@ class Retargeter:
         if not any(n.startswith("thumb") for n in names):
             raise RetargetError(f"no thumb contact after closing ({len(ids)} contacts: {', '.join(names)})")
         if pen > MAX_PENETRATION_M:
-            raise RetargetError(f"the hand penetrates the object by {pen * 1000:.1f} mm after closing "
-                                f"(at most {MAX_PENETRATION_M * 1000:.0f} mm)")
+            raise RetargetError(
+                f"the hand penetrates the object by {pen * 1000:.1f} mm after closing "
+                f"(at most {MAX_PENETRATION_M * 1000:.0f} mm)"
+            )
         kin = hand.forward(q)
 
         # figures
@@ -355,6 +366,34 @@ class Retargeter:
             seconds=time.perf_counter() - t0,
             thumb_closed_without_source_contact=thumb_added,
         )
+
+
+@lru_cache(maxsize=8)
+def _hand_map_surface(length_m: float, breadth_m: float) -> contactmap.LocalSurface:
+    from graspmatch.hand.geometry import local_meshes
+
+    hand = HandModel(HandParams(length_m, breadth_m))
+    return contactmap.surface_points([(m.vertices, m.faces) for m in local_meshes(hand)])
+
+
+def posed_hand_surface(
+    hand: HandModel, q: FloatArray, T_object_hand: FloatArray
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+    """Contact-map points (:func:`contactmap.surface_points`), vertices and faces of our posed
+    hand's closed segment meshes, in the object frame (right hand)."""
+    from graspmatch.hand.geometry import local_meshes
+
+    if hand.params.side != "right":
+        raise ValueError("contact maps are made for right hands")
+    kin = hand.forward(np.asarray(q, dtype=np.float64))
+    Ts = [np.asarray(T_object_hand, dtype=np.float64) @ T for T in kin.T_hand_segment]
+    Vs, Fs, base = [], [], 0
+    for T, m in zip(Ts, local_meshes(hand), strict=True):
+        Vs.append(np.asarray(m.vertices) @ T[:3, :3].T + T[:3, 3])
+        Fs.append(np.asarray(m.faces, dtype=np.int64) + base)
+        base += len(m.vertices)
+    surf = _hand_map_surface(hand.params.length_m, hand.params.breadth_m)
+    return surf.posed(Ts), np.concatenate(Vs), np.concatenate(Fs)
 
 
 def make_retargeter(hand_dir: str | Path, name: str = "ManoHand") -> Retargeter:

@@ -6,8 +6,8 @@ hand size (length and breadth) once per source hand.
 :attr:`HandModel.joint_limits`) with a Levenberg-Marquardt loop: each step linearises the
 keypoints (:meth:`HandModel.point_jacobian` for the joints, ``dp = dt + dw x (p - t)`` for the
 wrist) and solves the damped linear least-squares problem with the joint steps bounded by the
-limits (an active-set solve of the normal equations, Marquardt's diagonal scaling); a step that lowers the cost is taken and the damping
-lowered, otherwise the damping is raised.
+limits (an active-set solve of the normal equations, Marquardt's diagonal scaling); a step that
+lowers the cost is taken and the damping lowered, otherwise the damping is raised.
 
 :func:`fit_hand_size` finds the hand length and breadth whose best-fitting pose matches the
 source hand's keypoints at its rest pose (all DOFs zero) with the smallest residual, by a bounded
@@ -116,7 +116,7 @@ def fit_pose(
     kin, ph, po, r, cost = evaluate(T, q)
     lam = 1e-3
     it = 0
-    for it in range(1, max_iterations + 1):
+    for it in range(1, max_iterations + 1):  # noqa: B007 (it is returned)
         R = T[:3, :3]
         Jq = np.einsum("ij,njk->nik", R, hand.point_jacobian(kin, keypoints.segment, ph))  # (k, 3, 21)
         blocks = [Jq]
@@ -197,13 +197,12 @@ def fit_hand_size(source: SourceKeypoints) -> SizeFit:
         T0 = _initial_palm_pose(hand, kp, targets)
         return fit_pose(hand, kp, targets, T0, np.zeros(N_DOF)), hand
 
+    def best(f, lo: float, hi: float) -> float:
+        return float(minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": 2e-4}).x)
+
     L, B = 0.185, 0.085
-    for which in ("B", "L", "B"):
-        if which == "B":
-            B = float(minimize_scalar(lambda b: fit_for(L, b)[0].rms_m, bounds=(0.06, 0.14), method="bounded",
-                                      options={"xatol": 2e-4}).x)
-        else:
-            L = float(minimize_scalar(lambda l_: fit_for(l_, B)[0].rms_m, bounds=(0.12, 0.26), method="bounded",
-                                      options={"xatol": 2e-4}).x)
+    B = best(lambda b, L=L: fit_for(L, b)[0].rms_m, 0.06, 0.14)
+    L = best(lambda l_, B=B: fit_for(l_, B)[0].rms_m, 0.12, 0.26)
+    B = best(lambda b, L=L: fit_for(L, b)[0].rms_m, 0.06, 0.14)
     fit, hand = fit_for(L, B)
     return SizeFit(hand.params, fit.T_object_hand, fit.q, fit.rms_m)

@@ -167,7 +167,9 @@ class GraspItHand:
             out.append(lk.vertices @ M[:3, :3].T + M[:3, 3])
         return out
 
-    def posed_mesh(self, dofs: FloatArray, T_object_palm: FloatArray | None = None) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.int64]]:
+    def posed_mesh(
+        self, dofs: FloatArray, T_object_palm: FloatArray | None = None
+    ) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.int64]]:
         """All links as one mesh: vertices (n, 3) [m], faces (m, 3), and each face's link index."""
         Vs = self.posed_vertices(dofs, T_object_palm)
         faces, owner, base = [], [], 0

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from graspmatch.retarget.core import RetargetError, Retargeter, make_retargeter
+from graspmatch.retarget.core import Retargeter, RetargetError, make_retargeter
 from graspmatch.retarget.ycb_affordance import (
     GraspPickleError,
     SourceGrasp,
@@ -73,6 +73,8 @@ class ImportSummary:
     seconds: float
     processes: int
     hand: dict[str, Any]
+    #: CPU time of the per-object work summed over the workers [s] (independent of other load)
+    cpu_seconds: float = 0.0
 
     @property
     def imported(self) -> list[ImportRow]:
@@ -99,6 +101,7 @@ class ImportSummary:
             "format": "graspmatch.import_summary",
             "source": SOURCE,
             "seconds": round(self.seconds, 2),
+            "cpu_seconds": round(self.cpu_seconds, 2),
             "processes": self.processes,
             "hand": self.hand,
             "imported": len(self.imported),
@@ -110,9 +113,11 @@ class ImportSummary:
 
 
 def _reason_kind(reason: str) -> str:
+    """A reason without its particulars (numbers, lists in parentheses, folder names)."""
     import re
 
-    return re.split(r"[(:]| by \d| \d", reason, maxsplit=1)[0].strip()
+    kind = re.split(r" \(| in /| by \d| \d", reason, maxsplit=1)[0]
+    return kind.split(": no ")[0] if kind.startswith("mesh not found") else kind.strip()
 
 
 # --------------------------------------------------------------------------------------------
@@ -146,8 +151,16 @@ def _record_payload(rt: Retargeter, obj, g: SourceGrasp, res) -> dict[str, Any]:
     }
 
 
-def _process_object(task: tuple[str, str, list[SourceGrasp], bool]) -> list[tuple[SourceGrasp, str, Any]]:
-    """Retarget every grasp of one object: [(grasp, "ok", (figures, payload)) or (grasp, "skip", reason)]."""
+def _process_object(task: tuple[str, str, list[SourceGrasp], bool]) -> tuple[float, list[tuple[SourceGrasp, str, Any]]]:
+    """Retarget every grasp of one object: (CPU seconds, [(grasp, "ok", (figures, payload)) or
+    (grasp, "skip", reason)])."""
+    c0 = time.process_time()
+    return _object_items(task, c0)
+
+
+def _object_items(
+    task: tuple[str, str, list[SourceGrasp], bool], c0: float
+) -> tuple[float, list[tuple[SourceGrasp, str, Any]]]:
     import warnings
 
     from graspmatch.errors import GraspmatchError
@@ -161,7 +174,7 @@ def _process_object(task: tuple[str, str, list[SourceGrasp], bool]) -> list[tupl
             warnings.simplefilter("ignore")
             obj = load_object(mesh_path, units="m", up="+z", name=object_id)
     except GraspmatchError as e:
-        return [(g, "skip", f"mesh does not load: {e}") for g in grasps]
+        return time.process_time() - c0, [(g, "skip", f"mesh does not load: {e}") for g in grasps]
     samples = object_samples(obj.mesh) if with_iou else None
     out: list[tuple[SourceGrasp, str, Any]] = []
     for g in grasps:
@@ -171,7 +184,7 @@ def _process_object(task: tuple[str, str, list[SourceGrasp], bool]) -> list[tupl
             out.append((g, "skip", f"cannot be retargeted: {e}"))
             continue
         out.append((g, "ok", (res.figures(), _record_payload(rt, obj, g, res))))
-    return out
+    return time.process_time() - c0, out
 
 
 # --------------------------------------------------------------------------------------------
@@ -257,25 +270,37 @@ def import_ycb_affordance(
     for oid in sorted(by_object):
         mesh = find_mesh(models_dir, oid)
         if mesh is None:
-            rows += [ImportRow(g.record_name, str(g.path), "skipped", f"mesh not found: no {oid}.ply or "
-                               f"{oid}/google_16k/nontextured.ply in {models_dir}") for g in by_object[oid]]
+            rows += [
+                ImportRow(
+                    g.record_name,
+                    str(g.path),
+                    "skipped",
+                    f"mesh not found: no {oid}.ply or {oid}/google_16k/nontextured.ply in {models_dir}",
+                )
+                for g in by_object[oid]
+            ]
             continue
         tasks.append((oid, str(mesh), by_object[oid], with_iou))
 
     results: list[tuple[str, list[tuple[SourceGrasp, str, Any]]]] = []
     total = len(tasks)
+    cpu = 0.0
     if processes <= 1 or total <= 1:
         _init_worker(rt)
-        for i, t in enumerate(tasks):
-            results.append((t[1], _process_object(t)))
+        outputs = map(_process_object, tasks)
+        pool = None
+    else:
+        pool = ProcessPoolExecutor(max_workers=processes, initializer=_init_worker, initargs=(rt,))
+        outputs = pool.map(_process_object, tasks)
+    try:
+        for i, (t, (c, r)) in enumerate(zip(tasks, outputs, strict=True)):
+            results.append((t[1], r))
+            cpu += c
             if progress:
                 progress(t[0], i + 1, total)
-    else:
-        with ProcessPoolExecutor(max_workers=processes, initializer=_init_worker, initargs=(rt,)) as pool:
-            for i, (t, r) in enumerate(zip(tasks, pool.map(_process_object, tasks), strict=True)):
-                results.append((t[1], r))
-                if progress:
-                    progress(t[0], i + 1, total)
+    finally:
+        if pool is not None:
+            pool.shutdown()
 
     # write
     write_database_meta(root, str(meta.get("name") or root.resolve().name), list(meta.get("order", [])))
@@ -291,8 +316,10 @@ def import_ycb_affordance(
             figures, rec = payload
             if mesh_rel is None:
                 mesh_rel = _copy_mesh(root, Path(mesh_path), g.object_id)
-            contacts = [RecordContact(id=i, name=names[i], position=tuple(p), normal=tuple(n))  # type: ignore[arg-type]
-                        for i, p, n in zip(rec["ids"], rec["positions"], rec["normals"], strict=True)]
+            contacts = [
+                RecordContact(id=i, name=names[i], position=tuple(p), normal=tuple(n))  # type: ignore[arg-type]
+                for i, p, n in zip(rec["ids"], rec["positions"], rec["normals"], strict=True)
+            ]
             record = GraspRecord(
                 name=g.record_name,
                 object=RecordObject(mesh=mesh_rel, units="m", up="+z"),
@@ -336,10 +363,16 @@ def import_ycb_affordance(
     kept = [n for n in meta.get("order", []) if (root / "records" / f"{n}.json").exists() and n not in written]
     write_database_meta(root, str(meta.get("name") or root.resolve().name), kept + sorted(written))
     rows.sort(key=lambda r: r.name)
-    hand_info = {"source": rt.source.name, "length_m": round(hp.length_m, 5), "breadth_m": round(hp.breadth_m, 5),
-                 "rest_fit_rms_mm": round(rt.size.rms_m * 1000, 3)}
-    summary = ImportSummary(root, tuple(rows), time.perf_counter() - t0, max(1, processes), hand_info)
+    hand_info = {
+        "source": rt.source.name,
+        "folder": str(Path(hand).expanduser().resolve()),
+        "length_m": round(hp.length_m, 5),
+        "breadth_m": round(hp.breadth_m, 5),
+        "rest_fit_rms_mm": round(rt.size.rms_m * 1000, 3),
+    }
+    summary = ImportSummary(root, tuple(rows), time.perf_counter() - t0, max(1, processes), hand_info, cpu)
     data = summary.to_json()
-    data.pop("seconds")  # the summary file is deterministic; the time is reported on the console
+    data.pop("seconds")
+    data.pop("cpu_seconds")  # the summary file is deterministic; the time is reported on the console
     (root / SUMMARY_FILE).write_text(json.dumps(data, indent=1) + "\n")
     return summary

@@ -74,8 +74,10 @@ def source_keypoints(hand: GraspItHand, pads: bool = True) -> SourceKeypoints:
     if missing:
         from graspmatch.retarget.graspit import HandFolderError
 
-        raise HandFolderError(hand.source, f"has no chain for {', '.join(missing)} (link names "
-                              f"{', '.join(c.links[0].name for c in hand.chains)})")
+        raise HandFolderError(
+            hand.source,
+            f"has no chain for {', '.join(missing)} (link names {', '.join(c.links[0].name for c in hand.chains)})",
+        )
     rest = np.zeros(hand.n_dofs)
     names, chains, frames, locals_ = [], [], [], []
     for d in DIGITS:
@@ -90,8 +92,9 @@ def source_keypoints(hand: GraspItHand, pads: bool = True) -> SourceKeypoints:
         if len(distinct) < len(joints):
             from graspmatch.retarget.graspit import HandFolderError
 
-            raise HandFolderError(hand.source, f"the {d} chain has {len(distinct)} distinct joint centres, "
-                                  f"not {len(joints)}")
+            raise HandFolderError(
+                hand.source, f"the {d} chain has {len(distinct)} distinct joint centres, not {len(joints)}"
+            )
         for j, k in zip(joints, distinct[: len(joints)], strict=True):
             names.append(f"{d}_{j}")
             chains.append(ci)
