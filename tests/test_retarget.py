@@ -375,7 +375,11 @@ def test_import_a_few_real_grasps(tmp_path, monkeypatch):
         P = hand.contact_positions(rec.q, rec.contact_ids) @ rec.T[:3, :3].T + rec.T[:3, 3]
         assert np.abs(obj.signed_distance(P).distance).max() <= 0.005 + 1e-9
         np.testing.assert_allclose(obj.signed_distance(rec.contact_positions).distance, 0.0, atol=1e-7)
-        assert db.region_mask(rec).sum() < len(obj.mesh.faces)  # the region is part of the object
+        # the region: the surface near the hand, a sphere 2 cm beyond the farthest contact
+        sph = rec.region["sphere"]
+        reach = np.linalg.norm(rec.contact_positions - np.array(sph["center"]), axis=1).max()
+        assert sph["radius"] == pytest.approx(reach + 0.02)
+        assert db.region_mask(rec).sum() > 0
         assert model.contact_names[rec.contact_ids[0]] == rec.contacts[0].name
     before = {f.name: f.read_text() for f in (out / "records").glob("*.json")}
     code, _ = _import_cli(*args)

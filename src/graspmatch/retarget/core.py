@@ -19,9 +19,13 @@ Steps for one grasp (the source hand's palm pose ``T_object_palm`` and its DOF v
    in about 3 % of YCB-Affordance's grasps), our thumb's contact point nearest the surface is
    closed too if it is within 3 cm (a record needs a thumb contact); the figures flag it.  The
    refinement moves them onto the surface and pushes penetrating skin out, with a small wrist correction (at most 1.5 cm).  When that leaves no
-   thumb contact or more than 2 mm of penetration, up to two more passes move the whole hand so
-   that the thumb's point nearest the surface comes within 2 mm of it (our thumb reaches less far
-   than the ManoHand's) and close again on the contacts made plus that thumb point.
+   thumb contact or more than 2 mm of penetration, up to four more passes hold the contacts made
+   and: for a missing thumb contact, close the thumb's pulp points with the skin rows weighted
+   less (our thumb's side meets the surface first), from the third pass on after moving the whole
+   hand to bring the thumb's point nearest the surface within 2 mm of it (our thumb reaches less
+   far than the ManoHand's); for penetration, push the skin out with the skin rows weighted more,
+   moving the joints only.  A pose the passes leave invalid is finally nudged: the best of 27 wrist
+   translations (1.5 mm grid, joints kept) by how far it is from valid.
 5. **Contacts** are then recorded exactly as ``graspmatch db add`` records them
    (:func:`graspmatch.database.add.find_contacts`: the potential contact points within 5 mm).
 
@@ -69,9 +73,12 @@ CLOSING_MAX_GAP_M = 0.01
 #: Closing passes at most: when the first leaves no thumb contact or too deep a penetration, the
 #: next moves the hand to bring the thumb's point nearest the surface within 2 mm of it and closes
 #: again with the contacts made and that thumb point as the desired contacts.
-CLOSING_PASSES = 4
-#: Weight of penetrating skin rows in the later passes (the first uses the refinement's 3): lower,
-#: so that the thumb's pulp can reach the surface where the side of our thumb meets it first.
+CLOSING_PASSES = 5
+#: Step of the last-resort wrist translation grid [m].
+NUDGE_STEP_M = 0.0015
+#: Weight of penetrating skin rows in a pass that closes the thumb (the first pass uses the
+#: refinement's 3; a pass that clears penetration 4): lower, so that the thumb's pulp can reach the
+#: surface where the side of our thumb meets it first.
 RETRY_SKIN_WEIGHT = 1.0
 #: Largest wrist correction of the closing step [m].
 MAX_WRIST_SHIFT_M = 0.015
@@ -223,6 +230,40 @@ class Retargeter:
             cache[key] = (cKDTree(np.concatenate([np.asarray(m.vertices), c])), reach)
         return cache[key]
 
+    @staticmethod
+    def _violation(found, pen: float, thumb_ids: NDArray[np.int64]) -> float:
+        """How far a closed pose is from a valid record [m]: the thumb's gap beyond 5 mm, the
+        penetration beyond 2 mm, and 1 cm per contact missing below 3 (0 when valid)."""
+        gap = float(np.abs(found.all_distances[thumb_ids]).min())
+        return (max(0.0, gap - CONTACT_DISTANCE_M) + max(0.0, pen - MAX_PENETRATION_M)
+                + 0.01 * max(0, 3 - len(found.ids)))
+
+    def _penetration(self, obj: GraspObject, q: FloatArray, T: FloatArray, found) -> float:
+        kin = self.hand.forward(q)
+        skin = self.hand.points_on_segments(kin, self.skin.segment, self.skin.local) @ T[:3, :3].T + T[:3, 3]
+        tree, reach = self._object_tree(obj)
+        near, _ = tree.query(skin, k=1, distance_upper_bound=reach + 1e-9)
+        deep = obj.signed_distance(skin[np.isfinite(near)]).distance
+        return float(max(0.0, -deep.min(initial=0.0), -found.all_distances.min()))
+
+    def _nudge(self, obj: GraspObject, q: FloatArray, T: FloatArray, thumb_ids: NDArray[np.int64]):
+        """Last resort for a pose the closing passes left just invalid: the best of the wrist
+        translations on a 3 x 3 x 3 grid of 1.5 mm steps (joints kept)."""
+        from graspmatch.database.add import find_contacts
+
+        best = (np.inf, q, T)
+        steps = NUDGE_STEP_M * np.array([-1.0, 0.0, 1.0])
+        for dx in steps:
+            for dy in steps:
+                for dz in steps:
+                    Tn = T.copy()
+                    Tn[:3, 3] += (dx, dy, dz)
+                    found = find_contacts(obj, self.hand, q, Tn, CONTACT_DISTANCE_M)
+                    bad = self._violation(found, self._penetration(obj, q, Tn, found), thumb_ids)
+                    if bad < best[0]:
+                        best = (bad, q, Tn)
+        return best[1], best[2]
+
     # ------------------------------------------------------------------ one grasp
     def fit(self, dofs: FloatArray, T_object_palm: FloatArray):
         """Step 2: the keypoint fit (a :class:`~graspmatch.retarget.fit.PoseFit`) and the targets."""
@@ -293,6 +334,8 @@ class Retargeter:
 
         thumb_ids = np.flatnonzero(cp_digit == "thumb")
         q, T = fit.q, fit.T_object_hand
+        skin_weight, move_wrist = 3.0, True
+        best: tuple[float, FloatArray, FloatArray] | None = None
         for closing in range(CLOSING_PASSES):
             ref = refine_grasp(
                 hand,
@@ -303,21 +346,27 @@ class Retargeter:
                 skin_segment=self.skin.segment,
                 skin_local=self.skin.local,
                 params=Params().with_(refine_max_gap_m=CLOSING_MAX_GAP_M if closing == 0 else 0.03),
-                optimise_wrist=True,
+                optimise_wrist=move_wrist,
                 max_wrist_shift_m=MAX_WRIST_SHIFT_M,
-                skin_weight=3.0 if closing == 0 else RETRY_SKIN_WEIGHT,
+                skin_weight=skin_weight,
             )
             q, T = ref.q, ref.T_object_hand
             found = find_contacts(obj, hand, q, T, CONTACT_DISTANCE_M)
             ids = np.asarray(found.ids, dtype=np.int64)
             pen = float(max(ref.max_penetration_m, -found.all_distances.min()))
             has_thumb = bool(np.isin(ids, thumb_ids).any())
-            if (len(ids) >= 3 and has_thumb and pen <= MAX_PENETRATION_M) or closing == CLOSING_PASSES - 1:
+            bad = self._violation(found, pen, thumb_ids)
+            if best is None or bad < best[0]:
+                best = (bad, q.copy(), T.copy())
+            if bad == 0.0 or closing == CLOSING_PASSES - 1:
                 break
             # another pass: hold the contacts made and close the thumb's pulp onto the surface; from
             # the third pass on, first move the whole hand to bring the thumb's point nearest the
             # surface within 2 mm of it (our thumb reaches less far than the ManoHand's)
             extra: list[int] = []
+            # a pass for the thumb lowers the skin rows' weight; one for the penetration raises it
+            # (with the thumb on, the penetration pass moves the joints only, to keep the thumb there)
+            skin_weight, move_wrist = (RETRY_SKIN_WEIGHT, True) if not has_thumb else (4.0, False)
             if not has_thumb:
                 gaps = np.abs(found.all_distances[thumb_ids])
                 extra = thumb_ids[gaps <= CLOSING_MAX_GAP_M].tolist() or [int(thumb_ids[np.argmin(gaps)])]
@@ -329,6 +378,11 @@ class Retargeter:
                     T = T.copy()
                     T[:3, 3] += step
             desired_ids = np.array(sorted(set(ids.tolist()) | set(extra)), dtype=np.int64)
+        if best is not None and best[0] > 0.0:
+            q, T = self._nudge(obj, best[1], best[2], thumb_ids)
+            found = find_contacts(obj, hand, q, T, CONTACT_DISTANCE_M)
+            ids = np.asarray(found.ids, dtype=np.int64)
+            pen = self._penetration(obj, q, T, found)
         names = [hand.contact_names[i] for i in ids]
         if len(ids) < 3:
             raise RetargetError(f"only {len(ids)} contact(s) within 5 mm after closing ({', '.join(names) or 'none'})")

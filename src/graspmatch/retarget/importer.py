@@ -116,8 +116,9 @@ def _reason_kind(reason: str) -> str:
     """A reason without its particulars (numbers, lists in parentheses, folder names)."""
     import re
 
-    kind = re.split(r" \(| in /| by \d| \d", reason, maxsplit=1)[0]
-    return kind.split(": no ")[0] if kind.startswith("mesh not found") else kind.strip()
+    if reason.startswith("mesh not found"):
+        return "mesh not found"
+    return re.sub(r"\d+(\.\d+)?", "N", reason.split(" (")[0]).strip()
 
 
 # --------------------------------------------------------------------------------------------
