@@ -108,16 +108,17 @@ class Database:
         return (self.root / record.object.mesh).resolve()
 
     def object(self, record: GraspRecord) -> GraspObject:
-        """The record's object, loaded once."""
+        """The record's object, loaded once (records of the same mesh, units and up axis share it)."""
         if record.name not in self._objects:
             p = self.mesh_path(record)
             if not p.exists():
                 raise DatabaseError(
                     f"{self.root / 'records' / (record.name + '.json')}: mesh {record.object.mesh} not found"
                 )
-            self._objects[record.name] = load_object(
-                p, units=record.object.units, up=record.object.up, name=record.name
-            )
+            key = f"{p}|{record.object.units}|{record.object.up}"
+            if key not in self._objects:
+                self._objects[key] = load_object(p, units=record.object.units, up=record.object.up, name=p.stem)
+            self._objects[record.name] = self._objects[key]
         return self._objects[record.name]
 
     def region_mask(self, record: GraspRecord) -> np.ndarray | None:

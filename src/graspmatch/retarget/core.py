@@ -18,9 +18,9 @@ Steps for one grasp (the source hand's palm pose ``T_object_palm`` and its DOF v
    nearest one per touched digit).  When the source thumb does not touch (it lies off the surface
    in about 3 % of YCB-Affordance's grasps), our thumb's contact point nearest the surface is
    closed too if it is within 3 cm (a record needs a thumb contact); the figures flag it.  The
-   refinement moves them onto the surface and pushes penetrating skin out, with a small wrist correction (at most 1.5 cm).  When that leaves no
-   thumb contact or more than 2 mm of penetration, up to four more passes hold the contacts made
-   and: for a missing thumb contact, close the thumb's pulp points with the skin rows weighted
+   refinement moves them onto the surface and pushes penetrating skin out, with a small wrist
+   correction (at most 1.5 cm).  When that leaves no thumb contact or more than 2 mm of
+   penetration, up to four more passes hold the contacts made and: for a missing thumb contact, close the thumb's pulp points with the skin rows weighted
    less (our thumb's side meets the surface first), from the third pass on after moving the whole
    hand to bring the thumb's point nearest the surface within 2 mm of it (our thumb reaches less
    far than the ManoHand's); for penetration, push the skin out with the skin rows weighted more,
@@ -235,8 +235,9 @@ class Retargeter:
         """How far a closed pose is from a valid record [m]: the thumb's gap beyond 5 mm, the
         penetration beyond 2 mm, and 1 cm per contact missing below 3 (0 when valid)."""
         gap = float(np.abs(found.all_distances[thumb_ids]).min())
-        return (max(0.0, gap - CONTACT_DISTANCE_M) + max(0.0, pen - MAX_PENETRATION_M)
-                + 0.01 * max(0, 3 - len(found.ids)))
+        return (
+            max(0.0, gap - CONTACT_DISTANCE_M) + max(0.0, pen - MAX_PENETRATION_M) + 0.01 * max(0, 3 - len(found.ids))
+        )
 
     def _penetration(self, obj: GraspObject, q: FloatArray, T: FloatArray, found) -> float:
         kin = self.hand.forward(q)
