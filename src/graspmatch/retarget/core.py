@@ -20,8 +20,9 @@ Steps for one grasp (the source hand's palm pose ``T_object_palm`` and its DOF v
    closed too if it is within 3 cm (a record needs a thumb contact); the figures flag it.  The
    refinement moves them onto the surface and pushes penetrating skin out, with a small wrist
    correction (at most 1.5 cm).  When that leaves no thumb contact or more than 2 mm of
-   penetration, up to four more passes hold the contacts made and: for a missing thumb contact, close the thumb's pulp points with the skin rows weighted
-   less (our thumb's side meets the surface first), from the third pass on after moving the whole
+   penetration, up to four more passes hold the contacts made and: for a missing thumb contact,
+   close the thumb's pulp points with the skin rows weighted less (our thumb's side meets the
+   surface first), from the third pass on after moving the whole
    hand to bring the thumb's point nearest the surface within 2 mm of it (our thumb reaches less
    far than the ManoHand's); for penetration, push the skin out with the skin rows weighted more,
    moving the joints only.  A pose the passes leave invalid is finally nudged: the best of 27 wrist
