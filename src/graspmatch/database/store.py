@@ -241,7 +241,10 @@ def compute_pose_features(
     alpha = params.alpha_m_per_rad
     hand_vals = [record_features(r).values for r in db.records]
     eps = [pose_epsilon(v, params) for v in hand_vals]
-    hand_trees = [cKDTree(scaled(v, alpha)) for v in hand_vals]
+    # every pose's hand features in one tree (the same counts as one tree per pose, in one query
+    # per pose instead of one per pair of poses)
+    owner = np.concatenate([np.full(len(v), i) for i, v in enumerate(hand_vals)])
+    all_hand = cKDTree(np.concatenate([scaled(v, alpha) for v in hand_vals]))
     out = []
     for i, r in enumerate(db.records):
         if progress:
@@ -251,10 +254,8 @@ def compute_pose_features(
         tree = cKDTree(of.scaled(alpha), balanced_tree=False, compact_nodes=False)
         Pi = scaled(hand_vals[i], alpha)
         num = tree.query_ball_point(Pi, eps[i], return_length=True).astype(float)
-        den = np.zeros(len(Pi))
-        for l, t in enumerate(hand_trees):
-            if l != i:
-                den += t.query_ball_point(Pi, eps[i], return_length=True)
+        hits = all_hand.query_ball_point(Pi, eps[i])
+        den = np.array([np.count_nonzero(owner[np.asarray(h, dtype=np.int64)] != i) for h in hits], dtype=float)
         w = num / (den + params.weight_smoothing)
         out.append(PoseFeatures(hand_vals[i], w, eps[i]))
     return out
