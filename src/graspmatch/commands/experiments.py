@@ -31,6 +31,8 @@ def experiments_cmd(
         "section against its human grasps, with the built-in database beside it.")] = None,
     only_database: Annotated[bool, typer.Option(
         "--only-database", help="Run only the --database section (report_human.md, human.json).")] = False,
+    objects: Annotated[str | None, typer.Option(
+        "--objects", help="With --only-database: comma-separated object ids to evaluate (default: all).")] = None,
 ) -> None:
     """Reproduce the paper's results section (Sec. VI) on our data and write a report."""
     from graspmatch.errors import OptionError
@@ -53,7 +55,9 @@ def experiments_cmd(
                 raise OptionError("--only-database needs --database")
             from graspmatch.experiments.human import write_human_report
 
-            write_human_report(out, database, data_dir=data_dir, seed=seed, poses=2 if quick else 5, progress=note)
+            chosen = [o.strip() for o in objects.split(",") if o.strip()] if objects else None
+            write_human_report(out, database, data_dir=data_dir, seed=seed, poses=2 if quick else 5,
+                               objects=chosen, progress=note)
             typer.echo(str(out / "report_human.md"))
             return
         run_experiments(out, ExperimentConfig.make(quick=quick, seed=seed, data_dir=data_dir, database=database),
