@@ -130,11 +130,17 @@ class Database:
         return Region.model_validate(record.region).face_mask(self.object(record), base_dir=self.root)
 
     def region_points(self, record: GraspRecord, params: Params = Params()):
-        """Oriented points of the record's grasped region (whole object if it has none)."""
+        """Oriented points of the record's grasped region (whole object if it has none); the
+        whole-surface sample is drawn once per object (records of one object share it)."""
         from graspmatch.region import Region
 
         region = None if record.region is None else Region.model_validate(record.region)
-        return region_points(self.object(record), region, params, base_dir=self.root)
+        obj = self.object(record)
+        key = (id(obj), params.points_per_m2, params.seed)
+        cache = self.__dict__.setdefault("_surface_samples", {})
+        if key not in cache:
+            cache[key] = sample_oriented_points(obj, params.points_per_m2, seed=params.seed)
+        return restrict_points(obj, cache[key], region, self.root)
 
     # ------------------------------------------------------------------ cache
     def content_hash(self, params: Params) -> str:
@@ -149,12 +155,18 @@ class Database:
             params.seed,
         )
         h.update(repr(keys).encode())
+        # each mesh file is read once per version (many records share one; a query hashes again)
+        digests = self.__dict__.setdefault("_mesh_digests", {})
         for r in self.records:
             h.update(r.model_dump_json().encode())
             mesh = self.mesh_path(r)
             if not mesh.is_file():
                 raise DatabaseError(f"{self.root / 'records' / (r.name + '.json')}: mesh {r.object.mesh} not found")
-            h.update(mesh.read_bytes())
+            st = mesh.stat()
+            key = (mesh, st.st_mtime_ns, st.st_size)
+            if key not in digests:
+                digests[key] = hashlib.sha256(mesh.read_bytes()).digest()
+            h.update(digests[key])
             part = (r.region or {}).get("mesh")
             if isinstance(part, dict) and isinstance(part.get("path"), str):
                 part_path = self.root / part["path"]
