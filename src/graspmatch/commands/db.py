@@ -11,8 +11,11 @@
   code 1 and a list of the problems when any is found.
 * ``db add --mesh FILE --pose POSE.json --database DIR [...]``: the animator's workflow
   (:func:`graspmatch.database.add.add_grasp`).
+* ``db import FORMAT ...``: build a database from another dataset's grasps
+  (:mod:`graspmatch.commands.db_import`; ``ycb-affordance``).
 
-``--database`` takes ``builtin`` (the shipped database) or a database folder.
+``--database`` takes ``builtin`` (the shipped database), ``ycb-affordance`` (once imported) or a
+database folder.
 """
 
 from __future__ import annotations
