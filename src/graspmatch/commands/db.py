@@ -12,8 +12,11 @@
   code 1 and a list of the problems when any is found.
 * ``db add --mesh FILE --pose POSE.json --database DIR [...]``: the animator's workflow
   (:func:`graspmatch.database.add.add_grasp`).
+* ``db import FORMAT ...``: build a database from another dataset's grasps
+  (:mod:`graspmatch.commands.db_import`; ``ycb-affordance``).
 
-``--database`` takes ``builtin`` (the shipped database) or a database folder.
+``--database`` takes ``builtin`` (the shipped database), ``ycb-affordance`` (once imported) or a
+database folder.
 """
 
 from __future__ import annotations
@@ -37,7 +40,9 @@ if TYPE_CHECKING:
     from graspmatch.database.store import Database
     from graspmatch.params import Params
 
-DatabaseOpt = Annotated[str, typer.Option("--database", "-d", help="'builtin' or a database folder")]
+DatabaseOpt = Annotated[
+    str, typer.Option("--database", "-d", help="'builtin', 'ycb-affordance' (once imported) or a database folder")
+]
 
 
 def _stderr() -> Console:
@@ -83,10 +88,10 @@ def progress_bar(console: Console | None = None) -> Progress:
 
 
 def database_root(database: str) -> Path:
-    """Folder of ``--database`` (``builtin`` is the shipped one)."""
-    from graspmatch.database.store import builtin_database_path
+    """Folder of ``--database`` (``builtin`` is the shipped one; ``ycb-affordance`` a built one)."""
+    from graspmatch.database.store import resolve_database_path
 
-    return builtin_database_path() if database == "builtin" else Path(database).expanduser()
+    return resolve_database_path(database)
 
 
 def build_cache(
@@ -272,8 +277,11 @@ def validate_cmd(database: DatabaseOpt = "builtin") -> None:
     typer.echo(f"{report.root}: {len(report.problems)} problem(s) in {report.records_checked} records:")
     for p in report.problems:
         typer.echo(f"  {p}")
-    typer.secho(f"error: {report.root}: {len(report.problems)} problem(s) found (listed on stdout)",
-                fg=typer.colors.RED, err=True)
+    typer.secho(
+        f"error: {report.root}: {len(report.problems)} problem(s) found (listed on stdout)",
+        fg=typer.colors.RED,
+        err=True,
+    )
     raise typer.Exit(1)
 
 
@@ -337,4 +345,7 @@ def add_cmd(
 
 def register(app: typer.Typer) -> None:
     """Add the ``db`` command group to the CLI."""
+    from graspmatch.commands.db_import import register_import
+
+    register_import(db_app)
     app.add_typer(db_app, name="db")

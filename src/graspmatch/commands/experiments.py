@@ -34,6 +34,21 @@ def experiments_cmd(
     force: Annotated[
         bool, typer.Option("--force", help="Write into a non-empty --out folder that holds other files.")
     ] = False,
+    database: Annotated[
+        str | None,
+        typer.Option(
+            "--database",
+            help="Human-grasp database ('ycb-affordance' or a folder): adds the leave-one-object-out "
+            "section against its human grasps, with the built-in database beside it.",
+        ),
+    ] = None,
+    only_database: Annotated[
+        bool, typer.Option("--only-database", help="Run only the --database section (report_human.md, human.json).")
+    ] = False,
+    objects: Annotated[
+        str | None,
+        typer.Option("--objects", help="With --only-database: comma-separated object ids to evaluate (default: all)."),
+    ] = None,
 ) -> None:
     """Reproduce the paper's results section (Sec. VI) on our data and write a report."""
     from rich.console import Console
@@ -65,7 +80,20 @@ def experiments_cmd(
         def note(stage: str, frac: float) -> None:
             prog.update(bar, description=stage, completed=frac)
 
-        run_experiments(tmp, ExperimentConfig.make(quick=quick, seed=seed, data_dir=data_dir), progress=note)
+        if only_database:
+            if database is None:
+                raise OptionError("--only-database needs --database")
+            from graspmatch.experiments.human import write_human_report
+
+            chosen = [o.strip() for o in objects.split(",") if o.strip()] if objects else None
+            write_human_report(
+                tmp, database, data_dir=data_dir, seed=seed, poses=2 if quick else 5, objects=chosen, progress=note
+            )
+            typer.echo(str(out / "report_human.md"))
+            return
+        run_experiments(
+            tmp, ExperimentConfig.make(quick=quick, seed=seed, data_dir=data_dir, database=database), progress=note
+        )
     if not quiet:
         err.print(
             f"experiments done in {time.perf_counter() - t0:.0f} s"

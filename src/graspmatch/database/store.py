@@ -62,6 +62,28 @@ def builtin_database_path() -> Path:
     return Path(__file__).resolve().parent.parent / "data" / "builtin_db"
 
 
+#: Databases users build locally (never shipped), by the name ``--database`` accepts.
+NAMED_DATABASES = ("ycb-affordance",)
+
+
+def named_database_path(name: str) -> Path:
+    """Where the locally built database ``name`` lives: ``<user data dir>/graspmatch/databases/NAME``
+    (platformdirs; on Linux ``$XDG_DATA_HOME/graspmatch/...``, default ``~/.local/share``)."""
+    from platformdirs import user_data_path
+
+    return user_data_path("graspmatch", appauthor=False) / "databases" / name
+
+
+def resolve_database_path(path: str | Path | None) -> Path:
+    """The folder of a ``--database`` value: ``None``/``"builtin"``, a named database (when no
+    folder of that name exists here), or a folder."""
+    if path in (None, "builtin"):
+        return builtin_database_path()
+    if str(path) in NAMED_DATABASES and not Path(path).exists():
+        return named_database_path(str(path))
+    return Path(path).expanduser()
+
+
 class Database:
     """A loaded grasp database (records in name order)."""
 
@@ -88,16 +110,17 @@ class Database:
         return (self.root / record.object.mesh).resolve()
 
     def object(self, record: GraspRecord) -> GraspObject:
-        """The record's object, loaded once."""
+        """The record's object, loaded once (records of the same mesh, units and up axis share it)."""
         if record.name not in self._objects:
             p = self.mesh_path(record)
             if not p.exists():
                 raise DatabaseError(
                     f"{self.root / 'records' / (record.name + '.json')}: mesh {record.object.mesh} not found"
                 )
-            self._objects[record.name] = load_object(
-                p, units=record.object.units, up=record.object.up, name=record.name
-            )
+            key = f"{p}|{record.object.units}|{record.object.up}"
+            if key not in self._objects:
+                self._objects[key] = load_object(p, units=record.object.units, up=record.object.up, name=p.stem)
+            self._objects[record.name] = self._objects[key]
         return self._objects[record.name]
 
     def region_mask(self, record: GraspRecord) -> np.ndarray | None:
@@ -109,11 +132,17 @@ class Database:
         return Region.model_validate(record.region).face_mask(self.object(record), base_dir=self.root)
 
     def region_points(self, record: GraspRecord, params: Params = Params()):
-        """Oriented points of the record's grasped region (whole object if it has none)."""
+        """Oriented points of the record's grasped region (whole object if it has none); the
+        whole-surface sample is drawn once per object (records of one object share it)."""
         from graspmatch.region import Region
 
         region = None if record.region is None else Region.model_validate(record.region)
-        return region_points(self.object(record), region, params, base_dir=self.root)
+        obj = self.object(record)
+        key = (id(obj), params.points_per_m2, params.seed)
+        cache = self.__dict__.setdefault("_surface_samples", {})
+        if key not in cache:
+            cache[key] = sample_oriented_points(obj, params.points_per_m2, seed=params.seed)
+        return restrict_points(obj, cache[key], region, self.root)
 
     # ------------------------------------------------------------------ cache
     def content_hash(self, params: Params) -> str:
@@ -128,12 +157,18 @@ class Database:
             params.seed,
         )
         h.update(repr(keys).encode())
+        # each mesh file is read once per version (many records share one; a query hashes again)
+        digests = self.__dict__.setdefault("_mesh_digests", {})
         for r in self.records:
             h.update(r.model_dump_json().encode())
             mesh = self.mesh_path(r)
             if not mesh.is_file():
                 raise DatabaseError(f"{self.root / 'records' / (r.name + '.json')}: mesh {r.object.mesh} not found")
-            h.update(mesh.read_bytes())
+            st = mesh.stat()
+            key = (mesh, st.st_mtime_ns, st.st_size)
+            if key not in digests:
+                digests[key] = hashlib.sha256(mesh.read_bytes()).digest()
+            h.update(digests[key])
             part = (r.region or {}).get("mesh")
             if isinstance(part, dict) and isinstance(part.get("path"), str):
                 part_path = self.root / part["path"]
@@ -220,7 +255,10 @@ def compute_pose_features(
     alpha = params.alpha_m_per_rad
     hand_vals = [record_features(r).values for r in db.records]
     eps = [pose_epsilon(v, params) for v in hand_vals]
-    hand_trees = [cKDTree(scaled(v, alpha)) for v in hand_vals]
+    # every pose's hand features in one tree (the same counts as one tree per pose, in one query
+    # per pose instead of one per pair of poses)
+    owner = np.concatenate([np.full(len(v), i) for i, v in enumerate(hand_vals)])
+    all_hand = cKDTree(np.concatenate([scaled(v, alpha) for v in hand_vals]))
     out = []
     for i, r in enumerate(db.records):
         if progress:
@@ -230,10 +268,8 @@ def compute_pose_features(
         tree = cKDTree(of.scaled(alpha), balanced_tree=False, compact_nodes=False)
         Pi = scaled(hand_vals[i], alpha)
         num = tree.query_ball_point(Pi, eps[i], return_length=True).astype(float)
-        den = np.zeros(len(Pi))
-        for l, t in enumerate(hand_trees):
-            if l != i:
-                den += t.query_ball_point(Pi, eps[i], return_length=True)
+        hits = all_hand.query_ball_point(Pi, eps[i])
+        den = np.array([np.count_nonzero(owner[np.asarray(h, dtype=np.int64)] != i) for h in hits], dtype=float)
         w = num / (den + params.weight_smoothing)
         out.append(PoseFeatures(hand_vals[i], w, eps[i]))
     return out
@@ -262,10 +298,15 @@ def restrict_points(obj: GraspObject, pts, region, base_dir: Path | None = None)
 
 
 def load_database(path: str | Path | None = None) -> Database:
-    """Load a database folder (``None`` or ``"builtin"`` for the shipped one)."""
-    root = builtin_database_path() if path in (None, "builtin") else Path(path)
+    """Load a database folder (``None`` or ``"builtin"`` for the shipped one, a name of
+    :data:`NAMED_DATABASES` for a locally built one)."""
+    root = resolve_database_path(path)
     meta_path = root / "database.json"
     if not meta_path.exists():
+        if str(path) in NAMED_DATABASES:
+            raise DatabaseError(
+                f"{root}: the {path} database is not built yet; build it with 'graspmatch db import {path}'"
+            )
         raise DatabaseError(
             f"{root}: not a graspmatch database (no database.json); build one with 'graspmatch db build'"
         )

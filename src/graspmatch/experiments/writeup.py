@@ -87,6 +87,10 @@ def build_report(R: Any) -> Document:  # R: ExperimentResults
     from graspmatch.experiments.simulation import write_section
 
     write_section(doc, res.get("simulation"))
+    if "human" in res:
+        from graspmatch.experiments.human import markdown_section
+
+        markdown_section(doc, res["human"])
     _timings(doc, res, tim)
     return doc
 
