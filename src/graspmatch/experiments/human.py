@@ -207,7 +207,7 @@ def evaluate_human_database(
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     res = synthesize(obj, database=db, poses=poses, seed=seed)
-                grasps, err = res.grasps, None
+                grasps, err = [g.to_json() for g in res.grasps], None
             except NoGraspError as e:
                 grasps, err = [], str(e)
             dt = time.perf_counter() - t0
