@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from graspmatch import __version__
+from graspmatch._version import __version__
 from graspmatch.database.store import Database, PoseFeatures
 from graspmatch.errors import GraspmatchError, InputFileError, OptionError
 from graspmatch.params import Params

@@ -31,9 +31,10 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from graspmatch.commands._ui import progress_bar
+
 if TYPE_CHECKING:
     from rich.console import Console
-    from rich.progress import Progress
     from rich.table import Table
 
     from graspmatch.database.record import GraspRecord
@@ -70,21 +71,6 @@ def warnings_to_stderr() -> Iterator[None]:
         finally:
             for w in caught:
                 typer.secho(f"warning: {w.message}", fg=typer.colors.YELLOW, err=True)
-
-
-def progress_bar(console: Console | None = None) -> Progress:
-    """A rich progress bar on stderr (transient)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    return Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[item]}"),
-        TimeElapsedColumn(),
-        console=console or _stderr(),
-        transient=True,
-    )
 
 
 def database_root(database: str) -> Path:

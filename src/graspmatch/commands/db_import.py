@@ -41,7 +41,7 @@ def ycb_affordance_cmd(
     from rich.console import Console
     from rich.table import Table
 
-    from graspmatch.commands.db import progress_bar
+    from graspmatch.commands._ui import progress_bar
     from graspmatch.database.store import named_database_path
     from graspmatch.retarget.core import make_retargeter
     from graspmatch.retarget.importer import import_ycb_affordance

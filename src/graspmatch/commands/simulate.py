@@ -15,9 +15,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
 
 def simulate_cmd(
@@ -63,6 +60,10 @@ def simulate_cmd(
         raise OptionError(f"--mu must be non-negative, got {mu}")
     if mass is not None and mass <= 0:
         raise OptionError(f"--mass must be positive, got {mass}")
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
     inp = read_grasps(target)
     entries = inp.grasps
     if index is not None or export_mjcf is not None:
