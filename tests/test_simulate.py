@@ -252,7 +252,7 @@ def _result(tmp_path: Path):
             "rank": rank,
             "pose": "pinch",
             "cluster": 0,
-            "quality": {"Q": Q},
+            "quality": {"Q": Q, "alphas": [Q]},
             "T_object_hand": Tg.tolist(),
             "joint_angles": HAND.angles_to_dict(q),
             "contacts": [],
@@ -276,7 +276,7 @@ def test_simulate_result_ranks_by_simulation(tmp_path: Path) -> None:
     assert [g["quality"]["Q"] for g in res.grasps] == [1.0, 2.0]
     assert [g["rank"] for g in res.grasps] == [1, 2]
     assert sorted(res.grasps, key=sim_sort_key) == res.grasps
-    json.dumps(res.to_json())  # plain JSON
+    json.dumps(res.grasps)  # the simulation fields are plain JSON
 
 
 def test_simulate_result_rejects_unknown_rank(tmp_path: Path) -> None:
@@ -292,8 +292,13 @@ def _folder(tmp_path: Path) -> Path:
     d = tmp_path / "out"
     d.mkdir()
     res.mesh.export(d / "object.ply")
-    data = res.to_json()
-    data["object"] = {**data["object"], "path": "object.ply"}
+    data = {  # a synthesize result as written by graspmatch 0.1 (version 1, which still loads)
+        "format": "graspmatch.grasps",
+        "version": 1,
+        "object": {**res.object, "path": "object.ply"},
+        "parameters": res.parameters,
+        "grasps": res.grasps,
+    }
     (d / "grasps.json").write_text(json.dumps(data))
     return d
 

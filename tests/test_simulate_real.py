@@ -46,11 +46,11 @@ def test_synthesize_rank_sim_orders_by_simulation() -> None:
     from graspmatch.pipeline import synthesize
 
     res = synthesize(None, top=3, rank="sim")  # the built-in spray bottle
-    assert res.grasps and all("simulation" in g for g in res.grasps)
+    assert res.grasps and all(g.simulation is not None for g in res.grasps)
     assert res.parameters["simulation"]["rank"] == "sim"
-    assert [g["rank"] for g in res.grasps] == list(range(1, len(res.grasps) + 1))
+    assert [g.rank for g in res.grasps] == list(range(1, len(res.grasps) + 1))
     assert sorted(res.grasps, key=sim_sort_key) == res.grasps
     for g in res.grasps:
-        s = g["simulation"]
+        s = g.simulation
         assert s.get("error") or set(s["directions"]) == {"+x", "-x", "+y", "-y", "+z", "-z"}
     assert res.seconds["simulate"] > 0
