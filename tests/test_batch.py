@@ -91,15 +91,16 @@ def test_every_synthesize_option_is_a_batch_option() -> None:
     """The batch command's options are built from synthesize's: a new synthesize option appears in batch."""
     import inspect
 
+    from graspmatch.catalogue import OUTPUT_OPTIONS
     from graspmatch.commands import batch as batch_cmd
     from graspmatch.commands import synthesize as synth_cmd
     from graspmatch.pipeline import synthesize
 
-    theirs = set(inspect.signature(synth_cmd.synthesize_cmd).parameters) - {"mesh", "out", "json_out", "quiet"}
+    theirs = set(inspect.signature(synth_cmd.synthesize_cmd).parameters) - set(batch_cmd._NOT_PASSED)
     ours = set(inspect.signature(batch_cmd.batch_cmd).parameters)
     assert theirs <= ours
     assert {"inputs", "out", "workers", "scheduler", "retry_failed", "quiet"} <= ours
-    keywords = set(inspect.signature(synthesize).parameters)
+    keywords = set(inspect.signature(synthesize).parameters) | set(OUTPUT_OPTIONS)
     assert {batch_cmd._RENAMED.get(n, n) for n in theirs} <= keywords  # each reaches synthesize() by name
 
 

@@ -187,7 +187,7 @@ def test_interrupted_synthesis_keeps_the_previous_result(monkeypatch, capsys, tm
     (out / "grasps.json").write_text('{"old": true}')
     (out / "grasp_01.glb").write_bytes(b"old")
 
-    def half(res, d):
+    def half(res, d, **kw):
         (Path(d) / "grasps.json").write_text("{")  # half written
         raise KeyboardInterrupt
 
@@ -450,7 +450,7 @@ def test_usage_errors_are_one_line(monkeypatch, capsys):
 def test_os_error_naming_a_file_is_one_line(monkeypatch, capsys, tmp_path):
     import graspmatch.pipeline
 
-    def full(res, d):
+    def full(res, d, **kw):
         raise OSError(28, "No space left on device", str(Path(d) / "grasp_01.glb"))
 
     monkeypatch.setattr(graspmatch.pipeline, "synthesize", lambda *a, **k: object())

@@ -379,6 +379,7 @@ def run_object(job: dict[str, Any], database: Database | None = None) -> dict[st
     name = job["name"]
     paths = _paths(root, name)
     options = dict(job["options"])
+    output_options = {k: options.pop(k) for k in OUTPUT_OPTIONS if k in options}
     if database is not None:
         options["database"] = database
     misses0 = getattr(database, "misses", 0)
@@ -397,7 +398,7 @@ def run_object(job: dict[str, Any], database: Database | None = None) -> dict[st
             with warnings.catch_warnings(record=True) as caught:  # into the summary, not the worker's stderr
                 warnings.simplefilter("always")
                 res = synthesize(job["source"], **options)
-                write_outputs(res, tmp)
+                write_outputs(res, tmp, **output_options)
             del res
             data = json.loads((tmp / "grasps.json").read_text())
             row.update(_row_from_json(data))
@@ -540,7 +541,11 @@ def synthesize_option_names() -> list[str]:
         n
         for n, p in inspect.signature(synthesize).parameters.items()
         if p.kind is inspect.Parameter.KEYWORD_ONLY and n not in _RESERVED
-    ]
+    ] + list(OUTPUT_OPTIONS)
+
+
+#: Options of :func:`graspmatch.pipeline.write_outputs` (how each object's files are written).
+OUTPUT_OPTIONS = ("hand_geometry", "animation")
 
 
 def _cluster_client(workers: int, scheduler: str | None):

@@ -16,7 +16,7 @@ import typer
 from graspmatch.commands import synthesize as _synth
 
 #: synthesize command parameters that batch does not take over (it has its own or none).
-_NOT_PASSED = ("mesh", "out", "json_out", "quiet")
+_NOT_PASSED = ("mesh", "out", "json_out", "quiet", "force")  # batch writes its own folders
 
 #: CLI parameter name -> synthesize() keyword, where they differ.
 _RENAMED = {"mass": "mass_kg"}
