@@ -127,7 +127,8 @@ def _open(ctx, url: str, shot: Path) -> tuple[Page, list[str], np.ndarray]:
     while True:
         img = _canvas(page)
         s = _stats(img)
-        if s["skin"] > 0.01 and s["object"] > 0.02:
+        # the object's own colour, or the region's green drawn over it, next to the hand
+        if s["skin"] > 0.01 and s["object"] + _green(img) > 0.02:
             break
         assert time.perf_counter() - t < READY_S, f"nothing rendered after {READY_S} s: {s}; errors {errors}"
         time.sleep(0.5)
