@@ -51,6 +51,8 @@ SOURCE = "graspmatch db import ycb-affordance"
 #: The region sphere reaches this far beyond the farthest contact [m].
 REGION_MARGIN_M = 0.02
 SUMMARY_FILE = "import_summary.json"
+#: Smallest alignment triangle the synthesis accepts (``graspmatch.align``: 0.1 cm^2) [m^2].
+MIN_TRIANGLE_AREA_M2 = 1e-5
 
 
 @dataclass(frozen=True)
@@ -184,7 +186,21 @@ def _object_items(
         except RetargetError as e:
             out.append((g, "skip", f"cannot be retargeted: {e}"))
             continue
-        out.append((g, "ok", (res.figures(), _record_payload(rt, obj, g, res))))
+        payload = _record_payload(rt, obj, g, res)
+        P = {i: np.asarray(p) for i, p in zip(payload["ids"], payload["positions"], strict=True)}
+        a, b, c = (P[i] for i in payload["triangle"])
+        area = 0.5 * float(np.linalg.norm(np.cross(b - a, c - a)))
+        if area < MIN_TRIANGLE_AREA_M2:
+            out.append(
+                (
+                    g,
+                    "skip",
+                    f"cannot be retargeted: its contacts span no alignment triangle "
+                    f"(largest {area * 1e4:.3f} cm^2, alignment needs {MIN_TRIANGLE_AREA_M2 * 1e4:.1f})",
+                )
+            )
+            continue
+        out.append((g, "ok", (res.figures(), payload)))
     return time.process_time() - c0, out
 
 
