@@ -139,9 +139,14 @@ def _bounded_dls(
     free variable is out of bounds.  ``lo <= 0 <= hi`` must hold (it does: the current pose is
     feasible).
     """
-    nv = A.shape[1]
-    H = A.T @ A + np.diag(damping2)
-    g = A.T @ b
+    return bounded_solve(A.T @ A + np.diag(damping2), A.T @ b, lo, hi)
+
+
+def bounded_solve(H: FloatArray, g: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
+    """argmin 1/2 x^T H x - g^T x with lo <= x <= hi (H positive definite, lo <= 0 <= hi): an
+    active-set loop that fixes variables leaving their bounds at the bound and re-solves the rest
+    (also the retargeting fit's step, :mod:`graspmatch.retarget.fit`)."""
+    nv = len(g)
     x = np.zeros(nv)
     fixed = np.zeros(nv, dtype=bool)
     for _ in range(nv):

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
 
 from graspmatch.hand.model import N_DOF, HandModel, HandParams
+from graspmatch.refine import bounded_solve
 from graspmatch.retarget.keypoints import HandKeypoints, SourceKeypoints, hand_keypoints
 from graspmatch.transforms import exp_so3
 
@@ -55,23 +56,6 @@ def _skew_rows(v: FloatArray) -> FloatArray:
     out[:, 1, 0], out[:, 1, 2] = -v[:, 2], v[:, 0]
     out[:, 2, 0], out[:, 2, 1] = v[:, 1], -v[:, 0]
     return out
-
-
-def _bounded_solve(H: FloatArray, g: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
-    """argmin 1/2 x^T H x - g^T x with lo <= x <= hi (H positive definite, lo <= 0 <= hi): an
-    active-set loop that fixes variables leaving their bounds at the bound and re-solves the rest."""
-    n = len(g)
-    x = np.zeros(n)
-    fixed = np.zeros(n, dtype=bool)
-    for _ in range(n):
-        free = ~fixed
-        x[free] = np.linalg.solve(H[np.ix_(free, free)], g[free] - H[np.ix_(free, fixed)] @ x[fixed])
-        out = free & ((x < lo) | (x > hi))
-        if not out.any():
-            break
-        x[out] = np.clip(x[out], lo[out], hi[out])
-        fixed |= out
-    return np.clip(x, lo, hi)
 
 
 def fit_pose(
@@ -132,7 +116,7 @@ def fit_pose(
         H0, g = A.T @ A, A.T @ b
         scale = np.maximum(np.diag(H0), 1e-12)
         for _ in range(12):
-            dx = _bounded_solve(H0 + lam * np.diag(scale), g, lo, hi)
+            dx = bounded_solve(H0 + lam * np.diag(scale), g, lo, hi)
             Tn = T.copy()
             if nw:
                 Tn[:3, :3] = exp_so3(dx[3:6]) @ R
