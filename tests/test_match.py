@@ -14,7 +14,7 @@ from graspmatch.database.shapes import SHAPES
 from graspmatch.database.store import load_database
 from graspmatch.errors import MeshError, OptionError
 from graspmatch.features import feature_dist, scaled
-from graspmatch.match import match_scores, query_features
+from graspmatch.match import match_scores, neighbour_scale, query_features
 from graspmatch.objects import load_object, object_from_mesh
 from graspmatch.params import Params
 from graspmatch.query import load_query
@@ -57,17 +57,22 @@ def _rank_of(scores, kinds, key):
 
 
 # ----------------------------------------------------------------------------- the scores
-def test_scores_equal_brute_force(db):
-    """E is the mean Dist (Eq. 2) from each hand feature to its nearest object feature, E^w the
-    w-weighted mean (Eq. 3): checked against an exhaustive search."""
-    params = Params()
+@pytest.mark.parametrize("mode", ["paper", "fast"])
+def test_scores_equal_brute_force(db, mode):
+    """E is the mean Dist (Eq. 2) from each hand feature to its nearest object feature (paper
+    mode; fast mode: the mean of the 8 nearest, rescaled), E^w the w-weighted mean (Eq. 3):
+    checked against an exhaustive search."""
+    params = Params.preset(mode)
+    k = params.match_neighbours
+    assert k == (1 if mode == "paper" else 8)
     obj = object_from_mesh(SHAPES["small_ball"].build(), name="small_ball")
     q = query_features(obj, None, params)
     scores = {s.pose: s for s in match_scores(db, q, params)}
     feats = dict(zip(db.names, db.pose_features(params), strict=True))
     for pose in ("mug", "drill"):
         pf = feats[pose]
-        nearest = np.array([feature_dist(v, q.features.values, params.alpha_m_per_rad).min() for v in pf.values])
+        dists = [np.sort(feature_dist(v, q.features.values, params.alpha_m_per_rad))[:k] for v in pf.values]
+        nearest = np.array([d.mean() for d in dists]) * neighbour_scale(k)
         assert scores[pose].E == pytest.approx(nearest.mean(), rel=1e-9)
         assert scores[pose].Ew == pytest.approx((pf.weights * nearest).sum() / pf.weights.sum(), rel=1e-9)
         assert scores[pose].E > 0
@@ -175,8 +180,12 @@ def discrimination(db):
         # rank of the own pose among all poses for each object (1 = best)
         ranks[key] = np.array([1 + int((M[:, j] < M[j, j]).sum()) for j in range(n)])
     summary = {
-        key: {"top1": int((r == 1).sum()), "top3": int((r <= 3).sum()), "mean_rank": float(r.mean()),
-              "ranks": dict(zip(db.names, r.tolist(), strict=True))}
+        key: {
+            "top1": int((r == 1).sum()),
+            "top3": int((r <= 3).sum()),
+            "mean_rank": float(r.mean()),
+            "ranks": dict(zip(db.names, r.tolist(), strict=True)),
+        }
         for key, r in ranks.items()
     }
     print("\ndiscrimination experiment (own pose rank per object):", json.dumps(summary, indent=1))
@@ -216,8 +225,11 @@ def real_ranks(db):
             warnings.simplefilter("ignore")
             obj = load_object(DATA / f, units="m")
         scores = match_scores(db, query_features(obj, None))
-        out[f] = {"Ew": _rank_of(scores, kinds, "Ew"), "E": _rank_of(scores, kinds, "E"),
-                  "best3": [s.pose for s in scores[:3]]}
+        out[f] = {
+            "Ew": _rank_of(scores, kinds, "Ew"),
+            "E": _rank_of(scores, kinds, "E"),
+            "best3": [s.pose for s in scores[:3]],
+        }
     print("\nreal objects, rank of the pose of the matching kind:", json.dumps(out, indent=1))
     return out
 
@@ -227,3 +239,17 @@ def test_real_objects_matching_kind_in_top3(real_ranks):
     top3 = [f for f, r in real_ranks.items() if r["Ew"] <= 3]
     assert len(real_ranks) == 9
     assert len(top3) >= 6, real_ranks
+
+
+def test_neighbour_scale_matches_a_poisson_process():
+    """The k-nearest rescaling gives the nearest's expected distance: checked on a uniform
+    random 3-D point cloud (a Poisson process), within 2 %."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    X = rng.random((200_000, 3))
+    Y = 0.25 + 0.5 * rng.random((5000, 3))  # away from the box's faces
+    tree = cKDTree(X)
+    d, _ = tree.query(Y, k=16)
+    assert neighbour_scale(1) == 1.0
+    assert d.mean(axis=1).mean() * neighbour_scale(16) == pytest.approx(d[:, 0].mean(), rel=0.02)

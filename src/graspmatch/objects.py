@@ -413,6 +413,18 @@ class GraspObject:
             return SignedDistance(np.zeros(0), e, e.copy(), np.zeros(0, dtype=np.int64))
         return self._distance_field.query(P, sign)
 
+    def winding_inside(self, p_object: FloatArray, margin: float = 0.25) -> NDArray[np.bool_]:
+        """(n,) points whose generalised winding number (igl's fast approximation) exceeds
+        ``0.5 - margin``: a superset of the points inside (the margin absorbs the approximation
+        and the holes of an open scan), for filters that then test those exactly."""
+        import igl
+
+        P = np.ascontiguousarray(np.asarray(p_object, dtype=np.float64).reshape(-1, 3))
+        if len(P) == 0:
+            return np.zeros(0, dtype=bool)
+        f = self._distance_field
+        return np.asarray(igl.fast_winding_number(f.V, f.F, P)) > 0.5 - margin
+
     def distance_arrays(self, p_object: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """:meth:`signed_distance` as a plain tuple (distance (n,), closest (n, 3), normal (n, 3)),
         the form the auto-grasp and the refinement take."""

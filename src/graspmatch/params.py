@@ -30,6 +30,12 @@ field                  ``paper``                ``fast``
 ``relax_steps``        ``()``                   :data:`FAST_RELAX_STEPS`: then these documented
                                                 contact-tolerance relaxations, each reported
 ``rank_sound_first``   False: rank by Q         True: sound grasps first, then by Q
+``representatives``    ``"centroid"``: the      ``"quality"``: each cluster's member with the
+                       alignment closest to     best Q predicted before refinement, among
+                       each cluster mean        ``prescreen_budget`` pre-scored per pose
+                                                (:mod:`graspmatch.prescreen`)
+``match_neighbours``   1: E and E^w use the     8: the mean of the 8 nearest, scaled to the
+                       nearest object feature   nearest's expectation (:mod:`graspmatch.match`)
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -89,6 +95,8 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "compact_triangles": 0,
         "relax_steps": (),
         "rank_sound_first": False,
+        "representatives": "centroid",
+        "match_neighbours": 1,
     },
     "fast": {
         "search": "indexed",
@@ -98,6 +106,8 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "compact_triangles": 2,
         "relax_steps": FAST_RELAX_STEPS,
         "rank_sound_first": True,
+        "representatives": "quality",
+        "match_neighbours": 8,
     },
 }
 
@@ -124,6 +134,11 @@ class Params:
     weight_smoothing: float = 1.0
     #: Candidate poses passed to alignment (Table II uses the best 5).
     candidate_poses: int = 5
+    #: (ours) Object features per hand feature in E and E^w: 1 is Eq. 1 (the nearest); k > 1
+    #: averages the k nearest distances and rescales the mean to the nearest's expected value,
+    #: a lower-variance estimate of the same quantity (:mod:`graspmatch.match`).  None: the
+    #: mode's (paper: 1, fast: 8).
+    match_neighbours: int | None = None
 
     # --- Sec. III-C.1: alignment triangles ---------------------------------------------------------
     #: Edge-length tolerance of a matching triangle (paper: 0.5 cm).
@@ -169,6 +184,12 @@ class Params:
     min_alignments_to_cluster: int = 9
     #: Largest k tried by the Krzanowski-Lau criterion (ours).
     max_clusters: int = 8
+    #: Which alignment of a cluster is refined: ``"centroid"`` (the paper: closest to the cluster
+    #: mean) or ``"quality"`` (the best predicted Q, :mod:`graspmatch.prescreen`).  None: the
+    #: mode's (paper: centroid, fast: quality).
+    representatives: Literal["centroid", "quality"] | None = None
+    #: (ours) ``representatives == "quality"``: alignments pre-scored per pose, in all.
+    prescreen_budget: int = 24
 
     # --- Sec. III-C.4: refinement ----------------------------------------------------------------------
     #: (ours) A contact farther than this outside the surface at the start is not moved.

@@ -436,7 +436,23 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
     t_cluster += time.perf_counter() - t
     entry["clusters"] = int(cl.k) if cl.clustered else 0
     entry["clustered"] = bool(cl.clustered)
-    for ci, a in enumerate(cl.representatives):
+    reps = cl.representatives
+    if cl.clustered and params.representatives == "quality":  # graspmatch.prescreen (fast mode)
+        from graspmatch.prescreen import predicted_quality, quality_representatives
+
+        t = time.perf_counter()
+
+        def predict(T_a: np.ndarray) -> float:
+            return predicted_quality(
+                hand, rec.q, rec.contact_ids, T_a, sdf, task=task_obj, tendons=tendon_model,
+                center_of_mass=props.center_of_mass, mu=params.mu, distance_tol_m=p_att.contact_distance_tol_m,
+            )  # fmt: skip
+
+        reps, _pred = quality_representatives(
+            al.T_object_hand, cl.labels, cl.representatives, predict, budget=params.prescreen_budget, seed=seed
+        )
+        t_quality += time.perf_counter() - t
+    for ci, a in enumerate(reps):
         T0 = al.T_object_hand[a]
         t = time.perf_counter()
         ref = refine_grasp(

@@ -373,12 +373,10 @@ def _fast_rounds(
         guard = min(cap, max(1.1 * (mu + y) * used / (V + 0.5), 1.25 * used))
     if not parts:
         zeros = np.zeros
-        return (zeros((0, 4, 4)), zeros((0, 3), dtype=np.int64), zeros(0), zeros((0, 38)), 0), 0
+        return (zeros((0, 4, 4)), zeros((0, 3), dtype=np.int64), 0), 0
     kept: _Kept = (
         np.concatenate([k[0] for k in parts]),
         np.concatenate([k[1] for k in parts]),
-        np.concatenate([k[2] for k in parts]),
-        np.concatenate([k[3] for k in parts]),
-        sum(k[4] for k in parts),
+        sum(k[2] for k in parts),
     )
     return kept, used

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -44,8 +45,10 @@ class AlignmentResult:
         contact_distance: (n_valid, m) distance to the nearest oriented point of the whole
             surface (``index.surface``) [m] (pruning a).
         contact_normal_angle: (n_valid, m) angle to that point's normal [rad] (pruning a).
-        contact_signed_distance: (n_valid, m) exact signed distance to the mesh [m].
-        max_penetration: (n_valid,) deepest of the 38 hand points inside the object [m] (>= 0).
+        contact_signed_distance: (n_valid, m) exact signed distance to the mesh [m] (computed
+            when first read).
+        max_penetration: (n_valid,) deepest of the 38 hand points inside the object [m] (>= 0;
+            computed when first read).
         seconds: wall time of :func:`align_pose` [s].
     """
 
@@ -64,9 +67,40 @@ class AlignmentResult:
     contact_normals: FloatArray
     contact_distance: FloatArray
     contact_normal_angle: FloatArray
-    contact_signed_distance: FloatArray
-    max_penetration: FloatArray
     seconds: float
+    #: the object and the pose's 38 potential contact points (hand frame), for the properties
+    obj: GraspObject | None = field(default=None, repr=False, compare=False)
+    hand_points: FloatArray | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def _signed_distances(self) -> FloatArray:
+        """(n_valid, 38) exact signed distances of the 38 hand points of each alignment."""
+        if self.n_valid == 0 or self.obj is None or self.hand_points is None:
+            return np.zeros((self.n_valid, 38))
+        T = self.T_object_hand
+        P = np.einsum("nij,kj->nki", T[:, :3, :3], self.hand_points) + T[:, None, :3, 3]
+        return self.obj.signed_distance(P.reshape(-1, 3)).distance.reshape(self.n_valid, -1)
+
+    @cached_property
+    def max_penetration(self) -> FloatArray:
+        """(n_valid,) deepest of the 38 hand points inside the object [m] (>= 0)."""
+        if self.n_valid == 0:
+            return np.zeros(0)
+        return np.maximum(-self._signed_distances.min(axis=1), 0.0)
+
+    @cached_property
+    def contact_signed_distance(self) -> FloatArray:
+        """(n_valid, m) exact signed distance of the pose's contacts to the mesh [m]."""
+        m = len(self.contact_ids)
+        if self.n_valid == 0 or self.obj is None:
+            return np.zeros((self.n_valid, m))
+        if self.hand_points is not None and self._contacts_are_hand_points:
+            return self._signed_distances[:, self.contact_ids]
+        P = self.contact_positions.reshape(-1, 3)
+        return self.obj.signed_distance(P).distance.reshape(self.n_valid, m)
+
+    #: whether the record's contacts are its hand points' forward kinematics (as records are written)
+    _contacts_are_hand_points: bool = field(default=False, repr=False, compare=False)
 
     def stage_counts(self) -> dict[str, int]:
         """Candidates left after each stage, in order (for "which stage removed them")."""
@@ -101,8 +135,6 @@ def _empty_result(
         contact_normals=z((0, m, 3)),
         contact_distance=z((0, m)),
         contact_normal_angle=z((0, m)),
-        contact_signed_distance=z((0, m)),
-        max_penetration=z(0),
         seconds=time.perf_counter() - t0,
         **base,
     )
@@ -180,7 +212,7 @@ def align_pose(
         pool = _shuffled(search.first(), [params.seed, 1])
         kept, n_cand = _fast_rounds(search, pool, prune, max_candidates, max_tests, [params.seed, 1])
         n_tested, n_matches = search.n_tested, len(search.matches)
-    T_fit, cand, pen, sd, n_contact = kept
+    T_fit, cand, n_contact = kept
     counts = dict(
         n_triangles_tested=int(n_tested),
         n_triangle_matches=int(n_matches),
@@ -199,13 +231,9 @@ def align_pose(
     dist, nn = index.tree.query(Cp.reshape(-1, 3))
     cosang = np.einsum("ij,ij->i", Cq.reshape(-1, 3), index.surface.normals[nn])
     ang = np.arccos(np.clip(cosang, -1.0, 1.0))
-    # the contacts are potential contact points of the hand: reuse their signed distances when
-    # the record's contact positions are the forward kinematics' (as records are written)
-    ids = record.contact_ids
-    if np.abs(apply_T(record.T, prune.H38[ids]) - C).max() <= 1e-6:
-        csd = sd[:, ids]
-    else:
-        csd = obj.signed_distance(Cp.reshape(-1, 3)).distance
+    # the contacts are potential contact points of the hand: their signed distances are the hand
+    # points' when the record's contact positions are the forward kinematics' (as records are written)
+    fk = bool(np.abs(apply_T(record.T, prune.H38[record.contact_ids]) - C).max() <= 1e-6)
     return AlignmentResult(
         pose=record.name,
         mode=params.mode,
@@ -218,8 +246,9 @@ def align_pose(
         contact_normals=Cq,
         contact_distance=dist.reshape(n_valid, m),
         contact_normal_angle=ang.reshape(n_valid, m),
-        contact_signed_distance=csd.reshape(n_valid, m),
-        max_penetration=pen,
         seconds=time.perf_counter() - t0,
+        obj=obj,
+        hand_points=prune.H38,
+        _contacts_are_hand_points=fk,
         **counts,
     )

@@ -16,7 +16,16 @@ Pruning (Sec. III-C.2), vectorised over all candidates
 (b) *Collisions*: the 38 potential contact points of the posed hand
     (``hand.contact_positions(record.q)`` mapped by the new ``T_object_hand``) must not be deeper
     than ``max_penetration_m`` (1.5 cm) inside the object, by the exact signed distance
-    :meth:`~graspmatch.objects.GraspObject.signed_distance`, one call for all candidates.
+    :meth:`~graspmatch.objects.GraspObject.signed_distance`.  Lossless shortcut (ours): a point
+    surely within ``max_penetration_m`` of an oriented point of the whole surface (by the contact
+    check's voxel field, :func:`too_deep`) is within that distance of the surface, so it cannot be
+    that deep, and a point outside the field's box is outside the object; only the other points
+    get the generalised winding number (inside or not), and the inside ones the exact signed
+    distance (an AABB query each, 10 times the winding number's cost far from the surface).  On
+    the YCB baseball (9,000 valid alignments) this took the collision check from 4.9 s to 1.2 s
+    (under load).  The exact signed distances of the kept alignments (``max_penetration``,
+    ``contact_signed_distance`` of :class:`~graspmatch.align.pose.AlignmentResult`) are computed
+    when first read.
 """
 
 from __future__ import annotations
@@ -112,7 +121,31 @@ def _contact_count_check(
     return out
 
 
-_Kept = tuple[FloatArray, IntArray, FloatArray, FloatArray, int]
+_Kept = tuple[FloatArray, IntArray, int]
+
+
+def too_deep(obj: GraspObject, bound: DistanceBound, P: FloatArray, depth_m: float) -> NDArray[np.bool_]:
+    """(n,) whether each point (n, 3) lies more than ``depth_m`` inside the object.
+
+    Exact signed distances only where the voxel field cannot decide (module docstring, (b)):
+    a point outside the field's box (the surface samples' box widened by its margin) is outside
+    the object; a point whose voxel lies within ``edt h + sqrt(3) h`` of a surface sample (an
+    upper bound: the field holds ``edt h - sqrt(3) h``) is at most that far from the surface.
+    """
+    out = np.zeros(len(P), dtype=bool)
+    if len(P) == 0:
+        return out
+    k = np.floor((P - bound.lo) / bound.h).astype(np.int64)
+    dims = np.array(bound.field.shape)
+    inside = np.all((k >= 0) & (k < dims), axis=1)
+    kc = np.clip(k, 0, dims - 1)
+    upper = bound.field[kc[:, 0], kc[:, 1], kc[:, 2]].astype(np.float64) + 2.0 * math.sqrt(3.0) * bound.h
+    unsure = np.flatnonzero(inside & (upper > depth_m))
+    if len(unsure):  # the winding number first (10x cheaper far from the surface): outside passes
+        unsure = unsure[obj.winding_inside(P[unsure])]
+    if len(unsure):
+        out[unsure] = obj.signed_distance(P[unsure]).distance < -depth_m
+    return out
 
 
 class _Pruner:
@@ -137,10 +170,10 @@ class _Pruner:
         self.T_rec = record.T
 
     def __call__(self, cand: IntArray) -> _Kept:
-        """(T_fit, cand, max penetration, signed distances (n, 38), n after the contact check)
-        of the candidates (k, 3) that pass both checks."""
+        """(T_fit, cand, n after the contact check) of the candidates (k, 3) that pass both
+        checks."""
         z = np.zeros
-        none: _Kept = (z((0, 4, 4)), z((0, 3), dtype=np.int64), z(0), z((0, 38)), 0)
+        none: _Kept = (z((0, 4, 4)), z((0, 3), dtype=np.int64), 0)
         if len(cand) == 0:
             return none
         pts, p = self.index.points, self.params
@@ -153,10 +186,9 @@ class _Pruner:
         if n_contact == 0:
             return none
         T_fit, cand = T_fit[ok], cand[ok]
-        # (b) the 38 potential contact points: exact signed distance, one call
+        # (b) the 38 potential contact points no deeper than max_penetration_m
         T_new = T_fit @ self.T_rec
         P38 = np.einsum("nij,kj->nki", T_new[:, :3, :3], self.H38) + T_new[:, None, :3, 3]
-        sd = self.obj.signed_distance(P38.reshape(-1, 3)).distance.reshape(len(T_new), -1)
-        pen = np.maximum(-sd.min(axis=1), 0.0)
-        ok = pen <= p.max_penetration_m
-        return T_fit[ok], cand[ok], pen[ok], sd[ok], n_contact
+        deep = too_deep(self.obj, self.index.bound, P38.reshape(-1, 3), p.max_penetration_m)
+        ok = ~deep.reshape(len(T_new), -1).any(axis=1)
+        return T_fit[ok], cand[ok], n_contact

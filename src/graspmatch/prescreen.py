@@ -1,0 +1,131 @@
+"""Representatives chosen by predicted quality (fast mode; ours, issue 11 item 4).
+
+The paper refines one alignment per cluster: the one closest to the cluster mean (Sec. III-C.3,
+:func:`graspmatch.cluster.cluster_rotations`, ``representatives == "centroid"``, paper mode).
+The best grasp found is then the best of a handful of near-random draws from each pose's valid
+alignments, and its Q is a lottery: on the YCB baseball the 9,000 valid alignments of one pose
+refine to Q from 60 to 280 (median 140), so the best of eight representatives spread 67-250 over
+five seeds.
+
+``representatives == "quality"`` (fast mode) predicts each alignment's Q before refinement and
+sends the best predicted member of each cluster to refinement instead:
+
+* the *prediction* is the paper's own quality LP (:func:`graspmatch.quality.anatomical.
+  grasp_quality`) at the unrefined alignment, over the contacts already within pruning's distance
+  tolerance (``contact_distance_tol_m``), placed at their closest surface points with the
+  surface normals there.  Measured on the baseball (100 random valid alignments, seed 0): Spearman
+  0.92 between this prediction and the Q after refinement; the 5 best predicted refined to Q 166-236
+  against a median of 140;
+* each pose pre-scores at most ``prescreen_budget`` alignments (one LP per task wrench each):
+  every cluster's centroid-nearest member (the paper's representative, so the choice can only
+  improve on it), then the rest of the budget shared among the clusters by size, drawn with the
+  query's seed from each cluster's members;
+* a cluster's representative is its member with the highest prediction; ties (every prediction 0,
+  for example) keep the centroid-nearest one.
+
+The number of refinements is unchanged (one per cluster); the cost is the LPs, a few ms each.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from graspmatch.transforms import apply_T
+
+IntArray = NDArray[np.int64]
+FloatArray = NDArray[np.float64]
+
+
+def predicted_quality(
+    hand: Any,
+    q: FloatArray,
+    contact_ids: IntArray,
+    T_object_hand: FloatArray,
+    sdf: Any,
+    *,
+    task: Any,
+    tendons: Any,
+    center_of_mass: FloatArray,
+    mu: float,
+    distance_tol_m: float,
+) -> float:
+    """Q of the alignment as it stands (module docstring): the contacts within ``distance_tol_m``
+    of the surface, moved onto it, with the surface normals there."""
+    from graspmatch.quality.anatomical import grasp_quality
+
+    ids = np.asarray(contact_ids, dtype=np.int64)
+    P = apply_T(T_object_hand, hand.contact_positions(q, ids))
+    d, closest, normal = sdf(P)
+    ok = np.abs(d) <= distance_tol_m
+    if not ok.any():
+        return 0.0
+    res = grasp_quality(
+        hand,
+        q,
+        T_object_hand,
+        ids[ok],
+        normal[ok],
+        task,
+        center_of_mass_object=center_of_mass,
+        mu=mu,
+        contact_positions_object=closest[ok],
+        tendons=tendons,
+    )
+    return float(res.Q) if np.isfinite(res.Q) else 0.0
+
+
+def quality_representatives(
+    T_object_hand: FloatArray,
+    labels: IntArray,
+    centroid_reps: IntArray,
+    predict: Any,
+    *,
+    budget: int,
+    seed: int,
+) -> tuple[IntArray, FloatArray]:
+    """Each cluster's member with the best predicted Q (module docstring).
+
+    Args:
+        T_object_hand: (n, 4, 4) the pose's valid alignments.
+        labels: (n,) cluster of each alignment (0 .. k-1).
+        centroid_reps: (k,) the paper's representatives (closest to each cluster mean).
+        predict: callable(T) -> predicted Q of one alignment.
+        budget: alignments pre-scored in all (at least one per cluster).
+        seed: seed of the draw of the extra members.
+
+    Returns:
+        (k,) the chosen alignment of each cluster, and (k,) its predicted Q.
+    """
+    labels = np.asarray(labels, dtype=np.int64)
+    reps0 = np.asarray(centroid_reps, dtype=np.int64)
+    k = len(reps0)
+    sizes = np.bincount(labels, minlength=k)
+    extra_total = max(0, int(budget) - k)
+    # the extra draws shared by cluster size (largest remainders), at most size - 1 per cluster
+    share = extra_total * sizes / max(int(sizes.sum()), 1)
+    take = np.minimum(np.floor(share).astype(np.int64), sizes - 1)
+    left = extra_total - int(take.sum())
+    order = np.lexsort((np.arange(k), -(share - np.floor(share))))
+    for j in order:
+        if left <= 0:
+            break
+        if take[j] < sizes[j] - 1:
+            take[j] += 1
+            left -= 1
+    rng = np.random.default_rng([int(seed), 0x9E3779B9])
+    chosen = reps0.copy()
+    best = np.zeros(k)
+    for j in range(k):
+        members = np.flatnonzero(labels == j)
+        others = members[members != reps0[j]]
+        pick = rng.choice(others, size=int(take[j]), replace=False) if take[j] > 0 else others[:0]
+        cand = np.concatenate([[reps0[j]], np.sort(pick)])
+        scores = np.array([predict(T_object_hand[a]) for a in cand])
+        # the first within a relative 1e-9 of the best: last-bit differences of the LPs cannot
+        # swap two equal predictions, and the centroid-nearest one wins ties
+        i = int(np.flatnonzero(scores >= scores.max() * (1.0 - 1e-9))[0])
+        chosen[j], best[j] = cand[i], scores[i]
+    return chosen, best
