@@ -35,3 +35,77 @@ def test_jobs_do_not_change_the_result():
     assert [g.model_dump() for g in a.grasps] == [g.model_dump() for g in b.grasps]
     assert [g.model_dump() for g in a.rejected] == [g.model_dump() for g in b.rejected]
     assert resolve_jobs(None) >= 1 and resolve_jobs(3) == 3
+
+
+# --------------------------------------------------------------------------- lossless collision check
+def _exact_too_deep(obj, P, depth):
+    return obj.signed_distance(P).distance < -depth
+
+
+def test_collision_shortcut_equals_the_exact_test_closed_and_open():
+    """pruning.too_deep skips exact distances only where they cannot matter: on a closed box and
+    on an open (lidless) box, every point in and around the object gets the exact verdict."""
+    import trimesh
+
+    from graspmatch.align import index_points
+    from graspmatch.align.pruning import too_deep
+    from graspmatch.objects import object_from_mesh
+    from graspmatch.params import Params
+    from graspmatch.sampling import sample_oriented_points
+
+    closed = trimesh.creation.box(extents=(0.08, 0.06, 0.05))
+    lidless = closed.copy()
+    lidless.update_faces(lidless.face_normals[:, 2] < 0.9)  # drop the two +z triangles
+    rng = np.random.default_rng(3)
+    for mesh in (closed, lidless):
+        obj = object_from_mesh(mesh, name="box")
+        pts = sample_oriented_points(obj, Params().points_per_m2, seed=0)
+        bound = index_points(pts, Params()).bound
+        P = rng.uniform(-0.09, 0.09, (20_000, 3))
+        for depth in (0.005, 0.015):
+            fast = too_deep(obj, bound, P, depth)
+            exact = _exact_too_deep(obj, P, depth)
+            assert np.array_equal(fast, exact), (obj.watertight, depth, int((fast != exact).sum()))
+        if obj.watertight:
+            assert too_deep(obj, bound, np.zeros((1, 3)), 0.015)[0]  # the centre is 2.5 cm deep
+
+
+# --------------------------------------------------------------------------- representatives
+def test_quality_representatives_pick_the_best_predicted_member():
+    from graspmatch.prescreen import quality_representatives
+
+    n = 60
+    labels = np.repeat([0, 1, 2], 20)
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, 0, 3] = np.arange(n)  # the "prediction" below reads the alignment's index from x
+    centroid = np.array([0, 20, 40])
+    calls = []
+
+    def predict(Ta):
+        calls.append(int(Ta[0, 3]))
+        return float(Ta[0, 3] % 7)  # 0 for the centroid reps (0, 20 -> 6, 40 -> 5)
+
+    reps, best = quality_representatives(T, labels, centroid, predict, budget=12, seed=0)
+    assert len(calls) == 12 and len(set(calls)) == 12  # the budget, each scored once
+    assert set(centroid) <= set(calls)  # the paper's representatives are always scored
+    for j in range(3):
+        scored = [a for a in calls if labels[a] == j]
+        assert best[j] == max(a % 7 for a in scored)
+        assert labels[reps[j]] == j and reps[j] in scored
+    # the same seed gives the same choice; ties keep the centroid-nearest member
+    again, _ = quality_representatives(T, labels, centroid, predict, budget=12, seed=0)
+    assert np.array_equal(reps, again)
+    flat, _ = quality_representatives(T, labels, centroid, lambda Ta: 1.0, budget=12, seed=0)
+    assert np.array_equal(flat, centroid)
+    # a budget below the number of clusters still scores every cluster's centroid member
+    calls.clear()
+    quality_representatives(T, labels, centroid, predict, budget=1, seed=0)
+    assert sorted(calls) == [0, 20, 40]
+
+
+def test_fast_mode_predicts_paper_mode_does_not():
+    from graspmatch.params import Params
+
+    assert Params.preset("paper").representatives == "centroid"
+    assert Params.preset("fast").representatives == "quality"
+    assert Params.preset("paper").match_neighbours == 1

@@ -140,6 +140,23 @@ def read_mesh_file(path: str | Path) -> trimesh.Trimesh:
                         + ", ".join(MESH_FORMATS))
     if p.stat().st_size == 0:
         raise MeshError(p, "file is empty")
+    from graspmatch import diskcache
+
+    try:
+        digest = diskcache.file_digest(p)
+    except OSError as e:
+        raise MeshError(p, f"cannot be read: {e.strerror or e}") from e
+    # parsing is the slow part (ASCII PLY: ~0.3 s for 16k faces): the arrays are cached by the
+    # file's bytes (graspmatch.diskcache)
+    key = diskcache.key_of(digest, ext, trimesh.__version__, diskcache.source_key("graspmatch.objects"))
+    raw = diskcache.cached("mesh-read", key, lambda: _read_arrays(p, ext), names=("vertices", "faces"))
+    mesh = trimesh.Trimesh(vertices=raw["vertices"], faces=raw["faces"], process=False)
+    _check_finite(mesh, p)
+    return mesh
+
+
+def _read_arrays(p: Path, ext: str) -> dict[str, np.ndarray]:
+    """Vertices and faces of a mesh file (:func:`read_mesh_file`'s parse, uncached)."""
     try:
         loaded = trimesh.load(str(p), process=False)
     except Exception as e:  # trimesh raises many types for malformed files
@@ -154,8 +171,7 @@ def read_mesh_file(path: str | Path) -> trimesh.Trimesh:
         what = type(loaded).__name__
         raise MeshError(p, f"contains no triangles (read as an empty {what}); the file is "
                         f"corrupt or not a {ext[1:].upper()} triangle mesh")
-    _check_finite(mesh, p)
-    return mesh
+    return {"vertices": np.asarray(mesh.vertices, dtype=np.float64), "faces": np.asarray(mesh.faces, dtype=np.int64)}
 
 
 def _check_finite(mesh: trimesh.Trimesh, where: object) -> None:
@@ -176,10 +192,27 @@ def repair_mesh(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, tuple[str, ...]
     """Safe repairs of a copy of ``mesh``; returns it and a description of each change.
 
     Merges duplicate vertices, drops degenerate and duplicate faces and unreferenced vertices,
-    makes the winding consistent and the normals outward.  Holes are left open.
+    makes the winding consistent and the normals outward.  Holes are left open.  The result is
+    cached by the mesh's arrays (:mod:`graspmatch.diskcache`).
     """
-    m = trimesh.Trimesh(vertices=np.asarray(mesh.vertices, dtype=np.float64),
-                        faces=np.asarray(mesh.faces, dtype=np.int64), process=False)
+    from graspmatch import diskcache
+
+    V = np.asarray(mesh.vertices, dtype=np.float64)
+    F = np.asarray(mesh.faces, dtype=np.int64)
+    key = diskcache.key_of(V, F, trimesh.__version__, diskcache.source_key("graspmatch.objects"))
+
+    def build() -> dict[str, np.ndarray]:
+        m, done = _repair(V, F)
+        return {"vertices": np.asarray(m.vertices), "faces": np.asarray(m.faces), "repairs": np.array(done, dtype=str)}
+
+    out = diskcache.cached("mesh-repair", key, build, names=("vertices", "faces", "repairs"))
+    m = trimesh.Trimesh(vertices=out["vertices"], faces=out["faces"], process=False)
+    return m, tuple(str(x) for x in out["repairs"])
+
+
+def _repair(V: FloatArray, F: IntArray) -> tuple[trimesh.Trimesh, tuple[str, ...]]:
+    """:func:`repair_mesh`, uncached."""
+    m = trimesh.Trimesh(vertices=V, faces=F, process=False)
     done: list[str] = []
 
     n = len(m.vertices)

@@ -78,10 +78,30 @@ from graspmatch.hand.anatomy import (  # noqa: F401
 
 @lru_cache(maxsize=16)
 def _contact_points_for(params: HandParams) -> tuple[ContactPoint, ...]:
-    """The 38 contact points of a hand size, built once (they need ray casts on the palm)."""
+    """The 38 contact points of a hand size, built once (they need convex hulls and ray casts
+    on the palm: ~0.3 s) and cached on disk by the size and the hand modules' source
+    (:mod:`graspmatch.diskcache`)."""
+    from graspmatch import diskcache
     from graspmatch.hand.contacts import build_contact_points
 
-    return build_contact_points(HandModel(params))
+    def build() -> dict[str, np.ndarray]:
+        cps = build_contact_points(HandModel(params))
+        return {
+            "id": np.array([c.id for c in cps], dtype=np.int64),
+            "name": np.array([c.name for c in cps], dtype=str),
+            "segment": np.array([c.segment for c in cps], dtype=np.int64),
+            "local": np.array([c.local for c in cps], dtype=np.float64).reshape(-1, 3),
+            "outward": np.array([c.outward for c in cps], dtype=np.float64).reshape(-1, 3),
+        }
+
+    code = diskcache.source_key(
+        "graspmatch.hand.anatomy", "graspmatch.hand.model", "graspmatch.hand.geometry", "graspmatch.hand.contacts"
+    )
+    a = diskcache.cached("hand-contacts", diskcache.key_of(params, code), build, names=("id", "name", "local"))
+    return tuple(
+        ContactPoint(int(i), str(n), int(sg), loc.copy(), out.copy())
+        for i, n, sg, loc, out in zip(a["id"], a["name"], a["segment"], a["local"], a["outward"], strict=True)
+    )
 
 
 @dataclass(frozen=True)

@@ -80,13 +80,11 @@ class ConvexPieces:
 
 
 def cache_dir() -> Path:
-    """Folder of the decomposition cache (``$GRASPMATCH_CACHE/coacd`` if set, else the user cache)."""
-    env = os.environ.get("GRASPMATCH_CACHE")
-    if env:
-        return Path(env) / "coacd"
-    import platformdirs
+    """Folder of the decomposition cache (``$GRASPMATCH_CACHE/coacd`` if set, else the user cache;
+    :func:`graspmatch.diskcache.cache_root`)."""
+    from graspmatch.diskcache import cache_root
 
-    return Path(platformdirs.user_cache_dir("graspmatch")) / "coacd"
+    return cache_root() / "coacd"
 
 
 def mesh_key(mesh: trimesh.Trimesh) -> str:
