@@ -366,6 +366,8 @@ def _map_poses(ctx: _PoseContext, items: list[Any], n_jobs: int) -> Any:
         return
     global _CTX
     ctx.obj.signed_distance(np.zeros((1, 3)))  # build the distance tree once, before forking
+    if ctx.params.search == "indexed":  # and the fast search's sorted hub rows
+        ctx.index.hub_rows(ctx.params.seed, ctx.params.align_max_hubs)
     _CTX = ctx
     try:
         with mp.get_context("fork").Pool(n_jobs) as pool:

@@ -113,12 +113,14 @@ class _TriangleSearch:
         G = self.G = index.grid
         ng = self.ng = len(G)
         # hubs: the grid points with the smallest keyed numbers (a uniform subset that a point
-        # entering or leaving the grid changes by that point only)
-        self.hubs = hubs = np.sort(keyed_order(params.seed, 4, G)[: min(ng, max_hubs)])
+        # entering or leaving the grid changes by that point only), with their sorted squared
+        # distances to the grid, shared by the query's poses (PointIndex.hub_rows)
+        hubs, D2s, order = index.hub_rows(params.seed, max_hubs)
+        self.hubs = hubs
         if ng < 3:
             return
         tol_e, tol_g = params.triangle_edge_tol_m, params.triangle_angle_tol_rad
-        XG = self.XG = X[G]
+        self.XG = X[G]
         self.NG = N[G]
 
         # hub o0 opposite the longest edge; cyclic relabelling o = (o0, o0+1, o0+2) keeps n_f
@@ -132,30 +134,25 @@ class _TriangleSearch:
         # m = |asin(n . u)| <= slack  <=>  |n . D| <= sin(slack) |D|   (no bound past pi/2)
         self.sin_slack = np.where(slack < np.pi / 2, np.sin(np.minimum(slack, np.pi / 2)), np.inf)
 
-        # one dense hub-to-grid matrix of squared distances (at most align_max_hubs x
-        # align_max_grid_points), float32 on centred coordinates; the band is 1e-6 m^2 wider and
-        # the exact tests run in float64
-        Xc = (XG - XG.mean(axis=0)).astype(np.float32)
-        sq = np.einsum("ij,ij->i", Xc, Xc)
-        D2 = np.matmul(Xc[hubs], np.ascontiguousarray(-2.0 * Xc.T))
-        D2 += sq[hubs, None]
-        D2 += sq[None, :]
-        buf = np.empty_like(D2)
-        inband = np.empty(D2.shape, dtype=bool)
+        # the two distance bands: (r - tol)^2 - 1e-6 <= D2 <= (r + tol)^2 + 1e-6, by a binary
+        # search in each hub's sorted row; entries hub-major (the order within a hub, by distance,
+        # only orders the matches, which are shuffled by key before use)
         self.bands = []
         n_band = []
+        nh = len(hubs)
         for r, v in ((r_ab, 1), (r_ac, 2)):
-            # (r - tol)^2 <= D2 <= (r + tol)^2  <=>  |D2 - (r^2 + tol^2)| <= 2 r tol
-            np.subtract(D2, np.float32(r * r + tol_e * tol_e), out=buf)
-            np.abs(buf, out=buf)
-            np.less_equal(buf, np.float32(2.0 * r * tol_e + 1e-6), out=inband)
-            fl = np.flatnonzero(inband)  # hub-major
-            hi = fl // ng  # row in hubs
-            oi = fl - hi * ng  # grid point
+            lo_v = np.float32((r - tol_e) ** 2 - 1e-6)
+            hi_v = np.float32((r + tol_e) ** 2 + 1e-6)
+            lo = np.array([np.searchsorted(D2s[h], lo_v, side="left") for h in range(nh)], dtype=np.int64)
+            hi_ = np.array([np.searchsorted(D2s[h], hi_v, side="right") for h in range(nh)], dtype=np.int64)
+            cnt = hi_ - lo
+            hi = np.repeat(np.arange(nh, dtype=np.int64), cnt)  # row in hubs
+            start = np.repeat(lo + np.arange(nh, dtype=np.int64) * ng - (np.cumsum(cnt) - cnt), cnt)
+            oi = order.ravel()[start + np.arange(len(hi), dtype=np.int64)].astype(np.int64)  # grid point
             # each (hub, point) pair's thinning number depends on the two points only
             u = keyed_uniform(params.seed, 2 * v, G[hubs[hi]], G[oi]).astype(np.float32)
             self.bands.append((r, float(self.sin_slack[v]), hi, oi, u))
-            n_band.append(np.bincount(hi, minlength=len(hubs)))
+            n_band.append(np.bincount(hi, minlength=nh))
         band_total = float(np.dot(n_band[0], n_band[1]))
         if band_total == 0:
             return

@@ -8,7 +8,7 @@ See :mod:`graspmatch.align.fast_search` (step 1, the grid) and :mod:`graspmatch.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,6 +65,39 @@ class PointIndex:
     grid: IntArray
     seed: int
     bound: DistanceBound
+    _hub_rows: dict[tuple[int, int], tuple[IntArray, NDArray[np.float32], NDArray[np.int32]]] = field(
+        default_factory=dict, repr=False
+    )
+
+    def hub_rows(self, seed: int, max_hubs: int) -> tuple[IntArray, NDArray[np.float32], NDArray[np.int32]]:
+        """The fast search's hubs and each hub's squared distances to every grid point, sorted
+        (built once per query and shared by its poses; :mod:`graspmatch.align.fast_search`).
+
+        Returns ``hubs`` (h,) rows into ``grid``: the grid points with the smallest keyed numbers;
+        ``D2`` (h, ng) float32, each row sorted; ``order`` (h, ng) the grid point of each entry.
+        The squared distances are float32 on centred coordinates (the bands that read them are
+        1e-6 m^2 wider than the shells, whose exact tests run in float64).
+        """
+        key = (int(seed), int(max_hubs))
+        if key not in self._hub_rows:
+            from graspmatch.align.keyed import keyed_order
+
+            G = self.grid
+            ng = len(G)
+            hubs = np.sort(keyed_order(seed, 4, G)[: min(ng, max_hubs)])
+            if ng < 3:  # no triangle: nothing to search
+                empty = np.zeros((len(hubs), ng))
+                self._hub_rows[key] = (hubs, empty.astype(np.float32), empty.astype(np.int32))
+                return self._hub_rows[key]
+            XG = self.points.points[G]
+            Xc = (XG - XG.mean(axis=0)).astype(np.float32)
+            sq = np.einsum("ij,ij->i", Xc, Xc)
+            D2 = np.matmul(Xc[hubs], np.ascontiguousarray(-2.0 * Xc.T))
+            D2 += sq[hubs, None]
+            D2 += sq[None, :]
+            order = np.argsort(D2, axis=1).astype(np.int32)
+            self._hub_rows[key] = (hubs, np.take_along_axis(D2, order, axis=1), order)
+        return self._hub_rows[key]
 
 
 @dataclass(frozen=True, eq=False)
