@@ -3,6 +3,8 @@
 Times, as separate processes (``python -m graspmatch``, the source ``graspmatch`` imports):
 
 * ``graspmatch --help`` and ``python -c "import graspmatch"``;
+* the floor: ``python -c pass`` and importing the libraries synthesis needs (numpy, scipy.spatial,
+  trimesh, pydantic, highspy);
 * ``graspmatch synthesize SCAN --out DIR`` (start-up, load, synthesis, grasps.json and the GLBs)
   in fast and in paper mode, alternating, in the same run;
 
@@ -64,6 +66,9 @@ def main() -> None:
     load = os.getloadavg()
     help_t = [timed([py, "-m", "graspmatch", "--help"]) for _ in range(args.repeats)]
     import_t = [timed([py, "-c", "import graspmatch"]) for _ in range(args.repeats)]
+    # the floor a synthesize process cannot go below: the interpreter and the libraries it needs
+    bare_t = [timed([py, "-c", "pass"]) for _ in range(args.repeats)]
+    deps_t = [timed([py, "-c", "import numpy, scipy.spatial, trimesh, pydantic, highspy"]) for _ in range(args.repeats)]
     runs: dict[str, list[tuple[float, float, dict]]] = {"fast": [], "paper": []}
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeats):
@@ -97,6 +102,8 @@ def main() -> None:
     print(f"{'':28s} {'wall s':>8s} {'CPU s':>8s}")
     print(f"{'graspmatch --help':28s} {med([w for w, _ in help_t]):8.3f} {med([c for _, c in help_t]):8.3f}")
     print(f"{'import graspmatch':28s} {med([w for w, _ in import_t]):8.3f} {med([c for _, c in import_t]):8.3f}")
+    print(f"{'python -c pass':28s} {med([w for w, _ in bare_t]):8.3f} {med([c for _, c in bare_t]):8.3f}")
+    print(f"{'import numpy..trimesh (deps)':28s} {med([w for w, _ in deps_t]):8.3f} {med([c for _, c in deps_t]):8.3f}")
     for mode in ("fast", "paper"):
         r = runs[mode]
         print(f"{'synthesize --mode ' + mode:28s} {med([x[0] for x in r]):8.3f} {med([x[1] for x in r]):8.3f}")
@@ -130,6 +137,9 @@ def main() -> None:
         print("\n| figure | fast | paper |\n|---|---|---|")
         print(f"| `graspmatch --help` (wall s) | {med([w for w, _ in help_t]):.2f} | |")
         print(f"| `import graspmatch` (wall s) | {med([w for w, _ in import_t]):.2f} | |")
+        print(
+            f"| floor: `python -c 'import numpy, scipy.spatial, trimesh, ...'` (wall s) | {med([w for w, _ in deps_t]):.2f} | |"
+        )
         print(f"| `synthesize` whole process, {args.scan} (wall s) | {wf:.2f} | {wp:.2f} |")
         print(f"| same, CPU s | {cf:.2f} | {cp:.2f} |")
         for s in STAGES:
