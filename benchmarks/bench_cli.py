@@ -137,9 +137,8 @@ def main() -> None:
         print("\n| figure | fast | paper |\n|---|---|---|")
         print(f"| `graspmatch --help` (wall s) | {med([w for w, _ in help_t]):.2f} | |")
         print(f"| `import graspmatch` (wall s) | {med([w for w, _ in import_t]):.2f} | |")
-        print(
-            f"| floor: `python -c 'import numpy, scipy.spatial, trimesh, ...'` (wall s) | {med([w for w, _ in deps_t]):.2f} | |"
-        )
+        floor = med([w for w, _ in deps_t])
+        print(f"| floor: `python -c 'import numpy, scipy.spatial, trimesh, ...'` (wall s) | {floor:.2f} | |")
         print(f"| `synthesize` whole process, {args.scan} (wall s) | {wf:.2f} | {wp:.2f} |")
         print(f"| same, CPU s | {cf:.2f} | {cp:.2f} |")
         for s in STAGES:
