@@ -71,7 +71,7 @@ def test_collision_shortcut_equals_the_exact_test_closed_and_open():
 
 
 # --------------------------------------------------------------------------- representatives
-def test_quality_representatives_pick_the_best_predicted_member():
+def test_quality_representatives_pick_the_best_predicted_members():
     from graspmatch.prescreen import quality_representatives
 
     n = 60
@@ -85,18 +85,21 @@ def test_quality_representatives_pick_the_best_predicted_member():
         calls.append(int(Ta[0, 3]))
         return float(Ta[0, 3] % 7)  # 0 for the centroid reps (0, 20 -> 6, 40 -> 5)
 
-    reps, best = quality_representatives(T, labels, centroid, predict, budget=12, seed=0)
+    lists = quality_representatives(T, labels, centroid, predict, budget=12, seed=0, refine=2)
     assert len(calls) == 12 and len(set(calls)) == 12  # the budget, each scored once
     assert set(centroid) <= set(calls)  # the paper's representatives are always scored
-    for j in range(3):
-        scored = [a for a in calls if labels[a] == j]
-        assert best[j] == max(a % 7 for a in scored)
-        assert labels[reps[j]] == j and reps[j] in scored
-    # the same seed gives the same choice; ties keep the centroid-nearest member
-    again, _ = quality_representatives(T, labels, centroid, predict, budget=12, seed=0)
-    assert np.array_equal(reps, again)
-    flat, _ = quality_representatives(T, labels, centroid, lambda Ta: 1.0, budget=12, seed=0)
-    assert np.array_equal(flat, centroid)
+    for j, chosen in enumerate(lists):
+        scored = sorted((a for a in calls if labels[a] == j), key=lambda a: -(a % 7))
+        assert 1 <= len(chosen) <= 2 and all(labels[a] == j for a in chosen)
+        assert chosen[0] % 7 == scored[0] % 7  # the best predicted first
+        if len(chosen) == 2:  # the second only when predicted at least half the first
+            assert 2 * (chosen[1] % 7) >= chosen[0] % 7
+    # the same seed gives the same choice; equal predictions keep the centroid-nearest member
+    assert quality_representatives(T, labels, centroid, predict, budget=12, seed=0, refine=2) == lists
+    flat = quality_representatives(T, labels, centroid, lambda Ta: 1.0, budget=12, seed=0, refine=1)
+    assert flat == [[0], [20], [40]]
+    zero = quality_representatives(T, labels, centroid, lambda Ta: 0.0, budget=12, seed=0, refine=2)
+    assert zero == [[0], [20], [40]]  # nothing predicted to hold: the paper's representative
     # a budget below the number of clusters still scores every cluster's centroid member
     calls.clear()
     quality_representatives(T, labels, centroid, predict, budget=1, seed=0)

@@ -190,6 +190,8 @@ class Params:
     representatives: Literal["centroid", "quality"] | None = None
     #: (ours) ``representatives == "quality"``: alignments pre-scored per pose, in all.
     prescreen_budget: int = 24
+    #: (ours) ... and the best predicted members refined per cluster (its grasp: the better one).
+    prescreen_refine: int = 2
 
     # --- Sec. III-C.4: refinement ----------------------------------------------------------------------
     #: (ours) A contact farther than this outside the surface at the start is not moved.

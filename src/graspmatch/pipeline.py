@@ -438,7 +438,7 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
     t_cluster += time.perf_counter() - t
     entry["clusters"] = int(cl.k) if cl.clustered else 0
     entry["clustered"] = bool(cl.clustered)
-    reps = cl.representatives
+    rep_lists = [[int(a)] for a in cl.representatives]
     if cl.clustered and params.representatives == "quality":  # graspmatch.prescreen (fast mode)
         from graspmatch.prescreen import predicted_quality, quality_representatives
 
@@ -450,72 +450,91 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
                 center_of_mass=props.center_of_mass, mu=params.mu, distance_tol_m=p_att.contact_distance_tol_m,
             )  # fmt: skip
 
-        reps, _pred = quality_representatives(
-            al.T_object_hand, cl.labels, cl.representatives, predict, budget=params.prescreen_budget, seed=seed
-        )
+        rep_lists = quality_representatives(
+            al.T_object_hand, cl.labels, cl.representatives, predict, budget=params.prescreen_budget, seed=seed,
+            refine=params.prescreen_refine,
+        )  # fmt: skip
         t_quality += time.perf_counter() - t
-    for ci, a in enumerate(reps):
-        T0 = al.T_object_hand[a]
-        t = time.perf_counter()
-        ref = refine_grasp(
-            hand,
-            rec.q,
-            T0,
-            rec.contact_ids,
-            sdf,
-            skin_segment=skin.segment,
-            skin_local=skin.local,
-            params=p_att,
-            optimise_wrist=bool(params.refine_wrist),
-        )
-        t_refine += time.perf_counter() - t
-        t = time.perf_counter()
-        q, T = ref.q, ref.T_object_hand
-        P = apply_T(T, hand.contact_positions(q, rec.contact_ids))
-        d, _closest, normal = sdf(P)
-        ok = np.abs(d) <= params.contact_achieved_m
-        g = Grasp(
-            object=obj_ref,
-            hand=hand_ref,
-            task=task_name,
-            mu=params.mu,
-            tendons=cast(Any, params.tendons),
-            mode=params.mode,
-            T_object_hand=np.asarray(T).tolist(),
-            joint_angles=hand.angles_to_dict(q),
-            contacts=[
-                Contact(
-                    id=int(i),
-                    name=names[int(i)],
-                    position=P[k].tolist(),
-                    normal=normal[k].tolist(),
-                    distance=float(d[k]),
-                    achieved=bool(ok[k]),
-                )
-                for k, i in enumerate(rec.contact_ids)
-            ],
-            pose=score.pose,
-            cluster=int(ci),
-            cluster_size=int(cl.sizes[ci]) if cl.clustered else 1,
-            contacts_achieved=int(ok.sum()),
-            contacts_desired=len(rec.contact_ids),
-            max_penetration_m=float(ref.max_penetration_m),
-            match=Match(E=score.E, Ew=score.Ew),
-            relaxed=att.relaxed,
-            fallback=att.fallback,
-        )
-        ev = evaluate(g, obj, task=task_obj, tendons=tendon_model, hand=hand, properties=props, epsilon=False)
-        g.quality = Quality(
-            Q=float(ev.quality.Q), alphas=[float(x) for x in ev.quality.alphas], reason=ev.quality.reason
-        )  # epsilon: below, for the ranked grasps only (a 6-D hull each)
-        t_quality += time.perf_counter() - t
-        grasps.append(g)
+    for ci, cands in enumerate(rep_lists):
+        best_g: Grasp | None = None
+        for a in cands:
+            T0 = al.T_object_hand[a]
+            t = time.perf_counter()
+            ref = refine_grasp(
+                hand,
+                rec.q,
+                T0,
+                rec.contact_ids,
+                sdf,
+                skin_segment=skin.segment,
+                skin_local=skin.local,
+                params=p_att,
+                optimise_wrist=bool(params.refine_wrist),
+            )
+            t_refine += time.perf_counter() - t
+            t = time.perf_counter()
+            q, T = ref.q, ref.T_object_hand
+            P = apply_T(T, hand.contact_positions(q, rec.contact_ids))
+            d, _closest, normal = sdf(P)
+            ok = np.abs(d) <= params.contact_achieved_m
+            g = Grasp(
+                object=obj_ref,
+                hand=hand_ref,
+                task=task_name,
+                mu=params.mu,
+                tendons=cast(Any, params.tendons),
+                mode=params.mode,
+                T_object_hand=np.asarray(T).tolist(),
+                joint_angles=hand.angles_to_dict(q),
+                contacts=[
+                    Contact(
+                        id=int(i),
+                        name=names[int(i)],
+                        position=P[k].tolist(),
+                        normal=normal[k].tolist(),
+                        distance=float(d[k]),
+                        achieved=bool(ok[k]),
+                    )
+                    for k, i in enumerate(rec.contact_ids)
+                ],
+                pose=score.pose,
+                cluster=int(ci),
+                cluster_size=int(cl.sizes[ci]) if cl.clustered else 1,
+                contacts_achieved=int(ok.sum()),
+                contacts_desired=len(rec.contact_ids),
+                max_penetration_m=float(ref.max_penetration_m),
+                match=Match(E=score.E, Ew=score.Ew),
+                relaxed=att.relaxed,
+                fallback=att.fallback,
+            )
+            ev = evaluate(g, obj, task=task_obj, tendons=tendon_model, hand=hand, properties=props, epsilon=False)
+            g.quality = Quality(
+                Q=float(ev.quality.Q), alphas=[float(x) for x in ev.quality.alphas], reason=ev.quality.reason
+            )  # epsilon: below, for the ranked grasps only (a 6-D hull each)
+            t_quality += time.perf_counter() - t
+            if best_g is None or _better(g, best_g, names if params.rank_sound_first else None):
+                best_g = g
+        assert best_g is not None
+        grasps.append(best_g)
     seconds.update(cluster=t_cluster, refine=t_refine, quality=t_quality)
     return entry, grasps, seconds
 
 
 def _Q(g: Grasp) -> float:
     return g.quality.Q if g.quality is not None else 0.0
+
+
+def _better(g: Grasp, than: Grasp, sound_names: list[str] | None) -> bool:
+    """Whether ``g`` beats ``than`` as a cluster's grasp: sound first (when ``sound_names``,
+    :func:`graspmatch.fallback.is_sound`), then a Q larger by more than a relative 1e-9 (so that
+    last-bit differences keep the earlier, best predicted, one)."""
+    if sound_names is not None:
+        from graspmatch.fallback import is_sound
+
+        a, b = is_sound(g, sound_names), is_sound(than, sound_names)
+        if a != b:
+            return a
+    return _Q(g) > _Q(than) * (1.0 + 1e-9) if _Q(than) > 0 else _Q(g) > 0
 
 
 def write_outputs(

@@ -20,10 +20,15 @@ sends the best predicted member of each cluster to refinement instead:
   every cluster's centroid-nearest member (the paper's representative, so the choice can only
   improve on it), then the rest of the budget shared among the clusters by size, drawn with the
   query's seed from each cluster's members;
-* a cluster's representative is its member with the highest prediction; ties (every prediction 0,
-  for example) keep the centroid-nearest one.
+* each cluster's ``prescreen_refine`` (2) best predicted members are refined (the second only when
+  predicted at least half the first's Q) and the better refined one is the cluster's grasp;
+  equal predictions keep the centroid-nearest member first, and when every prediction is 0 the
+  centroid-nearest member alone is refined.  On the mustard bottle's drill pose (109 alignments)
+  the prediction's Spearman correlation with the refined Q is 0.73 and the median refined Q is
+  0.1: the 5 best predicted refined to 2.2, 18.1, 16.9, 0 and 3.7, so refining the best two of
+  each cluster instead of one makes the outcome much less a matter of the draw.
 
-The number of refinements is unchanged (one per cluster); the cost is the LPs, a few ms each.
+A cluster costs up to two refinements instead of one, plus the LPs, a few ms each.
 """
 
 from __future__ import annotations
@@ -85,8 +90,10 @@ def quality_representatives(
     *,
     budget: int,
     seed: int,
-) -> tuple[IntArray, FloatArray]:
-    """Each cluster's member with the best predicted Q (module docstring).
+    refine: int = 1,
+    second_fraction: float = 0.5,
+) -> list[list[int]]:
+    """Each cluster's members with the best predicted Q (module docstring), to refine.
 
     Args:
         T_object_hand: (n, 4, 4) the pose's valid alignments.
@@ -95,9 +102,12 @@ def quality_representatives(
         predict: callable(T) -> predicted Q of one alignment.
         budget: alignments pre-scored in all (at least one per cluster).
         seed: seed of the draw of the extra members.
+        refine: at most this many members per cluster, best predicted first; the ones after the
+            first only when predicted at least ``second_fraction`` of the first's Q.
 
     Returns:
-        (k,) the chosen alignment of each cluster, and (k,) its predicted Q.
+        For each cluster, the alignments to refine (the best predicted first; the paper's
+        centroid-nearest member alone when every prediction is 0).
     """
     labels = np.asarray(labels, dtype=np.int64)
     reps0 = np.asarray(centroid_reps, dtype=np.int64)
@@ -116,16 +126,21 @@ def quality_representatives(
             take[j] += 1
             left -= 1
     rng = np.random.default_rng([int(seed), 0x9E3779B9])
-    chosen = reps0.copy()
-    best = np.zeros(k)
+    chosen: list[list[int]] = []
     for j in range(k):
         members = np.flatnonzero(labels == j)
         others = members[members != reps0[j]]
         pick = rng.choice(others, size=int(take[j]), replace=False) if take[j] > 0 else others[:0]
         cand = np.concatenate([[reps0[j]], np.sort(pick)])
         scores = np.array([predict(T_object_hand[a]) for a in cand])
-        # the first within a relative 1e-9 of the best: last-bit differences of the LPs cannot
-        # swap two equal predictions, and the centroid-nearest one wins ties
-        i = int(np.flatnonzero(scores >= scores.max() * (1.0 - 1e-9))[0])
-        chosen[j], best[j] = cand[i], scores[i]
-    return chosen, best
+        top = float(scores.max())
+        if top <= 0.0:
+            chosen.append([int(reps0[j])])
+            continue
+        # best first; predictions within a relative 1e-9 count as equal (last-bit differences of
+        # the LPs cannot reorder them) and keep the draw's order, the centroid-nearest first
+        key = np.where(scores >= top * (1.0 - 1e-9), top, scores)
+        order = np.argsort(-key, kind="stable")
+        keep = [int(cand[i]) for i in order[: max(1, int(refine))] if scores[i] >= second_fraction * top]
+        chosen.append(keep or [int(cand[order[0]])])
+    return chosen
