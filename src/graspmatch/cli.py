@@ -18,6 +18,9 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # click's plain help: typer's rich help imports rich's Markdown and table machinery, about
+    # half of a --help run (graspmatch's own output still uses rich)
+    rich_markup_mode=None,
 )
 
 
