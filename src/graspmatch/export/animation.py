@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -86,12 +87,16 @@ class HandAnimation:
         times: (n,) key times [s], 0 .. duration.
         T_object_hand: (n, 4, 4) wrist pose per key.
         q: (n, 21) joint angles per key [rad].
-        max_penetration_m: deepest penetration of the skinned hand into the object over all keys.
-        penetration_per_frame_m: (n,) the same per key.
-        start_clearance_m: smallest distance of the skinned hand to the object at the first key.
+        max_penetration_m: deepest penetration of the skinned hand into the object over all keys
+            (exact over every vertex of the skin).
+        penetration_per_frame_m: (n,) the same per key; the last is the grasp's own.
+        start_clearance_m: a lower bound of the distance of the skinned hand to the object at the
+            first key.
         approach_direction: (3,) unit direction the hand moves in (object frame).
         approach_m: how far back the start is along it [m].
         opening: the pre-shape's opening (0 = final flexion, 1 = open hand).
+        exact: the object's mesh is closed, so the penetrations are exact (on an open mesh the
+            grid's bounds may miss points near its holes).
     """
 
     times: FloatArray
@@ -103,22 +108,51 @@ class HandAnimation:
     approach_direction: FloatArray
     approach_m: float
     opening: float
+    exact: bool = True
 
     name: str = "reach_and_grasp"
 
+    @property
+    def final_penetration_m(self) -> float:
+        """Penetration of the grasp itself (the last key) [m]."""
+        return float(self.penetration_per_frame_m[-1])
+
     def summary(self) -> dict[str, Any]:
-        """The plain dict stored per grasp in grasps.json (``animation``)."""
-        return {
+        """The plain dict stored per grasp in grasps.json (``animation``).
+
+        ``within_bound`` says whether every key stays within :data:`MAX_PENETRATION_M`; when it
+        does not, ``note`` says where the excess is: the final grasp pose itself (from synthesis,
+        which the animation must end on) or the motion.
+        """
+        pen = np.asarray(self.penetration_per_frame_m, dtype=float)
+        worst = int(np.argmax(pen))
+        out: dict[str, Any] = {
             "name": self.name,
             "fps": FPS,
             "duration_s": float(self.times[-1]),
             "frames": len(self.times),
             "max_penetration_m": float(self.max_penetration_m),
+            "max_penetration_frame": worst,
+            "final_penetration_m": self.final_penetration_m,
+            "penetration_bound_m": MAX_PENETRATION_M,
+            "within_bound": bool(self.max_penetration_m <= MAX_PENETRATION_M),
+            "penetration_exact": bool(self.exact),
             "start_clearance_m": float(self.start_clearance_m),
             "approach_m": float(self.approach_m),
             "approach_direction_object": [float(x) for x in self.approach_direction],
             "preshape_opening": float(self.opening),
         }
+        if self.final_penetration_m > MAX_PENETRATION_M:
+            out["note"] = (
+                f"the final grasp pose itself penetrates the object by {1000 * self.final_penetration_m:.2f} mm "
+                f"(> {1000 * MAX_PENETRATION_M:.0f} mm, measured at the skin)"
+            )
+        elif self.max_penetration_m > MAX_PENETRATION_M:
+            out["note"] = (
+                f"the motion penetrates the object by {1000 * self.max_penetration_m:.2f} mm at frame {worst} "
+                f"(> {1000 * MAX_PENETRATION_M:.0f} mm)"
+            )
+        return out
 
 
 def open_pose(hand: HandModel) -> FloatArray:
@@ -184,91 +218,182 @@ def keyframes(
     return times, T, q
 
 
-class _Probe:
-    """Fast penetration and clearance of the posed skin against an object.
+class _SkinGroups:
+    """Skin vertices in small groups, each with a sphere that holds it in any pose.
 
-    The skin's vertices are grouped around :data:`N_PROBE_CENTRES` centres; since the signed
-    distance is 1-Lipschitz, a group whose centre lies farther from the object (or from its
-    bounding box) than the group's radius cannot touch it, and only the groups that might are
-    queried vertex by vertex.
+    A group's vertices share the joint of their largest weight, ``j``, and lie within ``r`` of
+    their centre ``c`` in the bind pose.  A skinned vertex is a convex combination of
+    ``S_k v`` over its joints (skinning matrices ``S_k``, rigid), so it lies within
+    ``r + max_k (|(S_k - S_j) c| + ||R_k - R_j||_F r)`` of ``S_j c``: a sphere, per pose, that
+    needs only the group's centre and joints.
     """
 
-    def __init__(self, hand: HandModel, obj: Any, stride: int = 1) -> None:
-        from graspmatch.export.skinned import skinned_hand
+    def __init__(self, skin: Any, vertices: np.ndarray) -> None:
+        sel = np.asarray(vertices, dtype=np.int64)
+        W, J, V = skin.weights[sel], skin.joints[sel], skin.vertices[sel]
+        n = len(sel)
+        primary = J[np.arange(n), np.argmax(W, axis=1)]
+        cell = np.floor((V - V.min(axis=0)) / GROUP_CELL_M).astype(np.int64)
+        key = ((primary * 1000 + cell[:, 0]) * 1000 + cell[:, 1]) * 1000 + cell[:, 2]
+        _u, group = np.unique(key, return_inverse=True)
+        n_groups = int(group.max()) + 1
+        counts = np.bincount(group, minlength=n_groups)
+        centre = np.stack([np.bincount(group, V[:, a], n_groups) for a in range(3)], axis=1) / counts[:, None]
+        radius = np.zeros(n_groups)
+        np.maximum.at(radius, group, np.linalg.norm(V - centre[group], axis=1))
+        joint = np.zeros(n_groups, dtype=np.int64)
+        joint[group] = primary
+        # each group's other joints (weights > 0), padded with its own joint
+        pairs = np.unique(np.column_stack([np.repeat(group, J.shape[1]), J.ravel()])[W.ravel() > 0], axis=0)
+        pairs = pairs[pairs[:, 1] != joint[pairs[:, 0]]]
+        m = max(1, int(np.bincount(pairs[:, 0], minlength=n_groups).max()) if len(pairs) else 1)
+        others = np.repeat(joint[:, None], m, axis=1)
+        slot = np.arange(len(pairs)) - np.searchsorted(pairs[:, 0], pairs[:, 0])
+        others[pairs[:, 0], slot] = pairs[:, 1]
+        self.vertices, self.group, self.n_groups = sel, group, n_groups
+        self.centre, self.radius, self.joint, self.others = centre, radius, joint, others
+        self.W, self.J, self.V = W, J, V
+        order = np.argsort(group, kind="stable")
+        self.order = order
+        self.starts = np.concatenate([[0], np.cumsum(counts)])
+
+    def spheres(self, S: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Centres (frames, groups, 3) and radii (frames, groups) for skinning matrices
+        (frames, 22, 4, 4)."""
+        Sj = S[:, self.joint, :3, :]  # (f, g, 3, 4)
+        c = self.centre
+        C = Sj[..., 0] * c[:, 0, None] + Sj[..., 1] * c[:, 1, None] + Sj[..., 2] * c[:, 2, None] + Sj[..., 3]
+        D = S[:, self.others, :3, :] - Sj[:, :, None]  # (f, g, m, 3, 4)
+        cm = c[:, None, :, None]
+        moved = D[..., 0] * cm[..., 0, :] + D[..., 1] * cm[..., 1, :] + D[..., 2] * cm[..., 2, :] + D[..., 3]
+        moved = np.sqrt((moved * moved).sum(axis=-1))
+        R = D[..., :3].reshape(*D.shape[:3], 9)
+        turn = np.sqrt((R * R).sum(axis=-1))
+        rho = self.radius + (moved + turn * self.radius[None, :, None]).max(axis=-1)
+        return C, rho
+
+    def members(self, groups: np.ndarray) -> np.ndarray:
+        """Local indices of the vertices of the given groups."""
+        if len(groups) == 0:
+            return np.zeros(0, dtype=np.int64)
+        lens = self.starts[groups + 1] - self.starts[groups]
+        k = np.arange(int(lens.sum())) - np.repeat(np.cumsum(lens) - lens, lens)
+        return self.order[np.repeat(self.starts[groups], lens) + k]
+
+    def pose_pairs(self, S: FloatArray, frames: np.ndarray, local: np.ndarray) -> FloatArray:
+        """Skinned positions (n, 3) of vertices ``local`` at frames ``frames`` (pairs)."""
+        n_j = S.shape[1]
+        S12 = np.ascontiguousarray(S[:, :, :3, :]).reshape(-1, 12)
+        flat = frames[:, None] * n_j + self.J[local]
+        W = self.W[local]
+        B = S12[flat[:, 0]] * W[:, :1]
+        for k in range(1, flat.shape[1]):
+            m = np.flatnonzero(W[:, k] > 0.0)  # most vertices follow one joint
+            B[m] += S12[flat[m, k]] * W[m, k : k + 1]
+        V = self.V[local]
+        return np.stack(
+            [
+                B[:, 4 * a] * V[:, 0] + B[:, 4 * a + 1] * V[:, 1] + B[:, 4 * a + 2] * V[:, 2] + B[:, 4 * a + 3]
+                for a in range(3)
+            ],
+            axis=1,
+        )
+
+
+#: Bind-pose cell size of a skin vertex group [m] (ours).
+GROUP_CELL_M = 0.010
+
+
+class _Checker:
+    """Penetration and clearance of the posed skin against one object, every frame at once.
+
+    Each key's skin is tested group by group (:class:`_SkinGroups`) against the object's
+    narrow-band distance grid (:mod:`graspmatch.export.distance_grid`, built once per object):
+    only the groups whose sphere may reach the object are skinned vertex by vertex.  Planning
+    ranks candidate plans by the interpolated distance at every :data:`PLAN_STRIDE`-th skin
+    vertex; the chosen plan's penetration is exact at every skin vertex of every key (branch and
+    bound on the grid's lower bounds); the start's clearance is a lower bound (the object's
+    k-DOP) over every skin vertex.
+    """
+
+    def __init__(self, hand: HandModel, obj: Any) -> None:
+        from graspmatch.export.distance_grid import distance_grid
 
         self.hand = hand
-        self.skin = skinned_hand(hand)
-        self.obj = obj
-        self.lo, self.hi = np.asarray(obj.mesh.bounds[0]), np.asarray(obj.mesh.bounds[1])
-        self.subset = np.arange(0, len(self.skin.vertices), stride)
-        V = self.skin.vertices[self.subset]
-        rng = np.random.default_rng(0)
-        centres = rng.choice(len(V), size=min(N_PROBE_CENTRES, len(V)), replace=False)
-        # nearest centre of each vertex (bind pose)
-        d2 = ((V[:, None, :] - V[centres][None, :, :]) ** 2).sum(-1)
-        self.group = np.argmin(d2, axis=1)
-        self.order = np.argsort(self.group, kind="stable")
-        self.starts = np.searchsorted(self.group[self.order], np.arange(len(centres)))
-        self.centres = self.subset[centres]
-        self.centre_local = centres
-        # group radius at the bind pose, with room for the skin's stretch in any pose (ours)
-        dist = np.linalg.norm(V - V[self.centre_local][self.group], axis=1)
-        self.radius = 1.5 * np.maximum.reduceat(dist[self.order], self.starts) + 3e-3
-        # a k-d tree of the object's face centres bounds the distance from below cheaply
-        from scipy.spatial import cKDTree
+        self.grid = distance_grid(obj)
+        self.skin, self.full = _skin_groups(hand.params.length_m, hand.params.breadth_m, hand.params.side)
+        self._inv_bind = self.skin.inverse_bind
 
-        tri = np.asarray(obj.mesh.triangles, dtype=float)
-        self.face_centre = tri.mean(axis=1)
-        self.face_normal = np.asarray(obj.mesh.face_normals, dtype=float)
-        self.face_radius = float(np.linalg.norm(tri - self.face_centre[:, None, :], axis=2).max())
-        self.tree = cKDTree(self.face_centre)
+    def _S(self, T: FloatArray, q: FloatArray) -> FloatArray:
+        from graspmatch.export.skinned import joint_transforms_batch
 
-    def _sdf(self, P: FloatArray) -> FloatArray:
-        """Signed distance of P (n, 3): exact wherever it may be below PROBE_MARGIN_M, else a
-        lower bound (the distance to the nearest face centre less the largest face radius, on the
-        outer side of that face)."""
-        if len(P) == 0:
-            return np.zeros(0)
-        dc, i = self.tree.query(P)
-        lower = dc - self.face_radius
-        outside = np.einsum("ij,ij->i", P - self.face_centre[i], self.face_normal[i]) > 0.0
-        exact = ~(outside & (lower > PROBE_MARGIN_M))
-        out = lower
-        if exact.any():
-            out[exact] = self.obj.signed_distance(P[exact]).distance
-        return out
+        return np.asarray(T).reshape(-1, 4, 4)[:, None] @ joint_transforms_batch(self.hand, q) @ self._inv_bind[None]
 
-    def frames(self, T: FloatArray, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Deepest penetration (n,) [m] and a lower bound of the clearance (n,) [m] per key."""
-        pens, clears = [], []
-        for Ti, qi in zip(T, q, strict=True):
-            C = self.skin.posed(self.hand, qi, Ti, vertices=self.centres)[0]
-            box = np.linalg.norm(np.maximum(np.maximum(self.lo - C, C - self.hi), 0.0), axis=1)
-            lower = box - self.radius
-            near = np.nonzero(lower < PROBE_MARGIN_M)[0]
-            dc = self._sdf(C[near])
-            lower[near] = np.maximum(lower[near], dc - self.radius[near])
-            full = near[dc - self.radius[near] < PROBE_MARGIN_M]
-            pen = 0.0
-            if len(full):
-                members = self.subset[np.isin(self.group, full)]
-                d = self._sdf(self.skin.posed(self.hand, qi, Ti, vertices=members)[0])
-                pen = max(0.0, float(-d.min()))
-                lower[full] = np.inf
-                clear = min(float(d.min()), float(lower.min()))
-            else:
-                clear = float(lower.min())
-            pens.append(pen)
-            clears.append(clear)
-        return np.array(pens), np.array(clears)
+    def _near(self, S: FloatArray) -> tuple[np.ndarray, np.ndarray]:
+        """(frame, group) pairs whose sphere may reach into the object."""
+        groups = self.full
+        C, rho = groups.spheres(S)
+        Cf, r = C.reshape(-1, 3), rho.ravel()
+        lb = self.grid.lower_bound(Cf)
+        near = np.flatnonzero(lb < r)
+        # the k-DOP bound, tighter away from the object, for the spheres the grid does not clear
+        lb_far = self.grid.far_lower_bound(Cf[near], coarse=True)
+        near = near[np.maximum(lb[near], lb_far) < r[near]]
+        return np.divmod(near, rho.shape[1])
+
+    def _first_same(self, S: FloatArray) -> np.ndarray:
+        """(frames, groups) the earliest frame from which a group's skinning matrices are
+        unchanged (its vertices are where they were then)."""
+        groups = self.full
+        same_joint = np.all(S[1:] == S[:-1], axis=(-1, -2))  # (frames - 1, 22)
+        cols = np.concatenate([groups.joint[:, None], groups.others], axis=1)
+        same = same_joint[:, cols].all(axis=-1)  # (frames - 1, groups)
+        first = np.zeros((len(S), groups.n_groups), dtype=np.int64)
+        for k in range(1, len(S)):
+            first[k] = np.where(same[k - 1], first[k - 1], k)
+        return first
+
+    def penetration(self, T: FloatArray, q: FloatArray) -> FloatArray:
+        """(n,) exact deepest penetration per frame over every skin vertex [m]."""
+        groups = self.full
+        S = self._S(T, q)
+        f, g = self._near(S)
+        if len(g) == 0:
+            return np.zeros(len(S))
+        # a group whose joints did not move since an earlier key is skinned once
+        cf = self._first_same(S)[f, g]
+        inst, which = np.unique(cf * groups.n_groups + g, return_inverse=True)
+        uf, ug = np.divmod(inst, groups.n_groups)
+        lens = groups.starts[ug + 1] - groups.starts[ug]
+        v = groups.members(ug)
+        P_u = groups.pose_pairs(S, np.repeat(uf, lens), v)
+        L_u = self.grid.lower_bound(P_u)
+        # every (key, group) pair takes its instance's block
+        offs = np.cumsum(lens) - lens
+        blen = lens[which]
+        k = np.arange(int(blen.sum())) - np.repeat(np.cumsum(blen) - blen, blen)
+        idx = np.repeat(offs[which], blen) + k
+        return np.maximum(-self.grid.exact_minimum(P_u[idx], L_u[idx], np.repeat(f, blen), len(S)), 0.0)
+
+    def start_clearance(self, T: FloatArray, q: FloatArray) -> float:
+        """A lower bound of the distance of the whole skin to the object in one pose [m]."""
+        S = self._S(T[None], q[None])
+        C, rho = self.full.spheres(S)
+        F = self.grid.far_lower_bound(C[0])
+        # only the groups whose sphere could hold the nearest vertex
+        g = np.flatnonzero(F - rho[0] < (F + rho[0]).min())
+        v = self.full.members(g)
+        P = self.full.pose_pairs(S, np.zeros(len(v), dtype=np.int64), v)
+        return float(self.grid.far_lower_bound(P).min())
 
 
-#: Skin vertex groups of the penetration probe, and the margin below which a group is checked
-#: vertex by vertex [m] (ours).
-N_PROBE_CENTRES = 160
-#: Planning looks at every PLAN_STRIDE-th skin vertex; the chosen plan is checked at all of them.
-PLAN_STRIDE = 8
-PROBE_MARGIN_M = 1e-3
+@lru_cache(maxsize=8)
+def _skin_groups(length: float, breadth: float, side: str) -> tuple[Any, _SkinGroups]:
+    from graspmatch.export.skinned import skinned_hand
+    from graspmatch.hand.model import HandParams
+
+    sk = skinned_hand(HandModel(HandParams(length, breadth, side)))  # type: ignore[arg-type]
+    return sk, _SkinGroups(sk, np.arange(len(sk.vertices)))
 
 
 def _directions(hand: HandModel, T_final: FloatArray, sdf_full: Callable[..., Any]) -> list[FloatArray]:
@@ -313,46 +438,56 @@ def reach_and_grasp(
     """
     qf = np.asarray(q_final, dtype=float)
     Tf = np.asarray(T_object_hand, dtype=float)
-    probe = _Probe(hand, obj, stride=PLAN_STRIDE)
+    check = _Checker(hand, obj)
 
     def closest(P: FloatArray) -> tuple[FloatArray, FloatArray]:
         r = obj.signed_distance(P)
         return r.distance, r.closest
 
-    # the grasp itself may touch a little deeper than zero: the plan must not add to that
-    final_pen = float(probe.frames(Tf[None], qf[None])[0][0])
-    accept = max(final_pen, 0.5 * MAX_PENETRATION_M) + 0.25e-3
-    best: tuple[float, FloatArray, float, Any] | None = None
+    # directions, most natural first, each with the start pushed back until the whole open hand
+    # is far enough from the object; openings, smallest first.  The first plan whose keys stay
+    # within `accept` is taken, else the one that penetrates least.
+    qo = open_pose(hand)
+    accept = None
+    best: tuple[float, FloatArray, float, float, tuple[FloatArray, FloatArray, FloatArray], FloatArray] | None = None
     for direction in _directions(hand, Tf, closest):
+        approach = APPROACH_M
+        clear0 = check.start_clearance(_moved_back(Tf, direction, approach), qo)
+        while clear0 < MIN_START_CLEARANCE_M and approach < MAX_APPROACH_M:
+            approach = min(approach + (MIN_START_CLEARANCE_M - clear0) + 0.002, MAX_APPROACH_M)
+            clear0 = check.start_clearance(_moved_back(Tf, direction, approach), qo)
         for opening in OPENINGS:
-            plan = keyframes(hand, qf, Tf, direction, opening, APPROACH_M, fps, duration_s)
-            pen, clear = probe.frames(plan[1], plan[2])
+            plan = keyframes(hand, qf, Tf, direction, opening, approach, fps, duration_s)
+            pen = check.penetration(plan[1], plan[2])
+            if accept is None:
+                # the grasp itself (the last key) may touch a little deeper than zero: the motion
+                # must not add much to that
+                accept = max(float(pen[-1]), 0.5 * MAX_PENETRATION_M) + 0.25e-3
             score = float(pen.max())
             if best is None or score < best[0] - 1e-4:
-                best = (score, direction, opening, (plan, pen, clear))
+                best = (score, direction, opening, approach, plan, pen)
             if score <= accept:
                 break
-        assert best is not None
+        assert best is not None and accept is not None
         if best[0] <= accept:
             break
     assert best is not None
-    _score, direction, opening, (plan, pen, clear) = best
-    approach = APPROACH_M
-    while clear[0] < MIN_START_CLEARANCE_M and approach < MAX_APPROACH_M:
-        approach = min(approach + (MIN_START_CLEARANCE_M - clear[0]) + 0.005, MAX_APPROACH_M)
-        plan = keyframes(hand, qf, Tf, direction, opening, approach, fps, duration_s)
-        pen, clear = probe.frames(plan[1], plan[2])
-    # the chosen plan, checked at every vertex of the skin
-    times, T, q = plan
-    pen, clear = _Probe(hand, obj).frames(T, q)
+    _score, direction, opening, approach, (times, T, q), pen = best
     return HandAnimation(
         times=times,
         T_object_hand=T,
         q=q,
         max_penetration_m=float(pen.max()),
         penetration_per_frame_m=pen,
-        start_clearance_m=float(clear[0]),
+        start_clearance_m=check.start_clearance(T[0], q[0]),
         approach_direction=direction,
         approach_m=approach,
         opening=opening,
+        exact=check.grid.exact,
     )
+
+
+def _moved_back(T_final: FloatArray, direction: FloatArray, back: float) -> FloatArray:
+    T = np.array(T_final, dtype=float)
+    T[:3, 3] -= back * direction
+    return T

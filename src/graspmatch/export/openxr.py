@@ -75,10 +75,13 @@ def _frame(z_back: FloatArray, y_up: FloatArray) -> FloatArray:
 
 
 def _quat_xyzw(R: FloatArray) -> FloatArray:
+    """Unit quaternions (x, y, z, w), w >= 0, of rotations (..., 3, 3)."""
     from scipy.spatial.transform import Rotation
 
-    q = Rotation.from_matrix(R).as_quat()
-    return q * (-1.0 if q[3] < 0 else 1.0)
+    R = np.asarray(R, dtype=float)
+    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
+    q *= np.where(q[:, 3:4] < 0, -1.0, 1.0)
+    return q.reshape(*R.shape[:-2], 4)
 
 
 def joint_frames_hand(hand: HandModel, q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -158,6 +161,7 @@ def openxr_joints(hand: HandModel, q: FloatArray, T_object_hand: FloatArray) -> 
     Rw, pw = rot[1], pos[1]
     P_wr = (pos - pw) @ Rw
     R_wr = Rw.T[None] @ rot
+    Q_obj, Q_wr = _quat_xyzw(R_obj), _quat_xyzw(R_wr)
     joints = []
     for i, name in enumerate(XR_HAND_JOINTS):
         joints.append(
@@ -165,8 +169,8 @@ def openxr_joints(hand: HandModel, q: FloatArray, T_object_hand: FloatArray) -> 
                 "index": i,
                 "name": name,
                 "radius_m": float(radius[i]),
-                "object": {"position": P_obj[i].tolist(), "orientation": _quat_xyzw(R_obj[i]).tolist()},
-                "wrist": {"position": P_wr[i].tolist(), "orientation": _quat_xyzw(R_wr[i]).tolist()},
+                "object": {"position": P_obj[i].tolist(), "orientation": Q_obj[i].tolist()},
+                "wrist": {"position": P_wr[i].tolist(), "orientation": Q_wr[i].tolist()},
             }
         )
     return {

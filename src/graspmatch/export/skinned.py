@@ -34,13 +34,20 @@ between the palm and the chains by how close a vertex lies to each (compact kern
 :data:`MEMBERSHIP_BAND_M`).  Away from the joints a vertex is carried rigidly by one segment, as
 the contact points are.  At most four joints influence a vertex (glTF ``JOINTS_0``).
 
-Everything is built once per hand size and side and cached in memory (about a second).
+The right-hand mesh is built once per hand size (about a second) and cached on disk
+(:func:`right_mesh`; a left hand is its mirror image) and in memory.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
+import tempfile
+import zipfile
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -165,6 +172,16 @@ def joint_transforms(hand: HandModel, q: FloatArray) -> FloatArray:
     W = np.empty_like(L)
     for j, p in enumerate(parents):
         W[j] = L[j] if p < 0 else W[p] @ L[j]
+    return W
+
+
+def joint_transforms_batch(hand: HandModel, Q: FloatArray) -> FloatArray:
+    """(n, 22, 4, 4) pose of each skeleton joint in the hand frame for joint angles Q (n, 21)."""
+    _names, parents, _which = _node_order(hand)
+    L = local_joint_transforms(hand, np.atleast_2d(np.asarray(Q, dtype=float)))
+    W = np.empty_like(L)
+    for j, p in enumerate(parents):
+        W[:, j] = L[:, j] if p < 0 else W[:, p] @ L[:, j]
     return W
 
 
@@ -340,6 +357,39 @@ class SkinnedHand:
         return trimesh.Trimesh(V, self.faces, vertex_normals=N, process=False)
 
 
+class SkinPoser:
+    """Linear-blend skinning of many frames at once, positions only: the skinned positions of
+    every frame are one matrix product, ``Phi (n, 22 x 4) @ M (22 x 4, frames x 3)``, where
+    ``Phi[v, 4 j + b] = w_vj (v_bind, 1)_b`` and ``M`` stacks each frame's skinning matrices.
+
+    Args:
+        skin: the skinned hand.
+        vertices: indices of the vertices to pose (default all).
+    """
+
+    def __init__(self, skin: SkinnedHand, vertices: NDArray[np.int64] | None = None) -> None:
+        self.skin = skin
+        sel = np.arange(len(skin.vertices)) if vertices is None else np.asarray(vertices, dtype=np.int64)
+        self.vertices = sel
+        n = len(sel)
+        W = np.zeros((n, N_JOINTS))
+        rows = np.arange(n)
+        for k in range(skin.joints.shape[1]):
+            np.add.at(W, (rows, skin.joints[sel, k]), skin.weights[sel, k])
+        vh = np.column_stack([skin.vertices[sel], np.ones(n)])
+        self.phi = (W[:, :, None] * vh[:, None, :]).reshape(n, 4 * N_JOINTS)
+        self.inverse_bind = skin.inverse_bind
+
+    def positions(self, hand: HandModel, T_object_hand: FloatArray, Q: FloatArray) -> FloatArray:
+        """(frames, n, 3) skinned positions for wrist poses (frames, 4, 4) and joint angles
+        (frames, 21), in the object frame."""
+        T = np.asarray(T_object_hand, dtype=float).reshape(-1, 4, 4)
+        M = T[:, None] @ joint_transforms_batch(hand, Q) @ self.inverse_bind[None]
+        k = len(T)
+        Ms = M[:, :, :3, :].transpose(1, 3, 0, 2).reshape(4 * N_JOINTS, 3 * k)
+        return (self.phi @ Ms).reshape(len(self.vertices), k, 3).transpose(1, 0, 2)
+
+
 def bind_pose(hand: HandModel) -> FloatArray:
     """(21,) bind-pose joint angles [rad] (:data:`BIND_POSE_DEG`, the rest zero)."""
     q = np.zeros(len(JOINT_NAMES))
@@ -462,9 +512,133 @@ def _right_mesh(
     return V, N, np.ascontiguousarray(F), joints, weights
 
 
+#: Bump when the cached arrays change meaning (the key also hashes this module's source).
+CACHE_VERSION = 1
+_CACHE_KEYS = ("vertices", "normals", "faces", "joints", "weights")
+
+
+def cache_dir() -> Path:
+    """Folder of the skinned-hand cache (``$GRASPMATCH_CACHE/skinned_hand`` if set, else the user
+    cache folder of platformdirs)."""
+    env = os.environ.get("GRASPMATCH_CACHE")
+    if env:
+        return Path(env) / "skinned_hand"
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("graspmatch")) / "skinned_hand"
+
+
+def cache_key(length: float, breadth: float, spacing: float) -> str:
+    """SHA-256 of everything the right-hand mesh is built from: the hand model's link shapes (the
+    palm's spheres, each segment's radii, length, joint offset and rest rotation, the bind-pose
+    kinematics), the build parameters, the source of this module and of
+    :mod:`graspmatch.hand.geometry`, and the versions of scikit-image (marching cubes) and trimesh
+    (the palm's hull).  Cheap: nothing is meshed."""
+    import skimage
+    import trimesh
+
+    from graspmatch.hand import geometry
+
+    right = HandModel(HandParams(length, breadth, "right"))
+    centres, radii = geometry.palm_spheres(right)
+    h = hashlib.sha256()
+    for a in (
+        centres,
+        radii,
+        np.array([s.radius for s in right.segments], dtype=float),
+        np.array([s.length for s in right.segments], dtype=float),
+        np.array([s.offset for s in right.segments], dtype=float),
+        np.array([s.rest for s in right.segments], dtype=float),
+        right.forward(bind_pose(right)).T_hand_segment,
+        segment_joint(right),
+    ):
+        h.update(np.ascontiguousarray(a).tobytes())
+    params = {
+        "v": CACHE_VERSION,
+        "length": length,
+        "breadth": breadth,
+        "spacing": spacing,
+        "blend": [BLEND_CHAIN_M, BLEND_PALM_M, BLEND_THUMB_PALM_M],
+        "bind": BIND_POSE_DEG,
+        "bands": [BAND_FRACTION, BAND_MCP_M, BAND_CMC_M, MEMBERSHIP_BAND_M, PALM_EXACT_M],
+        "nodes": list(_node_order(right)[0]),
+        "skimage": skimage.__version__,
+        "trimesh": trimesh.__version__,
+    }
+    h.update(json.dumps(params, sort_keys=True).encode())
+    h.update(Path(__file__).read_bytes())
+    h.update(Path(geometry.__file__).read_bytes())
+    return h.hexdigest()
+
+
+def _load_cached(path: Path) -> tuple[FloatArray, FloatArray, NDArray[np.int64], NDArray[np.int64], FloatArray] | None:
+    """The cached arrays, or None when the file is missing, unreadable or inconsistent."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            V, N, F, J, W = (np.asarray(z[k]) for k in _CACHE_KEYS)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+    n = len(V)
+    ok = (
+        V.ndim == 2
+        and V.shape[1] == 3
+        and N.shape == V.shape
+        and F.ndim == 2
+        and F.shape[1] == 3
+        and J.shape == (n, 4)
+        and W.shape == (n, 4)
+        and n > 0
+        and len(F) > 0
+        and V.dtype == np.float64
+        and N.dtype == np.float64
+        and W.dtype == np.float64
+        and F.dtype == np.int64
+        and J.dtype == np.int64
+    )
+    if not ok:
+        return None
+    if not (np.isfinite(V).all() and np.isfinite(N).all() and np.isfinite(W).all()):
+        return None
+    if F.min() < 0 or F.max() >= n or J.min() < 0 or J.max() >= N_JOINTS:
+        return None
+    if (W < 0).any() or not np.allclose(W.sum(axis=1), 1.0, atol=1e-9):
+        return None
+    return V, N, F, J, W
+
+
+def _store_cached(path: Path, arrays: tuple[np.ndarray, ...]) -> None:
+    """Write the arrays atomically (a temporary file in the same folder, then a rename); a cache
+    that cannot be written is skipped."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, **dict(zip(_CACHE_KEYS, arrays, strict=True)))
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    except OSError:
+        pass
+
+
+def right_mesh(
+    length: float, breadth: float, spacing: float
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64], NDArray[np.int64], FloatArray]:
+    """Right-hand bind-pose vertices, normals, faces, joints and weights: read from the disk cache
+    (:func:`cache_dir`, keyed by :func:`cache_key`), else built (about a second) and stored."""
+    path = cache_dir() / f"{cache_key(length, breadth, spacing)}.npz"
+    got = _load_cached(path)
+    if got is None:
+        got = _right_mesh(length, breadth, spacing)
+        _store_cached(path, got)
+    return got
+
+
 @lru_cache(maxsize=8)
 def _skinned_cached(length: float, breadth: float, side: str, spacing: float) -> SkinnedHand:
-    V, N, F, joints, weights = _right_mesh(length, breadth, spacing)
+    V, N, F, joints, weights = right_mesh(length, breadth, spacing)
     hand = HandModel(HandParams(length, breadth, side))  # type: ignore[arg-type]
     q0 = bind_pose(hand)
     bind = joint_transforms(hand, q0)
@@ -475,6 +649,6 @@ def _skinned_cached(length: float, breadth: float, side: str, spacing: float) ->
 
 
 def skinned_hand(hand: HandModel, spacing_m: float = GRID_SPACING_M) -> SkinnedHand:
-    """The skinned hand mesh for a hand's size and side (built once per process, ~1 s)."""
+    """The skinned hand mesh for a hand's size and side (from the disk cache, else built: ~1 s)."""
     p = hand.params
     return _skinned_cached(p.length_m, p.breadth_m, p.side, spacing_m)

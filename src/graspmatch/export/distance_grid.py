@@ -1,0 +1,277 @@
+"""A narrow-band signed-distance grid of an object: sound lower bounds of its signed distance in
+a few array operations, for the animation's penetration and clearance checks.
+
+Grid
+----
+A regular grid of spacing ``h`` (:data:`GRID_SPACING_M`) over the object's bounding box, padded
+by the band and two cells.  Every node within :attr:`DistanceGrid.band` of the surface holds the
+object's exact signed distance (:meth:`graspmatch.objects.GraspObject.signed_distance`); those
+nodes are found from the triangles themselves (a node that close lies in some triangle's bounding
+box grown by the band and within the band of its plane), so only the narrow band is ever queried.
+Every other node holds a *lower bound*: ``+band`` outside; inside, the value of the nearest band
+node less the distance to it (the signed distance is 1-Lipschitz).  The nodes off the band fall
+into connected regions that the band separates (it is more than a cell thick); a region touching
+the grid's border is outside, any other takes the sign of exact queries at its nodes.
+
+Bounds
+------
+The trilinear interpolation ``I(p)`` of a 1-Lipschitz field whose node values are lower bounds is
+within ``h sqrt(3) / 2`` (:attr:`DistanceGrid.eps`) of the field, from below: the weights are a
+convex combination and the weighted mean distance from ``p`` to the cell's corners is at most
+``sqrt(sum w_i |p - c_i|^2) = h sqrt(sum_k t_k (1 - t_k)) <= h sqrt(3) / 2``.  So
+``I(p) - eps <= d(p)`` everywhere in the grid (:meth:`DistanceGrid.lower_bound`), and outside the
+grid ``d(p) >= pad``.  :meth:`DistanceGrid.exact_minimum` turns the bounds into the *exact*
+smallest signed distance of a point set, querying the object only at the points whose bound
+could undercut the smallest value found (branch and bound).
+
+Far from the object the grid says nothing useful; :meth:`DistanceGrid.far_lower_bound` bounds the
+distance from below by the object's k-DOP (:data:`N_KDOP_DIRECTIONS` support planes): the object
+lies inside every support half-space, so the largest plane distance is a lower bound of the
+signed distance everywhere, tight for a convex object.
+
+The bounds assume a closed mesh (a continuous signed distance); on an open mesh the sign comes
+from the winding number, which jumps across holes, and the bounds may miss a point near a hole
+(:attr:`DistanceGrid.exact` is then False).
+
+Building the grid of a 16,000-triangle scan takes a fraction of a second (README); it is built
+once per object (:func:`distance_grid`).
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import Any
+
+import numpy as np
+
+from graspmatch.hand.model import FloatArray
+
+#: Grid spacing [m] (ours): eps = h sqrt(3) / 2 = 1.7 mm, about 30,000 exact queries for a
+#: 20 cm bottle.
+GRID_SPACING_M = 2.0e-3
+#: The exactly queried band reaches this far beyond eps [m] (ours): a point more than the band
+#: from the surface gets a lower bound of at least this much, so it is cleared without a query.
+BAND_MARGIN_M = 0.25e-3
+#: Support directions of the far-field k-DOP bound, and of its coarse form (ours).
+N_KDOP_DIRECTIONS = 128
+N_KDOP_DIRECTIONS_COARSE = 32
+
+
+def _fibonacci_sphere(n: int) -> FloatArray:
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(1.0 - z * z)
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * i
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+
+
+class DistanceGrid:
+    """Narrow-band signed-distance grid of one object (see the module docstring).
+
+    Attributes:
+        h: grid spacing [m].
+        eps: the largest error of the trilinear interpolation, ``h sqrt(3) / 2`` [m].
+        band: nodes closer than this to the surface hold the exact signed distance [m].
+        lo: (3,) the grid's first node [m, object frame].
+        shape: (3,) nodes per axis.
+        values: the node values (``shape``), exact in the band, lower bounds elsewhere [m].
+        exact_queries: how many nodes were queried exactly when building.
+        exact: the mesh is closed, so the bounds hold everywhere.
+    """
+
+    def __init__(self, obj: Any, spacing: float = GRID_SPACING_M) -> None:
+        from scipy import ndimage
+
+        self.obj = obj
+        mesh = obj.mesh
+        h = float(spacing)
+        self.h = h
+        self.eps = h * np.sqrt(3.0) / 2.0
+        self.band = self.eps + BAND_MARGIN_M
+        self.pad = self.band + 2.0 * h
+        lo_b, hi_b = np.asarray(mesh.bounds[0], dtype=float), np.asarray(mesh.bounds[1], dtype=float)
+        self.lo = lo_b - self.pad
+        self.shape = (np.ceil((hi_b + self.pad - self.lo) / h).astype(np.int64) + 1).astype(np.int64)
+        self.hi = self.lo + h * (self.shape - 1)
+        self.exact = bool(getattr(obj, "watertight", False))
+        n_nodes = int(np.prod(self.shape))
+        near = self._band_candidates(
+            np.asarray(mesh.triangles, dtype=float), np.asarray(mesh.face_normals, dtype=float)
+        )
+        G = self.lo + h * np.column_stack(np.unravel_index(near, tuple(self.shape)))
+        d = obj.signed_distance(G).distance
+        self.exact_queries = len(near)
+        values = np.full(n_nodes, self.band)
+        values[near] = d
+        far = np.ones(n_nodes, dtype=bool)
+        far[near] = False
+        far3 = far.reshape(tuple(self.shape))
+        labels, n_regions = ndimage.label(far3)
+        faces = (labels[0], labels[-1], labels[:, 0], labels[:, -1], labels[:, :, 0], labels[:, :, -1])
+        border = np.unique(np.concatenate([f.ravel() for f in faces]))
+        inside = np.zeros(n_nodes, dtype=bool)
+        flat_labels = labels.ravel()
+        rng = np.random.default_rng(0)
+        for r in range(1, n_regions + 1):
+            if r in border:
+                continue
+            members = np.flatnonzero(flat_labels == r)
+            probe = members if len(members) <= 16 else rng.choice(members, 16, replace=False)
+            P = self.lo + h * np.column_stack(np.unravel_index(probe, tuple(self.shape)))
+            s = obj.signed_distance(P).distance
+            if (s < 0).all() and self.exact:
+                inside[members] = True
+            elif (s > 0).all() and self.exact:
+                continue
+            else:  # an open mesh (or a mixed region): query every node of the region
+                P = self.lo + h * np.column_stack(np.unravel_index(members, tuple(self.shape)))
+                dm = obj.signed_distance(P).distance
+                self.exact_queries += len(members)
+                values[members] = dm
+                far[members] = False
+        if inside.any():
+            # inside and off the band: the nearest band node's value less the distance to it
+            dist, idx = ndimage.distance_transform_edt(inside.reshape(tuple(self.shape)), return_indices=True)
+            nearest = np.ravel_multi_index(tuple(i.ravel() for i in idx), tuple(self.shape))
+            values[inside] = values[nearest[inside]] - h * dist.ravel()[inside]
+        self.values = values.reshape(tuple(self.shape))
+        self._flat = values
+        self._strides = np.array([self.shape[1] * self.shape[2], self.shape[2], 1], dtype=np.int64)
+        # far field: the object's k-DOP
+        V = np.asarray(mesh.vertices, dtype=float)
+        self._kdop = []
+        for n_dir in (N_KDOP_DIRECTIONS, N_KDOP_DIRECTIONS_COARSE):
+            N = _fibonacci_sphere(n_dir)
+            self._kdop.append((N.T.copy(), (V @ N.T).max(axis=0)))
+
+    def _band_candidates(self, tri: FloatArray, normals: FloatArray) -> np.ndarray:
+        """Flat indices of the nodes within ``band`` of some triangle's plane and of its box grown
+        by ``band`` (a superset of the nodes within ``band`` of the surface)."""
+        h, b = self.h, self.band
+        i0 = np.clip(np.ceil((tri.min(axis=1) - b - self.lo) / h).astype(np.int64), 0, self.shape - 1)
+        i1 = np.clip(np.floor((tri.max(axis=1) + b - self.lo) / h).astype(np.int64), 0, self.shape - 1)
+        n = np.maximum(i1 - i0 + 1, 0)
+        counts = n.prod(axis=1)
+        out = []
+        # ragged expansion of every triangle's node box, in chunks to bound memory
+        starts = np.concatenate([[0], np.cumsum(counts)])
+        chunk = 2_000_000
+        t_lo = 0
+        while t_lo < len(tri):
+            t_hi = int(np.searchsorted(starts, starts[t_lo] + chunk, side="right")) - 1
+            t_hi = min(max(t_hi, t_lo + 1), len(tri))
+            c = counts[t_lo:t_hi]
+            t = np.repeat(np.arange(t_lo, t_hi), c)
+            k = np.arange(int(c.sum())) - np.repeat(starts[t_lo:t_hi] - starts[t_lo], c)
+            ny, nz = n[t, 1], n[t, 2]
+            ix = k // (ny * nz)
+            rem = k - ix * ny * nz
+            iy = rem // nz
+            iz = rem - iy * nz
+            I = np.column_stack([ix, iy, iz]) + i0[t]
+            P = self.lo + h * I
+            plane = np.abs(np.einsum("ij,ij->i", P - tri[t, 0], normals[t]))
+            keep = plane <= b
+            out.append(np.ravel_multi_index(tuple(I[keep].T), tuple(self.shape)))
+            t_lo = t_hi
+        return np.unique(np.concatenate(out)) if out else np.zeros(0, dtype=np.int64)
+
+    def interpolate(self, P: FloatArray) -> tuple[FloatArray, np.ndarray]:
+        """Trilinear interpolation of the node values at points (n, 3), and whether each point
+        lies in the grid (points outside get ``pad``)."""
+        P = np.asarray(P, dtype=float).reshape(-1, 3)
+        u = (P - self.lo) * (1.0 / self.h)
+        inside = np.all((u >= 0.0) & (u <= self.shape - 1), axis=1)
+        out = np.full(len(P), self.pad)
+        if inside.any():
+            ui = u[inside]
+            i = np.minimum(ui.astype(np.int64), self.shape - 2)
+            t = ui - i
+            base = i @ self._strides
+            sx, sy, sz = self._strides
+            g = self._flat
+            tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
+            c00 = g[base] * (1 - tz) + g[base + sz] * tz
+            c01 = g[base + sy] * (1 - tz) + g[base + sy + sz] * tz
+            c10 = g[base + sx] * (1 - tz) + g[base + sx + sz] * tz
+            c11 = g[base + sx + sy] * (1 - tz) + g[base + sx + sy + sz] * tz
+            out[inside] = (c00 * (1 - ty) + c01 * ty) * (1 - tx) + (c10 * (1 - ty) + c11 * ty) * tx
+        return out, inside
+
+    def estimate(self, P: FloatArray) -> FloatArray:
+        """The interpolated signed distance at points (n, 3) [m] (``pad`` outside the grid):
+        within ``eps`` of the truth in the band, a lower bound elsewhere."""
+        return self.interpolate(P)[0]
+
+    def lower_bound(self, P: FloatArray) -> FloatArray:
+        """A lower bound of the signed distance at points (n, 3) [m]: the grid's in the grid,
+        else the distance to the grid's box plus ``pad``."""
+        P = np.asarray(P, dtype=float).reshape(-1, 3)
+        I, inside = self.interpolate(P)
+        out = I - self.eps
+        if not inside.all():
+            Q = P[~inside]
+            box = np.linalg.norm(np.maximum(np.maximum(self.lo - Q, Q - self.hi), 0.0), axis=1)
+            out[~inside] = box + self.pad
+        return out
+
+    def far_lower_bound(self, P: FloatArray, coarse: bool = False) -> FloatArray:
+        """A lower bound of the signed distance at points (n, 3) from the object's k-DOP [m]:
+        the largest distance past one of its support planes (``coarse``: fewer planes, faster,
+        looser)."""
+        P = np.asarray(P, dtype=float).reshape(-1, 3)
+        N, d = self._kdop[1 if coarse else 0]
+        return (P @ N - d).max(axis=1)
+
+    def exact_minimum(
+        self, P: FloatArray, lower: FloatArray, sets: np.ndarray, n_sets: int, below: float = 0.0, chunk: int = 64
+    ) -> FloatArray:
+        """Exact ``min(below, smallest signed distance)`` of each of ``n_sets`` point sets.
+
+        Args:
+            P: (n, 3) points [m, object frame].
+            lower: (n,) lower bounds of their signed distances (e.g. :meth:`lower_bound`).
+            sets: (n,) the set of each point, in 0 .. n_sets - 1.
+            below: the result is clipped to at most this (0: only penetrations are resolved).
+            chunk: points queried per set and round, in increasing order of their bound.
+
+        Returns:
+            (n_sets,) per set ``min(below, min_i d(P_i))``; the object is queried only at points
+            whose bound lies below the smallest value found so far in their set.
+        """
+        best = np.full(n_sets, float(below))
+        cand = np.flatnonzero(lower < below)
+        self.last_queries = 0
+        if len(cand) == 0:
+            return best
+        # candidates grouped by set, each set in increasing order of the bound
+        cand = cand[np.lexsort((lower[cand], sets[cand]))]
+        cs = sets[cand]
+        starts = np.searchsorted(cs, np.arange(n_sets))
+        ends = np.searchsorted(cs, np.arange(n_sets), side="right")
+        pos = starts.copy()
+        while True:
+            take = []
+            for s in np.flatnonzero(pos < ends):
+                t = cand[pos[s] : min(pos[s] + chunk, ends[s])]
+                t = t[lower[t] < best[s]]
+                pos[s] = ends[s] if len(t) < min(chunk, ends[s] - pos[s]) else pos[s] + chunk
+                take.append(t)
+            idx = np.concatenate(take) if take else np.zeros(0, dtype=np.int64)
+            if len(idx) == 0:
+                return best
+            d = self.obj.signed_distance(P[idx]).distance
+            self.last_queries += len(d)
+            np.minimum.at(best, sets[idx], d)
+
+
+_GRIDS: weakref.WeakKeyDictionary[Any, DistanceGrid] = weakref.WeakKeyDictionary()
+
+
+def distance_grid(obj: Any, spacing: float = GRID_SPACING_M) -> DistanceGrid:
+    """The object's grid, built on first use and kept while the object lives."""
+    g = _GRIDS.get(obj)
+    if g is None or g.h != spacing:
+        g = DistanceGrid(obj, spacing)
+        _GRIDS[obj] = g
+    return g
