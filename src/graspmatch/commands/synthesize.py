@@ -64,10 +64,9 @@ def synthesize_cmd(
         bool,
         typer.Option(
             "--animation/--no-animation",
-            help="Add the reach_and_grasp animation to the GLB files (off by default for now: its "
-            "collision-checked planning costs seconds per grasp).",
+            help="Add the reach_and_grasp animation to the GLB files (its summary per grasp in grasps.json).",
         ),
-    ] = False,
+    ] = True,
     json_out: Annotated[bool, typer.Option("--json", help="Print grasps.json on stdout instead of the table.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar.")] = False,
 ) -> None:

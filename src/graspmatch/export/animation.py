@@ -446,10 +446,14 @@ def reach_and_grasp(
 
     # directions, most natural first, each with the start pushed back until the whole open hand
     # is far enough from the object; openings, smallest first.  The first plan whose keys stay
-    # within `accept` is taken, else the one that penetrates least.
+    # within `accept` is taken, else the one that penetrates least.  A plan is first tried at the
+    # key where the last plan penetrated most: when that key alone exceeds `accept` the plan is
+    # set aside with that lower bound of its score, and checked in full only if no plan passes.
     qo = open_pose(hand)
-    accept = None
-    best: tuple[float, FloatArray, float, float, tuple[FloatArray, FloatArray, FloatArray], FloatArray] | None = None
+    accept: float | None = None
+    probe: int | None = None
+    tried: list[tuple[float, FloatArray, float, float, tuple[FloatArray, FloatArray, FloatArray], Any]] = []
+    chosen = None
     for direction in _directions(hand, Tf, closest):
         approach = APPROACH_M
         clear0 = check.start_clearance(_moved_back(Tf, direction, approach), qo)
@@ -458,21 +462,36 @@ def reach_and_grasp(
             clear0 = check.start_clearance(_moved_back(Tf, direction, approach), qo)
         for opening in OPENINGS:
             plan = keyframes(hand, qf, Tf, direction, opening, approach, fps, duration_s)
+            if accept is not None and probe is not None:
+                at = float(check.penetration(plan[1][probe : probe + 1], plan[2][probe : probe + 1])[0])
+                if at > accept:
+                    tried.append((at, direction, opening, approach, plan, None))
+                    continue
             pen = check.penetration(plan[1], plan[2])
             if accept is None:
                 # the grasp itself (the last key) may touch a little deeper than zero: the motion
                 # must not add much to that
                 accept = max(float(pen[-1]), 0.5 * MAX_PENETRATION_M) + 0.25e-3
-            score = float(pen.max())
-            if best is None or score < best[0] - 1e-4:
-                best = (score, direction, opening, approach, plan, pen)
-            if score <= accept:
+            probe = int(np.argmax(pen))
+            if float(pen.max()) <= accept:
+                chosen = (float(pen.max()), direction, opening, approach, plan, pen)
                 break
-        assert best is not None and accept is not None
-        if best[0] <= accept:
+            tried.append((float(pen.max()), direction, opening, approach, plan, pen))
+        if chosen is not None:
             break
-    assert best is not None
-    _score, direction, opening, approach, (times, T, q), pen = best
+    if chosen is None:
+        # the least penetrating plan: full checks in increasing order of the (lower-bound) scores
+        tried.sort(key=lambda c: c[0])
+        for c in tried:
+            if chosen is not None and chosen[0] <= c[0]:
+                break
+            if c[5] is None:
+                pen = check.penetration(c[4][1], c[4][2])
+                c = (float(pen.max()), *c[1:5], pen)
+            if chosen is None or c[0] < chosen[0]:
+                chosen = c
+    assert chosen is not None
+    _score, direction, opening, approach, (times, T, q), pen = chosen
     return HandAnimation(
         times=times,
         T_object_hand=T,

@@ -8,8 +8,8 @@ by the band and two cells.  Every node within :attr:`DistanceGrid.band` of the s
 object's exact signed distance (:meth:`graspmatch.objects.GraspObject.signed_distance`); those
 nodes are found from the triangles themselves (a node that close lies in some triangle's bounding
 box grown by the band and within the band of its plane), so only the narrow band is ever queried.
-Every other node holds a *lower bound*: ``+band`` outside; inside, the value of the nearest band
-node less the distance to it (the signed distance is 1-Lipschitz).  The nodes off the band fall
+Every other node holds a *lower bound*: ``+band`` outside; inside, minus the grid's diagonal (such
+a node is deeper than the band; a point near it is sent to an exact query).  The nodes off the band fall
 into connected regions that the band separates (it is more than a cell thick); a region touching
 the grid's border is outside, any other takes the sign of exact queries at its nodes.
 
@@ -129,11 +129,9 @@ class DistanceGrid:
                 self.exact_queries += len(members)
                 values[members] = dm
                 far[members] = False
-        if inside.any():
-            # inside and off the band: the nearest band node's value less the distance to it
-            dist, idx = ndimage.distance_transform_edt(inside.reshape(tuple(self.shape)), return_indices=True)
-            nearest = np.ravel_multi_index(tuple(i.ravel() for i in idx), tuple(self.shape))
-            values[inside] = values[nearest[inside]] - h * dist.ravel()[inside]
+        # inside and off the band: deeper than `band`; no point of the grid is deeper than the grid's
+        # diagonal, a valid (if loose) lower bound that only ever sends a point to an exact query
+        values[inside] = -float(np.linalg.norm(self.hi - self.lo))
         self.values = values.reshape(tuple(self.shape))
         self._flat = values
         self._strides = np.array([self.shape[1] * self.shape[2], self.shape[2], 1], dtype=np.int64)
@@ -145,36 +143,36 @@ class DistanceGrid:
             self._kdop.append((N.T.copy(), (V @ N.T).max(axis=0)))
 
     def _band_candidates(self, tri: FloatArray, normals: FloatArray) -> np.ndarray:
-        """Flat indices of the nodes within ``band`` of some triangle's plane and of its box grown
-        by ``band`` (a superset of the nodes within ``band`` of the surface)."""
+        """Flat indices (sorted) of the nodes within ``band`` of some triangle's plane and of its
+        box grown by ``band`` (a superset of the nodes within ``band`` of the surface)."""
         h, b = self.h, self.band
         i0 = np.clip(np.ceil((tri.min(axis=1) - b - self.lo) / h).astype(np.int64), 0, self.shape - 1)
         i1 = np.clip(np.floor((tri.max(axis=1) + b - self.lo) / h).astype(np.int64), 0, self.shape - 1)
         n = np.maximum(i1 - i0 + 1, 0)
         counts = n.prod(axis=1)
-        out = []
-        # ragged expansion of every triangle's node box, in chunks to bound memory
+        # plane distance of node (i0 + k): c_t + h (k . normal_t), c_t for the box's first node
+        c = np.einsum("ij,ij->i", self.lo + h * i0 - tri[:, 0], normals)
+        mask = np.zeros(int(np.prod(self.shape)), dtype=bool)
+        s0, s1 = int(self.shape[1] * self.shape[2]), int(self.shape[2])
         starts = np.concatenate([[0], np.cumsum(counts)])
-        chunk = 2_000_000
+        chunk = 2_000_000  # pairs per pass, to bound memory
         t_lo = 0
         while t_lo < len(tri):
             t_hi = int(np.searchsorted(starts, starts[t_lo] + chunk, side="right")) - 1
             t_hi = min(max(t_hi, t_lo + 1), len(tri))
-            c = counts[t_lo:t_hi]
-            t = np.repeat(np.arange(t_lo, t_hi), c)
-            k = np.arange(int(c.sum())) - np.repeat(starts[t_lo:t_hi] - starts[t_lo], c)
-            ny, nz = n[t, 1], n[t, 2]
-            ix = k // (ny * nz)
-            rem = k - ix * ny * nz
-            iy = rem // nz
-            iz = rem - iy * nz
-            I = np.column_stack([ix, iy, iz]) + i0[t]
-            P = self.lo + h * I
-            plane = np.abs(np.einsum("ij,ij->i", P - tri[t, 0], normals[t]))
+            cnt = counts[t_lo:t_hi]
+            t = np.repeat(np.arange(t_lo, t_hi), cnt)
+            k = np.arange(int(cnt.sum())) - np.repeat(starts[t_lo:t_hi] - starts[t_lo], cnt)
+            nyz = n[t, 1] * n[t, 2]
+            kx, rem = np.divmod(k, nyz)
+            ky, kz = np.divmod(rem, n[t, 2])
+            nt = normals[t]
+            plane = np.abs(c[t] + h * (kx * nt[:, 0] + ky * nt[:, 1] + kz * nt[:, 2]))
             keep = plane <= b
-            out.append(np.ravel_multi_index(tuple(I[keep].T), tuple(self.shape)))
+            tk = t[keep]
+            mask[(kx[keep] + i0[tk, 0]) * s0 + (ky[keep] + i0[tk, 1]) * s1 + (kz[keep] + i0[tk, 2])] = True
             t_lo = t_hi
-        return np.unique(np.concatenate(out)) if out else np.zeros(0, dtype=np.int64)
+        return np.flatnonzero(mask)
 
     def interpolate(self, P: FloatArray) -> tuple[FloatArray, np.ndarray]:
         """Trilinear interpolation of the node values at points (n, 3), and whether each point
