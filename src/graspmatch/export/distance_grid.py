@@ -198,7 +198,7 @@ class DistanceGrid:
 
     def estimate(self, P: FloatArray) -> FloatArray:
         """The interpolated signed distance at points (n, 3) [m] (``pad`` outside the grid):
-        within ``eps`` of the truth in the band, a lower bound elsewhere."""
+        within ``eps`` of the truth where the cell's eight nodes lie in the band."""
         return self.interpolate(P)[0]
 
     def lower_bound(self, P: FloatArray) -> FloatArray:
