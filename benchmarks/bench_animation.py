@@ -47,8 +47,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as cache:
         cold = _skin_process(cache)
         warm = [_skin_process(cache) for _ in range(3)]
-    print(f"skinned hand in a new process: built {cold[0]:.2f} s CPU ({cold[1]:.2f} s wall); "
-          f"from the disk cache {min(w[0] for w in warm):.3f} s CPU ({min(w[1] for w in warm):.3f} s wall, best of 3)")
+    print(
+        f"skinned hand in a new process: built {cold[0]:.2f} s CPU ({cold[1]:.2f} s wall); "
+        f"from the disk cache {min(w[0] for w in warm):.3f} s CPU ({min(w[1] for w in warm):.3f} s wall, best of 3)"
+    )
 
     res = synthesize(str(mesh), units="m", seed=0)
     print(f"{mesh.name}: {len(res.grasps)} ranked grasps")
@@ -56,14 +58,18 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as d:
             c, w = time.process_time(), time.perf_counter()
             write_outputs(res, d, animation=animation)
-            print(f"write_outputs animation={animation}: {time.process_time() - c:.2f} s CPU, "
-                  f"{time.perf_counter() - w:.2f} s wall")
+            print(
+                f"write_outputs animation={animation}: {time.process_time() - c:.2f} s CPU, "
+                f"{time.perf_counter() - w:.2f} s wall"
+            )
     obj = object_from_mesh(res.mesh)
     obj.signed_distance(np.zeros((1, 3)))
     c = time.process_time()
     grid = DistanceGrid(obj)
-    print(f"distance grid: {time.process_time() - c:.2f} s CPU, {grid.exact_queries} exact queries, "
-          f"{int(np.prod(grid.shape))} nodes")
+    print(
+        f"distance grid: {time.process_time() - c:.2f} s CPU, {grid.exact_queries} exact queries, "
+        f"{int(np.prod(grid.shape))} nodes"
+    )
     reach_and_grasp(res.hand, res.grasps[0].q, res.grasps[0].T, obj)  # the grid and skin groups, once
     per = []
     for _ in range(3):
@@ -74,9 +80,11 @@ def main() -> None:
     print(f"reach_and_grasp per grasp: median {np.median(per):.3f} s CPU, max {max(per):.3f} s ({len(per)} plans)")
     for g in res.grasps:
         a = reach_and_grasp(res.hand, g.q, g.T, obj).summary()
-        print(f"  rank {g.rank}: max penetration {1000 * a['max_penetration_m']:.2f} mm at frame "
-              f"{a['max_penetration_frame']}, final pose {1000 * a['final_penetration_m']:.2f} mm, start >= "
-              f"{100 * a['start_clearance_m']:.1f} cm{'  NOTE: ' + a['note'] if 'note' in a else ''}")
+        print(
+            f"  rank {g.rank}: max penetration {1000 * a['max_penetration_m']:.2f} mm at frame "
+            f"{a['max_penetration_frame']}, final pose {1000 * a['final_penetration_m']:.2f} mm, start >= "
+            f"{100 * a['start_clearance_m']:.1f} cm{'  NOTE: ' + a['note'] if 'note' in a else ''}"
+        )
     print(f"load average at end: {os.getloadavg()}")
 
 
