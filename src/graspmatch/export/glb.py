@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import struct
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -51,33 +52,26 @@ class GLBWriter:
 
     def accessor(
         self,
-        array: np.ndarray,
-        component: int,
+        array: np.ndarray | Packed,
+        component: int | None = None,
         *,
         target: int | None = None,
         bounds: bool = False,
         normalized: bool = False,
     ) -> int:
-        """Store an array (n,) or (n, k) as an accessor; returns its index."""
-        a = np.ascontiguousarray(array, dtype=_DTYPES[component])
-        n = a.shape[0]
-        width = 1 if a.ndim == 1 else int(np.prod(a.shape[1:]))
+        """Store an array (n,) or (n, k), or one already :func:`pack`-ed, as an accessor; returns
+        its index."""
+        pk = array if isinstance(array, Packed) else pack(array, int(component or FLOAT), bounds=bounds)
         acc: dict[str, Any] = {
-            "bufferView": self._view(a.tobytes(), target),
-            "componentType": component,
-            "count": int(n),
-            "type": _TYPES[width],
+            "bufferView": self._view(pk.data, target),
+            "componentType": pk.component,
+            "count": pk.count,
+            "type": _TYPES[pk.width],
         }
         if normalized:
             acc["normalized"] = True
-        if bounds:
-            flat = a.reshape(n, width)
-            if component == FLOAT:
-                acc["min"] = [float(x) for x in flat.min(axis=0)]
-                acc["max"] = [float(x) for x in flat.max(axis=0)]
-            else:
-                acc["min"] = [int(x) for x in flat.min(axis=0)]
-                acc["max"] = [int(x) for x in flat.max(axis=0)]
+        if pk.min is not None and pk.max is not None:
+            acc["min"], acc["max"] = list(pk.min), list(pk.max)
         self.gltf["accessors"].append(acc)
         return len(self.gltf["accessors"]) - 1
 
@@ -99,27 +93,20 @@ class GLBWriter:
     def mesh(
         self,
         name: str,
-        vertices: np.ndarray,
-        faces: np.ndarray,
-        material: int,
+        vertices: np.ndarray | MeshData,
+        faces: np.ndarray | None = None,
+        material: int = 0,
         *,
         normals: np.ndarray | None = None,
         joints: np.ndarray | None = None,
         weights: np.ndarray | None = None,
     ) -> int:
-        """A one-primitive triangle mesh; joints/weights make it skinnable (JOINTS_0/WEIGHTS_0)."""
-        attrs = {"POSITION": self.accessor(vertices, FLOAT, target=ARRAY_BUFFER, bounds=True)}
-        if normals is not None:
-            nrm = np.asarray(normals, dtype=np.float64)
-            nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
-            attrs["NORMAL"] = self.accessor(nrm, FLOAT, target=ARRAY_BUFFER)
-        if joints is not None and weights is not None:
-            comp = UINT8 if int(np.max(joints)) < 256 else UINT16
-            attrs["JOINTS_0"] = self.accessor(joints, comp, target=ARRAY_BUFFER)
-            attrs["WEIGHTS_0"] = self.accessor(normalised_weights(weights), FLOAT, target=ARRAY_BUFFER)
-        n = len(vertices)
-        comp = UINT16 if n < 65535 else UINT32
-        idx = self.accessor(np.asarray(faces).reshape(-1), comp, target=ELEMENT_ARRAY_BUFFER)
+        """A one-primitive triangle mesh; joints/weights make it skinnable (JOINTS_0/WEIGHTS_0).
+        ``vertices`` may be a :class:`MeshData` packed once (:func:`mesh_data`) and written into
+        many files."""
+        md = vertices if isinstance(vertices, MeshData) else mesh_data(vertices, faces, normals, joints, weights)
+        attrs = {k: self.accessor(v, target=ARRAY_BUFFER) for k, v in md.attributes}
+        idx = self.accessor(md.indices, target=ELEMENT_ARRAY_BUFFER)
         self.gltf["meshes"].append(
             {"name": name, "primitives": [{"attributes": attrs, "indices": idx, "material": material, "mode": 4}]}
         )
@@ -185,6 +172,66 @@ class GLBWriter:
         tmp.write_bytes(self.to_bytes())
         tmp.replace(p)
         return p
+
+
+@dataclass(frozen=True)
+class Packed:
+    """An array's accessor data: little-endian bytes, glTF component type, count, width and (for
+    accessors that need them) the bounds."""
+
+    data: bytes
+    component: int
+    count: int
+    width: int
+    min: tuple[float, ...] | None = None
+    max: tuple[float, ...] | None = None
+
+
+def pack(array: np.ndarray, component: int, *, bounds: bool = False) -> Packed:
+    """An array (n,) or (n, k) as accessor data of ``component`` type."""
+    a = np.ascontiguousarray(array, dtype=_DTYPES[component])
+    n = a.shape[0]
+    width = 1 if a.ndim == 1 else int(np.prod(a.shape[1:]))
+    lo = hi = None
+    if bounds:
+        flat = a.reshape(n, width)
+        cast = float if component == FLOAT else int
+        lo = tuple(cast(x) for x in flat.min(axis=0))
+        hi = tuple(cast(x) for x in flat.max(axis=0))
+    return Packed(a.tobytes(), component, int(n), width, lo, hi)
+
+
+@dataclass(frozen=True)
+class MeshData:
+    """A triangle mesh's packed attributes (``POSITION``, ``NORMAL``, ``JOINTS_0``, ``WEIGHTS_0``)
+    and indices, to write into any number of files."""
+
+    attributes: tuple[tuple[str, Packed], ...]
+    indices: Packed
+
+
+def mesh_data(
+    vertices: np.ndarray,
+    faces: np.ndarray | None,
+    normals: np.ndarray | None = None,
+    joints: np.ndarray | None = None,
+    weights: np.ndarray | None = None,
+) -> MeshData:
+    """Pack a mesh once: positions with their bounds, unit normals, skin joints and weights
+    (rows summing to 1 in float32), and 16- or 32-bit indices."""
+    if faces is None:
+        raise ValueError("mesh_data needs faces")
+    attrs = [("POSITION", pack(vertices, FLOAT, bounds=True))]
+    if normals is not None:
+        nrm = np.asarray(normals, dtype=np.float64)
+        nrm = nrm / np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+        attrs.append(("NORMAL", pack(nrm, FLOAT)))
+    if joints is not None and weights is not None:
+        comp = UINT8 if int(np.max(joints)) < 256 else UINT16
+        attrs.append(("JOINTS_0", pack(joints, comp)))
+        attrs.append(("WEIGHTS_0", pack(normalised_weights(weights), FLOAT)))
+    comp = UINT16 if len(vertices) < 65535 else UINT32
+    return MeshData(tuple(attrs), pack(np.asarray(faces).reshape(-1), comp))
 
 
 def normalised_weights(weights: np.ndarray) -> np.ndarray:

@@ -31,7 +31,9 @@ Conventions of the file
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Mapping, Sequence
+from functools import lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal, cast
 
@@ -39,10 +41,11 @@ import numpy as np
 import trimesh
 
 from graspmatch.errors import InputFileError
-from graspmatch.hand.model import SEGMENT_NAMES, FloatArray, HandModel
+from graspmatch.hand.model import SEGMENT_NAMES, FloatArray, HandModel, HandParams
 
 if TYPE_CHECKING:
     from graspmatch.export.animation import HandAnimation
+    from graspmatch.export.glb import MeshData
 
 #: Base colours (linear RGBA 0-1) of the materials.
 SKIN_RGBA = (0.87, 0.66, 0.53, 1.0)
@@ -75,8 +78,58 @@ def _continuous(q: np.ndarray) -> np.ndarray:
     return q
 
 
-def _object_normals(mesh: trimesh.Trimesh) -> np.ndarray:
-    return np.asarray(mesh.vertex_normals, dtype=np.float64)
+# Packed once, written into every grasp's file: the object (while the mesh is unchanged), the
+# skinned hand and the rigid parts per hand size and side, the contact marker.
+_OBJECT_DATA: weakref.WeakKeyDictionary[trimesh.Trimesh, tuple[int, MeshData]] = weakref.WeakKeyDictionary()
+
+
+def _object_data(mesh: trimesh.Trimesh) -> MeshData:
+    from graspmatch.export.glb import mesh_data
+
+    key = hash(mesh)  # trimesh's hash of the mesh data, recomputed when it changes
+    got = _OBJECT_DATA.get(mesh)
+    if got is None or got[0] != key:
+        md = mesh_data(
+            np.asarray(mesh.vertices),
+            np.asarray(mesh.faces),
+            normals=np.asarray(mesh.vertex_normals, dtype=np.float64),
+        )
+        got = (key, md)
+        _OBJECT_DATA[mesh] = got
+    return got[1]
+
+
+@lru_cache(maxsize=8)
+def _skin_data(length: float, breadth: float, side: str) -> MeshData:
+    from graspmatch.export.glb import mesh_data
+    from graspmatch.export.skinned import skinned_hand
+
+    sk = skinned_hand(HandModel(HandParams(length, breadth, side)))  # type: ignore[arg-type]
+    return mesh_data(sk.vertices, sk.faces, normals=sk.normals, joints=sk.joints, weights=sk.weights)
+
+
+@lru_cache(maxsize=8)
+def _rigid_data(length: float, breadth: float, side: str) -> tuple[MeshData, ...]:
+    from graspmatch.export.glb import mesh_data
+    from graspmatch.hand.geometry import local_meshes
+
+    hand = HandModel(HandParams(length, breadth, side))  # type: ignore[arg-type]
+    S = hand.mirror
+    out = []
+    for mesh in local_meshes(hand):
+        F = np.asarray(mesh.faces)
+        if side == "left":
+            F = F[:, ::-1]
+        out.append(mesh_data(np.asarray(mesh.vertices) @ S.T, F, normals=np.asarray(mesh.vertex_normals) @ S.T))
+    return tuple(out)
+
+
+@lru_cache(maxsize=1)
+def _ball_data() -> MeshData:
+    from graspmatch.export.glb import mesh_data
+
+    ball = trimesh.creation.icosphere(subdivisions=2, radius=CONTACT_MARKER_RADIUS_M)
+    return mesh_data(np.asarray(ball.vertices), np.asarray(ball.faces), normals=np.asarray(ball.vertex_normals))
 
 
 def write_grasp_glb(
@@ -124,13 +177,7 @@ def write_grasp_glb(
     g = GLBWriter()
     obj_mat = g.material("object", OBJECT_RGBA, 0.6)
     skin_mat = g.material("skin", SKIN_RGBA, 0.75)
-    om = g.mesh(
-        "object",
-        np.asarray(object_mesh.vertices),
-        np.asarray(object_mesh.faces),
-        obj_mat,
-        normals=_object_normals(object_mesh),
-    )
+    om = g.mesh("object", _object_data(object_mesh), material=obj_mat)
     g.node("object", mesh=om)
 
     # skeleton: static transforms are the final grasp
@@ -145,22 +192,15 @@ def write_grasp_glb(
 
     if hand_geometry == "skinned":
         sk = skinned_hand(hand)
-        hm = g.mesh("hand", sk.vertices, sk.faces, skin_mat, normals=sk.normals, joints=sk.joints, weights=sk.weights)
+        hp = hand.params
+        hm = g.mesh("hand", _skin_data(hp.length_m, hp.breadth_m, hp.side), material=skin_mat)
         skin = g.skin("hand_skin", joint_nodes, sk.inverse_bind, skeleton=joint_nodes[0])
         g.node("hand", mesh=hm, skin=skin)
     else:
-        from graspmatch.hand.geometry import local_meshes
-
         carrier = segment_joint(hand)
-        S = hand.mirror
-        for i, mesh in enumerate(local_meshes(hand)):
-            V = np.asarray(mesh.vertices) @ S.T
-            F = np.asarray(mesh.faces)
-            if hand.params.side == "left":
-                F = F[:, ::-1]
+        for i, md in enumerate(_rigid_data(hand.params.length_m, hand.params.breadth_m, hand.params.side)):
             name = f"hand_{SEGMENT_NAMES[i]}"
-            m = g.mesh(name, V, F, skin_mat, normals=np.asarray(mesh.vertex_normals) @ S.T)
-            g.node(name, parent=joint_nodes[carrier[i]], mesh=m)
+            g.node(name, parent=joint_nodes[carrier[i]], mesh=g.mesh(name, md, material=skin_mat))
 
     if contact_points_object is not None:
         pts = np.asarray(contact_points_object, dtype=np.float64).reshape(-1, 3)
@@ -168,10 +208,7 @@ def write_grasp_glb(
         if len(names) != len(pts):
             raise ValueError(f"{len(names)} contact names for {len(pts)} contact points")
         red = g.material("contact", CONTACT_RGBA, 0.5)
-        ball = trimesh.creation.icosphere(subdivisions=2, radius=CONTACT_MARKER_RADIUS_M)
-        bm = g.mesh(
-            "contact", np.asarray(ball.vertices), np.asarray(ball.faces), red, normals=np.asarray(ball.vertex_normals)
-        )
+        bm = g.mesh("contact", _ball_data(), material=red)
         for name, p in zip(names, pts, strict=True):
             g.node(f"contact_{name}", mesh=bm, translation=p)
 
