@@ -62,6 +62,15 @@ def main() -> None:
                 f"write_outputs animation={animation}: {time.process_time() - c:.2f} s CPU, "
                 f"{time.perf_counter() - w:.2f} s wall"
             )
+    from graspmatch.export.gltf import write_grasp_glb
+    from graspmatch.export.openxr import openxr_joints
+
+    with tempfile.TemporaryDirectory() as d:
+        c = time.process_time()
+        for i, g in enumerate(res.grasps):
+            write_grasp_glb(Path(d) / f"{i}.glb", res.mesh, res.hand, g.q, g.T, g.contact_positions)
+            openxr_joints(res.hand, g.q, g.T)
+        print(f"one GLB (no animation) and its OpenXR joints: {(time.process_time() - c) / len(res.grasps):.3f} s CPU")
     obj = object_from_mesh(res.mesh)
     obj.signed_distance(np.zeros((1, 3)))
     c = time.process_time()

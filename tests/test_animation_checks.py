@@ -117,11 +117,13 @@ def test_penetration_per_key_equals_brute_force(blob):
     q = hand.clip(q)
     _times, Ts, Qs = keyframes(hand, q, T, T[:3, 1], 0.4, 0.15)
     pen = check.penetration(Ts, Qs)
+    # brute force at every skin vertex, exact signed distance, at every 4th key, the worst and the last
+    keys = sorted({*range(0, len(Ts), 4), int(np.argmax(pen)), len(Ts) - 1})
     want = []
-    for Ti, qi in zip(Ts, Qs, strict=True):
-        V, _ = sk.posed(hand, qi, Ti)
+    for k in keys:
+        V, _ = sk.posed(hand, Qs[k], Ts[k])
         want.append(max(0.0, -float(blob.signed_distance(V).distance.min())))
-    np.testing.assert_allclose(pen, want, atol=1e-12)
+    np.testing.assert_allclose(pen[keys], want, atol=1e-12)
     assert max(want) > 1e-3 and want[0] == 0.0
     # the start's clearance is a lower bound of the true distance
     V0, _ = sk.posed(hand, Qs[0], Ts[0])

@@ -16,10 +16,20 @@ Timeline (``DURATION_S`` = 1.2 s sampled at ``FPS`` = 30, 37 keys, linear interp
 The approach direction is the palm normal (out of the palm, toward the object): the hand comes
 from the back of the hand.  When that path meets the object, other directions are tried (away
 from the object's surface at the palm; blends of the two), and for each the smallest opening
-that keeps the hand out of the object.  Penetration is measured at every frame with the
-object's signed distance at every vertex of the skinned hand (:mod:`graspmatch.export.skinned`);
-the start is moved farther back (up to :data:`MAX_APPROACH_M`) while any of the hand is closer
-than :data:`MIN_START_CLEARANCE_M` to the object.
+that keeps the hand out of the object.  For each direction the start is moved farther back (up
+to :data:`MAX_APPROACH_M`) while any of the hand is closer than :data:`MIN_START_CLEARANCE_M` to
+the object (a lower bound of the distance: the object's k-DOP).
+
+Penetration is the object's signed distance at every vertex of the skinned hand
+(:mod:`graspmatch.export.skinned`), at every key, *exact*: the skin's vertices are grouped, each
+group with a sphere that holds it in the key's pose (:class:`_SkinGroups`); a narrow-band
+distance grid of the object (:mod:`graspmatch.export.distance_grid`, built once per object) clears
+the spheres that cannot reach the object and bounds the rest vertex by vertex from below; the
+object is queried exactly only where a bound could undercut the deepest point found (branch and
+bound).  Planning costs about a tenth of a second per grasp (README).  The final grasp pose may
+itself penetrate (synthesis checks fewer points than the skin has): the summary reports it per
+grasp (``final_penetration_m``) and says so in ``note`` when a key goes deeper than
+:data:`MAX_PENETRATION_M`.
 
 The final frame is exactly the grasp (``T_object_hand``, ``q``), so a viewer that does not play
 the animation shows the grasp.
