@@ -270,17 +270,20 @@ class _SkinGroups:
     def spheres(self, S: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Centres (frames, groups, 3) and radii (frames, groups) for skinning matrices
         (frames, 22, 4, 4)."""
-        Sj = S[:, self.joint, :3, :]  # (f, g, 3, 4)
-        c = self.centre
-        C = Sj[..., 0] * c[:, 0, None] + Sj[..., 1] * c[:, 1, None] + Sj[..., 2] * c[:, 2, None] + Sj[..., 3]
-        D = S[:, self.others, :3, :] - Sj[:, :, None]  # (f, g, m, 3, 4)
-        cm = c[:, None, :, None]
-        moved = D[..., 0] * cm[..., 0, :] + D[..., 1] * cm[..., 1, :] + D[..., 2] * cm[..., 2, :] + D[..., 3]
-        moved = np.sqrt((moved * moved).sum(axis=-1))
-        R = D[..., :3].reshape(*D.shape[:3], 9)
-        turn = np.sqrt((R * R).sum(axis=-1))
+        f, nj = S.shape[:2]
+        # every joint's skinning matrix applied to every group's centre: one matrix product
+        ch = np.append(self.centre, np.ones((self.n_groups, 1)), axis=1)
+        Y = (np.ascontiguousarray(S[:, :, :3, :]).reshape(-1, 4) @ ch.T).reshape(f, nj, 3, self.n_groups)
+        Y = Y.transpose(0, 3, 1, 2)  # (f, g, joint, 3)
+        g = np.arange(self.n_groups)
+        C = Y[:, g, self.joint]  # (f, g, 3)
+        moved = np.linalg.norm(Y[:, g[:, None], self.others] - C[:, :, None], axis=-1)  # (f, g, m)
+        # ||R_k - R_j||_F^2 = 6 - 2 tr(R_k^T R_j) for rotations
+        R = S[:, :, :3, :3]
+        tr = np.einsum("fkab,fjab->fkj", R, R)
+        turn = np.sqrt(np.maximum(6.0 - 2.0 * tr[:, self.others, self.joint[:, None]], 0.0))  # (f, g, m)
         rho = self.radius + (moved + turn * self.radius[None, :, None]).max(axis=-1)
-        return C, rho
+        return C, rho + SPHERE_MARGIN_M
 
     def members(self, groups: np.ndarray) -> np.ndarray:
         """Local indices of the vertices of the given groups."""
@@ -312,6 +315,9 @@ class _SkinGroups:
 
 #: Bind-pose cell size of a skin vertex group [m] (ours).
 GROUP_CELL_M = 0.010
+#: Added to every group sphere's radius against rounding (the trace form of ||R_k - R_j|| loses
+#: about 1e-8 of it) [m].
+SPHERE_MARGIN_M = 1e-6
 
 
 class _Checker:
@@ -383,7 +389,8 @@ class _Checker:
         blen = lens[which]
         k = np.arange(int(blen.sum())) - np.repeat(np.cumsum(blen) - blen, blen)
         idx = np.repeat(offs[which], blen) + k
-        return np.maximum(-self.grid.exact_minimum(P_u[idx], L_u[idx], np.repeat(f, blen), len(S)), 0.0)
+        m = self.grid.exact_minimum(P_u[idx], L_u[idx], np.repeat(f, blen), len(S), ids=idx)
+        return np.maximum(-m, 0.0)
 
     def start_clearance(self, T: FloatArray, q: FloatArray) -> float:
         """A lower bound of the distance of the whole skin to the object in one pose [m]."""

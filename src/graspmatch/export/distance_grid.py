@@ -222,7 +222,14 @@ class DistanceGrid:
         return (P @ N - d).max(axis=1)
 
     def exact_minimum(
-        self, P: FloatArray, lower: FloatArray, sets: np.ndarray, n_sets: int, below: float = 0.0, chunk: int = 64
+        self,
+        P: FloatArray,
+        lower: FloatArray,
+        sets: np.ndarray,
+        n_sets: int,
+        below: float = 0.0,
+        chunk: int = 32,
+        ids: np.ndarray | None = None,
     ) -> FloatArray:
         """Exact ``min(below, smallest signed distance)`` of each of ``n_sets`` point sets.
 
@@ -232,6 +239,7 @@ class DistanceGrid:
             sets: (n,) the set of each point, in 0 .. n_sets - 1.
             below: the result is clipped to at most this (0: only penetrations are resolved).
             chunk: points queried per set and round, in increasing order of their bound.
+            ids: (n,) optional: points with the same id are the same point (queried once).
 
         Returns:
             (n_sets,) per set ``min(below, min_i d(P_i))``; the object is queried only at points
@@ -248,6 +256,8 @@ class DistanceGrid:
         starts = np.searchsorted(cs, np.arange(n_sets))
         ends = np.searchsorted(cs, np.arange(n_sets), side="right")
         pos = starts.copy()
+        known_ids = np.zeros(0, dtype=np.int64)
+        known_d = np.zeros(0)
         while True:
             take = []
             for s in np.flatnonzero(pos < ends):
@@ -258,8 +268,20 @@ class DistanceGrid:
             idx = np.concatenate(take) if take else np.zeros(0, dtype=np.int64)
             if len(idx) == 0:
                 return best
-            d = self.obj.signed_distance(P[idx]).distance
-            self.last_queries += len(d)
+            if ids is None:
+                d = self.obj.signed_distance(P[idx]).distance
+                self.last_queries += len(d)
+            else:
+                key = ids[idx]
+                new, first = np.unique(key[~np.isin(key, known_ids)], return_index=True)
+                if len(new):
+                    rows = idx[~np.isin(key, known_ids)][first]
+                    dn = self.obj.signed_distance(P[rows]).distance
+                    self.last_queries += len(dn)
+                    known_ids = np.concatenate([known_ids, new])
+                    known_d = np.concatenate([known_d, dn])
+                order = np.argsort(known_ids)
+                d = known_d[order][np.searchsorted(known_ids[order], key)]
             np.minimum.at(best, sets[idx], d)
 
 
