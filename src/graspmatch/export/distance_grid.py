@@ -8,8 +8,8 @@ by the band and two cells.  Every node within :attr:`DistanceGrid.band` of the s
 object's exact signed distance (:meth:`graspmatch.objects.GraspObject.signed_distance`); those
 nodes are found from the triangles themselves (a node that close lies in some triangle's bounding
 box grown by the band and within the band of its plane), so only the narrow band is ever queried.
-Every other node holds a *lower bound*: ``+band`` outside; inside, minus the grid's diagonal (such
-a node is deeper than the band; a point near it is sent to an exact query).  The nodes off the band fall
+Every other node holds a *lower bound*: ``+band`` outside; inside, the value of the nearest node
+off that region less the distance to it (the signed distance is 1-Lipschitz).  The nodes off the band fall
 into connected regions that the band separates (it is more than a cell thick); a region touching
 the grid's border is outside, any other takes the sign of exact queries at its nodes.
 
@@ -129,9 +129,12 @@ class DistanceGrid:
                 self.exact_queries += len(members)
                 values[members] = dm
                 far[members] = False
-        # inside and off the band: deeper than `band`; no point of the grid is deeper than the grid's
-        # diagonal, a valid (if loose) lower bound that only ever sends a point to an exact query
-        values[inside] = -float(np.linalg.norm(self.hi - self.lo))
+        if inside.any():
+            # inside and off the band: the nearest other node's value less the distance to it (the
+            # signed distance is 1-Lipschitz)
+            dist, idx = ndimage.distance_transform_edt(inside.reshape(tuple(self.shape)), return_indices=True)
+            nearest = np.ravel_multi_index(tuple(i.ravel() for i in idx), tuple(self.shape))
+            values[inside] = values[nearest[inside]] - h * dist.ravel()[inside]
         self.values = values.reshape(tuple(self.shape))
         self._flat = values
         self._strides = np.array([self.shape[1] * self.shape[2], self.shape[2], 1], dtype=np.int64)
