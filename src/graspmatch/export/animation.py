@@ -15,10 +15,10 @@ Timeline (``DURATION_S`` = 1.2 s sampled at ``FPS`` = 30, 37 keys, linear interp
 
 The approach direction is the palm normal (out of the palm, toward the object): the hand comes
 from the back of the hand.  When that path meets the object, other directions are tried (away
-from the object's surface at the palm; blends of the two), and for each the smallest opening
-that keeps the hand out of the object.  For each direction the start is moved farther back (up
-to :data:`MAX_APPROACH_M`) while any of the hand is closer than :data:`MIN_START_CLEARANCE_M` to
-the object (a lower bound of the distance: the object's k-DOP).
+from the object's surface at the palm; blends of the two), and for each the pre-shape openings
+of :data:`OPENINGS` in turn, until the hand stays out of the object.  For each direction the
+start is moved farther back (up to :data:`MAX_APPROACH_M`) while any of the hand is closer than
+:data:`MIN_START_CLEARANCE_M` to the object (a lower bound of the distance: the object's k-DOP).
 
 Penetration is the object's signed distance at every vertex of the skinned hand
 (:mod:`graspmatch.export.skinned`), at every key, *exact*: the skin's vertices are grouped, each
@@ -62,8 +62,9 @@ MAX_PENETRATION_M = 2e-3
 
 #: Phase boundaries as fractions of the duration (ours).
 T_SHAPE_START, T_PREGRASP, T_CLOSE = 0.2, 0.55, 0.75
-#: Pre-shape openings tried, smallest first (fraction of the way from final back to open).
-OPENINGS = (0.4, 1.0)
+#: Pre-shape openings tried in this order (fraction of the way from final back to open): the
+#: default, one nearer the grasp's shape (fingers that wrap the object clear it better), open.
+OPENINGS = (0.4, 0.15, 1.0)
 
 #: An open, relaxed hand (degrees, ours): fingers slightly flexed and spread, thumb out of the
 #: palm plane.
@@ -462,7 +463,7 @@ def reach_and_grasp(
         return r.distance, r.closest
 
     # directions, most natural first, each with the start pushed back until the whole open hand
-    # is far enough from the object; openings, smallest first.  The first plan whose keys stay
+    # is far enough from the object; the openings in turn.  The first plan whose keys stay
     # within `accept` is taken, else the one that penetrates least.  A plan is first tried at the
     # key where the last plan penetrated most: when that key alone exceeds `accept` the plan is
     # set aside with that lower bound of its score, and checked in full only if no plan passes.
