@@ -1,7 +1,8 @@
 """Issue 16's export costs on a real scan: the reach_and_grasp planning per grasp, the object's
 distance grid, the skinned hand from its disk cache against a fresh build, and write_outputs.
 
-    python benchmarks/bench_animation.py [MESH]      (default: the YCB mustard bottle)
+    python benchmarks/bench_animation.py [MESH]      (default: the YCB mustard bottle;
+                                                      "builtin": the built-in spray bottle)
 
 CPU seconds (``time.process_time``) and wall seconds; the 2 cores are shared, so say the load.
 """
@@ -37,7 +38,8 @@ def _skin_process(cache: str) -> tuple[float, float]:
 
 
 def main() -> None:
-    mesh = Path(sys.argv[1]) if len(sys.argv) > 1 else DEFAULT
+    arg = sys.argv[1] if len(sys.argv) > 1 else str(DEFAULT)
+    mesh = None if arg == "builtin" else Path(arg)
     from graspmatch.export.animation import reach_and_grasp
     from graspmatch.export.distance_grid import DistanceGrid
     from graspmatch.objects import object_from_mesh
@@ -52,8 +54,8 @@ def main() -> None:
         f"from the disk cache {min(w[0] for w in warm):.3f} s CPU ({min(w[1] for w in warm):.3f} s wall, best of 3)"
     )
 
-    res = synthesize(str(mesh), units="m", seed=0)
-    print(f"{mesh.name}: {len(res.grasps)} ranked grasps")
+    res = synthesize(None, seed=0) if mesh is None else synthesize(str(mesh), units="m", seed=0)
+    print(f"{res.object.get('name')}: {len(res.grasps)} ranked grasps")
     for animation in (False, True):
         with tempfile.TemporaryDirectory() as d:
             c, w = time.process_time(), time.perf_counter()
@@ -86,7 +88,10 @@ def main() -> None:
             c = time.process_time()
             a = reach_and_grasp(res.hand, g.q, g.T, obj)
             per.append(time.process_time() - c)
-    print(f"reach_and_grasp per grasp: median {np.median(per):.3f} s CPU, max {max(per):.3f} s ({len(per)} plans)")
+    print(
+        f"reach_and_grasp per grasp: median {np.median(per):.3f} s CPU, mean {np.mean(per):.3f} s, "
+        f"max {max(per):.3f} s ({len(per)} runs)"
+    )
     for g in res.grasps:
         a = reach_and_grasp(res.hand, g.q, g.T, obj).summary()
         print(
