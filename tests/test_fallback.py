@@ -17,13 +17,15 @@ from graspmatch.database.store import load_database
 from graspmatch.fallback import (
     COMPACT_MIN_AREA_M2,
     RELAX_POSES,
+    SCALED_POSES,
     attempts,
     compact_triangles,
     is_sound,
     relax_steps,
+    scaled_record,
 )
 from graspmatch.hand.model import HandModel
-from graspmatch.params import FAST_RELAX_STEPS, Params
+from graspmatch.params import FAST_RELAX_STEPS, FAST_SCALED_POSES, Params
 from graspmatch.pipeline import synthesize
 from graspmatch.sampling import OrientedPoints
 from helpers import DATA
@@ -131,9 +133,18 @@ def test_fast_mode_fallback_order_and_reports():
     assert all(a.relaxed is None and a.fallback is None for a in first)
     # then the rest of the ranking and smaller triangles with the paper's tolerances, reported
     strict = [a for a in rest if a.relaxed is None]
-    assert {a.fallback["step"] for a in strict} == {"ranking", "triangle"}
+    assert {a.fallback["step"] for a in strict} == {"ranking", "triangle", "scaled"}
     assert sum(a.fallback["step"] == "ranking" for a in strict) == n - 10
     assert all(a.params.contact_distance_tol_m == Params().contact_distance_tol_m for a in strict)
+    assert all(a.params.contact_min_fraction == 1.0 for a in strict)
+    # the scaled poses come after the ranking and before any relaxation, each scale in order
+    steps = [a.fallback["step"] if a.relaxed is None else "relaxed" for a in rest]
+    first_scaled = steps.index("scaled")
+    assert "ranking" not in steps[first_scaled:] and "scaled" not in steps[:first_scaled]
+    assert steps[first_scaled : first_scaled + 2 * SCALED_POSES] == ["scaled"] * (2 * SCALED_POSES)
+    scaled = [a for a in strict if a.fallback["step"] == "scaled"]
+    assert [a.fallback["scale"] for a in scaled] == [k for k in FAST_SCALED_POSES for _ in range(SCALED_POSES)]
+    assert all(a.params.refine_max_gap_m > Params().refine_max_gap_m for a in scaled)
     # then every relaxation step in order, each named with its tolerances
     relaxed = [a for a in rest if a.relaxed is not None]
     assert [s.name for s in FAST_RELAX_STEPS] == sorted(
@@ -149,8 +160,30 @@ def test_fast_mode_fallback_order_and_reports():
     idx = [a.relaxed["index"] for a in relaxed]
     assert idx == sorted(idx)
     # each step said on the way (stderr in the CLI)
-    assert len(messages) == 1 + len(FAST_RELAX_STEPS) + 1
-    assert all(s.name in m for s, m in zip(FAST_RELAX_STEPS, messages[1:], strict=False))
+    assert len(messages) == 1 + 1 + len(FAST_RELAX_STEPS) + 1
+    assert "shrunk" in messages[1]
+    assert all(s.name in m for s, m in zip(FAST_RELAX_STEPS, messages[2:], strict=False))
+
+
+def test_scaled_record_shrinks_the_contacts_only():
+    rec = load_database(None).record("drill")
+    k = 0.55
+    small, gap = scaled_record(rec, k)
+    P, Q = rec.contact_positions, small.contact_positions
+    c0 = P.mean(axis=0)
+    np.testing.assert_allclose(Q - c0, k * (P - c0), atol=1e-12)
+    # every pairwise distance (so the alignment triangle) scales by k
+    iu = np.triu_indices(len(P), 1)
+    D = np.linalg.norm(P[:, None] - P[None], axis=2)[iu]
+    E = np.linalg.norm(Q[:, None] - Q[None], axis=2)[iu]
+    np.testing.assert_allclose(E, k * D, rtol=1e-9)
+    assert gap == pytest.approx((1 - k) * np.linalg.norm(P - c0, axis=1).max())
+    # the hand, normals and ids are the record's
+    np.testing.assert_array_equal(small.q, rec.q)
+    np.testing.assert_array_equal(small.T, rec.T)
+    np.testing.assert_array_equal(small.contact_normals, rec.contact_normals)
+    np.testing.assert_array_equal(small.contact_ids, rec.contact_ids)
+    assert rec.contact_positions is not small.contact_positions and np.allclose(rec.contact_positions, P)
 
 
 def test_fallback_stops_at_the_first_sound_grasp():
@@ -171,11 +204,11 @@ def _valid(g) -> bool:
     )
 
 
-def test_thin_rod_gets_a_reported_relaxed_grasp():
+def test_thin_rod_gets_a_reported_fallback_grasp():
     """A 1.8 cm rod is thinner than every built-in record's alignment triangle: the paper's
     stages find no alignment; the fallback gives a valid grasp and says how."""
     rod = trimesh.creation.cylinder(radius=0.009, height=0.12, sections=48)
-    with pytest.warns(UserWarning, match="relaxation step"):
+    with pytest.warns(UserWarning, match="no sound grasp"):
         r = synthesize(rod, seed=0)
     valid = [g for g in r.grasps if _valid(g)]
     assert valid
@@ -187,11 +220,15 @@ def test_thin_rod_gets_a_reported_relaxed_grasp():
             assert st["step"] in [s.name for s in FAST_RELAX_STEPS]
             assert st["contact_distance_tol_m"] > Params().contact_distance_tol_m
             assert 0 < st["contact_min_fraction"] < 1
-    assert any(c.get("relaxed") for c in r.candidates)
+        else:
+            assert g.fallback["step"] in ("ranking", "triangle", "scaled")
+            if g.fallback["step"] == "scaled":
+                assert g.fallback["scale"] in FAST_SCALED_POSES
+    assert any(c.get("relaxed") or c.get("fallback") for c in r.candidates)
     assert all(math.isfinite(g.quality.Q) and g.quality.Q > 0 for g in r.grasps)
     # and grasps.json says so
     data = r.to_json()
-    assert any(g.get("relaxed") for g in data["grasps"])
+    assert all(g.get("relaxed") or g.get("fallback") for g in data["grasps"])
 
 
 @pytest.mark.skipif(not DATA.is_dir(), reason=f"shared real data absent ({DATA})")

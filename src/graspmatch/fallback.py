@@ -12,7 +12,14 @@ candidate's in ``candidates``) and on stderr, never silently:
    (:func:`compact_triangles`): the paper picks "one of the largest possible triangles" for early
    rejection only, and on an object thinner than that triangle it rejects every alignment
    before the contact check can look at one.  Reported as ``fallback: {...}``, not relaxed;
-2. the relaxation steps of ``Params.relax_steps`` (fast mode: :data:`~graspmatch.params.FAST_RELAX_STEPS`), in
+2. *scaled poses* (``Params.scaled_poses``, fast mode: 0.75 then 0.55), with the paper's
+   tolerances: the best :data:`SCALED_POSES` poses again, their contacts shrunk toward their
+   centroid by each factor (:func:`scaled_record`): a grasp recorded on a larger object, closed
+   on this smaller one.  The shrunk contacts are aligned and must all pass the paper's contact
+   check; the hand is not scaled: it is placed by that fit, its contacts outside the object by at
+   most the shrink (plus 1 cm), and the refinement closes it (it moves contacts that far).  The
+   grasp must then be sound like any other.  Reported as ``fallback: {step: "scaled", ...}``;
+3. the relaxation steps of ``Params.relax_steps`` (fast mode: :data:`~graspmatch.params.FAST_RELAX_STEPS`), in
    order, each over the best :data:`RELAX_POSES` poses by E^w: a wider contact distance and
    normal tolerance, a fraction of the pose's contacts that may miss (the alignment
    triangle's never), and more smaller alignment triangles.  Reported as ``relaxed: {...}``.
@@ -42,6 +49,8 @@ RELAX_POSES = 10
 SOUND_MIN_CONTACTS = 3
 #: ... one of them on the thumb, and its hand at most this deep inside the object [m].
 SOUND_MAX_PENETRATION_M = 5e-3
+#: The scaled poses (``Params.scaled_poses``) try the best this many poses by E^w (ours).
+SCALED_POSES = 5
 #: Smallest area of a compact alignment triangle [m^2] (2 cm^2: a well-conditioned fit).
 COMPACT_MIN_AREA_M2 = 2e-4
 
@@ -101,6 +110,25 @@ def compact_triangles(record: GraspRecord, k: int, contact_names: list[str]) -> 
         if len(out) == k:
             break
     return [(ids[a], ids[b], ids[c]) for a, b, c in out]
+
+
+def scaled_record(record: GraspRecord, k: float) -> tuple[GraspRecord, float]:
+    """The record with its contacts' positions shrunk toward their centroid by ``k`` (normals,
+    joint angles and wrist pose unchanged), and the largest distance a contact moved [m].
+
+    Aligned and checked with the paper's tolerances, the shrunk contact set stands for the same
+    grasp closed on an object ``k`` times the size; the hand itself is not scaled: it is placed by
+    the shrunk set's fit, its contacts up to that distance (plus the paper's 1 cm) outside the
+    object, and the refinement closes it (its ``refine_max_gap_m`` is widened by as much).
+    """
+    P = record.contact_positions
+    c0 = P.mean(axis=0)
+    Pk = c0 + k * (P - c0)
+    gap = float(np.linalg.norm(P - Pk, axis=1).max())
+    contacts = [
+        c.model_copy(update={"position": tuple(float(x) for x in Pk[i])}) for i, c in enumerate(record.contacts)
+    ]
+    return record.model_copy(update={"contacts": contacts}), gap
 
 
 @dataclass(frozen=True)
@@ -164,6 +192,21 @@ def attempts(
                 None,
                 {"step": "triangle", "rank": r, "alignment_triangle": [contact_names[i] for i in tri]},
             )
+            if any(is_sound(g, contact_names) for g in grasps):
+                return
+    scales = tuple(params.scaled_poses or ())
+    if scales:
+        say(
+            f"no sound grasp yet; the best {SCALED_POSES} poses with their contacts shrunk to "
+            + ", ".join(f"{k:.0%}" for k in scales)
+            + " (the paper's tolerances)"
+        )
+    for k in scales:
+        for r, s in enumerate(scores[:SCALED_POSES], 1):
+            rec = db.record(s.pose)
+            rec_k, gap = scaled_record(rec, k)
+            p = params.with_(refine_max_gap_m=max(params.refine_max_gap_m, params.contact_distance_tol_m + gap))
+            yield Attempt(s, rec_k, p, True, None, {"step": "scaled", "rank": r, "scale": k})
             if any(is_sound(g, contact_names) for g in grasps):
                 return
     for k, st in enumerate(steps, 1):

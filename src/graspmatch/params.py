@@ -30,6 +30,12 @@ field                  ``paper``                ``fast``
 ``relax_steps``        ``()``                   :data:`FAST_RELAX_STEPS`: then these documented
                                                 contact-tolerance relaxations, each reported
 ``rank_sound_first``   False: rank by Q         True: sound grasps first, then by Q
+``scaled_poses``       ``()``                   :data:`FAST_SCALED_POSES`: before relaxing, the
+                                                best poses' contacts shrunk toward their centre
+                                                (objects smaller than the record's), the
+                                                paper's tolerances
+``link_collision``     False: penetration at    True: the links' volumes too, thin-wall safe
+                       skin points               (:mod:`graspmatch.thinwall`)
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -78,6 +84,13 @@ FAST_RELAX_STEPS: tuple[RelaxStep, ...] = (
 )
 
 
+#: Fast mode's contact-set scales for objects smaller than the record's (ours, issue 13;
+#: :mod:`graspmatch.fallback`): each pose's contacts are shrunk toward their centroid by these
+#: factors and aligned and checked with the paper's tolerances; the refinement then closes the
+#: (unscaled) hand onto the object.
+FAST_SCALED_POSES: tuple[float, ...] = (0.75, 0.55)
+
+
 #: Every difference between the modes (module docstring).  A preset field left at None in
 #: :class:`Params` takes its mode's value here.
 MODE_PRESETS: dict[str, dict[str, Any]] = {
@@ -89,6 +102,8 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "compact_triangles": 0,
         "relax_steps": (),
         "rank_sound_first": False,
+        "link_collision": False,
+        "scaled_poses": (),
     },
     "fast": {
         "search": "indexed",
@@ -98,6 +113,8 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "compact_triangles": 2,
         "relax_steps": FAST_RELAX_STEPS,
         "rank_sound_first": True,
+        "link_collision": True,
+        "scaled_poses": FAST_SCALED_POSES,
     },
 }
 
@@ -203,6 +220,16 @@ class Params:
     #: Rank the sound grasps (:func:`graspmatch.fallback.is_sound`) before the others, each group
     #: by Q; the paper ranks by Q alone.  None: the mode's (paper: False, fast: True).
     rank_sound_first: bool | None = None
+    #: Judge penetration by the links' volumes as well as skin points (:mod:`graspmatch.thinwall`):
+    #: pruning rejects a hand whose link passes through a part of the object, the refinement
+    #: pushes spheres inside the links out, and the reported penetration includes them.  A point
+    #: inside a 2 mm wall is never deeper than 1 mm, so a finger through it went unseen.  None:
+    #: the mode's (paper: False, fast: True).
+    link_collision: bool | None = None
+    #: Scales of a pose's contact set tried before the relaxation steps (:mod:`graspmatch.fallback`,
+    #: "scaled"): the record's object was larger than this one.  None: the mode's (paper: none,
+    #: fast: :data:`FAST_SCALED_POSES`).
+    scaled_poses: tuple[float, ...] | None = None
 
     # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------
     #: (ours) A potential contact point of a posed hand within this distance of the surface is a

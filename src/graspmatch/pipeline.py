@@ -170,7 +170,7 @@ def synthesize(
         if value is not None:
             changes[name] = value
     if not fallback:  # graspmatch.fallback off: no smaller triangles, no relaxation steps
-        changes.update(compact_triangles=0, relax_steps=())
+        changes.update(compact_triangles=0, relax_steps=(), scaled_poses=())
     params = Params.preset(mode, **changes)
     tendon_model = load_tendon_model(cast(Any, params.tendons))
     seconds: dict[str, float] = {}
@@ -449,6 +449,7 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
             skin_local=skin.local,
             params=p_att,
             optimise_wrist=bool(params.refine_wrist),
+            link_collision=bool(params.link_collision),
         )
         t_refine += time.perf_counter() - t
         t = time.perf_counter()

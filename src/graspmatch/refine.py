@@ -103,6 +103,24 @@ class Refinement:
     max_penetration_m: float
 
 
+def _with_link_spheres(hand: HandModel, seg: IntArray, loc: FloatArray) -> tuple[IntArray, FloatArray, FloatArray]:
+    """The skin samples followed by the links' spheres, with radii (0 for the samples)."""
+    from graspmatch.thinwall import link_spheres
+
+    ls = link_spheres(hand)
+    return (
+        np.concatenate([seg, ls.segment]),
+        np.concatenate([loc, ls.local]),
+        np.concatenate([np.zeros(len(seg)), ls.radius]),
+    )
+
+
+def _pierce_depth(hand: HandModel, q: FloatArray, T: FloatArray, sdf: SignedDistance) -> float:
+    from graspmatch.thinwall import pierce_depth
+
+    return pierce_depth(hand, q, T, lambda P: _query(sdf, P)[0])
+
+
 def _query(sdf: SignedDistance, p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     if len(p) == 0:
         return np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))
@@ -183,6 +201,7 @@ def refine_grasp(
     max_wrist_shift_m: float = 0.03,
     stall_window: int = 5,
     stall_fraction: float = 0.02,
+    link_collision: bool = False,
 ) -> Refinement:
     """Refine one grasp by damped least-squares IK (see the module docstring).
 
@@ -209,6 +228,8 @@ def refine_grasp(
             1.5 cm penetration the pruning stage lets through).
         stall_window, stall_fraction: stop when the least-squares cost has fallen by less than
             ``stall_fraction`` over the last ``stall_window`` iterations (no further progress).
+        link_collision: also push out spheres inside the links (centre distance minus radius)
+            and report a link through a part of the object (:mod:`graspmatch.thinwall`, ours).
 
     Returns:
         The :class:`Refinement`.
@@ -235,6 +256,9 @@ def refine_grasp(
         loc_s = np.asarray(skin_local, dtype=np.float64)
         if loc_s.shape != (len(seg_s), 3):
             raise ValueError(f"skin_local must have shape ({len(seg_s)}, 3), got {loc_s.shape}")
+    rad_s = np.zeros(len(seg_s))  # skin samples are points; link spheres have a radius
+    if link_collision:
+        seg_s, loc_s, rad_s = _with_link_spheres(hand, seg_s, loc_s)
     seg_c = np.array([hand.contact_points[i].segment for i in ids], dtype=np.int64)
     loc_c = np.array([hand.contact_points[i].local for i in ids], dtype=np.float64).reshape(-1, 3)
 
@@ -262,6 +286,7 @@ def refine_grasp(
     d_c0, targets, _ = _query(signed_distance, pc_o)
     moved = d_c0 <= P.refine_max_gap_m
     d_s, _, _ = _query(signed_distance, ps_o)
+    d_s = d_s - rad_s
     pen_before = float(max(0.0, -min(d_s.min(initial=np.inf), d_c0.min(initial=np.inf))))
     ref_p, ref_d = ps_o.copy(), d_s.copy()  # last exact look at each skin sample
 
@@ -277,6 +302,7 @@ def refine_grasp(
         reach = ref_d - np.linalg.norm(ps_o - ref_p, axis=1)
         cand = np.flatnonzero(reach < skin_margin_m)
         d, _, nrm = _query(signed_distance, ps_o[cand])
+        d = d - rad_s[cand]
         ref_p[cand], ref_d[cand] = ps_o[cand], d
         inside = d < 0.0
         pen_idx, pen_d, pen_n = cand[inside], d[inside], nrm[inside]
@@ -343,7 +369,10 @@ def refine_grasp(
     # exact deepest penetration; samples whose Lipschitz bound is >= 0 cannot be inside
     maybe_inside = np.flatnonzero(ref_d - np.linalg.norm(ps_o - ref_p, axis=1) < 0.0)
     d_s1, _, _ = _query(signed_distance, ps_o[maybe_inside])
+    d_s1 = d_s1 - rad_s[maybe_inside]
     pen_after = float(max(0.0, -min(d_s1.min(initial=np.inf), d_c1.min(initial=np.inf))))
+    if link_collision:  # a link through a wall is at least its radius deep, whatever the points say
+        pen_after = max(pen_after, _pierce_depth(hand, q, T, signed_distance))
     return Refinement(
         q=q,
         T_object_hand=T,

@@ -16,7 +16,9 @@ Pruning (Sec. III-C.2), vectorised over all candidates
 (b) *Collisions*: the 38 potential contact points of the posed hand
     (``hand.contact_positions(record.q)`` mapped by the new ``T_object_hand``) must not be deeper
     than ``max_penetration_m`` (1.5 cm) inside the object, by the exact signed distance
-    :meth:`~graspmatch.objects.GraspObject.signed_distance`, one call for all candidates.
+    :meth:`~graspmatch.objects.GraspObject.signed_distance`, one call for all candidates.  With
+    ``Params.link_collision`` (fast mode, ours), no link of the hand may pass through a part of
+    the object (:class:`graspmatch.thinwall.PierceCheck`): points alone miss a 2 mm wall.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from graspmatch.hand.model import HandModel
 from graspmatch.objects import GraspObject
 from graspmatch.params import Params
 from graspmatch.sampling import OrientedPoints
+from graspmatch.thinwall import PierceCheck
 
 
 def _contact_check(
@@ -134,6 +137,7 @@ class _Pruner:
         rest = np.setdiff1d(np.arange(m), tri.index)
         self.order = np.concatenate([rest, tri.index])
         self.H38 = hand.contact_positions(record.q)  # (38, 3) hand frame
+        self.pierce = PierceCheck(hand, record.q) if params.link_collision else None  # issue 13
         self.T_rec = record.T
 
     def __call__(self, cand: IntArray) -> _Kept:
@@ -159,4 +163,6 @@ class _Pruner:
         sd = self.obj.signed_distance(P38.reshape(-1, 3)).distance.reshape(len(T_new), -1)
         pen = np.maximum(-sd.min(axis=1), 0.0)
         ok = pen <= p.max_penetration_m
+        if self.pierce is not None and ok.any():  # no link through a part of the object (thin walls)
+            ok[ok] = ~self.pierce(T_new[ok], lambda P: self.obj.signed_distance(P).distance)
         return T_fit[ok], cand[ok], pen[ok], sd[ok], n_contact

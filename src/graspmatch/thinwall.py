@@ -1,0 +1,337 @@
+"""Penetration of the hand's link *volumes*, safe on thin walls (ours, issue 13).
+
+Why
+---
+The paper's collision check, and our refinement, measure penetration at points on the hand's
+skin (the 38 contact points; about 1500 skin samples 6 mm apart) by the object's exact signed
+distance.  A point inside a wall of thickness ``w`` is never deeper than ``w / 2``, so a finger
+pushed right *through* a 2 mm cup wall reads as at most 1 mm of penetration, and a wall between
+two samples is not seen at all.  This module measures the links themselves:
+
+* **Link spheres** (:func:`link_spheres`).  Every finger and thumb segment is a tapered capsule
+  from its proximal joint to the next (:mod:`graspmatch.hand.geometry`); it is covered by spheres
+  centred on its axis (radius interpolated between the two end radii) every ``spacing_m``.  The
+  palm, the convex hull of spheres (:func:`graspmatch.hand.geometry.palm_spheres`), is the union
+  of the spheres interpolated between them (centre and radius by the same convex weights), and
+  its surface is touched by those interpolated over each triple of spheres that spans a face of
+  the hull: they are sampled over every such triple.  For a sphere of centre ``c`` and radius
+  ``r`` the object's signed distance ``d(c)`` (1-Lipschitz) gives ``r - d(c)``, an upper bound on
+  how deep any point of the sphere is inside the object, and, for a flat wall, exactly how far
+  the sphere must move to clear it.  So a finger through a thin wall reads as about its radius
+  (6-15 mm), not half the wall.  Between two axis spheres ``h`` apart the link can be at most
+  ``(1 + |dr/dx|) h / 2`` deeper than the spheres say (:attr:`LinkSpheres.slack_m`).
+* **Piercing** (:func:`pierces`).  A straight piece of a link's axis between two points that are
+  both outside the object, but which crosses the surface, has material *inside the link* between
+  them: the link passes through a part of the object (a wall, a handle, a rim), however thin.  The
+  test is certified with the signed distance alone: a piece ``ab`` cannot meet the surface when
+  ``|d(a)| + |d(b)| >= |ab|`` (the two balls free of surface cover it) and crosses it when the
+  signs differ; other pieces are halved, at most ``levels`` times (down to 0.3 mm for the default
+  1 cm pieces: a part thinner than that is not seen).  Along a digit (knuckle to fingertip) an
+  inside stretch of the axis with outside axis on both sides counts too.  Pruning rejects
+  piercing candidates (fast mode, ``Params.link_collision``); a refined grasp that pierces has its
+  penetration reported as at least the radius of the link where it pierces.
+
+Cost (2 cores shared with other jobs, so an upper figure): see ``benchmarks/bench_thinwall.py``.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+
+from graspmatch.hand.model import HandModel
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+#: Signed distance of object-frame points (n, 3) -> (n,) [m], negative inside.
+Distance = Callable[[FloatArray], FloatArray]
+
+__all__ = [
+    "LinkSpheres",
+    "PierceCheck",
+    "PierceSkeleton",
+    "link_spheres",
+    "pierce_depth",
+    "pierce_skeleton",
+    "pierces",
+    "sphere_depth",
+]
+
+#: Axis sphere spacing for the refinement's penetration term and its final check [m] (ours): the
+#: links can be at most ~1 mm deeper than the spheres say.
+REFINE_SPACING_M = 2.0e-3
+#: Axis piece length of the piercing test (before halving) [m] (ours): most pieces along a finger
+#: that touches a surface are certified at once (the axis is a radius, 5-15 mm, from the surface).
+PIERCE_SPACING_M = 1.0e-2
+#: Halvings of an uncertain piece: 1 cm / 2^5 = 0.3 mm.
+PIERCE_LEVELS = 5
+#: The palm's interpolated spheres are placed at least this far apart [m] (ours): the palm is
+#: 1.7-2.8 cm thick, and the skin samples (6 mm) look at its palmar side point by point too.
+PALM_SPACING_M = 5.0e-3
+
+
+@dataclass(frozen=True)
+class LinkSpheres:
+    """Spheres inside the hand's links, fixed to segments (right-hand segment frames).
+
+    Attributes:
+        segment: (k,) segment index of each sphere.
+        local: (k, 3) its centre in that segment's frame [m].
+        radius: (k,) its radius [m].
+        slack_m: how much deeper than ``radius - d(centre)`` a finger link can be between two
+            neighbouring axis spheres [m].
+    """
+
+    segment: IntArray
+    local: FloatArray
+    radius: FloatArray
+    slack_m: float
+
+
+def _right(hand: HandModel) -> HandModel:
+    from dataclasses import replace
+
+    return type(hand)(replace(hand.params, side="right"))
+
+
+def _axis_samples(length: float, spacing: float) -> FloatArray:
+    n = max(int(np.ceil(length / spacing)), 1)
+    return np.linspace(0.0, length, n + 1)
+
+
+def _palm_face_triples(hand: HandModel) -> tuple[FloatArray, FloatArray, IntArray]:
+    """The palm's sphere centres (s, 3), radii (s,) and the triples of spheres (t, 3) whose
+    interpolated spheres touch a face of the hull (degenerate triples repeat an index)."""
+    from graspmatch.hand.geometry import local_meshes, palm_spheres
+
+    c, r = palm_spheres(hand)
+    mesh = local_meshes(hand)[0]
+    V = np.asarray(mesh.vertices)
+    dev = np.abs(np.linalg.norm(V[:, None] - c[None], axis=2) - r[None])
+    owner = dev.argmin(axis=1)  # every hull vertex lies on one of the spheres
+    tri = np.unique(np.sort(owner[np.asarray(mesh.faces)], axis=1), axis=0)
+    return c, r, tri
+
+
+@lru_cache(maxsize=8)
+def _link_spheres_cached(hand: HandModel, spacing: float) -> LinkSpheres:
+    segs: list[IntArray] = []
+    locs: list[FloatArray] = []
+    rads: list[FloatArray] = []
+    slack = 0.0
+    for i, seg in enumerate(hand.segments):
+        if seg.name == "palm":
+            c, r, tri = _palm_face_triples(hand)
+            pts, rr = [c], [r]
+            sp = max(spacing, PALM_SPACING_M)
+            for a, b, d in tri:
+                L = max(np.linalg.norm(c[a] - c[b]), np.linalg.norm(c[b] - c[d]), np.linalg.norm(c[a] - c[d]))
+                n = max(int(np.ceil(L / sp)), 1)
+                # barycentric grid on the triple (edges and vertices included)
+                u, v = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+                keep = u + v <= n
+                la, lb = u[keep] / n, v[keep] / n
+                ld = 1.0 - la - lb
+                pts.append(la[:, None] * c[a] + lb[:, None] * c[b] + ld[:, None] * c[d])
+                rr.append(la * r[a] + lb * r[b] + ld * r[d])
+            P, R = np.concatenate(pts), np.concatenate(rr)
+            # one sphere per sp-sized cell of centres, the largest (every one lies inside the hull)
+            key = np.floor(P / sp).astype(np.int64)
+            order = np.lexsort((-R, key[:, 2], key[:, 1], key[:, 0]))
+            _, first = np.unique(key[order], axis=0, return_index=True)
+            P, R = P[order[first]], R[order[first]]
+        else:
+            r0, r1 = seg.radius
+            x = _axis_samples(seg.length, spacing)
+            P = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+            R = r0 + (r1 - r0) * x / max(seg.length, 1e-12)
+            h = seg.length / max(len(x) - 1, 1)
+            slack = max(slack, (1.0 + abs(r1 - r0) / max(seg.length, 1e-12)) * h / 2)
+        segs.append(np.full(len(P), i, dtype=np.int64))
+        locs.append(P)
+        rads.append(R)
+    return LinkSpheres(np.concatenate(segs), np.concatenate(locs), np.concatenate(rads), float(slack))
+
+
+def link_spheres(hand: HandModel, spacing_m: float = REFINE_SPACING_M) -> LinkSpheres:
+    """Spheres covering the finger links (centres every ``spacing_m`` on each axis) and the
+    palm's hull surface (module docstring); a few hundred at the default 2 mm."""
+    return _link_spheres_cached(_right(hand), float(spacing_m))
+
+
+def sphere_depth(d_centre: FloatArray, radius: FloatArray) -> FloatArray:
+    """How deep each sphere reaches into the object: ``radius - d(centre)`` clipped at 0 [m]."""
+    return np.maximum(np.asarray(radius) - np.asarray(d_centre), 0.0)
+
+
+@dataclass(frozen=True)
+class PierceSkeleton:
+    """Axis points of the links and the straight pieces between them (right-hand frames).
+
+    Attributes:
+        segment, local: (k,) segment and (k, 3) segment-frame position of each axis point.
+        radius: (k,) the link's radius there [m].
+        edges: (e, 2) pieces of axis (pairs of points) that lie inside the hand.
+        chains: one (j,) array per digit: its axis points from the knuckle to the fingertip.
+    """
+
+    segment: IntArray
+    local: FloatArray
+    radius: FloatArray
+    edges: IntArray
+    chains: tuple[IntArray, ...]
+
+
+@lru_cache(maxsize=8)
+def _pierce_skeleton_cached(hand: HandModel, spacing: float) -> PierceSkeleton:
+    from graspmatch.hand.geometry import palm_spheres
+
+    seg_l: list[int] = []
+    loc_l: list[FloatArray] = []
+    rad_l: list[float] = []
+    edges: list[tuple[int, int]] = []
+    # the palm: sphere centres, each joined to its 4 nearest (the segment between two centres
+    # lies inside the hull, as does the sphere interpolated along it)
+    c, r = palm_spheres(hand)
+    for k in range(len(c)):
+        seg_l.append(0)
+        loc_l.append(c[k])
+        rad_l.append(float(r[k]))
+    D = np.linalg.norm(c[:, None] - c[None], axis=2)
+    for k in range(len(c)):
+        for j in np.argsort(D[k])[1:5]:
+            edges.append((min(k, int(j)), max(k, int(j))))
+    # the digits: consecutive axis points of each segment; a child's first point is its
+    # parent's last (the joint), so each digit's chain runs knuckle to fingertip
+    chains: list[list[int]] = []
+    chain_of: dict[int, int] = {}
+    for i, seg in enumerate(hand.segments):
+        if seg.name == "palm":
+            continue
+        x = _axis_samples(seg.length, spacing)
+        r0, r1 = seg.radius
+        ids = []
+        for xx in x:
+            ids.append(len(seg_l))
+            seg_l.append(i)
+            loc_l.append(np.array([xx, 0.0, 0.0]))
+            rad_l.append(float(r0 + (r1 - r0) * xx / max(seg.length, 1e-12)))
+        edges += list(itertools.pairwise(ids))
+        if seg.parent in chain_of:
+            ch = chain_of[seg.parent]
+            chains[ch] += ids[1:]  # the first point is the joint, already the parent's last
+        else:
+            ch = len(chains)
+            chains.append(list(ids))
+        chain_of[i] = ch
+    return PierceSkeleton(
+        np.array(seg_l, dtype=np.int64),
+        np.array(loc_l, dtype=np.float64),
+        np.array(rad_l, dtype=np.float64),
+        np.unique(np.array(edges, dtype=np.int64), axis=0),
+        tuple(np.array(ch, dtype=np.int64) for ch in chains),
+    )
+
+
+def pierce_skeleton(hand: HandModel, spacing_m: float = PIERCE_SPACING_M) -> PierceSkeleton:
+    """The links' axis points (every ``spacing_m`` along each finger segment, the palm's sphere
+    centres) and the pieces of axis between them."""
+    return _pierce_skeleton_cached(_right(hand), float(spacing_m))
+
+
+def pierces(
+    P: FloatArray,
+    skeleton: PierceSkeleton,
+    distance: Distance,
+    *,
+    levels: int = PIERCE_LEVELS,
+    d: FloatArray | None = None,
+) -> tuple[NDArray[np.bool_], FloatArray]:
+    """Whether each posed hand's links pass through a part of the object (module docstring).
+
+    Args:
+        P: (n, k, 3) the skeleton's axis points of n posed hands, object frame [m].
+        skeleton: the :class:`PierceSkeleton` the points come from.
+        distance: the object's signed distance (1-Lipschitz, negative inside).
+        levels: halvings of an uncertain piece of axis.
+        d: (n, k) the signed distances at ``P`` when already known.
+
+    Returns:
+        (n,) True where some link pierces, and (n,) the largest link radius at a piercing [m]
+        (0 where none): the least the hand must move to clear it.
+    """
+    n, k = P.shape[:2]
+    if d is None:
+        d = np.asarray(distance(P.reshape(-1, 3)), dtype=np.float64).reshape(n, k)
+    out = np.zeros(n, dtype=bool)
+    depth = np.zeros(n)
+    rad = skeleton.radius
+    # along each digit: an inside stretch with outside axis before and after it
+    for ch in skeleton.chains:
+        inside = d[:, ch] < 0.0
+        outside = ~inside
+        before = np.maximum.accumulate(outside, axis=1)
+        after = np.maximum.accumulate(outside[:, ::-1], axis=1)[:, ::-1]
+        hit = inside & before & after
+        rows = hit.any(axis=1)
+        out |= rows
+        depth = np.maximum(depth, np.where(hit, rad[ch][None, :], 0.0).max(axis=1, initial=0.0))
+    # pieces with both ends outside: certify, halve the uncertain ones
+    e = skeleton.edges
+    pose = np.repeat(np.arange(n), len(e))
+    A = P[:, e[:, 0]].reshape(-1, 3)
+    B = P[:, e[:, 1]].reshape(-1, 3)
+    dA, dB = d[:, e[:, 0]].ravel(), d[:, e[:, 1]].ravel()
+    r_e = np.tile(np.minimum(rad[e[:, 0]], rad[e[:, 1]]), n)
+    for _ in range(levels):
+        unsure = (dA > 0.0) & (dB > 0.0) & (dA + dB < np.linalg.norm(B - A, axis=1)) & ~out[pose]
+        if not unsure.any():
+            break
+        A, B, dA, dB, pose, r_e = A[unsure], B[unsure], dA[unsure], dB[unsure], pose[unsure], r_e[unsure]
+        M = 0.5 * (A + B)
+        dM = np.asarray(distance(M), dtype=np.float64).reshape(-1)
+        inside = dM < 0.0
+        if inside.any():  # material between two outside points: a piercing
+            out[pose[inside]] = True
+            np.maximum.at(depth, pose[inside], r_e[inside])
+        # both halves of the others go on
+        A, B = np.concatenate([A, M]), np.concatenate([M, B])
+        dA, dB = np.concatenate([dA, dM]), np.concatenate([dM, dB])
+        pose, r_e = np.concatenate([pose, pose]), np.concatenate([r_e, r_e])
+    return out, depth
+
+
+class PierceCheck:
+    """The piercing test of one hand posture under many wrist poses (pruning's form).
+
+    ``PierceCheck(hand, q)(T_object_hand, distance)``: (n,) True where the hand, posed by the
+    joint angles ``q`` (21,) and each of the wrist poses (n, 4, 4), has a link through a part of
+    the object.
+    """
+
+    def __init__(self, hand: HandModel, q: FloatArray, spacing_m: float = PIERCE_SPACING_M) -> None:
+        self.skeleton = pierce_skeleton(hand, spacing_m)
+        sk = self.skeleton
+        self.H = hand.points_on_segments(hand.forward(np.asarray(q, dtype=np.float64)), sk.segment, sk.local)
+
+    def __call__(self, T_object_hand: FloatArray, distance: Distance) -> NDArray[np.bool_]:
+        T = np.asarray(T_object_hand, dtype=np.float64).reshape(-1, 4, 4)
+        if len(T) == 0:
+            return np.zeros(0, dtype=bool)
+        P = np.einsum("nij,kj->nki", T[:, :3, :3], self.H) + T[:, None, :3, 3]
+        return pierces(P, self.skeleton, distance)[0]
+
+
+def pierce_depth(hand: HandModel, q: FloatArray, T_object_hand: FloatArray, distance: Distance) -> float:
+    """The largest link radius where the posed hand pierces the object, 0 if it does not [m]
+    (the refined grasp's final check)."""
+    sk = pierce_skeleton(hand)
+    P = hand.points_on_segments(hand.forward(np.asarray(q, dtype=np.float64)), sk.segment, sk.local)
+    T = np.asarray(T_object_hand, dtype=np.float64)
+    P = P @ T[:3, :3].T + T[:3, 3]
+    return float(pierces(P[None], sk, distance)[1][0])
