@@ -31,7 +31,12 @@ two samples is not seen at all.  This module measures the links themselves:
   piercing candidates (fast mode, ``Params.link_collision``); a refined grasp that pierces has its
   penetration reported as at least the radius of the link where it pierces.
 
-Cost (2 cores shared with other jobs, so an upper figure): see ``benchmarks/bench_thinwall.py``.
+Cost (``benchmarks/bench_thinwall.py``, 200 candidates on the mug, drill and softball records'
+own meshes, 2 cores shared with other jobs, load ~10, so upper figures): the piercing test
+4.3 ms per candidate against 1.9 ms for the 38-point check it follows (about 100 distance
+queries per candidate: 86 axis points, then the halvings); pruning runs it only on the candidates
+that passed the other checks (tens to ~150 per synthesis).  The refinement with the 439 link
+spheres took 310 ms per grasp against 222 ms without.
 """
 
 from __future__ import annotations
