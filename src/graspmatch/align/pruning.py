@@ -25,7 +25,9 @@ Pruning (Sec. III-C.2), vectorised over all candidates
     the YCB baseball (9,000 valid alignments) this took the collision check from 4.9 s to 1.2 s
     (under load).  The exact signed distances of the kept alignments (``max_penetration``,
     ``contact_signed_distance`` of :class:`~graspmatch.align.pose.AlignmentResult`) are computed
-    when first read.
+    when first read.  With
+    ``Params.link_collision`` (fast mode, ours), no link of the hand may pass through a part of
+    the object (:class:`graspmatch.thinwall.PierceCheck`): points alone miss a 2 mm wall.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from graspmatch.hand.model import HandModel
 from graspmatch.objects import GraspObject
 from graspmatch.params import Params
 from graspmatch.sampling import OrientedPoints
+from graspmatch.thinwall import PierceCheck
 
 
 def _contact_check(
@@ -167,6 +170,7 @@ class _Pruner:
         rest = np.setdiff1d(np.arange(m), tri.index)
         self.order = np.concatenate([rest, tri.index])
         self.H38 = hand.contact_positions(record.q)  # (38, 3) hand frame
+        self.pierce = PierceCheck(hand, record.q) if params.link_collision else None  # issue 13
         self.T_rec = record.T
 
     def __call__(self, cand: IntArray) -> _Kept:
@@ -191,4 +195,6 @@ class _Pruner:
         P38 = np.einsum("nij,kj->nki", T_new[:, :3, :3], self.H38) + T_new[:, None, :3, 3]
         deep = too_deep(self.obj, self.index.bound, P38.reshape(-1, 3), p.max_penetration_m)
         ok = ~deep.reshape(len(T_new), -1).any(axis=1)
+        if self.pierce is not None and ok.any():  # no link through a part of the object (thin walls)
+            ok[ok] = ~self.pierce(T_new[ok], lambda P: self.obj.signed_distance(P).distance)
         return T_fit[ok], cand[ok], n_contact
