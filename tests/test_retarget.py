@@ -381,10 +381,20 @@ def test_import_a_few_real_grasps(tmp_path, monkeypatch):
         assert sph["radius"] == pytest.approx(reach + 0.02)
         assert db.region_mask(rec).sum() > 0
         assert model.contact_names[rec.contact_ids[0]] == rec.contacts[0].name
+    # the mesh is kept as binary PLY and loads as the same mesh as the source's ASCII PLY
+    from graspmatch.objects import load_object
+
+    stored = out / "meshes" / "007_tuna_fish_can.ply"
+    assert b"format binary_little_endian" in stored.read_bytes()[:200]
+    a, b = load_object(stored, units="m", up="+z"), load_object(YCB / "007_tuna_fish_can.ply", units="m", up="+z")
+    np.testing.assert_array_equal(a.mesh.vertices, b.mesh.vertices)
+    np.testing.assert_array_equal(a.mesh.faces, b.mesh.faces)
     before = {f.name: f.read_text() for f in (out / "records").glob("*.json")}
+    mesh_before = stored.read_bytes()
     code, _ = _import_cli(*args)
     assert code == 0
     assert {f.name: f.read_text() for f in (out / "records").glob("*.json")} == before
+    assert stored.read_bytes() == mesh_before
 
 
 def test_named_database_not_built_yet(tmp_path, monkeypatch):

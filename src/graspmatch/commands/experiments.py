@@ -49,6 +49,15 @@ def experiments_cmd(
         str | None,
         typer.Option("--objects", help="With --only-database: comma-separated object ids to evaluate (default: all)."),
     ] = None,
+    jobs: Annotated[
+        int,
+        typer.Option(
+            "--jobs",
+            min=0,
+            help="Worker processes for the independent queries (0: every core; 1: none). "
+            "The results do not depend on it.",
+        ),
+    ] = 0,
 ) -> None:
     """Reproduce the paper's results section (Sec. VI) on our data and write a report."""
     from rich.console import Console
@@ -87,7 +96,14 @@ def experiments_cmd(
 
             chosen = [o.strip() for o in objects.split(",") if o.strip()] if objects else None
             write_human_report(
-                tmp, database, data_dir=data_dir, seed=seed, poses=2 if quick else 5, objects=chosen, progress=note
+                tmp,
+                database,
+                data_dir=data_dir,
+                seed=seed,
+                poses=2 if quick else 5,
+                objects=chosen,
+                progress=note,
+                jobs=jobs,
             )
             typer.echo(str(out / "report_human.md"))
             return

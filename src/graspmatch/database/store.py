@@ -37,7 +37,7 @@ from graspmatch.params import Params
 from graspmatch.sampling import sample_oriented_points
 
 DB_FORMAT = "graspmatch.database"
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 #: The ``database.json`` version this graspmatch reads and writes.
 DB_VERSION = 1
 
@@ -241,7 +241,10 @@ def pose_epsilon(values: np.ndarray, params: Params) -> float:
 
 
 def compute_pose_features(
-    db: Database, params: Params = Params(), progress: Callable[[str], None] | None = None
+    db: Database,
+    params: Params = Params(),
+    progress: Callable[[str], None] | None = None,
+    jobs: int | None = None,
 ) -> list[PoseFeatures]:
     """Eq. 5: w_ik = matchCount(Q_i, P_ik) / (sum_{l != i} matchCount(P_l, P_ik) + smoothing).
 
@@ -249,30 +252,121 @@ def compute_pose_features(
     within epsilon_i of P_ik; the denominator counts features of the other poses.  The
     smoothing term (``params.weight_smoothing``, one pseudo-match) keeps a feature found in no
     other pose finite.
+
+    The numerator is a Monte-Carlo count over random pairs of the region's points at the paper's
+    density (1000 per cm^2).  Above :data:`MAX_REGION_FEATURES` pairs it is counted on that many
+    pairs and scaled up by ``pairs / MAX_REGION_FEATURES`` (:func:`region_match_counts`): the
+    same expected count, at a bounded cost per pose.  The records are grouped by object (one mesh
+    load and one surface sample per object) and the objects shared out over ``jobs`` forked
+    processes (None: every core); every record's counts depend only on the record, so the result
+    is the same for any number of jobs.
     """
     from graspmatch.features import scaled
 
     alpha = params.alpha_m_per_rad
     hand_vals = [record_features(r).values for r in db.records]
     eps = [pose_epsilon(v, params) for v in hand_vals]
+    nums = _numerators(db, params, hand_vals, eps, progress, jobs)
     # every pose's hand features in one tree (the same counts as one tree per pose, in one query
-    # per pose instead of one per pair of poses)
-    owner = np.concatenate([np.full(len(v), i) for i, v in enumerate(hand_vals)])
+    # per pose instead of one per pair of poses), less the pose's own features
     all_hand = cKDTree(np.concatenate([scaled(v, alpha) for v in hand_vals]))
     out = []
-    for i, r in enumerate(db.records):
-        if progress:
-            progress(r.name)
-        pts = db.region_points(r, params)
-        of = object_features(pts, density_per_m2=params.features_per_m2, seed=params.seed + 1)
-        tree = cKDTree(of.scaled(alpha), balanced_tree=False, compact_nodes=False)
-        Pi = scaled(hand_vals[i], alpha)
-        num = tree.query_ball_point(Pi, eps[i], return_length=True).astype(float)
-        hits = all_hand.query_ball_point(Pi, eps[i])
-        den = np.array([np.count_nonzero(owner[np.asarray(h, dtype=np.int64)] != i) for h in hits], dtype=float)
-        w = num / (den + params.weight_smoothing)
+    for i in range(len(db.records)):
+        P = scaled(hand_vals[i], alpha)
+        den = all_hand.query_ball_point(P, eps[i], return_length=True) - cKDTree(P).query_ball_point(
+            P, eps[i], return_length=True
+        )
+        w = nums[i] / (den.astype(float) + params.weight_smoothing)
         out.append(PoseFeatures(hand_vals[i], w, eps[i]))
     return out
+
+
+#: Most random region pairs the Eq. 5 numerator is counted on per pose (more are scaled from
+#: these).  At this many pairs a count's relative standard deviation is below 1 % wherever the
+#: full-density count is above 10,000 x (pairs / 40,000), i.e. for the features that carry weight.
+MAX_REGION_FEATURES = 40_000
+
+
+def region_match_counts(pts, P: np.ndarray, eps: float, params: Params) -> np.ndarray:
+    """Estimated matchCount(Q_i, P_ik) of Eq. 5: the number of the region's pair features (at
+    ``params.features_per_m2``) within ``eps`` of each scaled hand feature ``P`` (k, 3)."""
+    full = max(round(pts.area_m2 * params.features_per_m2), 1)
+    count = min(full, MAX_REGION_FEATURES)
+    of = object_features(pts, count, seed=params.seed + 1)
+    tree = cKDTree(of.scaled(params.alpha_m_per_rad), balanced_tree=False, compact_nodes=False)
+    num = tree.query_ball_point(P, eps, return_length=True).astype(float)
+    return num * (full / count)
+
+
+def _object_numerators(
+    db: Database, idx: list[int], params: Params, hand_vals: list[np.ndarray], eps: list[float]
+) -> list[np.ndarray]:
+    from graspmatch.features import scaled
+
+    return [
+        region_match_counts(
+            db.region_points(db.records[i], params), scaled(hand_vals[i], params.alpha_m_per_rad), eps[i], params
+        )
+        for i in idx
+    ]
+
+
+_NUM_CTX: tuple[Any, ...] | None = None  # what the forked numerator workers inherit
+
+
+def _numerator_work(idx: list[int]) -> list[np.ndarray]:
+    assert _NUM_CTX is not None
+    return _object_numerators(*_NUM_CTX[:1], idx, *_NUM_CTX[1:])
+
+
+def _numerators(
+    db: Database,
+    params: Params,
+    hand_vals: list[np.ndarray],
+    eps: list[float],
+    progress: Callable[[str], None] | None,
+    jobs: int | None,
+) -> list[np.ndarray]:
+    """Eq. 5 numerators of every record, grouped by object, in forked workers when it pays."""
+    import multiprocessing as mp
+
+    groups: dict[str, list[int]] = {}
+    for i, r in enumerate(db.records):
+        groups.setdefault(f"{db.mesh_path(r)}|{r.object.units}|{r.object.up}", []).append(i)
+    work = list(groups.values())
+    n_jobs = min(_resolve_jobs(jobs), len(work))
+    nums: list[np.ndarray | None] = [None] * len(db.records)
+
+    def done(idx: list[int], res: list[np.ndarray]) -> None:
+        for i, n in zip(idx, res, strict=True):
+            nums[i] = n
+            if progress:
+                progress(db.records[i].name)
+
+    if n_jobs <= 1 or "fork" not in mp.get_all_start_methods():
+        for idx in work:
+            done(idx, _object_numerators(db, idx, params, hand_vals, eps))
+    else:
+        global _NUM_CTX
+        _NUM_CTX = (db, params, hand_vals, eps)
+        try:
+            # largest objects first, so no worker is left with a big one at the end
+            order = sorted(range(len(work)), key=lambda k: -len(work[k]))
+            with mp.get_context("fork").Pool(n_jobs) as pool:
+                for k, res in zip(order, pool.imap(_numerator_work, [work[k] for k in order]), strict=True):
+                    done(work[k], res)
+        finally:
+            _NUM_CTX = None
+    return [n if n is not None else np.zeros(0) for n in nums]
+
+
+def _resolve_jobs(jobs: int | None) -> int:
+    if jobs is not None and jobs > 0:
+        return int(jobs)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
 
 
 def region_points(obj: GraspObject, region, params: Params = Params(), base_dir: Path | None = None):

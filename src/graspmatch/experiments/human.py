@@ -28,6 +28,7 @@ import statistics
 import time
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -144,6 +145,29 @@ def _source_file(rec: GraspRecord, data_dir: Path | None) -> Path | None:
     return None
 
 
+@dataclass(eq=False)
+class _EvalContext:
+    """What every object's evaluation reads (built once; the forked workers inherit it)."""
+
+    human: Database
+    builtin: Database
+    weights: LeaveOutWeights
+    groups: dict[str, list[GraspRecord]]
+    src_hand: Any
+    data_dir: Path | None
+    seed: int
+    poses: int
+    synth_jobs: int | None
+
+
+_CTX: _EvalContext | None = None
+
+
+def _object_work(oid: str) -> dict[str, Any]:
+    assert _CTX is not None
+    return _evaluate_object(_CTX, oid)
+
+
 def evaluate_human_database(
     database: str | Path = "ycb-affordance",
     *,
@@ -152,14 +176,18 @@ def evaluate_human_database(
     poses: int = 5,
     objects: list[str] | None = None,
     progress: Progress | None = None,
+    jobs: int | None = None,
 ) -> dict[str, Any]:
-    """Run the leave-one-object-out evaluation (see the module docstring); JSON-ready results."""
-    from graspmatch.hand.model import HandModel, HandParams
-    from graspmatch.pipeline import synthesize
-    from graspmatch.retarget import contactmap
-    from graspmatch.retarget.core import posed_hand_surface
+    """Run the leave-one-object-out evaluation (see the module docstring); JSON-ready results.
+
+    ``jobs``: worker processes, one object at a time each (None or 0: every core; 1: in this
+    process).  Every object's row depends only on the object, so the results are the same for
+    any number of jobs (only the seconds differ).
+    """
+    import multiprocessing as mp
+
+    from graspmatch.pipeline import resolve_jobs
     from graspmatch.retarget.graspit import load_graspit_hand
-    from graspmatch.retarget.ycb_affordance import read_grasp_pickle
 
     note = progress or (lambda stage, frac: None)
     params = Params(seed=seed)
@@ -167,72 +195,35 @@ def evaluate_human_database(
     builtin = load_database("builtin")
     note("human database: features and weights", 0.0)
     weights = LeaveOutWeights(human, params)
+    builtin.pose_features(params)
     src_hand = load_graspit_hand(_hand_dir(human, data_dir))
+    _source_surface(src_hand)
     groups: dict[str, list[GraspRecord]] = {}
     for r in human.records:
         groups.setdefault(object_of(r), []).append(r)
     chosen = sorted(groups) if objects is None else [o for o in sorted(groups) if o in objects]
+    n_jobs = min(resolve_jobs(jobs), max(len(chosen), 1))
+    if "fork" not in mp.get_all_start_methods():
+        n_jobs = 1
+    ctx = _EvalContext(human, builtin, weights, groups, src_hand, data_dir, seed, poses, 1 if n_jobs > 1 else jobs)
     rows: list[dict[str, Any]] = []
-    all_refs: list[float] = []
-    times: dict[str, list[float]] = {"human": [], "builtin": []}
-    for k, oid in enumerate(chosen):
-        note(f"human database: {oid}", k / max(len(chosen), 1))
-        recs = groups[oid]
-        obj = human.object(recs[0])
-        S = contactmap.object_samples(obj.mesh, contactmap.N_SAMPLES, contactmap.SAMPLE_SEED)
-        maps = []
-        for r in recs:
-            f = _source_file(r, data_dir)
-            if f is None:
-                continue
-            g = read_grasp_pickle(f, src_hand.n_dofs)
-            V, F, _ = src_hand.posed_mesh(g.dofs, g.T_object_palm)
-            Ts = [g.T_object_palm @ T for T in src_hand.link_transforms(g.dofs)]
-            surf = _source_surface(src_hand)
-            maps.append(contactmap.contact_map(S, surf.posed(Ts), V, F))
-        refs = (
-            [max(contactmap.iou(maps[i], maps[j]) for j in range(len(maps)) if j != i) for i in range(len(maps))]
-            if len(maps) >= 2
-            else []
-        )
-        all_refs += refs
-        row: dict[str, Any] = {
-            "object": oid,
-            "human_grasps": len(maps),
-            "reference": float(np.median(refs)) if refs else None,
-        }
-        for label, db in (("human", LeaveOutDatabase(human, weights, {oid})), ("builtin", builtin)):
-            t0 = time.perf_counter()
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    res = synthesize(obj, database=db, poses=poses, seed=seed)
-                grasps, err = [g.to_json() for g in res.grasps], None
-            except NoGraspError as e:
-                grasps, err = [], str(e)
-            dt = time.perf_counter() - t0
-            times[label].append(dt)
-            top = grasps[:3]
-            scores = []
-            for g in top:
-                h = HandModel(HandParams(**g["hand"]))
-                m = contactmap.contact_map(
-                    S, *posed_hand_surface(h, h.angles_from_dict(g["joint_angles"]), np.asarray(g["T_object_hand"]))
-                )
-                scores.append(max((contactmap.iou(m, hm) for hm in maps), default=0.0))
-            row[label] = {
-                "score": max(scores, default=0.0),
-                "top3_scores": scores,
-                "top3_poses": [g["pose"] for g in top],
-                "valid_top3": [_grasp_valid(g) for g in top],
-                "max_penetration_mm": [round(g["max_penetration_m"] * 1000, 2) for g in top],
-                "contacts_achieved": [g["contacts_achieved"] for g in top],
-                "seconds": dt,
-                "error": err,
-            }
-            ref = row["reference"]
-            row[label]["reaches_reference"] = None if ref is None else bool(row[label]["score"] >= ref)
-        rows.append(row)
+    t0 = time.perf_counter()
+    if n_jobs <= 1:
+        for k, oid in enumerate(chosen):
+            note(f"human database: {oid}", k / max(len(chosen), 1))
+            rows.append(_evaluate_object(ctx, oid))
+    else:
+        global _CTX
+        _CTX = ctx
+        try:
+            with mp.get_context("fork").Pool(n_jobs) as pool:
+                for k, row in enumerate(pool.imap(_object_work, chosen)):
+                    rows.append(row)
+                    note(f"human database: {row['object']} ({k + 1}/{len(chosen)})", (k + 1) / len(chosen))
+        finally:
+            _CTX = None
+    wall = time.perf_counter() - t0
+    all_refs = [x for r in rows for x in r.pop("_refs")]
     with_ref = [r for r in rows if r["reference"] is not None]
     summary: dict[str, Any] = {
         "database": str(human.root),
@@ -244,20 +235,95 @@ def evaluate_human_database(
     for label in ("human", "builtin"):
         sc = [r[label]["score"] for r in rows]
         valid = [v for r in rows for v in r[label]["valid_top3"]]
+        secs = [r[label]["seconds"] for r in rows]
         summary[label] = {
             "median_score": float(np.median(sc)) if sc else None,
             "objects_reaching_reference": sum(bool(r[label]["reaches_reference"]) for r in with_ref),
             "top3_grasps": len(valid),
             "top3_valid": sum(valid),
             "objects_without_grasp": sum(1 for r in rows if not r[label]["top3_poses"]),
-            "median_seconds": statistics.median(times[label]) if times[label] else None,
+            "median_seconds": statistics.median(secs) if secs else None,
         }
-    if times["human"] and times["builtin"]:
+    both = [r for r in with_ref if r["human"]["score"] > r["builtin"]["score"]]
+    summary["objects_human_above_builtin"] = len(both)
+    if rows:
         summary["time_ratio_human_over_builtin"] = (
             summary["human"]["median_seconds"] / summary["builtin"]["median_seconds"]
         )
     note("human database: done", 1.0)
-    return {"summary": summary, "objects": rows, "seed": seed, "poses": poses}
+    return {
+        "summary": summary,
+        "objects": rows,
+        "seed": seed,
+        "poses": poses,
+        "timing": {"jobs": n_jobs, "wall_s": wall},
+    }
+
+
+def _evaluate_object(ctx: _EvalContext, oid: str) -> dict[str, Any]:
+    """One object's row: its human maps and reference, and both databases' top-3 scores."""
+    from graspmatch.hand.model import HandModel, HandParams
+    from graspmatch.pipeline import synthesize
+    from graspmatch.retarget import contactmap
+    from graspmatch.retarget.core import posed_hand_surface
+    from graspmatch.retarget.ycb_affordance import read_grasp_pickle
+
+    src_hand = ctx.src_hand
+    recs = ctx.groups[oid]
+    obj = ctx.human.object(recs[0])
+    S = contactmap.object_samples(obj.mesh, contactmap.N_SAMPLES, contactmap.SAMPLE_SEED)
+    maps = []
+    for r in recs:
+        f = _source_file(r, ctx.data_dir)
+        if f is None:
+            continue
+        g = read_grasp_pickle(f, src_hand.n_dofs)
+        V, F, _ = src_hand.posed_mesh(g.dofs, g.T_object_palm)
+        Ts = [g.T_object_palm @ T for T in src_hand.link_transforms(g.dofs)]
+        surf = _source_surface(src_hand)
+        maps.append(contactmap.contact_map(S, surf.posed(Ts), V, F))
+    refs = (
+        [max(contactmap.iou(maps[i], maps[j]) for j in range(len(maps)) if j != i) for i in range(len(maps))]
+        if len(maps) >= 2
+        else []
+    )
+    row: dict[str, Any] = {
+        "object": oid,
+        "human_grasps": len(maps),
+        "reference": float(np.median(refs)) if refs else None,
+        "_refs": refs,
+    }
+    for label, db in (("human", LeaveOutDatabase(ctx.human, ctx.weights, {oid})), ("builtin", ctx.builtin)):
+        t0 = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = synthesize(obj, database=db, poses=ctx.poses, seed=ctx.seed, jobs=ctx.synth_jobs)
+            grasps, err = [g.to_json() for g in res.grasps], None
+        except NoGraspError as e:
+            grasps, err = [], str(e)
+        dt = time.perf_counter() - t0
+        top = grasps[:3]
+        scores = []
+        for g in top:
+            h = HandModel(HandParams(**g["hand"]))
+            m = contactmap.contact_map(
+                S, *posed_hand_surface(h, h.angles_from_dict(g["joint_angles"]), np.asarray(g["T_object_hand"]))
+            )
+            scores.append(max((contactmap.iou(m, hm) for hm in maps), default=0.0))
+        row[label] = {
+            "score": max(scores, default=0.0),
+            "top3_scores": scores,
+            "top3_poses": [g["pose"] for g in top],
+            "valid_top3": [_grasp_valid(g) for g in top],
+            "max_penetration_mm": [round(g["max_penetration_m"] * 1000, 2) for g in top],
+            "contacts_achieved": [g["contacts_achieved"] for g in top],
+            "seconds": dt,
+            "error": err,
+        }
+        ref = row["reference"]
+        row[label]["reaches_reference"] = None if ref is None else bool(row[label]["score"] >= ref)
+    return row
 
 
 _SURFACES: dict[int, Any] = {}

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -154,16 +153,18 @@ def _record_payload(rt: Retargeter, obj, g: SourceGrasp, res) -> dict[str, Any]:
     }
 
 
-def _process_object(task: tuple[str, str, list[SourceGrasp], bool]) -> tuple[float, list[tuple[SourceGrasp, str, Any]]]:
+def _process_object(
+    task: tuple[str, str, list[SourceGrasp], bool],
+) -> tuple[float, list[tuple[SourceGrasp, str, Any]], bytes | None]:
     """Retarget every grasp of one object: (CPU seconds, [(grasp, "ok", (figures, payload)) or
-    (grasp, "skip", reason)])."""
+    (grasp, "skip", reason)], the bytes to store for its mesh or None when nothing imported)."""
     c0 = time.process_time()
     return _object_items(task, c0)
 
 
 def _object_items(
     task: tuple[str, str, list[SourceGrasp], bool], c0: float
-) -> tuple[float, list[tuple[SourceGrasp, str, Any]]]:
+) -> tuple[float, list[tuple[SourceGrasp, str, Any]], bytes | None]:
     import warnings
 
     from graspmatch.errors import GraspmatchError
@@ -177,7 +178,7 @@ def _object_items(
             warnings.simplefilter("ignore")
             obj = load_object(mesh_path, units="m", up="+z", name=object_id)
     except GraspmatchError as e:
-        return time.process_time() - c0, [(g, "skip", f"mesh does not load: {e}") for g in grasps]
+        return time.process_time() - c0, [(g, "skip", f"mesh does not load: {e}") for g in grasps], None
     samples = object_samples(obj.mesh) if with_iou else None
     out: list[tuple[SourceGrasp, str, Any]] = []
     for g in grasps:
@@ -201,7 +202,8 @@ def _object_items(
             )
             continue
         out.append((g, "ok", (res.figures(), payload)))
-    return time.process_time() - c0, out
+    mesh_bytes = _stored_mesh_bytes(Path(mesh_path)) if any(st == "ok" for _, st, _ in out) else None
+    return time.process_time() - c0, out, mesh_bytes
 
 
 # --------------------------------------------------------------------------------------------
@@ -213,11 +215,27 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _copy_mesh(root: Path, src: Path, object_id: str) -> str:
+def _stored_mesh_bytes(src: Path) -> bytes:
+    """The bytes the database keeps for a source mesh: a PLY as binary PLY of its vertex
+    positions and triangles (the same mesh when loaded, read 2-3x faster than YCB's ASCII PLY),
+    any other format as it is."""
+    if src.suffix.lower() != ".ply":
+        return src.read_bytes()
+    import trimesh
+
+    raw = trimesh.load(str(src), process=False)
+    if not isinstance(raw, trimesh.Trimesh):
+        return src.read_bytes()
+    mesh = trimesh.Trimesh(vertices=np.asarray(raw.vertices), faces=np.asarray(raw.faces), process=False)
+    return bytes(mesh.export(file_type="ply", encoding="binary"))
+
+
+def _copy_mesh(root: Path, src: Path, object_id: str, data: bytes | None = None) -> str:
     dest = root / "meshes" / f"{object_id}{src.suffix.lower()}"
-    if not dest.exists() or _sha(dest) != _sha(src):
+    data = _stored_mesh_bytes(src) if data is None else data
+    if not dest.exists() or _sha(dest) != hashlib.sha256(data).hexdigest():
         tmp = dest.with_name(dest.name + ".tmp")
-        shutil.copyfile(src, tmp)
+        tmp.write_bytes(data)
         tmp.replace(dest)
     return dest.relative_to(root).as_posix()
 
@@ -299,7 +317,7 @@ def import_ycb_affordance(
             continue
         tasks.append((oid, str(mesh), by_object[oid], with_iou))
 
-    results: list[tuple[str, list[tuple[SourceGrasp, str, Any]]]] = []
+    results: list[tuple[str, list[tuple[SourceGrasp, str, Any]], bytes | None]] = []
     total = len(tasks)
     cpu = 0.0
     if processes <= 1 or total <= 1:
@@ -310,8 +328,8 @@ def import_ycb_affordance(
         pool = ProcessPoolExecutor(max_workers=processes, initializer=_init_worker, initargs=(rt,))
         outputs = pool.map(_process_object, tasks)
     try:
-        for i, (t, (c, r)) in enumerate(zip(tasks, outputs, strict=True)):
-            results.append((t[1], r))
+        for i, (t, (c, r, b)) in enumerate(zip(tasks, outputs, strict=True)):
+            results.append((t[1], r, b))
             cpu += c
             if progress:
                 progress(t[0], i + 1, total)
@@ -324,7 +342,7 @@ def import_ycb_affordance(
     names = HandModel().contact_names
     hp = rt.size.params
     written: set[str] = set()
-    for mesh_path, items in results:
+    for mesh_path, items, mesh_bytes in results:
         mesh_rel = None
         for g, status, payload in items:
             if status != "ok":
@@ -332,7 +350,7 @@ def import_ycb_affordance(
                 continue
             figures, rec = payload
             if mesh_rel is None:
-                mesh_rel = _copy_mesh(root, Path(mesh_path), g.object_id)
+                mesh_rel = _copy_mesh(root, Path(mesh_path), g.object_id, mesh_bytes)
             contacts = [
                 RecordContact(id=i, name=names[i], position=tuple(p), normal=tuple(n))  # type: ignore[arg-type]
                 for i, p, n in zip(rec["ids"], rec["positions"], rec["normals"], strict=True)
