@@ -326,3 +326,17 @@ def _figure_map(out: Path) -> dict[str, str]:
         if k in m:
             out_map[k] = m[k]
     return out_map
+
+
+def test_results_do_not_depend_on_the_number_of_jobs(quick, tmp_path):
+    """The queries run in parallel by default; one process gives the same results.json."""
+    args = ["experiments", "--out", tmp_path / "one", "--quick", "--quiet", "--jobs", "1"]
+    if DATA.is_dir():
+        args += ["--data", DATA]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        code, res = run_cli(*args)
+    assert code == 0, res.output
+    one = json.loads((tmp_path / "one" / "results.json").read_text())
+    default = json.loads((quick / "results.json").read_text())
+    assert one == default

@@ -186,7 +186,7 @@ def synthesize(
         if isinstance(database, Database)
         else load_database(None if database in (None, "builtin") else database)
     )
-    hand = HandModel()
+    hand = HandModel(db.hand_params())  # the records' own hand (issue 9: retargeted databases)
     mass = float(mass_kg) if mass_kg is not None else mass_from_volume(obj.volume_m3)
     task_obj = resolve_task(task, mass)
     task_name = str(task) if str(task) == "gravity" else str(Path(task).resolve())

@@ -108,7 +108,9 @@ def experiments_cmd(
             typer.echo(str(out / "report_human.md"))
             return
         run_experiments(
-            tmp, ExperimentConfig.make(quick=quick, seed=seed, data_dir=data_dir, database=database), progress=note
+            tmp,
+            ExperimentConfig.make(quick=quick, seed=seed, data_dir=data_dir, database=database, jobs=jobs),
+            progress=note,
         )
     if not quiet:
         err.print(

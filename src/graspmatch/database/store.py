@@ -106,6 +106,16 @@ class Database:
                 return r
         raise DatabaseError(f"{self.root}: no record named {name!r}; records: {', '.join(self.names)}")
 
+    def hand_params(self):
+        """The hand the records were recorded with (:class:`graspmatch.hand.anatomy.HandParams`):
+        their shared size, or the default hand when they have none in common.  Synthesis poses
+        this hand, since the records' joint angles and wrist poses hold for it (an imported human
+        database is retargeted to a hand of the source hand's proportions, not the default's)."""
+        from graspmatch.hand.anatomy import HandParams
+
+        sizes = {r.hand.params() for r in self.records}
+        return sizes.pop() if len(sizes) == 1 else HandParams()
+
     def mesh_path(self, record: GraspRecord) -> Path:
         return (self.root / record.object.mesh).resolve()
 

@@ -101,14 +101,17 @@ class ExperimentConfig:
     #: a database of human grasps (``ycb-affordance`` or a folder) for the leave-one-object-out
     #: section (:mod:`graspmatch.experiments.human`); None: not run
     database: str | None = None
+    #: worker processes for the independent queries (None or 0: every core; 1: none); the
+    #: results do not depend on it
+    jobs: int | None = None
 
     @classmethod
     def make(cls, quick: bool = False, seed: int = 0, data_dir: Path | None = None,
-             database: str | None = None) -> ExperimentConfig:
+             database: str | None = None, jobs: int | None = None) -> ExperimentConfig:
         if quick:
             return cls(True, seed, poses=2, timing_repeats=1, data_dir=data_dir, render_size=(320, 240),
-                       database=database)
-        return cls(False, seed, data_dir=data_dir, database=database)
+                       database=database, jobs=jobs)
+        return cls(False, seed, data_dir=data_dir, database=database, jobs=jobs)
 
 
 @dataclass
@@ -213,17 +216,19 @@ def run_experiments(
     times: dict[str, dict[str, list[float]]] = {}
     # warm-up outside the timings: imports, HiGHS, first KD-trees
     run_query(keys[0], objects[keys[0][0]], _query_region(*keys[0]), db=db, mode="fast", poses=1, seed=config.seed)
-    for qi, key in enumerate(keys):
+    items = [(key, mode, rep) for key in keys for mode in ("fast", "paper") for rep in range(config.timing_repeats)]
+    samples: dict[tuple[tuple[str, bool], str], list[float]] = {}
+    for k, ((key, mode, rep), run) in enumerate(
+        zip(items, _map_queries(_table2_query, items, objects, db, config), strict=True)
+    ):
+        note(f"Table II: {_query_label(key)}, {mode} mode", 0.25 + 0.35 * (k + 1) / len(items))
+        samples.setdefault((key, mode), []).append(run if isinstance(run, float) else run.seconds)
+        if rep == 0:
+            assert not isinstance(run, float)
+            runs[(mode, key[0], key[1])] = run
+    for key in keys:
         for mode in ("fast", "paper"):
-            note(f"Table II: {_query_label(key)}, {mode} mode", 0.25 + 0.35 * qi / len(keys))
-            samples = []
-            for rep in range(config.timing_repeats):
-                run = run_query(key, objects[key[0]], _query_region(*key), db=db, mode=mode, poses=config.poses,
-                                seed=config.seed)
-                samples.append(run.seconds)
-                if rep == 0:
-                    runs[(mode, key[0], key[1])] = run
-            times.setdefault(_query_label(key), {})[mode] = samples
+            times.setdefault(_query_label(key), {})[mode] = samples[(key, mode)]
     R.results["table2"] = {f"{m}|{k0}|{int(k1)}": r.summary() for (m, k0, k1), r in runs.items()}
     R.timings["per_query"] = {
         q: {m: {"median_s": statistics.median(v), "samples_s": v} for m, v in d.items()} for q, d in times.items()
@@ -414,7 +419,7 @@ def run_experiments(
         from graspmatch.experiments.human import evaluate_human_database
 
         R.results["human"] = evaluate_human_database(config.database, data_dir=config.data_dir, seed=config.seed,
-                                                     poses=config.poses, progress=note)
+                                                     poses=config.poses, progress=note, jobs=config.jobs)
 
     # ------------------------------------------------------------ physical validation (MuJoCo)
     note("physical validation (MuJoCo)", 0.9)
@@ -433,6 +438,59 @@ def run_experiments(
     (out / "timings.json").write_text(json.dumps(_jsonable(R.timings), indent=1) + "\n")
     note("done", 1.0)
     return R
+
+
+@dataclass(eq=False)
+class _QueryContext:
+    """What the forked query workers read (inherited, not pickled)."""
+
+    objects: dict[str, GraspObject]
+    db: Database
+    config: ExperimentConfig
+    jobs: int | None
+
+
+_QCTX: _QueryContext | None = None
+
+
+def _table2_query(item: tuple[tuple[str, bool], str, int]) -> QueryRun | float:
+    """One Table II synthesis: the run for the first repeat, only its seconds for the others."""
+    assert _QCTX is not None
+    key, mode, rep = item
+    c = _QCTX
+    run = run_query(key, c.objects[key[0]], _query_region(*key), db=c.db, mode=mode, poses=c.config.poses,
+                    seed=c.config.seed, jobs=c.jobs)
+    return run if rep == 0 else run.seconds
+
+
+def _real_query(item: tuple[str, GraspObject]) -> QueryRun:
+    assert _QCTX is not None
+    f, o = item
+    c = _QCTX
+    return run_query((f, False), o, None, db=c.db, mode="fast", poses=c.config.poses, seed=c.config.seed, jobs=c.jobs)
+
+
+def _map_queries(fn: Callable[[Any], Any], items: list[Any], objects: dict[str, GraspObject], db: Database,
+                 config: ExperimentConfig) -> list[Any]:
+    """``fn`` over the items in order, in ``config.jobs`` forked processes (each synthesis then
+    runs in one process; in this process, with the synthesis's own workers, when 1).  Each
+    query's result depends only on the query, so nothing but the seconds depends on the jobs."""
+    import multiprocessing as mp
+
+    from graspmatch.pipeline import resolve_jobs
+
+    global _QCTX
+    n_jobs = min(resolve_jobs(config.jobs), len(items))
+    if "fork" not in mp.get_all_start_methods():
+        n_jobs = 1
+    _QCTX = _QueryContext(objects, db, config, 1 if n_jobs > 1 else config.jobs)
+    try:
+        if n_jobs <= 1:
+            return [fn(it) for it in items]
+        with mp.get_context("fork").Pool(n_jobs) as pool:
+            return pool.map(fn, items, chunksize=1)
+    finally:
+        _QCTX = None
 
 
 def _matrix_outputs(R: ExperimentResults, name: str, M: MatchMatrix, stem_E: str, stem_Ew: str,
@@ -471,9 +529,9 @@ def _real_meshes(R: ExperimentResults, db: Database, cols: list[str], params: Pa
     M = reorder(score_matrix(db, [MatrixQuery(f.rsplit(".", 1)[0], o, None, k) for f, o, k in objs], params), cols)
     _matrix_outputs(R, "real_matrix", M, "real_E", "real_Ew", "Real meshes: E", "Real meshes: E^w")
     grasps: list[dict[str, Any]] = []
-    for i, (f, o, kinds) in enumerate(objs):
+    real_runs = _map_queries(_real_query, [(f, o) for f, o, _ in objs], {}, db, cfg)
+    for i, ((f, o, kinds), run) in enumerate(zip(objs, real_runs, strict=True)):
         note(f"real meshes: {f}", 0.8 + 0.15 * i / len(objs))
-        run = run_query((f, False), o, None, db=db, mode="fast", poses=cfg.poses, seed=cfg.seed)
         top = run.grasps[0] if run.grasps else None
         R.timings.setdefault("real_s", {})[f] = run.seconds
         entry: dict[str, Any] = {"file": f, "up": o.up, "kinds": list(kinds),

@@ -142,8 +142,11 @@ def run_query(
     seed: int = 0,
     tendons: str | None = None,
     mass_kg: float | None = None,
+    jobs: int | None = None,
 ) -> QueryRun:
     """Synthesise grasps for one query and keep everything it reports, timed.
+
+    ``jobs``: the synthesis's worker processes (None: every core; the result does not depend on it).
 
     When every candidate is pruned (:class:`NoGraspError`) the run still lists the candidate
     poses: the error's ``candidates`` when it carries them, else their scores (from the same,
@@ -153,7 +156,15 @@ def run_query(
     t0 = time.perf_counter()
     try:
         res = synthesize(
-            obj, region=region, database=db, poses=poses, seed=seed, mode=mode, tendons=tendons, mass_kg=mass_kg
+            obj,
+            region=region,
+            database=db,
+            poses=poses,
+            seed=seed,
+            mode=mode,
+            tendons=tendons,
+            mass_kg=mass_kg,
+            jobs=jobs,
         )
     except NoGraspError as e:
         seconds = time.perf_counter() - t0
