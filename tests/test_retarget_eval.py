@@ -27,3 +27,19 @@ def test_leave_out_weights_equal_a_database_built_without_the_object():
         np.testing.assert_allclose(got.values, exp.values)
         np.testing.assert_allclose(got.weights, exp.weights, rtol=1e-9)
         assert got.epsilon == exp.epsilon
+
+
+def test_synthesis_hand_is_the_records_own():
+    """The records' shared hand size is the one synthesis poses; mixed sizes fall back to the default."""
+    from graspmatch.hand.anatomy import HandParams
+
+    db = load_database("builtin")
+    assert db.hand_params() == HandParams()
+    small = [
+        r.model_copy(update={"hand": r.hand.model_copy(update={"length_m": 0.151, "breadth_m": 0.102})})
+        for r in db.records
+    ]
+    same = Database(db.root, small, "retargeted")
+    assert same.hand_params() == HandParams(0.151, 0.102, "right")
+    mixed = Database(db.root, small[:3] + db.records[3:], "mixed")
+    assert mixed.hand_params() == HandParams()
