@@ -1,9 +1,9 @@
 """Benchmark: one match query against the human database (``db import ycb-affordance``, ~300
 poses) and against the built-in 17-pose database, in one run.
 
-For each database: the feature and weight cache is built once (timed, from scratch into a
-temporary copy of the cache folder's key: the database's own cache is removed first only with
-``--rebuild``), then each repeat computes the query's features (the same for both databases) and
+For each database: the feature and weight cache is built once (timed; the database's own cache
+is removed first only with ``--rebuild``; the build uses every core, one object per worker), then
+each repeat computes the query's features (the same for both databases) and
 E, E^w of every pose (:func:`graspmatch.match.match_scores`).  Prints the medians and the ratio of
 the per-query times (features + scores).  The query is a real scan (default: the YCB mustard
 bottle) or ``builtin:NAME``.
@@ -14,16 +14,23 @@ Run: ``python benchmarks/bench_match_human.py [--database ycb-affordance] [--mes
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from pathlib import Path
 
-from graspmatch.commands.match import load_query
 from graspmatch.database.store import load_database
 from graspmatch.match import match_scores, query_features
 from graspmatch.params import Params
+from graspmatch.query import load_query
 
 DEFAULT_MESH = Path(__file__).resolve().parents[2] / "shared" / "data" / "ycb" / "006_mustard_bottle.ply"
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and its finished worker processes."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def main() -> None:
@@ -41,14 +48,16 @@ def main() -> None:
         if args.rebuild and cache.exists() and name != "builtin":
             cache.unlink()
         t0 = time.perf_counter()
-        c0 = time.process_time()
+        c0 = _cpu()
         db.pose_features(params)
         t1 = time.perf_counter()
+        cpu = _cpu() - c0
         db.pose_features(params)  # now from the cache
         t2 = time.perf_counter()
         print(
             f"database {name}: {len(db)} poses; cache ready in {t1 - t0:.1f} s "
-            f"({time.process_time() - c0:.1f} CPU-s; {'built' if args.rebuild else 'built or read'}), "
+            f"({cpu:.1f} CPU-s with its workers; {'built' if args.rebuild else 'built or read'}; "
+            f"load average {os.getloadavg()[0]:.1f}), "
             f"read again in {t2 - t1:.2f} s"
         )
     q = load_query(args.mesh, units=args.units)
