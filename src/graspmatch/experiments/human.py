@@ -244,8 +244,8 @@ def evaluate_human_database(
             "objects_without_grasp": sum(1 for r in rows if not r[label]["top3_poses"]),
             "median_seconds": statistics.median(secs) if secs else None,
         }
-    both = [r for r in with_ref if r["human"]["score"] > r["builtin"]["score"]]
-    summary["objects_human_above_builtin"] = len(both)
+    summary["objects_human_above_builtin"] = sum(r["human"]["score"] > r["builtin"]["score"] for r in with_ref)
+    summary["objects_builtin_above_human"] = sum(r["builtin"]["score"] > r["human"]["score"] for r in with_ref)
     if rows:
         summary["time_ratio_human_over_builtin"] = (
             summary["human"]["median_seconds"] / summary["builtin"]["median_seconds"]
@@ -366,6 +366,11 @@ def markdown_section(doc: Any, res: dict[str, Any]) -> None:
                 "top-3 grasps valid (Q > 0, pen. <= 5 mm, >= 3 contacts with thumb)",
                 f"{h['top3_valid']} / {h['top3_grasps']}",
                 f"{b['top3_valid']} / {b['top3_grasps']}",
+            ),
+            (
+                f"objects where this database scores higher (of {n})",
+                s.get("objects_human_above_builtin", "-"),
+                s.get("objects_builtin_above_human", "-"),
             ),
             ("objects without a grasp", h["objects_without_grasp"], b["objects_without_grasp"]),
             ("median synthesis time (s)", _f(h["median_seconds"]), _f(b["median_seconds"])),
