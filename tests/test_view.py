@@ -271,35 +271,64 @@ def test_cli_serves_on_a_printed_free_port(result_dir: Path) -> None:
         proc.wait(timeout=10)
 
 
-# ------------------------------------------------------------------ glTF animations (issue 16's GLBs)
+# ------------------------------------------------------------------ the reach-and-grasp clip (issue 16's GLBs)
+
+#: The clip the tests add: the wrist moves in from OFFSET and turns TURN_DEG about z, in CLIP_S.
+CLIP_S = 1.2
+OFFSET = np.array([0.0, -0.15, 0.02])
+TURN_DEG = 60.0
 
 
-def _with_animation(glb: bytes, name: str) -> bytes:
-    """``glb`` with a 1 s translation animation of its first node added (JSON and BIN chunks rewritten)."""
+def _glb_parts(glb: bytes) -> tuple[dict, bytearray]:
     import struct
 
     n_json = struct.unpack_from("<I", glb, 12)[0]
     doc = json.loads(glb[20 : 20 + n_json])
     rest = glb[20 + n_json :]
     n_bin = struct.unpack_from("<I", rest, 0)[0]
-    binary = bytearray(rest[8 : 8 + n_bin])
+    return doc, bytearray(rest[8 : 8 + n_bin])
+
+
+def _with_clip(glb: bytes, name: str = "reach_and_grasp") -> bytes:
+    """``glb`` (a skinned-hand GLB) with a clip added: the wrist node moves from its static place +
+    OFFSET, turned by TURN_DEG about z, to its static pose in CLIP_S (two linear keyframes)."""
+    import struct
+
+    from scipy.spatial.transform import Rotation
+
+    doc, binary = _glb_parts(glb)
     while len(binary) % 4:
         binary.append(0)
-    times = np.array([0.0, 1.0], np.float32).tobytes()
-    moves = np.array([[0, 0, 0], [0, 0, 0.05]], np.float32).tobytes()
+    wi = next(i for i, n in enumerate(doc["nodes"]) if n.get("name") == "wrist")
+    w = doc["nodes"][wi]
+    t_static = np.asarray(w.get("translation", [0, 0, 0]), float)
+    q_static = Rotation.from_quat(w.get("rotation", [0, 0, 0, 1]))
+    q_start = Rotation.from_euler("z", TURN_DEG, degrees=True) * q_static
+    arrays = [
+        (np.array([0.0, CLIP_S], np.float32), "SCALAR", {"min": [0.0], "max": [CLIP_S]}),
+        (np.array([t_static + OFFSET, t_static], np.float32), "VEC3", {}),
+        (np.array([q_start.as_quat(), q_static.as_quat()], np.float32), "VEC4", {}),
+    ]
     views = doc.setdefault("bufferViews", [])
     accessors = doc.setdefault("accessors", [])
-    for data, kind, extra in ((times, "SCALAR", {"min": [0.0], "max": [1.0]}), (moves, "VEC3", {})):
-        views.append({"buffer": 0, "byteOffset": len(binary), "byteLength": len(data)})
+    first = len(accessors)
+    for data, kind, extra in arrays:
+        raw = data.tobytes()
+        views.append({"buffer": 0, "byteOffset": len(binary), "byteLength": len(raw)})
         accessors.append({"bufferView": len(views) - 1, "componentType": 5126, "count": 2, "type": kind, **extra})
-        binary += data
+        binary += raw
     doc["buffers"][0]["byteLength"] = len(binary)
-    t, v = len(accessors) - 2, len(accessors) - 1
     doc["animations"] = [
         {
             "name": name,
-            "samplers": [{"input": t, "output": v, "interpolation": "LINEAR"}],
-            "channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}}],
+            "samplers": [
+                {"input": first, "output": first + 1, "interpolation": "LINEAR"},
+                {"input": first, "output": first + 2, "interpolation": "LINEAR"},
+            ],
+            "channels": [
+                {"sampler": 0, "target": {"node": wi, "path": "translation"}},
+                {"sampler": 1, "target": {"node": wi, "path": "rotation"}},
+            ],
         }
     ]
     js = json.dumps(doc).encode()
@@ -308,21 +337,190 @@ def _with_animation(glb: bytes, name: str) -> bytes:
     return b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body
 
 
-def test_glb_animations_become_a_layer(result_dir: Path, tmp_path: Path) -> None:
-    from graspmatch.viewer._scene import glb_animation_names
+@pytest.fixture(scope="module")
+def clip_dir(result_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The result folder with the clip added to grasp #1's GLB only."""
+    d = _copy(result_dir, tmp_path_factory.mktemp("clip") / "r")
+    (d / "grasp_01.glb").write_bytes(_with_clip((d / "grasp_01.glb").read_bytes()))
+    return d
 
-    d = _copy(result_dir, tmp_path / "anim")
-    assert glb_animation_names((d / "grasp_01.glb").read_bytes()) == []
-    (d / "grasp_01.glb").write_bytes(_with_animation((d / "grasp_01.glb").read_bytes(), "reach_and_grasp"))
-    assert glb_animation_names((d / "grasp_01.glb").read_bytes()) == ["reach_and_grasp"]
-    read_glb_nodes(d / "grasp_01.glb")  # still a valid GLB
-    with ViewerServer(d) as s:
-        assert s.scene.animations == {1: ["reach_and_grasp"]}
-        get = s._viser.scene.get_handle_by_name
-        assert get("/animation/g01") is not None and get("/animation/g02") is None
-        assert not get("/animation").visible  # off until asked for
-        assert "animation" in s.toggles and s.toggles["animation"].value is False
-        s.scene.set_layer("animation", True)
-        assert get("/animation").visible
+
+def _turn_deg(A: np.ndarray, B: np.ndarray) -> float:
+    c = (np.trace(A[:3, :3].T @ B[:3, :3]) - 1) / 2
+    return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
+
+
+def test_clip_is_sampled_and_skinned_like_the_glb(clip_dir: Path) -> None:
+    from graspmatch.viewer._clip import read_clip
+
+    assert read_clip(clip_dir / "grasp_02.glb") is None  # a skin, no animation
+    clip = read_clip(clip_dir / "grasp_01.glb")
+    assert clip is not None and clip.name == "reach_and_grasp"
+    assert clip.duration == pytest.approx(CLIP_S)
+    assert clip.joint_names[0] == "wrist" and len(clip.joint_names) == 22
+    hand = read_glb_nodes(clip_dir / "grasp_01.glb")["hand"]
+    # the end of the clip and the static pose are the final grasp, as read_glb_nodes skins it
+    np.testing.assert_allclose(clip.vertices_at(None), hand.vertices, atol=1e-6)
+    np.testing.assert_allclose(clip.vertices_at(CLIP_S), hand.vertices, atol=1e-5)
+    np.testing.assert_allclose(clip.vertices_at(CLIP_S + 5.0), hand.vertices, atol=1e-5)  # clamped
+    static = clip.joint_transforms(None)
+    start, mid = clip.joint_transforms(0.0), clip.joint_transforms(CLIP_S / 2)
+    # the wrist: translation linear, rotation spherical-linear (half the turn at half time)
+    np.testing.assert_allclose(start[0, :3, 3], static[0, :3, 3] + OFFSET, atol=1e-6)
+    np.testing.assert_allclose(mid[0, :3, 3], static[0, :3, 3] + OFFSET / 2, atol=1e-6)
+    assert _turn_deg(start[0], static[0]) == pytest.approx(TURN_DEG, abs=1e-3)
+    assert _turn_deg(mid[0], static[0]) == pytest.approx(TURN_DEG / 2, abs=1e-3)
+    # the fingers ride on the wrist: the whole hand is the final hand moved rigidly
+    T = start[0] @ np.linalg.inv(static[0])
+    np.testing.assert_allclose(clip.vertices_at(0.0), hand.vertices @ T[:3, :3].T + T[:3, 3], atol=1e-6)
+
+
+def test_served_clip_plays_pauses_and_scrubs(clip_dir: Path, result_dir: Path) -> None:
+    import time
+
+    with ViewerServer(clip_dir) as s:
+        assert set(s.scene.clips) == {1}
+        bones = s.scene._grasp_nodes[1][0].bones
+        clip = s.scene.clips[1]
+        static = clip.joint_transforms(None)
+        assert len(bones) == 22 and not hasattr(s.scene._grasp_nodes[2][0], "bones")
+        assert s.clip_slider.max == pytest.approx(CLIP_S, abs=1e-4)
+        assert s.clip_slider.value == pytest.approx(CLIP_S, abs=1e-4)  # the final grasp first
+        np.testing.assert_allclose(bones[0].position, static[0, :3, 3], atol=1e-6)
+        s.seek(0.0)
+        np.testing.assert_allclose(bones[0].position, static[0, :3, 3] + OFFSET, atol=1e-6)
+        s.clip_slider.value = CLIP_S / 2  # as a user's drag: scrubs, stays paused
+        assert not s.playing
+        np.testing.assert_allclose(bones[0].position, static[0, :3, 3] + OFFSET / 2, atol=1e-6)
+        s.play()
+        assert s.playing and s.play_button.label == "pause"
+        time.sleep(0.2)
+        s.pause()
+        t = s.clip_slider.value
+        assert CLIP_S / 2 < t < CLIP_S and not s.playing and s.play_button.label == "play"
+        np.testing.assert_allclose(bones[0].position, clip.joint_transforms(t)[0, :3, 3], atol=2e-3)
+        s.play()  # plays to the end and stops on the final grasp
+        deadline = time.perf_counter() + 10
+        while s.playing:
+            assert time.perf_counter() < deadline, "the clip did not end"
+            time.sleep(0.05)
+        assert s.clip_slider.value == pytest.approx(CLIP_S, abs=1e-4)
+        np.testing.assert_allclose(bones[0].position, static[0, :3, 3], atol=1e-6)
+        s.loop_box.value = True
+        s.seek(CLIP_S - 0.1)
+        s.play()
+        time.sleep(0.4)  # past the end: looped back near the start, still playing
+        assert s.playing and s.clip_slider.value < CLIP_S - 0.1
+        s.pause()
+        s.show(2)  # grasp #2 has no clip: nothing to pose, no error
+        s.show(1)
     with ViewerServer(result_dir) as s:
-        assert s.scene.animations == {} and "animation" not in s.toggles
+        assert s.scene.clips == {} and s.clip_slider is None and s.play_button is None
+
+
+def test_export_records_the_clip_on_the_timeline(clip_dir: Path, tmp_path: Path) -> None:
+    from graspmatch.viewer.export import timeline
+
+    out = export_html(clip_dir, tmp_path / "clip.html")
+    text = out.read_text(encoding="utf-8")
+    n = len(json.loads((clip_dir / "grasps.json").read_text())["grasps"])
+    rec = _recording(text)
+    # grasp #1: its clip, then held; the others held only
+    assert rec["durationSeconds"] == pytest.approx(CLIP_S + n * SECONDS_PER_GRASP)
+    assert _visible_at(rec, CLIP_S + SECONDS_PER_GRASP + 0.01)["/hand/g02"]
+    wrist = [
+        (t, np.asarray(m["position"]))
+        for t, m in rec["messages"]
+        if m.get("type") == "SetBonePositionMessage" and m["name"] == "/hand/g01" and m["bone_index"] == 0
+    ]
+    from graspmatch.viewer._clip import PLAYBACK_FPS, read_clip
+
+    clip = read_clip(clip_dir / "grasp_01.glb")
+    static = clip.joint_transforms(None)[0, :3, 3]
+    at0 = [p for t, p in wrist if t <= 1e-9][-1]
+    np.testing.assert_allclose(at0, static + OFFSET, atol=1e-5)  # the page opens on the clip's start
+    frames = [t for t, _ in wrist if 0 < t <= CLIP_S + 1e-6]
+    assert len(frames) >= round(CLIP_S * PLAYBACK_FPS) and max(frames) == pytest.approx(CLIP_S, abs=1e-6)
+    np.testing.assert_allclose([p for t, p in wrist][-1], static, atol=1e-5)  # ends on the final grasp
+    # the panel: a clip button for grasp #1 only, the timeline its rows seek to
+    panel = re.search(r'<div id="graspmatch-panel">.*?</div>', text, re.S).group(0)
+    assert panel.count('class="clip"') == 1
+    data = json.loads(
+        re.search(r'<script type="application/json" id="graspmatch-timeline">(.*?)</script>', text).group(1)
+    )
+    assert [d["rank"] for d in data] == list(range(1, n + 1))
+    assert data[0]["final"] == pytest.approx(CLIP_S) and data[1]["start"] == pytest.approx(CLIP_S + SECONDS_PER_GRASP)
+    assert data[1]["final"] == data[1]["start"]
+    res = load_result_folder(clip_dir)
+    server = start_viser(0)
+    try:
+        segs = timeline(ResultScene.build(server, res))
+    finally:
+        stop_viser(server)
+    assert [(s.start, s.final, s.end) for s in segs] == [(d["start"], d["final"], d["end"]) for d in data]
+
+
+# ------------------------------------------------------------------ held / not held (synthesize --simulate)
+
+
+def _simulated(result_dir: Path, dst: Path) -> Path:
+    """The result folder with a ``simulation`` section per grasp: #1 held 6/6, #2 not held 2/6,
+    the others a diverged simulation."""
+    d = _copy(result_dir, dst)
+    data = json.loads((d / "grasps.json").read_text())
+    dirs = ("+x", "-x", "+y", "-y", "+z", "-z")
+    for g in data["grasps"]:
+        held = {1: set(dirs), 2: {"+z", "+y"}}.get(g["rank"])
+        if held is None:
+            g["simulation"] = {
+                "error": "the simulation diverged (-z: non-finite state)",
+                "held": False,
+                "held_directions": 0,
+            }
+            continue
+        g["simulation"] = {
+            "held": "-z" in held,
+            "held_directions": len(held),
+            "directions": {
+                k: {
+                    "displacement_m": 0.001 if k in held else 0.2,
+                    "rotation_deg": 1.0 if k in held else 45.0,
+                    "held": k in held,
+                }
+                for k in dirs
+            },
+            "mu": 0.5,
+            "mass_kg": 0.3,
+            "duration_s": 1.0,
+        }
+    (d / "grasps.json").write_text(json.dumps(data))
+    return d
+
+
+def test_held_and_not_held_are_shown(result_dir: Path, tmp_path: Path) -> None:
+    from graspmatch.viewer._scene import grasp_label
+    from graspmatch.viewer.server import grasp_details, ranked_table
+
+    d = _simulated(result_dir, tmp_path / "sim")
+    data = json.loads((d / "grasps.json").read_text())
+    g1, g2, g3 = data["grasps"][:3] if len(data["grasps"]) > 2 else (*data["grasps"][:2], None)
+    assert grasp_label(g1).endswith("held 6/6") and grasp_label(g2).endswith("not held 2/6")
+    table = ranked_table(data)
+    assert "held (dirs)" in table.splitlines()[0]
+    assert "| held 6/6 |" in table and "| not held 2/6 |" in table
+    det = grasp_details(g2)
+    assert "not held under gravity (-z), held in 2 of 6 directions" in det
+    assert "| -z | no | 200.0 mm | 45.0 deg |" in det and "| +z | yes | 1.0 mm | 1.0 deg |" in det
+    if g3 is not None:
+        assert grasp_label(g3).endswith("sim. error") and "not held (the simulation diverged" in grasp_details(g3)
+    # without a simulation: no column, no caption
+    plain = json.loads((result_dir / "grasps.json").read_text())
+    assert "held" not in ranked_table(plain) and "held" not in grasp_label(plain["grasps"][0])
+    with ViewerServer(d) as s:
+        assert s.buttons[1].label.endswith("held 6/6") and s.buttons[2].label.endswith("not held 2/6")
+        assert "held in 6 of 6 directions" in s.details.content
+        s.show(2)
+        assert "held in 2 of 6 directions" in s.details.content
+    text = export_html(d, tmp_path / "sim.html").read_text(encoding="utf-8")
+    panel = re.search(r'<div id="graspmatch-panel">.*?</div>', text, re.S).group(0)
+    assert "held (dirs)" in panel and ">held 6/6<" in panel and ">not held 2/6<" in panel

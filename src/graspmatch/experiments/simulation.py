@@ -9,8 +9,11 @@ grasp is simulated once with the fixed protocol of :mod:`graspmatch.simulate`.  
 * **by simulation** (``--rank sim``: held directions, then held, then Q): the same for the top
   grasp of that order (the same simulations, re-ordered: no second run).
 
-Human grasps (YCB-Affordance, posed on our hand) are the reference once the human-database import
-exists; until then the section says they are not available.
+Human grasps are the reference (:func:`run_human_reference`): the YCB-Affordance grasps of the
+same YCB meshes, retargeted onto our hand by ``graspmatch db import ycb-affordance`` (each record's
+joint angles, wrist pose and hand size), simulated with the same protocol, mass (volume x 500
+kg/m^3) and mu.  The GRAB objects have no human grasps in that data set.  Without the imported
+database the section says so.
 
 :func:`run_simulation` computes (used by ``graspmatch experiments`` and
 ``benchmarks/bench_simulate.py``); :func:`write_section` adds the report section.
@@ -50,10 +53,8 @@ SIM_OBJECTS: tuple[tuple[str, str], ...] = (
 )
 #: What the quick run keeps.
 QUICK_SIM_OBJECTS = ("ycb/055_baseball.ply", "grab_objects/mouse.stl")
-HUMAN_REFERENCE = (
-    "not available: the YCB-Affordance human grasps are not yet importable as a grasp database "
-    "(the human-database issue is open), so no human grasps were posed on our hand and simulated"
-)
+#: The named human-grasp database the reference row reads (``graspmatch db import ycb-affordance``).
+HUMAN_DATABASE = "ycb-affordance"
 
 
 def _top(grasps: list[dict[str, Any]], key: Callable[[dict[str, Any]], Any]) -> dict[str, Any] | None:
@@ -66,14 +67,19 @@ def run_simulation(
     modes: tuple[str, ...] = ("fast", "paper"),
     objects: tuple[tuple[str, str], ...] = SIM_OBJECTS,
     seed: int = 0,
+    human_database: str | Path | None = HUMAN_DATABASE,
     progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Synthesise and simulate each mesh in each mode (module docstring); JSON-ready numbers.
 
+    Args:
+        human_database: the imported human-grasp database of the reference row (a folder or a
+            named database); None: not run.
+
     Returns:
         ``{"objects": [{"file", "mode", "error", "ranked", "held_all", "top_q": {...},
-        "top_sim": {...}, "seconds": {...}}, ...], "summary": {mode: {...}}, "human": str,
-        "missing": [...]}``.
+        "top_sim": {...}, "seconds": {...}}, ...], "summary": {mode: {...}}, "human": {...}
+        (:func:`run_human_reference`), "missing": [...]}``.
     """
     from graspmatch.errors import GraspmatchError
     from graspmatch.objects import load_object
@@ -147,26 +153,158 @@ def run_simulation(
                 float(np.mean([r["top_sim"]["held_directions"] for r in ok])) if ok else None
             ),
         }
+    human = (
+        {"unavailable": "not run"}
+        if human_database is None
+        else run_human_reference(human_database, objects=chosen, progress=progress)
+    )
     return {
         "objects": rows,
         "summary": summary,
-        "human": HUMAN_REFERENCE,
+        "human": human,
         "missing": missing,
         "protocol": protocol(),
         "data_dir": str(data),
     }
 
 
-def experiment_section(data_dir: Path | None, quick: bool, seed: int) -> tuple[dict[str, Any], dict[str, Any]]:
+def run_human_reference(
+    database: str | Path = HUMAN_DATABASE,
+    *,
+    objects: tuple[tuple[str, str], ...] = SIM_OBJECTS,
+    mu: float | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Simulate the human grasps of the measured meshes (module docstring); JSON-ready numbers.
+
+    Every record of ``database`` whose object is one of ``objects`` (by the mesh's file stem) is
+    simulated once: the record's joint angles and ``T_object_hand`` on our hand at the record's
+    size and side, the record's mesh (the same YCB file as the synthesis runs), mass volume x the
+    default density, mu 0.5 (the protocol of :mod:`graspmatch.simulate`).
+
+    Returns:
+        ``{"database", "objects": [{"object", "grasps", "held", "held_fraction",
+        "mean_held_directions", "best_held_directions", "any_held", "errors"}, ...],
+        "summary": {"objects", "grasps", "held", "held_fraction", "mean_held_directions",
+        "objects_any_held"}, "hand": {...}}``, or ``{"unavailable": reason}`` when the database
+        cannot be loaded or holds none of the objects.
+    """
+    from graspmatch.database.store import load_database
+    from graspmatch.errors import GraspmatchError, SimulationError
+    from graspmatch.hand.model import HandModel
+    from graspmatch.quality.task import mass_from_volume
+    from graspmatch.simulate import DEFAULT_MU, prepare_object, simulate_grasps
+
+    note = progress or (lambda stage, frac: None)
+    try:
+        db = load_database(database)
+    except GraspmatchError as e:
+        return {"unavailable": f"the human-grasp database cannot be loaded ({e})"}
+    wanted = {Path(f).stem for f, _ in objects}
+    groups: dict[str, list[Any]] = {}
+    for r in db.records:
+        oid = str(r.provenance.get("object_id") or Path(r.object.mesh).stem)
+        if oid in wanted:
+            groups.setdefault(oid, []).append(r)
+    if not groups:
+        return {"unavailable": f"{db.root} holds no human grasp of the measured meshes"}
+    mu_v = DEFAULT_MU if mu is None else float(mu)
+    rows: list[dict[str, Any]] = []
+    all_sims: list[dict[str, Any]] = []
+    hands: set[tuple[float, float, str]] = set()
+    order = [Path(f).stem for f, _ in objects if Path(f).stem in groups]
+    for k, oid in enumerate(order):
+        note(f"simulation: human grasps of {oid}", k / len(order))
+        recs = groups[oid]
+        t0 = time.perf_counter()
+        row: dict[str, Any] = {"object": oid, "grasps": len(recs), "error": None}
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                obj = db.object(recs[0])
+            sim_obj = prepare_object(obj.mesh, mass_from_volume(obj.volume_m3), obj.R_world_object, name=oid)
+        except (GraspmatchError, SimulationError) as e:
+            row.update(error=str(e), held=0, held_fraction=0.0)
+            rows.append(row)
+            continue
+        sims: list[dict[str, Any]] = []
+        by_hand: dict[tuple[float, float, str], list[tuple[int, Any]]] = {}
+        for i, r in enumerate(recs):
+            key = (float(r.hand.length_m), float(r.hand.breadth_m), str(r.hand.side))
+            by_hand.setdefault(key, []).append((i, r))
+        placed: dict[int, dict[str, Any]] = {}
+        for key, items in by_hand.items():
+            hands.add(key)
+            hand = HandModel(items[0][1].hand.params())
+            pairs = [(hand.angles_from_dict(r.joint_angles), np.asarray(r.T_object_hand, float)) for _, r in items]
+            for (i, r), s in zip(items, simulate_grasps(sim_obj, hand, pairs, mu=mu_v), strict=True):
+                placed[i] = {"record": r.name, **s}
+        sims = [placed[i] for i in range(len(recs))]
+        all_sims += sims
+        dirs = [int(s.get("held_directions", 0)) for s in sims]
+        row.update(
+            mass_kg=sim_obj.mass_kg,
+            held=sum(bool(s.get("held")) for s in sims),
+            held_fraction=float(np.mean([bool(s.get("held")) for s in sims])),
+            mean_held_directions=float(np.mean(dirs)),
+            best_held_directions=max(dirs),
+            any_held=any(bool(s.get("held")) for s in sims),
+            errors=sum(1 for s in sims if s.get("error")),
+            grasps_detail=[
+                {
+                    "record": s["record"],
+                    "held": bool(s.get("held")),
+                    "held_directions": int(s.get("held_directions", 0)),
+                    "error": s.get("error"),
+                }
+                for s in sims
+            ],
+            seconds=time.perf_counter() - t0,
+        )
+        rows.append(row)
+    ok = [r for r in rows if not r.get("error")]
+    summary = {
+        "objects": len(rows),
+        "grasps": len(all_sims),
+        "held": sum(bool(s.get("held")) for s in all_sims),
+        "held_fraction": float(np.mean([bool(s.get("held")) for s in all_sims])) if all_sims else None,
+        "mean_held_directions": (
+            float(np.mean([int(s.get("held_directions", 0)) for s in all_sims])) if all_sims else None
+        ),
+        "objects_any_held": sum(bool(r.get("any_held")) for r in ok),
+        "errors": sum(1 for s in all_sims if s.get("error")),
+    }
+    return {
+        "database": str(db.root),
+        "objects": rows,
+        "summary": summary,
+        "hands": [{"length_m": a, "breadth_m": b, "side": c} for a, b, c in sorted(hands)],
+        "missing": sorted(wanted - set(groups)),
+    }
+
+
+def experiment_section(
+    data_dir: Path | None, quick: bool, seed: int, human_database: str | Path | None = HUMAN_DATABASE
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """The section's numbers (deterministic for a seed) and its timings, for ``graspmatch experiments``.
 
-    ``quick``: two meshes, fast mode only.
+    ``quick``: two meshes, fast mode only.  ``human_database``: the reference row's database
+    (default the locally imported ``ycb-affordance``; the row says when it is not built).
     """
     if data_dir is None or not Path(data_dir).is_dir():
         return {"skipped": "the shared data folder (../shared/data) is absent; no real meshes simulated"}, {}
     objects = tuple(o for o in SIM_OBJECTS if not quick or o[0] in QUICK_SIM_OBJECTS)
-    sim = run_simulation(data_dir, modes=("fast",) if quick else ("fast", "paper"), objects=objects, seed=seed)
+    sim = run_simulation(
+        data_dir,
+        modes=("fast",) if quick else ("fast", "paper"),
+        objects=objects,
+        seed=seed,
+        human_database=human_database,
+    )
     timings = {f"{r['mode']}|{r['file']}": r.pop("seconds") for r in sim["objects"] if "seconds" in r}
+    for r in (sim["human"] or {}).get("objects") or []:
+        if "seconds" in r:
+            timings[f"human|{r['object']}"] = r.pop("seconds")
     return sim, timings
 
 
@@ -246,6 +384,67 @@ OBJECT_HEADER = (
 )
 
 
+HUMAN_HEADER = (
+    "grasps of",
+    "objects",
+    "grasps",
+    "held (-z)",
+    "mean held dirs",
+    "objects with a held grasp",
+    "best grasp: mean held dirs",
+)
+HUMAN_CAPTION = (
+    "Reference: human grasps (YCB-Affordance, retargeted onto our hand at the recorded size by "
+    "`graspmatch db import ycb-affordance`) of the same YCB meshes, same protocol; the built-in rows: top grasp "
+    "of each mode per mesh (fast mode)."
+)
+
+
+def human_rows(sim: dict[str, Any]) -> list[tuple[str, ...]]:
+    """The reference table: human grasps of the measured YCB meshes against the built-in database's
+    ranked grasps on the same meshes (the first mode measured)."""
+    h = sim["human"]
+    hs = h["summary"]
+    names = {r["object"] for r in h["objects"] if not r.get("error")}
+    best = [r["best_held_directions"] for r in h["objects"] if not r.get("error")]
+    out = [
+        (
+            "human (YCB-Affordance)",
+            str(hs["objects"]),
+            str(hs["grasps"]),
+            _frac(hs["held"], hs["grasps"]),
+            "-" if hs["mean_held_directions"] is None else f"{hs['mean_held_directions']:.2f}",
+            _frac(hs["objects_any_held"], hs["objects"]),
+            f"{np.mean(best):.2f}" if best else "-",
+        )
+    ]
+    for mode in sim.get("summary") or {}:
+        rows = [
+            r
+            for r in sim["objects"]
+            if r["mode"] == mode and Path(r["file"]).stem in names and r.get("top_q") and not r.get("error")
+        ]
+        if not rows:
+            continue
+        n_ranked = sum(r["ranked"] for r in rows)
+        held = sum(round(r["held_all"] * r["ranked"]) for r in rows)
+        out.append(
+            (
+                f"built-in, {mode}: top by Q",
+                str(len(rows)),
+                str(len(rows)),
+                _frac(sum(r["top_q"]["held"] for r in rows), len(rows)),
+                f"{np.mean([r['top_q']['held_directions'] for r in rows]):.2f}",
+                _frac(sum(r["held_all"] > 0 for r in rows), len(rows)),
+                f"{np.mean([r['top_sim']['held_directions'] for r in rows]):.2f}",
+            )
+        )
+        out.append(
+            (f"built-in, {mode}: all ranked", str(len(rows)), str(n_ranked), _frac(held, n_ranked), "-", "-", "-")
+        )
+    return out
+
+
 def write_section(doc: Any, sim: dict[str, Any] | None) -> None:
     """Add the report section ("Physical validation in MuJoCo") to a report Document."""
     doc.h(1, "Physical validation in MuJoCo")
@@ -264,7 +463,12 @@ def write_section(doc: Any, sim: dict[str, Any] | None) -> None:
     )
     doc.table(SUMMARY_HEADER, summary_rows(sim), "Top grasp held under gravity (world -z) per mesh.")
     doc.table(OBJECT_HEADER, object_rows(sim))
-    doc.p(f"Human grasps (reference): {sim['human']}.")
+    human = sim.get("human")
+    if isinstance(human, dict) and human.get("summary"):
+        doc.table(HUMAN_HEADER, human_rows(sim), HUMAN_CAPTION)
+    else:
+        why = human.get("unavailable") if isinstance(human, dict) else human
+        doc.p(f"Human grasps (reference): not available: {why}.")
 
 
-__all__ = ["SIM_OBJECTS", "experiment_section", "run_simulation", "write_section"]
+__all__ = ["SIM_OBJECTS", "experiment_section", "run_human_reference", "run_simulation", "write_section"]

@@ -17,12 +17,18 @@ team) ships a built three.js/React client in its wheel (``viser/client/build/ind
   buttons and the toggles are viser GUI elements whose callbacks run here;
 * exported (:func:`export_html`): viser's scene serializer writes the scene into its client page,
   one self-contained HTML file.  A static page has no Python behind it, so the grasps follow each
-  other on the page's timeline (play, pause, scrub) and the layers are toggled in viser's scene
-  tree panel; a ranked-list panel of our own is added to the page.
+  other on the page's timeline (viser's playback bar: play, pause, scrub), each after its
+  reach-and-grasp clip when the GLBs hold one, and the layers are toggled in viser's scene tree
+  panel; a ranked-list panel of our own is added to the page, whose rows (a short script of our
+  own) seek viser's playback to their grasp.
 
-viser's client also plays a GLB's glTF animations (three.js ``AnimationMixer``), which a
-``reach_and_grasp`` animation in the GLBs could use.  The npm package three.js used before needed
-``npm ci`` in the source tree and so failed after a plain pip install.
+The reach-and-grasp clip (``synthesize --animation``) is not left to viser's client, which would
+only loop a GLB's animations: :mod:`graspmatch.viewer._clip` samples it in Python and poses a
+viser skinned mesh's bones, so the served viewer plays, pauses and scrubs it (an Animation panel)
+and the export records it on the timeline.  When the grasps were simulated (``synthesize
+--simulate``), held / not held and the held directions are in the list, the captions and the
+details.  The npm package three.js used before needed ``npm ci`` in the source tree and so failed
+after a plain pip install.
 
 Public API: :class:`ViewerServer` / :func:`serve`, :func:`export_html`, :func:`load_result_folder`,
 :class:`ResultScene` (the scene, for other viser apps).

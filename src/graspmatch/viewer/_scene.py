@@ -4,16 +4,17 @@ Scene tree (object frame, metres; viser's world up is set to the object's up axi
 
     /object              the object mesh (the GLB's ``object`` node)
     /region              the region's faces, drawn over the object (absent without a region)
-    /hand/gNN            the posed hand of grasp NN (the GLB's ``hand_*`` nodes, one mesh)
+    /hand/gNN            the posed hand of grasp NN (the GLB's ``hand*`` nodes, one mesh); when the
+                         GLB holds the skinned hand and its ``reach_and_grasp`` animation, a viser
+                         skinned mesh whose bones the clip poses (:mod:`graspmatch.viewer._clip`)
     /contacts/gNN        achieved contacts (red) and missed ones (orange), from grasps.json
     /normals/gNN         surface normals at the contacts, 40 mm arrows
-    /labels/gNN          "#rank pose  Q" beside the grasp
-    /animation/gNN       the grasp's GLB as written, when it holds glTF animations (hidden at
-                         first): viser's client plays them in a loop (three.js AnimationMixer)
+    /labels/gNN          "#rank pose  Q  held 6/6" beside the grasp
 
-A *layer* (``hand``, ``contacts``, ``normals``, ``labels``, ``region``, ``animation``) is shown
-or hidden by its parent node; a grasp by its ``gNN`` nodes.  Exactly one grasp is visible at a
-time.
+A *layer* (``hand``, ``contacts``, ``normals``, ``labels``, ``region``) is shown or hidden by its
+parent node; a grasp by its ``gNN`` nodes.  Exactly one grasp is visible at a time.  The clip
+time (:meth:`ResultScene.pose_clip`) poses the shown grasp's animated hand: None is the final
+grasp (the GLB's static pose), 0 the open hand 15 cm back.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from graspmatch.viewer._clip import HandClip, matrix_wxyz, read_clip
 from graspmatch.viewer._folder import ResultFolder
 
 #: sRGB 0-255 colours (near the GLB's base colours; the skin a little warmer to read under viser's lights).
@@ -45,24 +47,7 @@ VIEW_ELEVATION_DEG = 25.0
 FOV_DEG = 40.0
 
 #: The layers a user can show or hide.
-LAYERS = ("hand", "contacts", "normals", "labels", "region", "animation")
-
-
-def glb_animation_names(data: bytes) -> list[str]:
-    """Names of the glTF animations in GLB bytes (``[]`` for none or for bytes that are not a GLB)."""
-    import json
-    import struct
-
-    if len(data) < 20 or data[:4] != b"glTF":
-        return []
-    length, kind = struct.unpack_from("<II", data, 12)
-    if kind != 0x4E4F534A:  # "JSON"
-        return []
-    try:
-        doc = json.loads(data[20 : 20 + length])
-    except ValueError:
-        return []
-    return [str(a.get("name") or f"animation {i}") for i, a in enumerate(doc.get("animations") or [])]
+LAYERS = ("hand", "contacts", "normals", "labels", "region")
 
 
 def node_name(rank: int) -> str:
@@ -91,10 +76,24 @@ def _fmt(x: Any, digits: int = 3) -> str:
     return f"{float(x):.{digits}g}"
 
 
+def held_text(g: dict[str, Any]) -> str | None:
+    """``held 6/6`` / ``not held 2/6`` / ``sim. error`` from the grasp's ``simulation`` section
+    (``synthesize --simulate``), None without one.  Held: the object stays in the hand under
+    gravity along world -z; n/6: the gravity directions (of +-x, +-y, +-z) it stays under."""
+    s = g.get("simulation")
+    if not isinstance(s, dict):
+        return None
+    if s.get("error"):
+        return "sim. error"
+    return f"{'held' if s.get('held') else 'not held'} {int(s.get('held_directions', 0))}/6"
+
+
 def grasp_label(g: dict[str, Any]) -> str:
-    """``#1 mug  Q 0.123  4/5 contacts``."""
+    """``#1 mug  Q 0.123  4/5 contacts`` (and ``  held 6/6`` when simulated)."""
     q = (g.get("quality") or {}).get("Q")
-    return f"#{g['rank']} {g['pose']}  Q {_fmt(q)}  {g.get('contacts_achieved')}/{g.get('contacts_desired')} contacts"
+    text = f"#{g['rank']} {g['pose']}  Q {_fmt(q)}  {g.get('contacts_achieved')}/{g.get('contacts_desired')} contacts"
+    held = held_text(g)
+    return f"{text}  {held}" if held else text
 
 
 @dataclass(frozen=True)
@@ -156,7 +155,10 @@ class ResultScene:
     shown: int | None = None
     camera: CameraPose | None = None
     region_note: str | None = None
-    animations: dict[int, list[str]] = field(default_factory=dict)
+    clips: dict[int, HandClip] = field(default_factory=dict)
+    clip_time: float | None = None
+    clip_notes: dict[int, str] = field(default_factory=dict)
+    _server: Any = None
     _layers: dict[str, Any] = field(default_factory=dict)
     _grasp_nodes: dict[int, list[Any]] = field(default_factory=dict)
 
@@ -166,6 +168,7 @@ class ResultScene:
         from graspmatch.export.gltf import read_glb_nodes
 
         self = cls(folder)
+        self._server = server
         scene = server.scene
         data = folder.data
         up = up_vector((data.get("object") or {}).get("up"))
@@ -179,7 +182,7 @@ class ResultScene:
         grasps = data["grasps"]
         object_mesh = None
         for name in LAYERS:
-            if name not in ("region", "animation"):
+            if name != "region":
                 self._layers[name] = scene.add_frame(f"/{name}", show_axes=False)
         first_hand = None
         for g in grasps:
@@ -207,8 +210,27 @@ class ResultScene:
             if first_hand is None:
                 first_hand = hv
             tag = node_name(rank)
-            made = [
-                scene.add_mesh_simple(
+            clip = None
+            try:
+                clip = read_clip(folder.root / g["glb"])
+            except (ValueError, KeyError, IndexError) as e:
+                self.clip_notes[rank] = f"its animation cannot be played ({e})"
+            if clip is not None:
+                hand = scene.add_mesh_skinned(
+                    f"/hand/{tag}",
+                    clip.vertices.astype(np.float32),
+                    clip.faces.astype(np.uint32),
+                    bone_wxyzs=matrix_wxyz(clip.bind[:, :3, :3]),
+                    bone_positions=clip.bind[:, :3, 3],
+                    skin_weights=clip.weights.astype(np.float32),
+                    color=SKIN_RGB,
+                    cast_shadow=False,
+                    receive_shadow=False,
+                )
+                self.clips[rank] = clip
+                self._pose_bones(hand, clip, None)
+            else:
+                hand = scene.add_mesh_simple(
                     f"/hand/{tag}",
                     hv.astype(np.float32),
                     np.vstack(faces).astype(np.uint32),
@@ -216,7 +238,7 @@ class ResultScene:
                     cast_shadow=False,
                     receive_shadow=False,
                 )
-            ]
+            made = [hand]
             made.append(scene.add_frame(f"/contacts/{tag}", show_axes=False))
             tips, colors = [], []
             for c in g.get("contacts") or []:
@@ -246,13 +268,6 @@ class ResultScene:
                 )
             top = hv[np.argmax(hv @ up)]
             made.append(scene.add_label(f"/labels/{tag}", grasp_label(g), position=tuple(top + 0.01 * up)))
-            glb = (folder.root / g["glb"]).read_bytes()
-            names = glb_animation_names(glb)
-            if names:
-                if "animation" not in self._layers:
-                    self._layers["animation"] = scene.add_frame("/animation", show_axes=False, visible=False)
-                made.append(scene.add_glb(f"/animation/{tag}", glb, cast_shadow=False, receive_shadow=False))
-                self.animations[rank] = names
             self._grasp_nodes[rank] = made
         assert object_mesh is not None and first_hand is not None  # load_result_folder requires a grasp
         self._add_region(scene, object_mesh)
@@ -314,9 +329,36 @@ class ResultScene:
         for h in self._grasp_nodes[rank]:
             h.visible = True
         self.shown = rank
+        if rank in self.clips and self.clip_time is not None:
+            self.pose_clip(self.clip_time)
+
+    @staticmethod
+    def _pose_bones(handle: Any, clip: HandClip, t: float | None) -> None:
+        G = clip.joint_transforms(t)
+        for bone, q, p in zip(handle.bones, matrix_wxyz(G[:, :3, :3]), G[:, :3, 3], strict=True):
+            bone.wxyz = q
+            bone.position = p
+
+    def pose_clip(self, t: float | None) -> None:
+        """Pose the shown grasp's animated hand at clip time ``t`` [s] (None: the final grasp);
+        the time is kept for the grasps shown next.  No effect on a grasp without a clip."""
+        self.clip_time = None if t is None else float(t)
+        rank = self.shown
+        if rank in self.clips:
+            hand = self._grasp_nodes[rank][0]
+            if self._server is not None:
+                with self._server.atomic():
+                    self._pose_bones(hand, self.clips[rank], self.clip_time)
+            else:
+                self._pose_bones(hand, self.clips[rank], self.clip_time)
+
+    @property
+    def clip_duration(self) -> float:
+        """The longest clip [s] (0 without any)."""
+        return max((c.duration for c in self.clips.values()), default=0.0)
 
     def set_layer(self, layer: str, visible: bool) -> None:
-        """Show or hide one of :data:`LAYERS` (a missing region or animation layer is ignored)."""
+        """Show or hide one of :data:`LAYERS` (a missing region layer is ignored)."""
         if layer not in LAYERS:
             raise KeyError(f"no layer {layer!r}; layers are {', '.join(LAYERS)}")
         if layer in self._layers:

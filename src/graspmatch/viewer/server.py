@@ -8,6 +8,10 @@ elements driven from Python:
   button per grasp (``#2 pose  Q ...``) that shows it;
 * the chosen grasp's details (Q, epsilon, alphas, each contact achieved or missed, penetration);
 * toggles: hand, contact points, normals, region (disabled, with the reason, without one), labels;
+* the reach-and-grasp clip, when the GLBs hold one (``synthesize --animation``): play / pause, a
+  time slider that scrubs it (dragging pauses), loop; the final grasp at the slider's end;
+* held / not held under gravity and the held directions (of 6), when the grasps were simulated
+  (``synthesize --simulate``): a column of the table, the buttons' captions, the details;
 * the grasps screened out with Q = 0, with their reasons.
 """
 
@@ -22,8 +26,9 @@ from types import TracebackType
 from typing import Any
 
 from graspmatch.errors import OptionError
+from graspmatch.viewer._clip import PLAYBACK_FPS
 from graspmatch.viewer._folder import ResultFolder, load_result_folder
-from graspmatch.viewer._scene import ResultScene, _fmt, grasp_label
+from graspmatch.viewer._scene import ResultScene, _fmt, grasp_label, held_text
 
 #: The only address the viewer listens on.
 HOST = "127.0.0.1"
@@ -61,16 +66,45 @@ def stop_viser(server: Any) -> None:
 
 
 def ranked_table(data: dict[str, Any]) -> str:
-    """Markdown table of the ranked grasps: rank, pose, Q, alphas, contacts."""
-    lines = ["| # | pose | Q | α per task wrench | contacts |", "|---:|:---|---:|:---|---:|"]
+    """Markdown table of the ranked grasps: rank, pose, Q, alphas, contacts (and held, when simulated)."""
+    sim = any(held_text(g) for g in data["grasps"])
+    lines = [
+        "| # | pose | Q | α per task wrench | contacts |" + (" held (dirs) |" if sim else ""),
+        "|---:|:---|---:|:---|---:|" + ("---:|" if sim else ""),
+    ]
     for g in data["grasps"]:
         q = g.get("quality") or {}
         alphas = " · ".join(_fmt(a) for a in q.get("alphas") or [])
         lines.append(
             f"| {g['rank']} | {g['pose']} c{g.get('cluster', '')} | {_fmt(q.get('Q'))} | {alphas} | "
-            f"{g.get('contacts_achieved')}/{g.get('contacts_desired')} |"
+            f"{g.get('contacts_achieved')}/{g.get('contacts_desired')} |" + (f" {held_text(g) or '-'} |" if sim else "")
         )
     return "\n".join(lines)
+
+
+def simulation_details(g: dict[str, Any]) -> list[str]:
+    """Markdown lines of a grasp's ``simulation`` section (none without one)."""
+    s = g.get("simulation")
+    if not isinstance(s, dict):
+        return []
+    if s.get("error"):
+        return ["", f"**Simulation**: not held ({s['error']})"]
+    rows = [
+        "",
+        f"**Simulation** (MuJoCo, mu {_fmt(s.get('mu'))}, {_fmt(s.get('mass_kg'))} kg): "
+        f"{'held' if s.get('held') else 'not held'} under gravity (-z), "
+        f"held in {int(s.get('held_directions', 0))} of 6 directions",
+        "",
+        "| gravity | held | moved | turned |",
+        "|:--|:--|--:|--:|",
+    ]
+    for name, d in (s.get("directions") or {}).items():
+        disp, rot = d.get("displacement_m"), d.get("rotation_deg")
+        rows.append(
+            f"| {name} | {'yes' if d.get('held') else 'no'} | "
+            f"{'-' if disp is None else f'{1000 * disp:.1f}'} mm | {'-' if rot is None else f'{rot:.1f}'} deg |"
+        )
+    return rows
 
 
 def grasp_details(g: dict[str, Any]) -> str:
@@ -92,6 +126,7 @@ def grasp_details(g: dict[str, Any]) -> str:
         f"| {c['name']} | {'achieved' if c.get('achieved') else 'missed'} | {_fmt(1000 * c['distance'], 2)} mm |"
         for c in g.get("contacts") or []
     ]
+    rows += simulation_details(g)
     return "\n".join(rows)
 
 
@@ -149,15 +184,11 @@ class ViewerServer:
                 ),
                 "labels": gui.add_checkbox("labels", True),
             }
-            if self.scene.animations:
-                names = sorted({n for v in self.scene.animations.values() for n in v})
-                self.toggles["animation"] = gui.add_checkbox(
-                    "animation", False, hint=f"the GLB's glTF animation(s) {', '.join(names)}, played in a loop"
-                )
             for layer, box in self.toggles.items():
                 box.on_update(lambda _e, layer=layer, box=box: self.scene.set_layer(layer, box.value))
             reset = gui.add_button("frame the grasp")
             reset.on_click(lambda e: self._frame(e.client))
+        self._build_clip_gui()
         with gui.add_folder("Ranked grasps"):
             gui.add_markdown(ranked_table(data))
             self.buttons = {}
@@ -176,6 +207,108 @@ class ViewerServer:
                     for g in rejected
                 ]
                 gui.add_markdown("\n".join(lines))
+
+    def _build_clip_gui(self) -> None:
+        """Play / pause, the time slider and loop for the reach-and-grasp clip (when there is one)."""
+        self.play_button = self.clip_slider = self.loop_box = None
+        self._playing = threading.Event()
+        self._driving = False
+        self._player: threading.Thread | None = None
+        dur = self.scene.clip_duration
+        if dur <= 0:
+            return
+        gui = self._viser.gui
+        names = sorted({c.name for c in self.scene.clips.values()})
+        fps = PLAYBACK_FPS
+        with gui.add_folder(f"Animation: {', '.join(names)}"):
+            self.play_button = gui.add_button("play", hint="play the clip from the slider's time (or from the start)")
+            self.clip_slider = gui.add_slider(
+                "time (s)",
+                min=0.0,
+                max=round(dur, 4),
+                step=round(1.0 / fps, 4),
+                initial_value=round(dur, 4),
+                hint="scrub the clip (pauses); the end is the final grasp",
+            )
+            self.loop_box = gui.add_checkbox("loop", False)
+            missing = [r for r in self.scene.ranks if r not in self.scene.clips]
+            if missing:
+                gui.add_markdown(
+                    "No clip for grasp(s) "
+                    + ", ".join(f"#{r}" for r in missing)
+                    + "".join(f" (#{r}: {why})" for r, why in self.scene.clip_notes.items())
+                )
+        self.play_button.on_click(lambda _e: self.pause() if self.playing else self.play())
+        self.clip_slider.on_update(lambda _e: None if self._driving else self._scrub(self.clip_slider.value))
+
+    @property
+    def playing(self) -> bool:
+        """True while the clip plays."""
+        return self._playing.is_set()
+
+    def _set_slider(self, t: float) -> None:
+        if self.clip_slider is not None:
+            self._driving = True
+            try:
+                self.clip_slider.value = round(t, 4)
+            finally:
+                self._driving = False
+
+    def _scrub(self, t: float) -> None:
+        self.pause()
+        self.scene.pose_clip(t)
+
+    def seek(self, t: float | None) -> None:
+        """Pose the clip at ``t`` [s] (None: the final grasp) and move the slider; pauses."""
+        self.pause()
+        dur = self.scene.clip_duration
+        t_ = dur if t is None else min(max(float(t), 0.0), dur)
+        self.scene.pose_clip(None if t is None else t_)
+        self._set_slider(t_)
+
+    def play(self) -> None:
+        """Play the clip in real time from the slider's time (from 0 when at the end)."""
+        if self.clip_slider is None or self.playing:
+            return
+        dur = self.scene.clip_duration
+        start = float(self.clip_slider.value)
+        if start >= dur - 1e-6:
+            start = 0.0
+        self._playing.set()
+        if self.play_button is not None:
+            self.play_button.label = "pause"
+        fps = PLAYBACK_FPS
+
+        def run() -> None:
+            import time
+
+            t0, base = time.perf_counter(), start
+            while self._playing.is_set() and not self._closed.is_set():
+                t = base + (time.perf_counter() - t0)
+                if t >= dur:
+                    if self.loop_box is not None and self.loop_box.value:
+                        t0, base, t = time.perf_counter(), 0.0, 0.0
+                    else:
+                        self.scene.pose_clip(None)
+                        self._set_slider(dur)
+                        break
+                self.scene.pose_clip(t)
+                self._set_slider(t)
+                time.sleep(1.0 / fps)
+            self._playing.clear()
+            if self.play_button is not None:
+                self.play_button.label = "play"
+
+        self._player = threading.Thread(target=run, name="graspmatch-clip", daemon=True)
+        self._player.start()
+
+    def pause(self) -> None:
+        """Stop the clip where it is."""
+        self._playing.clear()
+        player = self._player
+        if player is not None and player is not threading.current_thread():
+            player.join(timeout=2.0)
+        self._player = None
 
     def _frame(self, client: Any) -> None:
         cam = self.scene.camera
@@ -209,6 +342,7 @@ class ViewerServer:
         """Stop serving and release the port."""
         if not self._closed.is_set():
             self._closed.set()
+            self.pause()
             stop_viser(self._viser)
 
     def __enter__(self) -> ViewerServer:
