@@ -24,6 +24,7 @@ from graspmatch.viewer import LAYERS, ResultScene, ViewerServer, export_html, lo
 from graspmatch.viewer.export import SECONDS_PER_GRASP
 from graspmatch.viewer.server import start_viser, stop_viser
 from helpers import synthesis_folder
+from viewer_helpers import CLIP_S, OFFSET, TURN_DEG, simulated, with_clip
 
 CLI = [sys.executable, "-c", "from graspmatch.cli import main; main()"]
 
@@ -273,75 +274,12 @@ def test_cli_serves_on_a_printed_free_port(result_dir: Path) -> None:
 
 # ------------------------------------------------------------------ the reach-and-grasp clip (issue 16's GLBs)
 
-#: The clip the tests add: the wrist moves in from OFFSET and turns TURN_DEG about z, in CLIP_S.
-CLIP_S = 1.2
-OFFSET = np.array([0.0, -0.15, 0.02])
-TURN_DEG = 60.0
-
-
-def _glb_parts(glb: bytes) -> tuple[dict, bytearray]:
-    import struct
-
-    n_json = struct.unpack_from("<I", glb, 12)[0]
-    doc = json.loads(glb[20 : 20 + n_json])
-    rest = glb[20 + n_json :]
-    n_bin = struct.unpack_from("<I", rest, 0)[0]
-    return doc, bytearray(rest[8 : 8 + n_bin])
-
-
-def _with_clip(glb: bytes, name: str = "reach_and_grasp") -> bytes:
-    """``glb`` (a skinned-hand GLB) with a clip added: the wrist node moves from its static place +
-    OFFSET, turned by TURN_DEG about z, to its static pose in CLIP_S (two linear keyframes)."""
-    import struct
-
-    from scipy.spatial.transform import Rotation
-
-    doc, binary = _glb_parts(glb)
-    while len(binary) % 4:
-        binary.append(0)
-    wi = next(i for i, n in enumerate(doc["nodes"]) if n.get("name") == "wrist")
-    w = doc["nodes"][wi]
-    t_static = np.asarray(w.get("translation", [0, 0, 0]), float)
-    q_static = Rotation.from_quat(w.get("rotation", [0, 0, 0, 1]))
-    q_start = Rotation.from_euler("z", TURN_DEG, degrees=True) * q_static
-    arrays = [
-        (np.array([0.0, CLIP_S], np.float32), "SCALAR", {"min": [0.0], "max": [CLIP_S]}),
-        (np.array([t_static + OFFSET, t_static], np.float32), "VEC3", {}),
-        (np.array([q_start.as_quat(), q_static.as_quat()], np.float32), "VEC4", {}),
-    ]
-    views = doc.setdefault("bufferViews", [])
-    accessors = doc.setdefault("accessors", [])
-    first = len(accessors)
-    for data, kind, extra in arrays:
-        raw = data.tobytes()
-        views.append({"buffer": 0, "byteOffset": len(binary), "byteLength": len(raw)})
-        accessors.append({"bufferView": len(views) - 1, "componentType": 5126, "count": 2, "type": kind, **extra})
-        binary += raw
-    doc["buffers"][0]["byteLength"] = len(binary)
-    doc["animations"] = [
-        {
-            "name": name,
-            "samplers": [
-                {"input": first, "output": first + 1, "interpolation": "LINEAR"},
-                {"input": first, "output": first + 2, "interpolation": "LINEAR"},
-            ],
-            "channels": [
-                {"sampler": 0, "target": {"node": wi, "path": "translation"}},
-                {"sampler": 1, "target": {"node": wi, "path": "rotation"}},
-            ],
-        }
-    ]
-    js = json.dumps(doc).encode()
-    js += b" " * (-len(js) % 4)
-    body = struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", len(binary), 0x004E4942) + bytes(binary)
-    return b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body
-
 
 @pytest.fixture(scope="module")
 def clip_dir(result_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The result folder with the clip added to grasp #1's GLB only."""
     d = _copy(result_dir, tmp_path_factory.mktemp("clip") / "r")
-    (d / "grasp_01.glb").write_bytes(_with_clip((d / "grasp_01.glb").read_bytes()))
+    (d / "grasp_01.glb").write_bytes(with_clip((d / "grasp_01.glb").read_bytes()))
     return d
 
 
@@ -463,45 +401,11 @@ def test_export_records_the_clip_on_the_timeline(clip_dir: Path, tmp_path: Path)
 # ------------------------------------------------------------------ held / not held (synthesize --simulate)
 
 
-def _simulated(result_dir: Path, dst: Path) -> Path:
-    """The result folder with a ``simulation`` section per grasp: #1 held 6/6, #2 not held 2/6,
-    the others a diverged simulation."""
-    d = _copy(result_dir, dst)
-    data = json.loads((d / "grasps.json").read_text())
-    dirs = ("+x", "-x", "+y", "-y", "+z", "-z")
-    for g in data["grasps"]:
-        held = {1: set(dirs), 2: {"+z", "+y"}}.get(g["rank"])
-        if held is None:
-            g["simulation"] = {
-                "error": "the simulation diverged (-z: non-finite state)",
-                "held": False,
-                "held_directions": 0,
-            }
-            continue
-        g["simulation"] = {
-            "held": "-z" in held,
-            "held_directions": len(held),
-            "directions": {
-                k: {
-                    "displacement_m": 0.001 if k in held else 0.2,
-                    "rotation_deg": 1.0 if k in held else 45.0,
-                    "held": k in held,
-                }
-                for k in dirs
-            },
-            "mu": 0.5,
-            "mass_kg": 0.3,
-            "duration_s": 1.0,
-        }
-    (d / "grasps.json").write_text(json.dumps(data))
-    return d
-
-
 def test_held_and_not_held_are_shown(result_dir: Path, tmp_path: Path) -> None:
     from graspmatch.viewer._scene import grasp_label
     from graspmatch.viewer.server import grasp_details, ranked_table
 
-    d = _simulated(result_dir, tmp_path / "sim")
+    d = simulated(result_dir, tmp_path / "sim")
     data = json.loads((d / "grasps.json").read_text())
     g1, g2, g3 = data["grasps"][:3] if len(data["grasps"]) > 2 else (*data["grasps"][:2], None)
     assert grasp_label(g1).endswith("held 6/6") and grasp_label(g2).endswith("not held 2/6")

@@ -1,11 +1,16 @@
 """``graspmatch view`` in a real browser: headless Chromium (Debian's package), WebGL by SwiftShader.
 
-Serves a real synthesis result (viser's client on 127.0.0.1), waits until the canvas shows the
-hand and the object (pixel statistics of screenshots), clicks the second grasp's button and
-checks the picture changed, toggles normals, the hand and the region, and opens the exported
-single HTML file from disk (file://) while every network request is refused, checking that it
-renders and that its timeline moves on to the second grasp.  Screenshots are saved under
-the test's tmp folder and their paths printed (``pytest -s`` shows them).
+Serves a real synthesis result with a region (viser's client on 127.0.0.1), waits until the
+canvas shows the hand and the object (pixel statistics of screenshots), clicks the second grasp's
+button and checks the picture changed, toggles the region, the hand and the normals; then opens
+the exported single HTML file from disk (file://) while every network request is refused, with a
+reach-and-grasp clip on grasp #2 and simulated grasps: it renders, its timeline plays, a click on
+a ranked-list row jumps to that grasp and pauses, and the row's clip button plays the clip.
+Screenshots are saved under the test's tmp folder and their paths printed (``pytest -s`` shows
+them).
+
+Speed: two page loads in all (the served page and the export), a 960 x 600 view (SwiftShader
+renders every pixel on the CPU), and screenshots only while something is awaited.
 
 Skipped only when /usr/bin/chromium is absent (CI installs it: ``apt-get install -y chromium``).
 """
@@ -32,7 +37,9 @@ from PIL import Image  # noqa: E402
 from playwright.sync_api import Page, sync_playwright  # noqa: E402
 
 from graspmatch.viewer import ViewerServer, export_html  # noqa: E402
+from graspmatch.viewer.export import SECONDS_PER_GRASP, SEEK_MARGIN_S  # noqa: E402
 from helpers import synthesis_folder  # noqa: E402
+from viewer_helpers import simulated, with_clip  # noqa: E402
 
 FLAGS = [
     "--headless",
@@ -84,7 +91,7 @@ def browser(tmp_path_factory: pytest.TempPathFactory):
             executable_path=str(CHROMIUM),
             headless=True,
             args=FLAGS,
-            viewport={"width": 1280, "height": 800},
+            viewport={"width": 960, "height": 600},
         )
         ctx.outside_requests = []  # type: ignore[attr-defined]
 
@@ -106,14 +113,22 @@ def shots(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("view_screenshots")
 
 
-def _canvas(page: Page, path: Path | None = None) -> np.ndarray:
-    """Screenshot of the 3-D canvas (saved to ``path``); (h, w, 3) float 0-255."""
+_LAST_PNG: dict[str, bytes] = {}
+
+
+def _canvas(page: Page) -> np.ndarray:
+    """Screenshot of the 3-D canvas; (h, w, 3) float 0-255.  Each one waits for a frame that
+    SwiftShader renders on the CPU (seconds under load), so the tests take as few as they can."""
     box = page.locator("canvas").first.bounding_box()  # (an element screenshot waits for a still page)
     png = page.screenshot(clip=box)
-    if path is not None:
-        path.write_bytes(png)
-        print(f"screenshot: {path}")
+    _LAST_PNG["png"] = png
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float)
+
+
+def _keep(path: Path) -> None:
+    """Save the last screenshot taken (no new one)."""
+    path.write_bytes(_LAST_PNG["png"])
+    print(f"screenshot: {path}")
 
 
 def _open(ctx, url: str, shot: Path) -> tuple[Page, list[str], np.ndarray]:
@@ -132,8 +147,7 @@ def _open(ctx, url: str, shot: Path) -> tuple[Page, list[str], np.ndarray]:
             break
         assert time.perf_counter() - t < READY_S, f"nothing rendered after {READY_S} s: {s}; errors {errors}"
         time.sleep(0.5)
-    time.sleep(1.0)  # let the first frames settle
-    img = _canvas(page, shot)
+    _keep(shot)
     print(f"\n{url[:60]}: rendered in {time.perf_counter() - t:.2f} s")
     return page, errors, img
 
@@ -162,37 +176,55 @@ def _until_changed(page: Page, before: np.ndarray, what: str, min_changed: float
     while True:
         img = _canvas(page)
         if _changed(before, img) > min_changed:
-            time.sleep(0.5)
-            return _canvas(page)
+            return img
         assert time.perf_counter() - t < 20, f"{what} did not change the picture"
         time.sleep(0.3)
 
 
-def test_served_page_renders_and_switches_grasps(browser, result_dir: Path, shots: Path) -> None:
-    with ViewerServer(result_dir) as server:
+def _green(img: np.ndarray) -> float:
+    return float(((img[..., 1] - img[..., 0] > 40) & (img[..., 1] - img[..., 2] > 20)).mean())
+
+
+def _until(page: Page, check, what: str, timeout: float = 20.0) -> np.ndarray:
+    """Screenshots until ``check(img)`` holds; the last one."""
+    t = time.perf_counter()
+    while True:
+        img = _canvas(page)
+        if check(img):
+            return img
+        assert time.perf_counter() - t < timeout, what
+        time.sleep(0.3)
+
+
+def test_served_page_renders_switches_grasps_and_toggles(browser, region_dir: Path, shots: Path) -> None:
+    with ViewerServer(region_dir) as server:
         page, errors, first = _open(browser, server.url, shots / "served_grasp1.png")
         s1 = _stats(first)
-        print("grasp 1:", s1)
-        # Not blank: the object and the hand both fill a good part of the view.
+        print("grasp 1:", s1, "region pixels:", _green(first))
+        # Not blank: the object and the hand both fill a good part of the view; the region is drawn.
         assert s1["foreground"] > 0.08 and s1["std"] > 8
-        data = json.loads((result_dir / "grasps.json").read_text())
+        assert _green(first) > 0.01, "the region is not drawn"
+        data = json.loads((region_dir / "grasps.json").read_text())
         assert page.get_by_role("button", name="#2 ").count() == 1
         assert page.get_by_text(data["grasps"][0]["pose"]).count() >= 1  # the ranked table
 
         page.get_by_role("button", name="#2 ").click()
         second = _until_changed(page, first, "clicking the second grasp")
-        _canvas(page, shots / "served_grasp2.png")
+        _keep(shots / "served_grasp2.png")
         s2 = _stats(second)
         print("grasp 2:", s2, "changed:", _changed(first, second))
         assert server.shown == 2
-        assert s2["skin"] > 0.01 and s2["object"] > 0.02
+        assert s2["skin"] > 0.01 and s2["object"] + _green(second) > 0.02
 
+        green = _green(second)
+        page.get_by_text("region", exact=True).click()
+        no_region = _until(page, lambda im: _green(im) < 0.1 * green, "hiding the region left it on screen")
+        _keep(shots / "served_region_off.png")
         page.get_by_text("hand", exact=True).click()
-        t = time.perf_counter()
-        while _stats(_canvas(page))["skin"] >= 0.2 * s2["skin"]:
-            assert time.perf_counter() - t < 20, "hiding the hand left the hand on screen"
-            time.sleep(0.3)
-        no_hand = _canvas(page, shots / "served_grasp2_no_hand.png")
+        no_hand = _until(
+            page, lambda im: _stats(im)["skin"] < 0.2 * _stats(no_region)["skin"], "hiding the hand left it on screen"
+        )
+        _keep(shots / "served_grasp2_no_hand.png")
         page.get_by_text("normals", exact=True).click()
         _until_changed(page, no_hand, "the normals toggle", min_changed=0.0005)
         assert not errors, f"page errors: {errors}"
@@ -200,39 +232,59 @@ def test_served_page_renders_and_switches_grasps(browser, result_dir: Path, shot
     assert not browser.outside_requests, f"the page asked the network for {browser.outside_requests}"
 
 
-def _green(img: np.ndarray) -> float:
-    return float(((img[..., 1] - img[..., 0] > 40) & (img[..., 1] - img[..., 2] > 20)).mean())
-
-
-def test_region_toggle(browser, region_dir: Path, shots: Path) -> None:
-    with ViewerServer(region_dir) as server:
-        page, errors, on = _open(browser, server.url, shots / "region_on.png")
-        print("region pixels:", _green(on))
-        assert _green(on) > 0.01, "the region is not drawn"
-        page.get_by_text("region", exact=True).click()
-        t = time.perf_counter()
-        while _green(_canvas(page)) >= 0.1 * _green(on):
-            assert time.perf_counter() - t < 20, "hiding the region left it on screen"
-            time.sleep(0.3)
-        _canvas(page, shots / "region_off.png")
-        assert not errors, f"page errors: {errors}"
-        page.close()
-
-
-def test_exported_file_opens_from_disk(browser, result_dir: Path, shots: Path, tmp_path: Path) -> None:
-    html = export_html(result_dir, tmp_path / "grasps.html", seconds_per_grasp=4.0)
+def test_exported_file_opens_from_disk_and_its_rows_seek(
+    browser, result_dir: Path, shots: Path, tmp_path: Path
+) -> None:
+    d = simulated(result_dir, tmp_path / "sim")
+    (d / "grasp_02.glb").write_bytes(with_clip((d / "grasp_02.glb").read_bytes()))
+    html = export_html(d, tmp_path / "grasps.html")
     print(f"exported {html} ({html.stat().st_size / 1e6:.2f} MB)")
+    n = len(json.loads((d / "grasps.json").read_text())["grasps"])
     page, errors, first = _open(browser, html.resolve().as_uri(), shots / "export_grasp1.png")
     s = _stats(first)
     print("export grasp 1:", s)
     assert s["skin"] > 0.01 and s["object"] > 0.02
-    assert page.locator("#graspmatch-panel tr[data-rank]").count() == len(
-        json.loads((result_dir / "grasps.json").read_text())["grasps"]
-    )
-    # the timeline plays: grasp 2 replaces grasp 1 after 4 s
-    second = _until_changed(page, first, "the export's timeline")
-    _canvas(page, shots / "export_grasp2.png")
+    rows = page.locator("#graspmatch-panel tr[data-rank]")
+    assert rows.count() == n
+    assert "held 6/6" in rows.nth(0).inner_text() and "not held 2/6" in rows.nth(1).inner_text()
+    gm = "window.graspmatchViewer"
+    tl = page.evaluate(f"{gm}.timeline")
+    assert [r["rank"] for r in tl] == list(range(1, n + 1))
+    # the page plays its timeline by itself
+    t0 = page.evaluate(f"{gm}.time()")
+    time.sleep(0.6)
+    assert page.evaluate(f"{gm}.time()") != t0 and page.evaluate(f"{gm}.playing()")
+    # a row click: that grasp's final pose, paused, the row marked
+    rows.nth(0).click()
+    t = time.perf_counter()
+    while page.evaluate(f"{gm}.playing()"):
+        assert time.perf_counter() - t < 10, "a row click did not pause the timeline"
+        time.sleep(0.1)
+    assert page.evaluate(f"{gm}.time()") == pytest.approx(tl[0]["final"] + SEEK_MARGIN_S, abs=0.06)
+    g1 = _until(page, lambda im: _stats(im)["skin"] > 0.01, "grasp 1 not on screen after its row's click")
+    rows.nth(1).click()
+    second = _until_changed(page, g1, "clicking the second row")
+    _keep(shots / "export_row2.png")
+    assert not page.evaluate(f"{gm}.playing()")
+    assert page.evaluate(f"{gm}.time()") == pytest.approx(tl[1]["final"] + SEEK_MARGIN_S, abs=0.06)
+    assert page.locator("#graspmatch-panel tr.current").get_attribute("data-rank") == "2"
     assert _stats(second)["skin"] > 0.01
+    rows.nth(0).click()
+    back = _until_changed(page, second, "clicking the first row")
+    assert _changed(g1, back) < 0.5 * _changed(g1, second)  # grasp 1 again
+    assert page.evaluate(f"{gm}.time()") == pytest.approx(tl[0]["final"] + SEEK_MARGIN_S, abs=0.06)  # stays
+    # the clip button of grasp 2 plays its clip from the start: the hand comes in from outside
+    rows.nth(1).locator("button.clip").click()
+    t = time.perf_counter()
+    while not page.evaluate(f"{gm}.playing()"):
+        assert time.perf_counter() - t < 10, "the clip button did not start playback"
+        time.sleep(0.1)
+    now = page.evaluate(f"{gm}.time()")
+    assert tl[1]["start"] - 0.05 <= now < tl[1]["start"] + SECONDS_PER_GRASP + 2, now
+    mid = _until_changed(page, back, "the clip playing")
+    _keep(shots / "export_clip.png")
+    if page.evaluate(f"{gm}.time()") < tl[1]["final"] - 0.1:  # caught inside the clip: not the final pose
+        assert _changed(second, mid) > 0.005
     assert not errors, f"page errors: {errors}"
     requested = page.evaluate("performance.getEntriesByType('resource').map(e => e.name)")
     assert all(u.startswith(("data:", "file:", "blob:")) for u in requested), requested
