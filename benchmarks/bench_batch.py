@@ -7,7 +7,14 @@ the speed-up, the load average before and after each run (other users of the mac
 every figure), and checks that the results are the same as ``synthesize`` run object by object
 (``grasps.json`` without its timings) for the first ``--check`` objects that succeeded.
 
-    python benchmarks/bench_batch.py [--n 20] [--check 3] [--json out.json]
+Fair by construction: in both runs each worker synthesises one object at a time with ``jobs=1``
+(:func:`graspmatch.batch` sets it for Dask workers), so ``--workers 1`` uses one core and
+``--workers 2`` two; before that fix each task's synthesize forked its own pose processes (every
+core) and so one worker already used both cores (and, since Dask workers are daemon processes,
+the fork failed outright once several poses ran in parallel).  The benchmark refuses to run when
+an object fails in either run, so that the times compare the same work.
+
+    nice -n 10 python benchmarks/bench_batch.py [--n 20] [--check 3] [--json out.json]
 """
 
 from __future__ import annotations
@@ -45,7 +52,13 @@ def main() -> None:
     from graspmatch.catalogue import prepare_database
 
     prepare_database({})
-    figures: dict = {"meshes": [m.name for m in meshes], "cores": os.cpu_count()}
+    figures: dict = {
+        "meshes": [m.name for m in meshes],
+        "cores": os.cpu_count(),
+        "nice": os.nice(0),
+        "jobs_per_worker": 1,
+    }
+    print(f"{len(meshes)} meshes, {os.cpu_count()} cores, nice {os.nice(0)}, synthesize jobs=1 in every worker")
     with tempfile.TemporaryDirectory() as tmp:
         rows_by_workers = {}
         for workers in (1, 2):
@@ -69,6 +82,10 @@ def main() -> None:
                 f"--workers {workers}: {wall:.1f} s for {len(rows)} meshes ({ok} ok, {len(rows) - ok} failed); "
                 f"load average {load0:.1f} before, {load1:.1f} after"
             )
+        for w in (1, 2):
+            bad = [r for r in rows_by_workers[w] if r["status"] != "ok"]
+            for r in bad:
+                print(f"  --workers {w}: {r['object']} failed: {r['reason'][:200]}")
         speedup = figures["workers_1"]["seconds"] / figures["workers_2"]["seconds"]
         figures["speedup"] = speedup
         print(f"speed-up, 2 workers against 1: {speedup:.2f}x")

@@ -232,6 +232,17 @@ def _records(out: Path) -> list[Path]:
     return sorted((out / "_batch" / "records").glob("*.json"))
 
 
+def test_dask_workers_run_synthesis_in_one_process(tmp_path: Path) -> None:
+    """Several candidate poses would make synthesize fork its pose workers, which a Dask worker
+    (a daemon process) cannot: each task runs with jobs=1, the default jobs (0, every core)
+    included; an explicit --jobs > 1 with Dask workers is refused before anything runs."""
+    rows = graspmatch.batch(["builtin:phone"], tmp_path / "out", workers=1, poses=2, top=1, jobs=0)
+    assert [(r["object"], r["status"]) for r in rows] == [("phone", "ok")], rows[0].get("reason")
+    with pytest.raises(OptionError, match="--jobs 2 cannot be used with Dask workers"):
+        graspmatch.batch(["builtin:phone"], tmp_path / "out2", workers=1, jobs=2)
+    assert not (tmp_path / "out2").exists()
+
+
 def test_sigkill_mid_run_then_resume(tmp_path: Path) -> None:
     out = tmp_path / "out"
     objects = ["builtin:mug", "builtin:phone", "builtin:water_bottle", "builtin:mug"]  # the last is "mug-2"

@@ -24,7 +24,9 @@ complete folders, and an object counts as done only when both its record and its
 place.
 
 Parallelism: one Dask task per object.  By default a ``distributed.LocalCluster`` of
-``workers`` single-threaded worker processes; ``scheduler="tcp://HOST:PORT"`` uses an existing
+``workers`` single-threaded worker processes, each running synthesis with ``jobs=1`` (a worker
+is a daemon process and cannot start synthesize's pose processes; and ``--workers 1`` then uses
+one core, so that N workers use N); ``scheduler="tcp://HOST:PORT"`` uses an existing
 cluster instead (its workers must import graspmatch and see ``DIR`` and the inputs at the same
 paths).  The database's feature cache is built (or read) once, here, before any task starts, and
 broadcast to every worker inside a :class:`PreloadedDatabase`: no worker computes it.
@@ -621,6 +623,18 @@ def batch(
         raise OptionError(f"unknown synthesize option(s) {', '.join(unknown)}; options are {', '.join(known)}")
     if workers is not None and workers < 0:
         raise OptionError(f"--workers must be 0 (this process) or more, got {workers}")
+    n_workers = default_workers() if workers is None else workers
+    in_dask = bool(scheduler) or n_workers > 0
+    jobs = options.pop("jobs", None)
+    if in_dask:
+        # Dask's worker processes are daemons, which cannot start the processes of synthesize's
+        # jobs; each worker runs one object at a time in one process, more cores take more workers.
+        if jobs not in (None, 0, 1):  # None, 0: the default (every core), taken as 1 here
+            raise OptionError(
+                f"--jobs {jobs} cannot be used with Dask workers (a worker runs one object in one process); "
+                "use --workers N for N cores, or --workers 0 to run every object here with --jobs"
+            )
+        jobs = 1
     if isinstance(inputs, (str, Path)):
         inputs = [inputs]
     items = collect_inputs(inputs)
@@ -642,7 +656,7 @@ def batch(
         if done is not None:
             rows[it.name] = done
         else:
-            job_opts = {**options, **it.overrides}
+            job_opts = {**options, **it.overrides, "jobs": jobs}  # (jobs: not in the key, results do not depend on it)
             todo.append(
                 {"root": str(root.resolve()), "name": it.name, "source": it.source, "options": job_opts, "key": key}
             )
@@ -664,14 +678,13 @@ def batch(
             on_result(row, n_done, total)
 
     if todo:
-        n = default_workers() if workers is None else workers
-        if n == 0 and not scheduler:
+        if not in_dask:
             for job in todo:
                 finished(run_object(job, db))
         else:
             from distributed import as_completed
 
-            client, cluster = _cluster_client(n, scheduler)
+            client, cluster = _cluster_client(n_workers, scheduler)
             try:
                 db_future = client.scatter(db, broadcast=True, hash=False)
                 futures = {
