@@ -11,8 +11,9 @@ Fair by construction: in both runs each worker synthesises one object at a time 
 (:func:`graspmatch.batch` sets it for Dask workers), so ``--workers 1`` uses one core and
 ``--workers 2`` two; before that fix each task's synthesize forked its own pose processes (every
 core) and so one worker already used both cores (and, since Dask workers are daemon processes,
-the fork failed outright once several poses ran in parallel).  The benchmark refuses to run when
-an object fails in either run, so that the times compare the same work.
+the fork failed outright once several poses ran in parallel).  The objects that fail in either
+run are printed (the same status per object in both runs is checked), so that the times compare
+the same work.
 
     nice -n 10 python benchmarks/bench_batch.py [--n 20] [--check 3] [--json out.json]
 """

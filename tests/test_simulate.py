@@ -420,3 +420,124 @@ def test_experiments_section_skips_without_data(tmp_path: Path) -> None:
     assert "Skipped: the shared data folder" in doc.markdown()
     sim2, _ = experiment_section(tmp_path, quick=True, seed=0)  # a folder without the meshes
     assert sim2["objects"] == [] and len(sim2["missing"]) == 2
+
+
+def test_human_reference_simulates_each_record_with_the_protocol(tmp_path: Path) -> None:
+    """The reference row's mechanics on database records (the built-in database's mug and phone
+    stand in for the imported human grasps): every record of the measured objects is simulated
+    on our hand at the record's size, exactly as one simulate_grasp call would."""
+    from graspmatch.database.store import load_database
+    from graspmatch.experiments.simulation import run_human_reference
+    from graspmatch.hand.model import HandModel
+    from graspmatch.quality.task import mass_from_volume
+    from graspmatch.simulate import prepare_object, simulate_grasp
+
+    objects = (("x/mug.ply", "+z"), ("x/phone.ply", "+z"), ("x/not_in_db.ply", "+z"))
+    h = run_human_reference("builtin", objects=objects)
+    assert [r["object"] for r in h["objects"]] == ["mug", "phone"] and h["missing"] == ["not_in_db"]
+    s = h["summary"]
+    assert s["objects"] == 2 and s["grasps"] == 2 and 0 <= s["held"] <= 2
+    assert s["held_fraction"] == pytest.approx(s["held"] / 2)
+    db = load_database("builtin")
+    rec = next(r for r in db.records if r.name == h["objects"][0]["grasps_detail"][0]["record"])
+    obj = db.object(rec)
+    hand = HandModel(rec.hand.params())
+    ref = simulate_grasp(
+        prepare_object(obj.mesh, mass_from_volume(obj.volume_m3), obj.R_world_object),
+        hand,
+        hand.angles_from_dict(rec.joint_angles),
+        np.asarray(rec.T_object_hand),
+    )
+    mug = h["objects"][0]
+    assert mug["held"] == int(ref["held"]) and mug["best_held_directions"] == ref["held_directions"]
+    assert h["hands"] == [{"length_m": rec.hand.length_m, "breadth_m": rec.hand.breadth_m, "side": rec.hand.side}]
+    # no database, or none of the objects in it: said, not raised
+    gone = run_human_reference(tmp_path / "no_db", objects=objects)
+    assert "cannot be loaded" in gone["unavailable"] and "no_db" in gone["unavailable"]
+    assert "holds no human grasp" in run_human_reference("builtin", objects=(("x/nothing.ply", "+z"),))["unavailable"]
+
+
+def test_experiments_section_has_the_human_reference_table() -> None:
+    from graspmatch.experiments.report import Document
+    from graspmatch.experiments.simulation import human_rows, write_section
+    from graspmatch.simulate import protocol
+
+    top = {
+        "pose": "mug",
+        "Q": 1.0,
+        "held": True,
+        "held_directions": 6,
+        "error": None,
+        "displacement_m": 0.003,
+        "rotation_deg": 1.0,
+    }
+    sim = {
+        "objects": [
+            {
+                "file": "ycb/a.ply",
+                "mode": "fast",
+                "error": None,
+                "ranked": 4,
+                "held_all": 0.5,
+                "top_q": top,
+                "top_sim": top,
+            },
+            {
+                "file": "grab/b.stl",
+                "mode": "fast",
+                "error": None,
+                "ranked": 2,
+                "held_all": 1.0,
+                "top_q": top,
+                "top_sim": top,
+            },
+        ],
+        "summary": {"fast": {}},
+        "protocol": protocol(),
+        "human": {
+            "database": "db",
+            "objects": [
+                {
+                    "object": "a",
+                    "grasps": 4,
+                    "held": 3,
+                    "held_fraction": 0.75,
+                    "mean_held_directions": 4.5,
+                    "best_held_directions": 6,
+                    "any_held": True,
+                    "error": None,
+                }
+            ],
+            "summary": {
+                "objects": 1,
+                "grasps": 4,
+                "held": 3,
+                "held_fraction": 0.75,
+                "mean_held_directions": 4.5,
+                "objects_any_held": 1,
+                "errors": 0,
+            },
+            "hands": [],
+            "missing": ["b"],
+        },
+    }
+    rows = human_rows(sim)
+    assert rows[0] == ("human (YCB-Affordance)", "1", "4", "3/4 (75 %)", "4.50", "1/1 (100 %)", "6.00")
+    # the built-in rows cover the objects that have human grasps only (a, not b)
+    assert rows[1][:4] == ("built-in, fast: top by Q", "1", "1", "1/1 (100 %)")
+    assert rows[2][:4] == ("built-in, fast: all ranked", "1", "4", "2/4 (50 %)")
+    sim["summary"] = {
+        "fast": {
+            "objects": 2,
+            "with_grasps": 2,
+            "top_q_held": 2,
+            "top_q_mean_held_directions": 6.0,
+            "all_ranked_held": 0.75,
+            "top_sim_held": 2,
+            "top_sim_mean_held_directions": 6.0,
+        }
+    }
+    doc = Document("t")
+    write_section(doc, sim)
+    text = doc.markdown()
+    assert "human (YCB-Affordance)" in text and "3/4 (75 %)" in text and "not available" not in text
