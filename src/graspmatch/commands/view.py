@@ -3,7 +3,8 @@
 DIR is a ``graspmatch synthesize --out`` folder.  Serves the viewer (viser's client, installed
 with the viser wheel: no Node.js) on 127.0.0.1 (a free port unless ``--port``; the URL is printed)
 and opens it in the default browser unless ``--no-browser``.  ``--export FILE.html`` instead writes
-one self-contained file that opens from disk, the grasps on its timeline.  See
+one self-contained file that opens from disk, the grasps (and their reach-and-grasp clips, when
+the GLBs hold them) on its timeline; a click on a ranked-list row jumps to that grasp.  See
 :mod:`graspmatch.viewer`.
 """
 
@@ -44,8 +45,8 @@ def view_cmd(
         path = export_html(res, export)
         typer.echo(
             f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): {len(res.data['grasps'])} grasp(s) of "
-            f"{res.name}; open it in a browser, no server needed (play or scrub its timeline "
-            "to go through the grasps)"
+            f"{res.name}; open it in a browser, no server needed (click a row of its list, or play or "
+            "scrub its timeline, to go through the grasps)"
         )
         return
     server = ViewerServer(res, port=port)
