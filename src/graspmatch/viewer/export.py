@@ -60,12 +60,14 @@ _PANEL_STYLE = """
 _PANEL_SCRIPT = """
 (function () {
   var T = JSON.parse(document.getElementById("graspmatch-timeline").textContent);
-  function bar() {
-    var s = document.querySelector(".mantine-Slider-root");
-    if (!s) return null;
-    var p = s.parentElement;
-    while (p && !p.querySelector("button")) p = p.parentElement;
-    return p;
+  function bar() {  // the box around a slider that also holds the play/pause button
+    var sliders = document.querySelectorAll(".mantine-Slider-root");
+    for (var i = 0; i < sliders.length; i++) {
+      var p = sliders[i].parentElement;
+      while (p && !p.querySelector("button")) p = p.parentElement;
+      if (p && p.querySelector("button svg[class*='tabler-icon-player-']")) return p;
+    }
+    return null;
   }
   function timeField() {
     var b = bar();

@@ -212,7 +212,7 @@ class ViewerServer:
         """Play / pause, the time slider and loop for the reach-and-grasp clip (when there is one)."""
         self.play_button = self.clip_slider = self.loop_box = None
         self._playing = threading.Event()
-        self._driving = False
+        self._local = threading.local()  # .driving: this thread is moving the slider (not a user)
         self._player: threading.Thread | None = None
         dur = self.scene.clip_duration
         if dur <= 0:
@@ -239,7 +239,9 @@ class ViewerServer:
                     + "".join(f" (#{r}: {why})" for r, why in self.scene.clip_notes.items())
                 )
         self.play_button.on_click(lambda _e: self.pause() if self.playing else self.play())
-        self.clip_slider.on_update(lambda _e: None if self._driving else self._scrub(self.clip_slider.value))
+        self.clip_slider.on_update(
+            lambda _e: None if getattr(self._local, "driving", False) else self._scrub(self.clip_slider.value)
+        )
 
     @property
     def playing(self) -> bool:
@@ -248,11 +250,11 @@ class ViewerServer:
 
     def _set_slider(self, t: float) -> None:
         if self.clip_slider is not None:
-            self._driving = True
+            self._local.driving = True
             try:
                 self.clip_slider.value = round(t, 4)
             finally:
-                self._driving = False
+                self._local.driving = False
 
     def _scrub(self, t: float) -> None:
         self.pause()
