@@ -232,21 +232,20 @@ def _records(out: Path) -> list[Path]:
     return sorted((out / "_batch" / "records").glob("*.json"))
 
 
-def test_dask_workers_run_synthesis_in_one_process(tmp_path: Path) -> None:
-    """Several candidate poses would make synthesize fork its pose workers, which a Dask worker
-    (a daemon process) cannot: each task runs with jobs=1, the default jobs (0, every core)
-    included; an explicit --jobs > 1 with Dask workers is refused before anything runs."""
-    rows = graspmatch.batch(["builtin:phone"], tmp_path / "out", workers=1, poses=2, top=1, jobs=0)
-    assert [(r["object"], r["status"]) for r in rows] == [("phone", "ok")], rows[0].get("reason")
+def test_jobs_above_one_is_refused_with_dask_workers(tmp_path: Path) -> None:
+    """A Dask worker (a daemon process) cannot fork synthesize's pose workers, so each task runs
+    with jobs=1 (the sigkill test below runs two poses per object through a local cluster with
+    the default jobs); an explicit --jobs > 1 with Dask workers is refused before anything runs."""
     with pytest.raises(OptionError, match="--jobs 2 cannot be used with Dask workers"):
-        graspmatch.batch(["builtin:phone"], tmp_path / "out2", workers=1, jobs=2)
-    assert not (tmp_path / "out2").exists()
+        graspmatch.batch(["builtin:phone"], tmp_path / "out", workers=1, jobs=2)
+    assert not (tmp_path / "out").exists()
 
 
 def test_sigkill_mid_run_then_resume(tmp_path: Path) -> None:
     out = tmp_path / "out"
     objects = ["builtin:mug", "builtin:phone", "builtin:water_bottle", "builtin:mug"]  # the last is "mug-2"
-    cmd = [*CLI, "batch", *objects, "--out", str(out), "--workers", "1", "--quiet", *QUICK_ARGS]
+    # two candidate poses: synthesize would fork pose workers, which a Dask worker cannot (jobs=1 there)
+    cmd = [*CLI, "batch", *objects, "--out", str(out), "--workers", "1", "--quiet", "--poses", "2", "--top", "2"]
     proc = subprocess.Popen(cmd, env=_env(), start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     t = time.perf_counter()
     try:

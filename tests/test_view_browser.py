@@ -237,7 +237,9 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
 ) -> None:
     d = simulated(result_dir, tmp_path / "sim")
     (d / "grasp_02.glb").write_bytes(with_clip((d / "grasp_02.glb").read_bytes()))
+    t_start = time.perf_counter()
     html = export_html(d, tmp_path / "grasps.html")
+    print(f"export written in {time.perf_counter() - t_start:.1f} s")
     print(f"exported {html} ({html.stat().st_size / 1e6:.2f} MB)")
     n = len(json.loads((d / "grasps.json").read_text())["grasps"])
     page, errors, first = _open(browser, html.resolve().as_uri(), shots / "export_grasp1.png")
@@ -261,8 +263,10 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
         assert time.perf_counter() - t < 10, "a row click did not pause the timeline"
         time.sleep(0.1)
     assert page.evaluate(f"{gm}.time()") == pytest.approx(tl[0]["final"] + SEEK_MARGIN_S, abs=0.06)
+    print(f"[{time.perf_counter() - t_start:5.1f} s] g1")
     g1 = _until(page, lambda im: _stats(im)["skin"] > 0.01, "grasp 1 not on screen after its row's click")
     rows.nth(1).click()
+    print(f"[{time.perf_counter() - t_start:5.1f} s] second")
     second = _until_changed(page, g1, "clicking the second row")
     _keep(shots / "export_row2.png")
     assert not page.evaluate(f"{gm}.playing()")
@@ -270,6 +274,7 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
     assert page.locator("#graspmatch-panel tr.current").get_attribute("data-rank") == "2"
     assert _stats(second)["skin"] > 0.01
     rows.nth(0).click()
+    print(f"[{time.perf_counter() - t_start:5.1f} s] back")
     back = _until_changed(page, second, "clicking the first row")
     assert _changed(g1, back) < 0.5 * _changed(g1, second)  # grasp 1 again
     assert page.evaluate(f"{gm}.time()") == pytest.approx(tl[0]["final"] + SEEK_MARGIN_S, abs=0.06)  # stays
@@ -281,6 +286,7 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
         time.sleep(0.1)
     now = page.evaluate(f"{gm}.time()")
     assert tl[1]["start"] - 0.05 <= now < tl[1]["start"] + SECONDS_PER_GRASP + 2, now
+    print(f"[{time.perf_counter() - t_start:5.1f} s] mid")
     mid = _until_changed(page, back, "the clip playing")
     _keep(shots / "export_clip.png")
     if page.evaluate(f"{gm}.time()") < tl[1]["final"] - 0.1:  # caught inside the clip: not the final pose
