@@ -123,4 +123,5 @@ def experiments_cmd(
 
 def register(app: typer.Typer) -> None:
     """Add the ``experiments`` command to the CLI."""
-    app.command("experiments")(experiments_cmd)
+    short = "Reproduce the paper's results section (Sec. VI) and write a report."
+    app.command("experiments", short_help=short)(experiments_cmd)
