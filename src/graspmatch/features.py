@@ -55,15 +55,12 @@ class FeatureSet:
         return scaled(self.values, alpha)
 
 
-def _angles(n: FloatArray, u: FloatArray, uu: FloatArray | None = None) -> FloatArray:
-    """Angle [rad] between rows of n (k, 3) and u (k, 3): ``atan2(|n x u|, n . u)``, with
-    ``|n x u|^2 = |n|^2 |u|^2 - (n . u)^2`` (Lagrange's identity; no cross product: 2.5x faster on
-    500k pairs, within 1e-7 rad of the cross-product form).  ``uu``: ``|u|^2`` when known."""
+def _angles(n: FloatArray, u: FloatArray) -> FloatArray:
+    """Angle [rad] between rows of n (k, 3) and u (k, 3), robust near 0 and pi."""
+    cross = np.cross(n, u)
+    s = np.sqrt(np.einsum("ij,ij->i", cross, cross))
     c = np.einsum("ij,ij->i", n, u)
-    if uu is None:
-        uu = np.einsum("ij,ij->i", u, u)
-    s2 = np.einsum("ij,ij->i", n, n) * uu - c * c
-    return np.arctan2(np.sqrt(np.maximum(s2, 0.0)), c)
+    return np.arctan2(s, c)
 
 
 def pair_features(
@@ -79,10 +76,9 @@ def pair_features(
     if i.shape != j.shape:
         raise ValueError("i and j must have the same length")
     u = P[j] - P[i]  # from p_i toward p_j
-    uu = np.einsum("ij,ij->i", u, u)
-    d = np.sqrt(uu)
-    t1 = _angles(N[i], u, uu)
-    t2 = np.pi - _angles(N[j], u, uu)  # the angle to -u
+    d = np.sqrt(np.einsum("ij,ij->i", u, u))
+    t1 = _angles(N[i], u)
+    t2 = _angles(N[j], -u)
     coincident = d == 0.0
     if coincident.any():
         t1[coincident] = np.pi / 2
