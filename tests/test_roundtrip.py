@@ -66,7 +66,7 @@ def runs(tmp_path_factory):
 def _quality_json(path) -> list[dict]:
     code, res = invoke([quality_command], "quality", str(path), "--json")
     assert code == 0, res.output
-    return json.loads(res.output)
+    return json.loads(res.stdout)  # warnings go to stderr
 
 
 @pytest.mark.parametrize("name", MESHES)

@@ -272,7 +272,12 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
     assert not page.evaluate(f"{gm}.playing()")
     assert page.evaluate(f"{gm}.time()") == pytest.approx(tl[1]["final"] + SEEK_MARGIN_S, abs=0.06)
     assert page.locator("#graspmatch-panel tr.current").get_attribute("data-rank") == "2"
-    assert _stats(second)["skin"] > 0.01
+    if _stats(second)["skin"] <= 0.01:  # the list may cover the hand: fold it away to look
+        summary = page.locator("#graspmatch-panel summary")
+        summary.click()
+        _until(page, lambda im: _stats(im)["skin"] > 0.01, "grasp 2 not on screen after its row's click")
+        summary.click()
+        assert rows.nth(0).is_visible()
     rows.nth(0).click()
     print(f"[{time.perf_counter() - t_start:5.1f} s] back")
     back = _until_changed(page, second, "clicking the first row")
