@@ -109,11 +109,11 @@ def grasp_timing(repeats: int = 3) -> tuple[float, float, int]:
     res = synthesize(o, top=1)
     g = res.grasps[0]
     sim = Simulator(prepare_object(o.mesh, res.object["mass_kg"], o.R_world_object), res.hand)
-    q = res.hand.angles_from_dict(g["joint_angles"])
+    q = g.q
     walls, cpus = [], []
     for _ in range(repeats):
         t, w = time.process_time(), time.perf_counter()
-        sim.run(q, g["T_object_hand"])
+        sim.run(q, g.T)
         walls.append(time.perf_counter() - w)
         cpus.append(time.process_time() - t)
     return statistics.median(walls), statistics.median(cpus), _n_threads()
