@@ -443,11 +443,13 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
         from graspmatch.prescreen import predicted_quality, quality_representatives
 
         t = time.perf_counter()
+        p_hand = hand.contact_positions(rec.q, rec.contact_ids)  # the same for every alignment
 
         def predict(T_a: np.ndarray) -> float:
             return predicted_quality(
                 hand, rec.q, rec.contact_ids, T_a, sdf, task=task_obj, tendons=tendon_model,
                 center_of_mass=props.center_of_mass, mu=params.mu, distance_tol_m=p_att.contact_distance_tol_m,
+                p_hand=p_hand,
             )  # fmt: skip
 
         rep_lists = quality_representatives(

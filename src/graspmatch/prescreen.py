@@ -56,13 +56,16 @@ def predicted_quality(
     center_of_mass: FloatArray,
     mu: float,
     distance_tol_m: float,
+    p_hand: FloatArray | None = None,
 ) -> float:
     """Q of the alignment as it stands (module docstring): the contacts within ``distance_tol_m``
-    of the surface, moved onto it, with the surface normals there."""
+    of the surface, moved onto it, with the surface normals there.  ``p_hand``: the contacts in the
+    hand frame when known (``hand.contact_positions(q, contact_ids)``, the same for every
+    alignment of a pose)."""
     from graspmatch.quality.anatomical import grasp_quality
 
     ids = np.asarray(contact_ids, dtype=np.int64)
-    P = apply_T(T_object_hand, hand.contact_positions(q, ids))
+    P = apply_T(T_object_hand, hand.contact_positions(q, ids) if p_hand is None else p_hand)
     d, closest, normal = sdf(P)
     ok = np.abs(d) <= distance_tol_m
     if not ok.any():
