@@ -42,6 +42,8 @@ field                  ``paper``                ``fast``
                                                 paper's tolerances
 ``link_collision``     False: penetration at    True: the links' volumes too, thin-wall safe
                        skin points               (:mod:`graspmatch.thinwall`)
+``link_sphere_depth``  ``"centre"`` (unused:    ``"far"``: a link sphere's depth by its far
+                       no link spheres)         point where that is tight (convex edges)
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -58,6 +60,7 @@ CM2 = CM * CM  # square metres per square centimetre
 Mode = Literal["paper", "fast"]
 Search = Literal["paper", "indexed"]
 Tendons = Literal["paper", "anatomical"]
+
 
 @dataclass(frozen=True)
 class RelaxStep:
@@ -112,6 +115,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "match_neighbours": 1,
         "link_collision": False,
         "scaled_poses": (),
+        "link_sphere_depth": "centre",
     },
     "fast": {
         "search": "indexed",
@@ -125,6 +129,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "match_neighbours": 8,
         "link_collision": True,
         "scaled_poses": FAST_SCALED_POSES,
+        "link_sphere_depth": "far",
     },
 }
 
@@ -253,6 +258,12 @@ class Params:
     #: "scaled"): the record's object was larger than this one.  None: the mode's (paper: none,
     #: fast: :data:`FAST_SCALED_POSES`).
     scaled_poses: tuple[float, ...] | None = None
+    #: How deep a link sphere reaches (``link_collision``): ``"centre"``, ``r - d(centre)``, the
+    #: safe bound that overstates on convex edges (a 90 deg box edge: by sqrt(2)); ``"far"``, the
+    #: far-point test of :func:`graspmatch.thinwall.sphere_signed_distance` (the skin's depth at
+    #: faces, edges and corners; ``r - d`` kept where the sphere may pass through a wall).  None:
+    #: the mode's (paper: centre, unused there; fast: far).
+    link_sphere_depth: Literal["centre", "far"] | None = None
 
     # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------
     #: (ours) A potential contact point of a posed hand within this distance of the surface is a

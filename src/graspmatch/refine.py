@@ -115,6 +115,18 @@ def _with_link_spheres(hand: HandModel, seg: IntArray, loc: FloatArray) -> tuple
     )
 
 
+def _sphere_d(
+    sdf: SignedDistance, p: FloatArray, rad: FloatArray, d: FloatArray, closest: FloatArray, far: bool
+) -> FloatArray:
+    """Signed distances of samples (radius 0) and link spheres: ``d - r``, or with ``far`` the
+    far-point test of :func:`graspmatch.thinwall.sphere_signed_distance`."""
+    if not far or len(p) == 0:
+        return d - rad
+    from graspmatch.thinwall import sphere_signed_distance
+
+    return sphere_signed_distance(p, rad, d, closest, lambda X: _query(sdf, X))
+
+
 def _pierce_depth(hand: HandModel, q: FloatArray, T: FloatArray, sdf: SignedDistance) -> float:
     from graspmatch.thinwall import pierce_depth
 
@@ -148,9 +160,7 @@ def _wrist_columns(p_o: FloatArray, origin: FloatArray) -> FloatArray:
     return out
 
 
-def _bounded_dls(
-    A: FloatArray, b: FloatArray, damping2: FloatArray, lo: FloatArray, hi: FloatArray
-) -> FloatArray:
+def _bounded_dls(A: FloatArray, b: FloatArray, damping2: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
     """argmin |A x - b|^2 + sum damping2_i x_i^2 with lo <= x <= hi (active-set clamp).
 
     Variables that leave their bounds are fixed at the bound and the others re-solved, until no
@@ -228,8 +238,9 @@ def refine_grasp(
             1.5 cm penetration the pruning stage lets through).
         stall_window, stall_fraction: stop when the least-squares cost has fallen by less than
             ``stall_fraction`` over the last ``stall_window`` iterations (no further progress).
-        link_collision: also push out spheres inside the links (centre distance minus radius)
-            and report a link through a part of the object (:mod:`graspmatch.thinwall`, ours).
+        link_collision: also push out spheres inside the links (centre distance minus radius,
+            or the far-point test when ``params.link_sphere_depth == "far"``) and report a link
+            through a part of the object (:mod:`graspmatch.thinwall`, ours).
 
     Returns:
         The :class:`Refinement`.
@@ -257,6 +268,7 @@ def refine_grasp(
         if loc_s.shape != (len(seg_s), 3):
             raise ValueError(f"skin_local must have shape ({len(seg_s)}, 3), got {loc_s.shape}")
     rad_s = np.zeros(len(seg_s))  # skin samples are points; link spheres have a radius
+    far = link_collision and P.link_sphere_depth == "far"  # thinwall.sphere_signed_distance
     if link_collision:
         seg_s, loc_s, rad_s = _with_link_spheres(hand, seg_s, loc_s)
     seg_c = np.array([hand.contact_points[i].segment for i in ids], dtype=np.int64)
@@ -285,10 +297,10 @@ def refine_grasp(
     kin, pc_h, pc_o, ps_o = pose(q, T)
     d_c0, targets, _ = _query(signed_distance, pc_o)
     moved = d_c0 <= P.refine_max_gap_m
-    d_s, _, _ = _query(signed_distance, ps_o)
-    d_s = d_s - rad_s
+    d_s, cl_s, _ = _query(signed_distance, ps_o)
+    ref_p, ref_d = ps_o.copy(), d_s - rad_s  # last exact look at each skin sample (a Lipschitz bound)
+    d_s = _sphere_d(signed_distance, ps_o, rad_s, d_s, cl_s, far)
     pen_before = float(max(0.0, -min(d_s.min(initial=np.inf), d_c0.min(initial=np.inf))))
-    ref_p, ref_d = ps_o.copy(), d_s.copy()  # last exact look at each skin sample
 
     mv = np.flatnonzero(moved)
     iterations = 0
@@ -301,9 +313,9 @@ def refine_grasp(
         # skin samples that could be inside (Lipschitz bound), then exact distances for those
         reach = ref_d - np.linalg.norm(ps_o - ref_p, axis=1)
         cand = np.flatnonzero(reach < skin_margin_m)
-        d, _, nrm = _query(signed_distance, ps_o[cand])
-        d = d - rad_s[cand]
-        ref_p[cand], ref_d[cand] = ps_o[cand], d
+        d, cl, nrm = _query(signed_distance, ps_o[cand])
+        ref_p[cand], ref_d[cand] = ps_o[cand], d - rad_s[cand]
+        d = _sphere_d(signed_distance, ps_o[cand], rad_s[cand], d, cl, far)
         inside = d < 0.0
         pen_idx, pen_d, pen_n = cand[inside], d[inside], nrm[inside]
         err_c = float(np.sqrt(np.einsum("ij,ij->i", e_c, e_c)).max(initial=0.0))
@@ -368,8 +380,8 @@ def refine_grasp(
     d_c1, _, _ = _query(signed_distance, pc_o)
     # exact deepest penetration; samples whose Lipschitz bound is >= 0 cannot be inside
     maybe_inside = np.flatnonzero(ref_d - np.linalg.norm(ps_o - ref_p, axis=1) < 0.0)
-    d_s1, _, _ = _query(signed_distance, ps_o[maybe_inside])
-    d_s1 = d_s1 - rad_s[maybe_inside]
+    d_s1, cl_s1, _ = _query(signed_distance, ps_o[maybe_inside])
+    d_s1 = _sphere_d(signed_distance, ps_o[maybe_inside], rad_s[maybe_inside], d_s1, cl_s1, far)
     pen_after = float(max(0.0, -min(d_s1.min(initial=np.inf), d_c1.min(initial=np.inf))))
     if link_collision:  # a link through a wall is at least its radius deep, whatever the points say
         pen_after = max(pen_after, _pierce_depth(hand, q, T, signed_distance))

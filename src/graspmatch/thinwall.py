@@ -65,6 +65,7 @@ __all__ = [
     "pierce_skeleton",
     "pierces",
     "sphere_depth",
+    "sphere_signed_distance",
 ]
 
 #: Axis sphere spacing for the refinement's penetration term and its final check [m] (ours): the
@@ -75,6 +76,15 @@ REFINE_SPACING_M = 2.0e-3
 PIERCE_SPACING_M = 1.0e-2
 #: Halvings of an uncertain piece: 1 cm / 2^5 = 0.3 mm.
 PIERCE_LEVELS = 5
+#: Far-point test (:func:`sphere_signed_distance`): rings of cap points around the far point, at
+#: these polar angles from it [rad] (ours: 7, 15 and 30 deg; near an edge the sphere's deepest point
+#: lies 5-10 deg from the far point), ``CAP_POINTS`` on each.
+CAP_ANGLES_RAD = (float(np.radians(7.0)), float(np.radians(15.0)), float(np.radians(30.0)))
+CAP_POINTS = 6
+#: ... and the far point's depth is used only when its nearest way out of the object points back
+#: toward the centre's side: the cosine between that way and ``u`` at most this (ours: -0.5, within
+#: 60 deg of ``-u``; a 90 deg box edge gives -0.71, a box corner -0.58, the far side of a wall +1).
+EXIT_BACKWARD_COS = -0.5
 #: The palm's interpolated spheres are placed at least this far apart [m] (ours): the palm is
 #: 1.7-2.8 cm thick, and the skin samples (6 mm) look at its palmar side point by point too.
 PALM_SPACING_M = 5.0e-3
@@ -172,6 +182,74 @@ def link_spheres(hand: HandModel, spacing_m: float = REFINE_SPACING_M) -> LinkSp
 def sphere_depth(d_centre: FloatArray, radius: FloatArray) -> FloatArray:
     """How deep each sphere reaches into the object: ``radius - d(centre)`` clipped at 0 [m]."""
     return np.maximum(np.asarray(radius) - np.asarray(d_centre), 0.0)
+
+
+def _cap_directions(u: FloatArray, angles: tuple[float, ...], k: int) -> FloatArray:
+    """(n, 1 + k len(angles), 3) unit directions: each ``u`` (n, 3), then ``k`` around it at each
+    polar angle (staggered from ring to ring)."""
+    a = np.where(np.abs(u[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
+    e1 = np.cross(u, a)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(u, e1)
+    out = [u[:, None, :]]
+    for j, angle in enumerate(angles):
+        phi = 2.0 * np.pi * (np.arange(k) + 0.5 * j) / k
+        side = np.cos(phi)[None, :, None] * e1[:, None, :] + np.sin(phi)[None, :, None] * e2[:, None, :]
+        out.append(np.cos(angle) * u[:, None, :] + np.sin(angle) * side)
+    return np.concatenate(out, axis=1)
+
+
+def sphere_signed_distance(
+    centre: FloatArray,
+    radius: FloatArray,
+    d_centre: FloatArray,
+    closest: FloatArray,
+    query: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]],
+) -> FloatArray:
+    """How far each sphere is outside the object, negative: how deep it reaches in [m]
+    (``Params.link_sphere_depth == "far"``, fast mode, ours).
+
+    ``d(c) - r`` (:func:`sphere_depth`) is the safe bound, exact on a flat wall, but on a convex
+    edge or corner it overstates how deep the skin goes: for a sphere over a 90 deg box edge the
+    deepest point of the sphere is ``(r - d) / sqrt(2)`` inside, not ``r - d``.  The far point
+    ``f = c + r u`` (``u`` toward the centre's closest surface point) is tested, with six points
+    around it on the sphere (rings at :data:`CAP_ANGLES_RAD`):
+
+    * ``f`` outside: the sphere passes through material (a wall thinner than ``r - d``):
+      ``d(c) - r`` stays;
+    * ``f`` inside, its nearest way out forward (not within 60 deg of ``-u``, e.g. the far side
+      of a wall, or a wall seen edge-on): ``d(c) - r`` stays;
+    * ``f`` inside, its way out back toward the centre (a face, an edge, a corner): the deepest of
+      the cap points, which is the skin's own penetration there (exact on a face, where it equals
+      ``r - d``; on the box edge ``(r - d) / sqrt(2)``), and never more than ``r - d``.
+
+    Spheres whose centre is inside, or that do not reach the surface, keep ``d(c) - r``.
+
+    Args:
+        centre: (n, 3) sphere centres, object frame [m]; radius: (n,) [m] (0: a point, unchanged).
+        d_centre: (n,) the centres' signed distances; closest: (n, 3) their closest surface points.
+        query: the object's signed distance query, points (k, 3) -> (distance, closest, normal).
+    """
+    c = np.asarray(centre, dtype=np.float64).reshape(-1, 3)
+    r = np.asarray(radius, dtype=np.float64).reshape(-1)
+    d = np.asarray(d_centre, dtype=np.float64).reshape(-1)
+    out = d - r
+    todo = np.flatnonzero((r > 0.0) & (d > 1e-9) & (d < r))
+    if len(todo) == 0:
+        return out
+    u = (np.asarray(closest, dtype=np.float64).reshape(-1, 3)[todo] - c[todo]) / d[todo, None]
+    dirs = _cap_directions(u, CAP_ANGLES_RAD, CAP_POINTS)  # (t, 19, 3)
+    X = c[todo, None, :] + r[todo, None, None] * dirs
+    dx, cx, _ = query(X.reshape(-1, 3))
+    dx = np.asarray(dx, dtype=np.float64).reshape(len(todo), -1)
+    cx = np.asarray(cx, dtype=np.float64).reshape(len(todo), -1, 3)
+    way = cx[:, 0] - X[:, 0]  # the far point's nearest way out
+    norm = np.linalg.norm(way, axis=1)
+    back = np.einsum("ij,ij->i", way, u) <= EXIT_BACKWARD_COS * np.maximum(norm, 1e-12)
+    tight = (dx[:, 0] < 0.0) & back
+    depth = np.maximum(-dx.min(axis=1), 0.0)
+    out[todo[tight]] = np.maximum(-depth[tight], out[todo[tight]])
+    return out
 
 
 @dataclass(frozen=True)

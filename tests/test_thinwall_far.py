@@ -1,0 +1,89 @@
+"""The far-point test of a link sphere's depth (graspmatch.thinwall.sphere_signed_distance):
+tight on a box's faces, edges and corners (known answers), the safe ``r - d`` kept where the
+sphere may pass through a wall, and never below the skin's depth by more than a fraction."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from graspmatch.objects import object_from_mesh
+from graspmatch.params import Params
+from graspmatch.thinwall import sphere_signed_distance
+
+H = 0.05  # the box's half side [m]
+
+
+@pytest.fixture(scope="module")
+def box():
+    return object_from_mesh(trimesh.creation.box(extents=(2 * H, 2 * H, 2 * H)), "box")
+
+
+def far(obj, c, r):
+    c = np.atleast_2d(np.asarray(c, dtype=np.float64))
+    r = np.atleast_1d(np.asarray(r, dtype=np.float64))
+    d, cl, _ = obj.distance_arrays(c)
+    return sphere_signed_distance(c, r, d, cl, obj.distance_arrays), d
+
+
+@pytest.mark.parametrize("d_m", [0.001, 0.003, 0.006])
+def test_box_face_edge_and_corner_known_answers(box, d_m):
+    r = 0.009
+    face = [H + d_m, 0.0, 0.0]
+    edge = [H + d_m / np.sqrt(2), H + d_m / np.sqrt(2), 0.0]
+    corner = [H + d_m / np.sqrt(3)] * 3
+    s, d = far(box, [face, edge, corner], [r, r, r])
+    np.testing.assert_allclose(d, d_m, atol=1e-9)  # each centre d_m from the box
+    # face: the sphere's deepest point r - d inside; edge: (r - d) / sqrt(2); corner: / sqrt(3)
+    np.testing.assert_allclose(-s, (r - d_m) * np.array([1.0, 1 / np.sqrt(2), 1 / np.sqrt(3)]), atol=1e-7)
+
+
+def test_spheres_clear_of_the_surface_or_centred_inside_keep_d_minus_r(box):
+    s, d = far(box, [[H + 0.012, 0.0, 0.0], [H - 0.002, 0.0, 0.0]], [0.009, 0.009])
+    np.testing.assert_allclose(s, d - 0.009, atol=1e-12)
+
+
+def test_radius_zero_points_are_unchanged(box):
+    s, d = far(box, [[H + 0.001, 0.0, 0.0], [H - 0.001, 0.01, 0.0]], [0.0, 0.0])
+    np.testing.assert_allclose(s, d, atol=1e-12)
+
+
+@pytest.mark.parametrize("wall_m", [0.002, 0.006])
+def test_a_sphere_through_or_deep_into_a_thin_wall_keeps_r_minus_d(wall_m):
+    """A 2 mm wall: the far point is beyond it (outside again); a 6 mm wall: the far point is
+    inside, 1 mm from the far side, whose way out is forward.  Both: r - d (how far the sphere
+    must move to clear the wall), not the far point's depth (at most half the wall)."""
+    wall = object_from_mesh(trimesh.creation.box(extents=(wall_m, 0.2, 0.2)), "wall")
+    r, d_m = 0.008, 0.003  # the sphere reaches 5 mm past the near face
+    s, _ = far(wall, [[wall_m / 2 + d_m, 0.0, 0.0]], [r])
+    np.testing.assert_allclose(-s, r - d_m, atol=1e-9)
+
+
+def test_never_deeper_than_r_minus_d_and_close_to_the_skins_depth(box):
+    """Random spheres near the box and a cylinder against 3000 points on each sphere: the test
+    is at most r - d, and at least 80 % of the sphere's deepest point (measured: 83 % worst, the
+    deepest point of a sphere near an edge lies a few degrees off the far point)."""
+    rng = np.random.default_rng(7)
+    cyl = object_from_mesh(trimesh.creation.cylinder(radius=0.03, height=0.1, sections=64), "cyl")
+    v = rng.normal(size=(3000, 3))
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    for obj in (box, cyl):
+        c = rng.uniform(-0.062, 0.062, (1500, 3))
+        r = rng.uniform(0.005, 0.012, len(c))
+        d, cl, _ = obj.distance_arrays(c)
+        keep = (d > 0) & (d < r)
+        c, r, d, cl = c[keep], r[keep], d[keep], cl[keep]
+        assert len(c) > 100
+        est = -sphere_signed_distance(c, r, d, cl, obj.distance_arrays)
+        X = c[:, None, :] + r[:, None, None] * v[None]
+        deepest = np.maximum(-obj.signed_distance(X.reshape(-1, 3)).distance.reshape(len(c), -1).min(axis=1), 0.0)
+        assert np.all(est <= r - d + 1e-12)
+        t = deepest > 1e-3
+        assert np.all(est[t] >= 0.8 * deepest[t])
+        assert np.all(est >= deepest - 5e-4)
+
+
+def test_modes_far_point():
+    assert Params(mode="fast").link_sphere_depth == "far"
+    assert Params(mode="paper").link_sphere_depth == "centre"
