@@ -87,3 +87,41 @@ def test_never_deeper_than_r_minus_d_and_close_to_the_skins_depth(box):
 def test_modes_far_point():
     assert Params(mode="fast").link_sphere_depth == "far"
     assert Params(mode="paper").link_sphere_depth == "centre"
+
+
+def _line_skeleton(a, b, radius: float, n: int = 11):
+    """A straight digit-like chain of ``n`` axis points from a to b (one segment, constant radius)."""
+    from graspmatch.thinwall import PierceSkeleton
+
+    P = np.linspace(np.asarray(a, float), np.asarray(b, float), n)
+    ids = np.arange(n, dtype=np.int64)
+    sk = PierceSkeleton(np.ones(n, dtype=np.int64), P, np.full(n, radius), np.column_stack([ids[:-1], ids[1:]]), (ids,))
+    return P, sk
+
+
+@pytest.mark.parametrize("axis_depth_m", [0.0005, 0.003])
+def test_pierce_thin_only_ignores_a_cut_through_a_thick_edge(box, axis_depth_m):
+    """An axis cutting a 10 cm box's edge (its deepest point ``axis_depth_m`` inside): material
+    between two outside points, so the plain test says "pierces"; the part is not thinner than
+    the link (16 mm behind the cut is still inside), so ``thin_only`` leaves it to the points."""
+    from graspmatch.thinwall import pierces
+
+    e = H - axis_depth_m  # the axis crosses the edge's bisector at (e, e, 0), axis_depth_m deep
+    P, sk = _line_skeleton([e + 0.03, e - 0.03, 0.0], [e - 0.03, e + 0.03, 0.0], 0.008)
+    sd = box.distance_arrays
+    plain, depth = pierces(P[None], sk, lambda X: sd(X)[0])
+    thin, _ = pierces(P[None], sk, lambda X: sd(X)[0], thin_only=lambda X: sd(X)[1])
+    assert plain[0] and depth[0] == pytest.approx(0.008)
+    assert not thin[0]
+
+
+@pytest.mark.parametrize("wall_m", [0.002, 0.006])
+def test_pierce_thin_only_still_finds_a_link_through_a_wall(wall_m):
+    from graspmatch.thinwall import pierces
+
+    wall = object_from_mesh(trimesh.creation.box(extents=(wall_m, 0.2, 0.2)), "wall")
+    sd = wall.distance_arrays
+    P, sk = _line_skeleton([-0.03, 0.0, 0.0], [0.03, 0.0, 0.0], 0.008)
+    for kw in ({}, {"thin_only": lambda X: sd(X)[1]}):
+        hit, depth = pierces(P[None], sk, lambda X: sd(X)[0], **kw)
+        assert hit[0] and depth[0] == pytest.approx(0.008)

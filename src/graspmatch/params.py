@@ -44,6 +44,8 @@ field                  ``paper``                ``fast``
                        skin points               (:mod:`graspmatch.thinwall`)
 ``link_sphere_depth``  ``"centre"`` (unused:    ``"far"``: a link sphere's depth by its far
                        no link spheres)         point where that is tight (convex edges)
+``pierce_thin_only``   False (unused)           True: pruning's piercing test counts parts
+                                                thinner than the link (walls), not edge cuts
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -116,6 +118,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "link_collision": False,
         "scaled_poses": (),
         "link_sphere_depth": "centre",
+        "pierce_thin_only": False,
     },
     "fast": {
         "search": "indexed",
@@ -130,6 +133,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "link_collision": True,
         "scaled_poses": FAST_SCALED_POSES,
         "link_sphere_depth": "far",
+        "pierce_thin_only": True,
     },
 }
 
@@ -264,6 +268,13 @@ class Params:
     #: faces, edges and corners; ``r - d`` kept where the sphere may pass through a wall).  None:
     #: the mode's (paper: centre, unused there; fast: far).
     link_sphere_depth: Literal["centre", "far"] | None = None
+    #: Pruning's piercing test (``link_collision``) counts only parts thinner than the link's
+    #: diameter behind the pierce point (a wall, a rim, a handle:
+    #: :func:`graspmatch.thinwall.pierces`); a link axis cutting a thick body's edge or corner is
+    #: left to the 38-point check and the refinement, as the paper leaves every point penetration
+    #: under 1.5 cm.  The refined grasp's check still counts every piercing.  None: the mode's
+    #: (paper: False, unused there; fast: True).
+    pierce_thin_only: bool | None = None
 
     # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------
     #: (ours) A potential contact point of a posed hand within this distance of the surface is a

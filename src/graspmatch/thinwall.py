@@ -327,6 +327,22 @@ def pierce_skeleton(hand: HandModel, spacing_m: float = PIERCE_SPACING_M) -> Pie
     return _pierce_skeleton_cached(_right(hand), float(spacing_m))
 
 
+#: Closest surface points of object-frame points (n, 3) -> (n, 3) [m] (the thin-part probe).
+Closest = Callable[[FloatArray], FloatArray]
+
+
+def _thin_at(X: FloatArray, r: FloatArray, closest: Closest, distance: Distance) -> NDArray[np.bool_]:
+    """(n,) whether the part of the object around each inside axis point X (n, 3) is thinner
+    than the link's diameter behind it: the point ``2 r`` from X away from X's nearest way out
+    is outside again (a wall, a rim, a handle), not inside (a thick body whose edge or corner
+    the link cuts: the refinement pushes the link out of that, as it does for the points)."""
+    if len(X) == 0:
+        return np.zeros(0, dtype=bool)
+    way = np.asarray(closest(X), dtype=np.float64).reshape(-1, 3) - X
+    n = way / np.maximum(np.linalg.norm(way, axis=1, keepdims=True), 1e-12)
+    return np.asarray(distance(X - 2.0 * r[:, None] * n), dtype=np.float64).reshape(-1) >= 0.0
+
+
 def pierces(
     P: FloatArray,
     skeleton: PierceSkeleton,
@@ -334,6 +350,7 @@ def pierces(
     *,
     levels: int = PIERCE_LEVELS,
     d: FloatArray | None = None,
+    thin_only: Closest | None = None,
 ) -> tuple[NDArray[np.bool_], FloatArray]:
     """Whether each posed hand's links pass through a part of the object (module docstring).
 
@@ -343,6 +360,9 @@ def pierces(
         distance: the object's signed distance (1-Lipschitz, negative inside).
         levels: halvings of an uncertain piece of axis.
         d: (n, k) the signed distances at ``P`` when already known.
+        thin_only: the object's closest-point query: then only parts thinner than the link's
+            diameter count (:func:`_thin_at`; pruning's form, ``Params.pierce_thin_only``); an
+            axis cutting a thick body's edge is left to the collision check and the refinement.
 
     Returns:
         (n,) True where some link pierces, and (n,) the largest link radius at a piercing [m]
@@ -361,6 +381,9 @@ def pierces(
         before = np.maximum.accumulate(outside, axis=1)
         after = np.maximum.accumulate(outside[:, ::-1], axis=1)[:, ::-1]
         hit = inside & before & after
+        if thin_only is not None and hit.any():
+            ii, jj = np.nonzero(hit)
+            hit[ii, jj] = _thin_at(P[ii, ch[jj]], rad[ch[jj]], thin_only, distance)
         rows = hit.any(axis=1)
         out |= rows
         depth = np.maximum(depth, np.where(hit, rad[ch][None, :], 0.0).max(axis=1, initial=0.0))
@@ -379,6 +402,9 @@ def pierces(
         M = 0.5 * (A + B)
         dM = np.asarray(distance(M), dtype=np.float64).reshape(-1)
         inside = dM < 0.0
+        if thin_only is not None and inside.any():
+            ii = np.flatnonzero(inside)
+            inside[ii] = _thin_at(M[ii], r_e[ii], thin_only, distance)
         if inside.any():  # material between two outside points: a piercing
             out[pose[inside]] = True
             np.maximum.at(depth, pose[inside], r_e[inside])
@@ -402,12 +428,14 @@ class PierceCheck:
         sk = self.skeleton
         self.H = hand.points_on_segments(hand.forward(np.asarray(q, dtype=np.float64)), sk.segment, sk.local)
 
-    def __call__(self, T_object_hand: FloatArray, distance: Distance) -> NDArray[np.bool_]:
+    def __call__(
+        self, T_object_hand: FloatArray, distance: Distance, thin_only: Closest | None = None
+    ) -> NDArray[np.bool_]:
         T = np.asarray(T_object_hand, dtype=np.float64).reshape(-1, 4, 4)
         if len(T) == 0:
             return np.zeros(0, dtype=bool)
         P = np.einsum("nij,kj->nki", T[:, :3, :3], self.H) + T[:, None, :3, 3]
-        return pierces(P, self.skeleton, distance)[0]
+        return pierces(P, self.skeleton, distance, thin_only=thin_only)[0]
 
 
 def pierce_depth(hand: HandModel, q: FloatArray, T_object_hand: FloatArray, distance: Distance) -> float:

@@ -27,7 +27,8 @@ Pruning (Sec. III-C.2), vectorised over all candidates
     ``contact_signed_distance`` of :class:`~graspmatch.align.pose.AlignmentResult`) are computed
     when first read.  With
     ``Params.link_collision`` (fast mode, ours), no link of the hand may pass through a part of
-    the object (:class:`graspmatch.thinwall.PierceCheck`): points alone miss a 2 mm wall.
+    the object (:class:`graspmatch.thinwall.PierceCheck`): points alone miss a 2 mm wall; with
+    ``Params.pierce_thin_only`` (fast mode) only parts thinner than the link's diameter count.
 """
 
 from __future__ import annotations
@@ -196,5 +197,6 @@ class _Pruner:
         deep = too_deep(self.obj, self.index.bound, P38.reshape(-1, 3), p.max_penetration_m)
         ok = ~deep.reshape(len(T_new), -1).any(axis=1)
         if self.pierce is not None and ok.any():  # no link through a part of the object (thin walls)
-            ok[ok] = ~self.pierce(T_new[ok], lambda P: self.obj.signed_distance(P).distance)
+            thin = (lambda P: self.obj.signed_distance(P).closest) if p.pierce_thin_only else None
+            ok[ok] = ~self.pierce(T_new[ok], lambda P: self.obj.signed_distance(P).distance, thin)
         return T_fit[ok], cand[ok], n_contact
