@@ -12,13 +12,15 @@ candidate's in ``candidates``) and on stderr, never silently:
    (:func:`compact_triangles`): the paper picks "one of the largest possible triangles" for early
    rejection only, and on an object thinner than that triangle it rejects every alignment
    before the contact check can look at one.  Reported as ``fallback: {...}``, not relaxed;
-2. *scaled poses* (``Params.scaled_poses``, fast mode: 0.75 then 0.55), with the paper's
-   tolerances: the best :data:`SCALED_POSES` poses again, their contacts shrunk toward their
-   centroid by each factor (:func:`scaled_record`): a grasp recorded on a larger object, closed
-   on this smaller one.  The shrunk contacts are aligned and must all pass the paper's contact
-   check; the hand is not scaled: it is placed by that fit, its contacts outside the object by at
-   most the shrink (plus 1 cm), and the refinement closes it (it moves contacts that far).  The
-   grasp must then be sound like any other.  Reported as ``fallback: {step: "scaled", ...}``;
+2. *scaled poses* (``Params.scaled_poses``, fast mode: 0.75, 0.55, then 1.3), with the paper's
+   tolerances: the best :data:`SCALED_POSES` poses again (as many as the relaxation steps try),
+   their contacts scaled about their centroid by each factor (:func:`scaled_record`): below 1, a
+   grasp recorded on a larger object, closed on this smaller one; above 1, one recorded on a
+   smaller object, opened on this larger one.  The scaled contacts are aligned and must all pass
+   the paper's contact check; the hand is not scaled: it is placed by that fit, its contacts off
+   the surface by at most the scaling's shift (plus 1 cm), and the refinement closes it (it moves
+   contacts that far) or pushes it out (the collision check's 1.5 cm still applies).  The grasp
+   must then be sound like any other.  Reported as ``fallback: {step: "scaled", ...}``;
 3. the relaxation steps of ``Params.relax_steps`` (fast mode: :data:`~graspmatch.params.FAST_RELAX_STEPS`), in
    order, each over the best :data:`RELAX_POSES` poses by E^w: a wider contact distance and
    normal tolerance, a fraction of the pose's contacts that may miss (the alignment
@@ -50,7 +52,7 @@ SOUND_MIN_CONTACTS = 3
 #: ... one of them on the thumb, and its hand at most this deep inside the object [m].
 SOUND_MAX_PENETRATION_M = 5e-3
 #: The scaled poses (``Params.scaled_poses``) try the best this many poses by E^w (ours).
-SCALED_POSES = 5
+SCALED_POSES = 10
 #: Smallest area of a compact alignment triangle [m^2] (2 cm^2: a well-conditioned fit).
 COMPACT_MIN_AREA_M2 = 2e-4
 
@@ -113,8 +115,9 @@ def compact_triangles(record: GraspRecord, k: int, contact_names: list[str]) -> 
 
 
 def scaled_record(record: GraspRecord, k: float) -> tuple[GraspRecord, float]:
-    """The record with its contacts' positions shrunk toward their centroid by ``k`` (normals,
-    joint angles and wrist pose unchanged), and the largest distance a contact moved [m].
+    """The record with its contacts' positions scaled about their centroid by ``k`` (below 1
+    shrunk, above 1 spread; normals, joint angles and wrist pose unchanged), and the largest
+    distance a contact moved [m].
 
     Aligned and checked with the paper's tolerances, the shrunk contact set stands for the same
     grasp closed on an object ``k`` times the size; the hand itself is not scaled: it is placed by
@@ -197,7 +200,7 @@ def attempts(
     scales = tuple(params.scaled_poses or ())
     if scales:
         say(
-            f"no sound grasp yet; the best {SCALED_POSES} poses with their contacts shrunk to "
+            f"no sound grasp yet; the best {SCALED_POSES} poses with their contacts shrunk or spread to "
             + ", ".join(f"{k:.0%}" for k in scales)
             + " (the paper's tolerances)"
         )

@@ -37,9 +37,9 @@ field                  ``paper``                ``fast``
 ``match_neighbours``   1: E and E^w use the     8: the mean of the 8 nearest, scaled to the
                        nearest object feature   nearest's expectation (:mod:`graspmatch.match`)
 ``scaled_poses``       ``()``                   :data:`FAST_SCALED_POSES`: before relaxing, the
-                                                best poses' contacts shrunk toward their centre
-                                                (objects smaller than the record's), the
-                                                paper's tolerances
+                                                best poses' contacts scaled about their centre
+                                                (objects smaller or larger than the record's),
+                                                the paper's tolerances
 ``link_collision``     False: penetration at    True: the links' volumes too, thin-wall safe
                        skin points               (:mod:`graspmatch.thinwall`)
 ``link_sphere_depth``  ``"centre"`` (unused:    ``"far"``: a link sphere's depth by its far
@@ -95,11 +95,11 @@ FAST_RELAX_STEPS: tuple[RelaxStep, ...] = (
 )
 
 
-#: Fast mode's contact-set scales for objects smaller than the record's (ours, issue 13;
-#: :mod:`graspmatch.fallback`): each pose's contacts are shrunk toward their centroid by these
-#: factors and aligned and checked with the paper's tolerances; the refinement then closes the
-#: (unscaled) hand onto the object.
-FAST_SCALED_POSES: tuple[float, ...] = (0.75, 0.55)
+#: Fast mode's contact-set scales for objects smaller (0.75, 0.55) or larger (1.3) than the
+#: record's (ours, issue 13; :mod:`graspmatch.fallback`): each pose's contacts are scaled about
+#: their centroid by these factors and aligned and checked with the paper's tolerances; the
+#: refinement then closes the (unscaled) hand onto the object, or pushes it out.
+FAST_SCALED_POSES: tuple[float, ...] = (0.75, 0.55, 1.3)
 
 
 #: Every difference between the modes (module docstring).  A preset field left at None in
