@@ -28,15 +28,26 @@ two samples is not seen at all.  This module measures the links themselves:
   signs differ; other pieces are halved, at most ``levels`` times (down to 0.3 mm for the default
   1 cm pieces: a part thinner than that is not seen).  Along a digit (knuckle to fingertip) an
   inside stretch of the axis with outside axis on both sides counts too.  Pruning rejects
-  piercing candidates (fast mode, ``Params.link_collision``); a refined grasp that pierces has its
-  penetration reported as at least the radius of the link where it pierces.
+  piercing candidates (fast mode, ``Params.link_collision``), counting only parts thinner than
+  the link's diameter behind the pierce point (``Params.pierce_thin_only``: a wall, a rim, a
+  handle; an axis that cuts a thick body's edge is left to the 38-point check and the
+  refinement); a refined grasp that pierces anything has its penetration reported as at least
+  the radius of the link where it pierces.
+* **Far point** (:func:`sphere_signed_distance`, fast mode, ``Params.link_sphere_depth``):
+  ``r - d(c)`` overstates the depth on convex edges (a 90 deg box edge: by sqrt(2)); the sphere's
+  far point and 18 points around it give the skin's own depth there, and ``r - d`` stays where
+  the sphere may pass through a wall.
 
 Cost (``benchmarks/bench_thinwall.py``, 200 candidates on the mug, drill and softball records'
 own meshes, 2 cores shared with other jobs, load ~10, so upper figures): the piercing test
 4.3 ms per candidate against 1.9 ms for the 38-point check it follows (about 100 distance
 queries per candidate: 86 axis points, then the halvings); pruning runs it only on the candidates
 that passed the other checks (tens to ~150 per synthesis).  The refinement with the 439 link
-spheres took 310 ms per grasp against 222 ms without.
+spheres took 310 ms per grasp against 222 ms without.  Measured again with the far point and
+the thin-part piercing test (mug, drill, softball, load 7-11): piercing test 0.83 ms per
+candidate, 1.11 ms with ``thin_only`` (the plain test flags 17-38 of the 200 shifted poses on
+these thick objects, ``thin_only`` none); refinement 56 ms per grasp with the spheres' ``r - d``,
+74 ms with the far point (97 ms without spheres, the first call building the trees).
 """
 
 from __future__ import annotations
