@@ -221,7 +221,7 @@ def test_thin_rod_gets_a_reported_fallback_grasp():
             assert st["contact_distance_tol_m"] > Params().contact_distance_tol_m
             assert 0 < st["contact_min_fraction"] < 1
         else:
-            assert g.fallback["step"] in ("ranking", "triangle", "scaled")
+            assert g.fallback["step"] in ("ranking", "triangle", "scaled", "more-ranked")
             if g.fallback["step"] == "scaled":
                 assert g.fallback["scale"] in FAST_SCALED_POSES
     assert any(c.get("relaxed") or c.get("fallback") for c in r.candidates)

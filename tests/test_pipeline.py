@@ -11,9 +11,11 @@ import pytest
 from graspmatch import cli
 from graspmatch.errors import NoGraspError, OptionError
 from graspmatch.export.gltf import read_glb_nodes
+from graspmatch.fallback import is_sound
 from graspmatch.grasp import load_grasps
 from graspmatch.pipeline import synthesize, write_outputs
 from graspmatch.quality import evaluate
+from graspmatch.ranking import distinct_first
 
 
 @pytest.fixture(scope="module")
@@ -30,10 +32,16 @@ def spray_out(spray, tmp_path_factory):
 
 def test_default_query_gives_ranked_grasps(spray):
     assert spray.object["name"] == "spray_bottle"
-    assert len(spray.candidates) == 3
+    # the first 3 poses; more only while fewer than 3 distinct sound grasps (graspmatch.ranking)
+    assert [c["extra"] for c in spray.candidates[:3]] == [False] * 3
+    assert all(c["fallback"]["step"] == "more-ranked" for c in spray.candidates[3:])
     assert len(spray.grasps) >= 2
     Q = [g.quality.Q for g in spray.grasps]
-    assert all(q > 0 for q in Q) and Q == sorted(Q, reverse=True)
+    assert all(q > 0 for q in Q)
+    # fast mode: sound grasps first, each group by Q, repeated placements behind the distinct ones
+    names = spray.hand.contact_names
+    by_q = sorted(spray.grasps, key=lambda g: (not is_sound(g, names), -g.quality.Q))
+    assert [id(g) for g in spray.grasps] == [id(g) for g in distinct_first(by_q, lambda g: is_sound(g, names))]
     assert [g.rank for g in spray.grasps] == list(range(1, len(Q) + 1))
     for g in spray.rejected:
         assert g.quality.Q == 0 and g.quality.reason and g.rank is None and g.quality.epsilon is None
@@ -101,7 +109,8 @@ def test_cli_synthesize_table_and_json(monkeypatch, capsys, tmp_path):
         cli.main()
     assert (ex.value.code or 0) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data["format"] == "graspmatch.grasps" and len(data["candidates"]) == 2
+    assert data["format"] == "graspmatch.grasps" and len(data["candidates"]) >= 2
+    assert not any(c["extra"] for c in data["candidates"][:2])
 
 
 def test_cli_bad_mesh_is_one_clear_line(monkeypatch, capsys, tmp_path):
@@ -136,7 +145,8 @@ def test_nothing_survives_names_the_stage():
 def test_fast_mode_finds_at_least_as_many_alignments_as_paper():
     fast = synthesize("builtin:mouthwash_bottle", poses=3, mode="fast")
     paper = synthesize("builtin:mouthwash_bottle", poses=3, mode="paper", top=None)
-    nf = {c["pose"]: c["alignments"] for c in fast.candidates}
+    # (the poses past the plan that fast mode adds for a few ranked grasps aside: graspmatch.ranking)
+    nf = {c["pose"]: c["alignments"] for c in fast.candidates if "fallback" not in c}
     npap = {c["pose"]: c["alignments"] for c in paper.candidates}
     assert nf.keys() == npap.keys()
     assert all(nf[k] >= npap[k] for k in nf), (nf, npap)

@@ -42,6 +42,12 @@ field                  ``paper``                ``fast``
                                                 paper's tolerances
 ``link_collision``     False: penetration at    True: the links' volumes too, thin-wall safe
                        skin points               (:mod:`graspmatch.thinwall`)
+``min_ranked``         0                        3: while fewer distinct sound grasps exist, go
+                                                on down the E^w ranking (at most
+                                                ``min_ranked_poses`` = 10 more poses;
+                                                :mod:`graspmatch.ranking`)
+``distinct_ranked``    False                    True: a grasp repeating a better one's
+                                                placement ranks behind the distinct ones
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -112,6 +118,9 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "match_neighbours": 1,
         "link_collision": False,
         "scaled_poses": (),
+        "min_ranked": 0,
+        "min_ranked_poses": 0,
+        "distinct_ranked": False,
     },
     "fast": {
         "search": "indexed",
@@ -125,6 +134,9 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "match_neighbours": 8,
         "link_collision": True,
         "scaled_poses": FAST_SCALED_POSES,
+        "min_ranked": 3,
+        "min_ranked_poses": 10,
+        "distinct_ranked": True,
     },
 }
 
@@ -253,6 +265,18 @@ class Params:
     #: "scaled"): the record's object was larger than this one.  None: the mode's (paper: none,
     #: fast: :data:`FAST_SCALED_POSES`).
     scaled_poses: tuple[float, ...] | None = None
+
+    # --- issue 9: a few distinct ranked grasps (ours; graspmatch.ranking) -----------------------
+    #: When fewer than this many sound grasps with distinct placements are left after the first
+    #: poses and the fallback, go on down the E^w ranking (the paper's tolerances) until there are
+    #: that many.  None: the mode's (paper: 0, off; fast: 3).
+    min_ranked: int | None = None
+    #: ... through at most this many more poses.  None: the mode's (paper: 0, fast: 10).
+    min_ranked_poses: int | None = None
+    #: Rank a grasp whose placement repeats a better-ranked one's (wrist within 2 cm, turned by at
+    #: most 30 deg) behind the distinct grasps of its group.  None: the mode's (paper: False,
+    #: fast: True).
+    distinct_ranked: bool | None = None
 
     # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------
     #: (ours) A potential contact point of a posed hand within this distance of the surface is a

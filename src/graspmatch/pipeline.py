@@ -131,7 +131,8 @@ def synthesize(
             pose, so the result is the same for any number of jobs; the stage seconds (align,
             cluster, refine, quality) are then each stage's share of the parallel wall time.
         fallback: False turns off the coverage fallback of :mod:`graspmatch.fallback` (smaller
-            alignment triangles and relaxation steps when no grasp is sound; fast mode only).
+            alignment triangles and relaxation steps when no grasp is sound; fast mode only) and
+            the further poses of :mod:`graspmatch.ranking` (``Params.min_ranked``).
         progress: callback(stage, fraction) for progress display.
         simulate: also simulate every ranked grasp in MuJoCo (:mod:`graspmatch.simulate`); each
             grasp gets a ``simulation`` object (held, held_directions, per direction results).
@@ -170,7 +171,7 @@ def synthesize(
         if value is not None:
             changes[name] = value
     if not fallback:  # graspmatch.fallback off: no smaller triangles, no relaxation steps
-        changes.update(compact_triangles=0, relax_steps=(), scaled_poses=())
+        changes.update(compact_triangles=0, relax_steps=(), scaled_poses=(), min_ranked=0)  # nor graspmatch.ranking's
     params = Params.preset(mode, **changes)
     tendon_model = load_tendon_model(cast(Any, params.tendons))
     seconds: dict[str, float] = {}
@@ -269,6 +270,13 @@ def synthesize(
     for att in plan:  # the extra poses and fallback steps, while nothing holds (graspmatch.fallback)
         note(f"align {att.score.pose}", 1.0)
         collect(_pose_grasps(ctx, att))
+    if params.min_ranked:  # graspmatch.ranking: on down the E^w ranking for a few ranked grasps
+        from graspmatch.ranking import more_ranked
+
+        for batch in more_ranked(scores, db, params, candidates, grasps, hand.contact_names):
+            for work in _map_poses(ctx, batch, min(resolve_jobs(jobs), len(batch))):
+                note(f"align {work[0]['pose']}", 1.0)
+                collect(work)
     seconds.update(stage_s)
     seconds["total"] = time.perf_counter() - t0
     note("done", 1.0)
@@ -286,6 +294,12 @@ def synthesize(
         ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: (not is_sound(g, hand.contact_names), -_Q(g)))
     else:
         ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: -_Q(g))
+    if params.distinct_ranked:  # graspmatch.ranking: repeated placements behind the distinct ones
+        from graspmatch.fallback import is_sound
+        from graspmatch.ranking import distinct_first
+
+        sound_group = (lambda g: is_sound(g, hand.contact_names)) if params.rank_sound_first else None
+        ranked = distinct_first(ranked, sound_group)
     rejected = [g for g in grasps if _Q(g) <= 0]
     if top is not None:
         ranked = ranked[:top]

@@ -1,0 +1,141 @@
+"""A few distinct ranked grasps (issue 9, :mod:`graspmatch.ranking`): placements compared, repeats
+ranked behind the distinct grasps, and the poses past the plan while fewer than
+``Params.min_ranked`` distinct sound grasps exist."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from graspmatch.database.store import load_database
+from graspmatch.fallback import is_sound
+from graspmatch.hand.model import HandModel
+from graspmatch.params import Params
+from graspmatch.pipeline import synthesize
+from graspmatch.ranking import (
+    BATCH,
+    SAME_ROTATION_RAD,
+    SAME_WRIST_M,
+    distinct,
+    distinct_first,
+    more_ranked,
+    n_distinct_sound,
+    same_placement,
+)
+from graspmatch.transforms import exp_so3
+
+NAMES = HandModel().contact_names
+
+
+def _T(t=(0.0, 0.0, 0.0), axis=(0.0, 0.0, 1.0), angle=0.0) -> list[list[float]]:
+    T = np.eye(4)
+    T[:3, :3] = exp_so3(np.asarray(axis, float) * angle)
+    T[:3, 3] = t
+    return T.tolist()
+
+
+def _g(name: str, T, sound: bool = True) -> SimpleNamespace:
+    contacts = [SimpleNamespace(name=n, achieved=sound) for n in ("thumb_distal_pad", "index_distal_pad", "palm_0")]
+    return SimpleNamespace(
+        name=name, T_object_hand=T, contacts=contacts, quality=SimpleNamespace(Q=1.0), max_penetration_m=0.001
+    )
+
+
+def test_same_placement_thresholds():
+    a = _g("a", _T())
+    assert same_placement(a, _g("b", _T(t=(SAME_WRIST_M * 0.9, 0, 0), angle=SAME_ROTATION_RAD * 0.9)))
+    assert not same_placement(a, _g("c", _T(t=(SAME_WRIST_M * 1.1, 0, 0))))
+    assert not same_placement(a, _g("d", _T(axis=(1, 0, 0), angle=SAME_ROTATION_RAD * 1.1)))
+    # symmetric
+    b = _g("e", _T(t=(0.005, 0.01, 0), axis=(0, 1, 0), angle=0.3))
+    assert same_placement(a, b) == same_placement(b, a)
+
+
+def test_distinct_first_moves_repeats_behind_and_drops_none():
+    a, a2 = _g("a", _T()), _g("a2", _T(t=(0.005, 0, 0)))
+    b = _g("b", _T(t=(0.1, 0, 0)))
+    c, c2 = _g("c", _T(axis=(1, 0, 0), angle=2.0)), _g("c2", _T(axis=(1, 0, 0), angle=2.05))
+    ranked = [a, a2, c2, b, c]
+    out = distinct_first(ranked)
+    assert [g.name for g in out] == ["a", "c2", "b", "a2", "c"]
+    assert [g.name for g in distinct(ranked)] == ["a", "c2", "b"]
+    # with groups (sound first), a repeat stays in its own group
+    u = _g("u", _T(t=(0.3, 0, 0)), sound=False)
+    u2 = _g("u2", _T(t=(0.3, 0.001, 0)), sound=False)
+    grouped = distinct_first([a, a2, b, u, u2], lambda g: is_sound(g, NAMES))
+    assert [g.name for g in grouped] == ["a", "b", "a2", "u", "u2"]
+    assert distinct_first([]) == []
+
+
+def test_n_distinct_sound_counts_placements_of_sound_grasps():
+    gs = [_g("a", _T()), _g("a2", _T(t=(0.001, 0, 0))), _g("b", _T(t=(0.2, 0, 0))), _g("x", _T((0, 0.5, 0)), False)]
+    assert n_distinct_sound(gs, NAMES) == 2
+
+
+def _scores(n: int) -> list[SimpleNamespace]:
+    names = load_database().names
+    return [SimpleNamespace(pose=names[i % len(names)], E=1.0, Ew=1.0 + i) for i in range(n)]
+
+
+def test_more_ranked_goes_down_the_ranking_until_enough():
+    db = load_database()
+    scores = _scores(len(db))
+    params = Params()
+    assert (params.min_ranked, params.min_ranked_poses, params.distinct_ranked) == (3, 10, True)
+    candidates = [{"pose": s.pose} for s in scores[:5]]
+    grasps: list = []
+    batches = []
+    for batch in more_ranked(scores, db, params, candidates, grasps, NAMES):
+        batches.append(batch)
+    flat = [a for b in batches for a in b]
+    # nothing sound appeared: the whole budget, in fixed batches, past the poses already aligned
+    assert [a.score.pose for a in flat] == [s.pose for s in scores[5:15]]
+    assert all(len(b) <= BATCH for b in batches)
+    assert [a.fallback for a in flat] == [{"step": "more-ranked", "rank": r} for r in range(6, 16)]
+    assert all(a.extra and a.relaxed is None and a.params == params for a in flat)
+    # it stops once there are min_ranked distinct sound grasps (looked at between batches)
+    grasps = []
+    seen = []
+    for batch in more_ranked(scores, db, params, candidates, grasps, NAMES):
+        seen.extend(batch)
+        grasps.extend(_g(a.score.pose, _T(t=(0.1 * len(grasps), 0, 0))) for a in batch)
+    assert len(seen) == 4 and n_distinct_sound(grasps, NAMES) >= 3
+    # repeats of one placement do not count
+    grasps = []
+    seen = []
+    for batch in more_ranked(scores, db, params, candidates, grasps, NAMES):
+        seen.extend(batch)
+        grasps.extend(_g(a.score.pose, _T()) for a in batch)
+    assert len(seen) == 10
+
+
+def test_paper_mode_is_unchanged():
+    p = Params(mode="paper")
+    assert (p.min_ranked, p.min_ranked_poses, p.distinct_ranked) == (0, 0, False)
+    db = load_database()
+    assert list(more_ranked(_scores(len(db)), db, p, [], [], NAMES)) == []
+
+
+@pytest.fixture(scope="module")
+def mug():
+    return synthesize("builtin:mug", poses=2, seed=0)
+
+
+def test_synthesis_ranks_distinct_placements_first(mug):
+    """Fast mode: sound grasps first; within them no grasp repeats a better-ranked one's placement
+    unless every distinct one ranks before it; past the plan, extra poses are marked."""
+    sound = [is_sound(g, mug.hand.contact_names) for g in mug.grasps]
+    assert sound == sorted(sound, reverse=True)
+    top = [g for g, s in zip(mug.grasps, sound, strict=True) if s]
+    d = distinct(top)
+    assert top[: len(d)] == d  # the distinct ones lead
+    more = [c for c in mug.candidates if (c.get("fallback") or {}).get("step") == "more-ranked"]
+    before = {c["pose"] for c in mug.candidates if c not in more}
+    assert not before & {c["pose"] for c in more}  # only poses not aligned yet
+    if len(d) < 3:  # fewer than min_ranked: the whole budget was aligned
+        assert len(more) == min(Params().min_ranked_poses, len(load_database()) - len(before))
+    for g in mug.grasps:
+        if g.fallback and g.fallback.get("step") == "more-ranked":
+            assert g.fallback["rank"] > 2
