@@ -78,11 +78,29 @@ def test_leave_one_object_out_rows_and_jobs(tmp_path):
             assert s["score"] == max(s["top3_scores"], default=0.0)
             assert all(0.0 <= x <= 1.0 for x in s["top3_scores"])
             assert s["reaches_reference"] == (s["score"] >= r["reference"])
+            assert len(s["palm_elevation_deg"]) == len(s["top3_poses"])
+            assert all(-90.0 <= e <= 90.0 for e in s["palm_elevation_deg"])
+        assert len(r["human_palm_elevation_deg"]) == r["human_grasps"]
         # the held-out object's own grasps are never candidates
         assert not any(p.startswith(r["object"]) for p in r["human"]["top3_poses"])
     summ = runs[0]["summary"]
     assert summ["objects"] == 2 and summ["poses_in_database"] <= 4
     assert runs[1]["timing"]["jobs"] == 2
+
+
+def test_palm_elevation_of_known_poses():
+    """+90 deg with the palm (hand +y) facing the object's up axis, -90 facing down, 0 sideways."""
+    from graspmatch.experiments.human import palm_elevation_deg
+    from graspmatch.transforms import exp_so3
+
+    T = np.eye(4)
+    assert palm_elevation_deg(T, "+z") == pytest.approx(0.0, abs=1e-9)
+    assert palm_elevation_deg(T, "+y") == pytest.approx(90.0)
+    assert palm_elevation_deg(T, "-y") == pytest.approx(-90.0)
+    T[:3, :3] = exp_so3(np.array([np.pi / 6, 0.0, 0.0]))  # +y turned 30 deg toward +z
+    assert palm_elevation_deg(T, "+z") == pytest.approx(30.0)
+    T[:3, 3] = (1.0, 2.0, 3.0)  # the wrist's position does not matter
+    assert palm_elevation_deg(T, "+z") == pytest.approx(30.0)
 
 
 def _same_rows(a, b):

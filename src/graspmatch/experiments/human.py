@@ -46,6 +46,8 @@ Progress = Callable[[str, float], None]
 #: Validity of a synthesised grasp (the synthesis issue's rules).
 MAX_PENETRATION_M = 0.005
 CONTACT_ACHIEVED_M = 0.005
+#: A grasp's palm "faces up" (the hand below the object) above this elevation [deg].
+PALM_UP_DEG = 30.0
 
 
 def object_of(record: GraspRecord) -> str:
@@ -243,7 +245,9 @@ def evaluate_human_database(
             "top3_valid": sum(valid),
             "objects_without_grasp": sum(1 for r in rows if not r[label]["top3_poses"]),
             "median_seconds": statistics.median(secs) if secs else None,
+            "top3_palm_up_share": _share_above([e for r in rows for e in r[label]["palm_elevation_deg"]]),
         }
+    summary["human_grasps_palm_up_share"] = _share_above([e for r in rows for e in r["human_palm_elevation_deg"]])
     summary["objects_human_above_builtin"] = sum(r["human"]["score"] > r["builtin"]["score"] for r in with_ref)
     summary["objects_builtin_above_human"] = sum(r["builtin"]["score"] > r["human"]["score"] for r in with_ref)
     if rows:
@@ -292,6 +296,7 @@ def _evaluate_object(ctx: _EvalContext, oid: str) -> dict[str, Any]:
         "human_grasps": len(maps),
         "reference": float(np.median(refs)) if refs else None,
         "_refs": refs,
+        "human_palm_elevation_deg": [palm_elevation_deg(r.T_object_hand, obj.up) for r in recs],
     }
     for label, db in (("human", LeaveOutDatabase(ctx.human, ctx.weights, {oid})), ("builtin", ctx.builtin)):
         t0 = time.perf_counter()
@@ -318,12 +323,28 @@ def _evaluate_object(ctx: _EvalContext, oid: str) -> dict[str, Any]:
             "valid_top3": [_grasp_valid(g) for g in top],
             "max_penetration_mm": [round(g["max_penetration_m"] * 1000, 2) for g in top],
             "contacts_achieved": [g["contacts_achieved"] for g in top],
+            "palm_elevation_deg": [palm_elevation_deg(g["T_object_hand"], obj.up) for g in top],
             "seconds": dt,
             "error": err,
         }
         ref = row["reference"]
         row[label]["reaches_reference"] = None if ref is None else bool(row[label]["score"] >= ref)
     return row
+
+
+def palm_elevation_deg(T_object_hand: Any, up: str) -> float:
+    """Angle [deg] of the palm normal (the hand frame's +y, out of the palm) above the object's
+    horizontal plane: +90 when the palm faces up (the hand below the object, carrying it), -90
+    when it faces down (a grasp from the top), 0 from the side."""
+    from graspmatch.transforms import rotation_world_object
+
+    up_obj = rotation_world_object(up).T @ np.array([0.0, 0.0, 1.0])
+    palm = np.asarray(T_object_hand, dtype=float)[:3, 1]
+    return float(np.degrees(np.arcsin(np.clip(palm @ up_obj / np.linalg.norm(palm), -1.0, 1.0))))
+
+
+def _share_above(values: list[float], deg: float = PALM_UP_DEG) -> float | None:
+    return float(np.mean(np.asarray(values) > deg)) if values else None
 
 
 _SURFACES: dict[int, Any] = {}
@@ -374,8 +395,14 @@ def markdown_section(doc: Any, res: dict[str, Any]) -> None:
             ),
             ("objects without a grasp", h["objects_without_grasp"], b["objects_without_grasp"]),
             ("median synthesis time (s)", _f(h["median_seconds"]), _f(b["median_seconds"])),
+            (
+                f"top-3 grasps with the palm facing up (> {PALM_UP_DEG:.0f} deg, hand below the object)",
+                _pct(h.get("top3_palm_up_share")),
+                _pct(b.get("top3_palm_up_share")),
+            ),
         ],
-        caption=f"Median human reference IoU: {_f(s['human_reference_median'])}.",
+        caption=f"Median human reference IoU: {_f(s['human_reference_median'])}. The human grasps themselves "
+        f"face up in {_pct(s.get('human_grasps_palm_up_share'))} of cases (retargeted records).",
     )
     rows = []
     for r in res["objects"]:
@@ -385,14 +412,28 @@ def markdown_section(doc: Any, res: dict[str, Any]) -> None:
                 r["human_grasps"],
                 _f(r["reference"]),
                 _f(r["human"]["score"]),
-                ", ".join(r["human"]["top3_poses"][:1]) or "none",
+                len(r["human"]["top3_poses"]),
+                _best_pose(r["human"]),
                 _f(r["builtin"]["score"]),
-                ", ".join(r["builtin"]["top3_poses"][:1]) or "none",
+                len(r["builtin"]["top3_poses"]),
+                _best_pose(r["builtin"]),
             )
         )
     doc.table(
-        ["object", "human grasps", "reference", "human DB score", "best pose", "built-in score", "best pose"], rows
-    )
+        ["object", "human grasps", "reference", "human DB score", "ranked", "best pose", "built-in score", "ranked",
+         "best pose"],
+        rows,
+        caption="ranked: grasps in the top 3; best pose: the database pose of the best-scoring one.",
+    )  # fmt: skip
+
+
+def _best_pose(r: dict[str, Any]) -> str:
+    sc = r["top3_scores"]
+    return r["top3_poses"][int(np.argmax(sc))] if sc else "none"
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.0f} %"
 
 
 def _f(x: float | None) -> str:
