@@ -120,7 +120,9 @@ def test_paper_mode_is_unchanged():
 
 @pytest.fixture(scope="module")
 def mug():
-    return synthesize("builtin:mug", poses=2, seed=0)
+    """One candidate pose: on the built-in mug it leaves fewer than 3 distinct sound grasps (on
+    the machines we ran), so the further poses are exercised; the asserts hold either way."""
+    return synthesize("builtin:mug", poses=1, seed=0, jobs=1)
 
 
 def test_synthesis_ranks_distinct_placements_first(mug):
@@ -138,4 +140,10 @@ def test_synthesis_ranks_distinct_placements_first(mug):
         assert len(more) == min(Params().min_ranked_poses, len(load_database()) - len(before))
     for g in mug.grasps:
         if g.fallback and g.fallback.get("step") == "more-ranked":
-            assert g.fallback["rank"] > 2
+            assert g.fallback["rank"] >= 2  # past the one candidate pose
+
+
+def test_further_poses_do_not_depend_on_jobs(mug):
+    again = synthesize("builtin:mug", poses=1, seed=0, jobs=2)
+    assert again.candidates == mug.candidates
+    assert [g.model_dump() for g in again.grasps] == [g.model_dump() for g in mug.grasps]
