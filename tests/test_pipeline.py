@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 
 from graspmatch import cli
+from graspmatch.database.store import load_database
 from graspmatch.errors import NoGraspError, OptionError
 from graspmatch.export.gltf import read_glb_nodes
 from graspmatch.fallback import is_sound
 from graspmatch.grasp import load_grasps
 from graspmatch.pipeline import synthesize, write_outputs
 from graspmatch.quality import evaluate
-from graspmatch.ranking import distinct_first
+from graspmatch.ranking import distinct_first, record_approach_first, turned_under
 
 
 @pytest.fixture(scope="module")
@@ -38,10 +39,14 @@ def test_default_query_gives_ranked_grasps(spray):
     assert len(spray.grasps) >= 2
     Q = [g.quality.Q for g in spray.grasps]
     assert all(q > 0 for q in Q)
-    # fast mode: sound grasps first, each group by Q, repeated placements behind the distinct ones
+    # fast mode: sound grasps first, each group by Q, grasps turned palm-up against their record's
+    # behind, then repeated placements behind the distinct ones (graspmatch.ranking)
     names = spray.hand.contact_names
+    db = load_database()
     by_q = sorted(spray.grasps, key=lambda g: (not is_sound(g, names), -g.quality.Q))
-    assert [id(g) for g in spray.grasps] == [id(g) for g in distinct_first(by_q, lambda g: is_sound(g, names))]
+    sound = lambda g: is_sound(g, names)  # noqa: E731
+    kept = record_approach_first(by_q, lambda g: turned_under(g, db.record(g.pose), "+z"), sound)
+    assert [id(g) for g in spray.grasps] == [id(g) for g in distinct_first(kept, sound)]
     assert [g.rank for g in spray.grasps] == list(range(1, len(Q) + 1))
     for g in spray.rejected:
         assert g.quality.Q == 0 and g.quality.reason and g.rank is None and g.quality.epsilon is None

@@ -22,7 +22,10 @@ from graspmatch.ranking import (
     distinct_first,
     more_ranked,
     n_distinct_sound,
+    palm_elevation,
+    record_approach_first,
     same_placement,
+    turned_under,
 )
 from graspmatch.transforms import exp_so3
 
@@ -69,6 +72,35 @@ def test_distinct_first_moves_repeats_behind_and_drops_none():
     assert distinct_first([]) == []
 
 
+def _palm_at(elevation_deg: float) -> list[list[float]]:
+    """A hand pose whose palm normal (+y) rises ``elevation_deg`` above the x-y plane."""
+    return _T(axis=(1, 0, 0), angle=np.radians(elevation_deg))
+
+
+def test_turned_under_compares_the_palm_with_the_records():
+    assert palm_elevation(_palm_at(40.0), "+z") == pytest.approx(np.radians(40.0))
+    assert palm_elevation(_palm_at(0.0), "-y") == pytest.approx(-np.pi / 2)  # +y is down there
+    side = SimpleNamespace(T_object_hand=_palm_at(0.0), object=SimpleNamespace(up="+z"))
+    below = SimpleNamespace(T_object_hand=_palm_at(70.0), object=SimpleNamespace(up="+z"))
+    assert turned_under(_g("a", _palm_at(70.0)), side, "+z")
+    assert not turned_under(_g("b", _palm_at(20.0)), side, "+z")  # not above 30 deg
+    assert not turned_under(_g("c", _palm_at(70.0)), below, "+z")  # the person grasped from below
+    assert not turned_under(_g("d", _palm_at(-80.0)), side, "+z")  # from the top
+    # each object's own up axis: palm along the query's +z is "up" for up=+z, sideways for up=+y
+    up_z = _T(axis=(1, 0, 0), angle=np.pi / 2)
+    assert turned_under(_g("e", up_z), side, "+z") and not turned_under(_g("e", up_z), side, "+y")
+
+
+def test_record_approach_first_is_stable_within_groups():
+    gs = [_g(n, _T()) for n in "abcdef"]
+    under = {"b", "c", "e"}
+    group = {"a": 0, "b": 0, "c": 0, "d": 1, "e": 1, "f": 1}
+    out = record_approach_first(gs, lambda g: g.name in under, lambda g: group[g.name])
+    assert [g.name for g in out] == ["a", "b", "c", "d", "f", "e"]
+    # one group: every turned-under grasp behind, orders kept
+    assert [g.name for g in record_approach_first(gs, lambda g: g.name in under)] == ["a", "d", "f", "b", "c", "e"]
+
+
 def test_n_distinct_sound_counts_placements_of_sound_grasps():
     gs = [_g("a", _T()), _g("a2", _T(t=(0.001, 0, 0))), _g("b", _T(t=(0.2, 0, 0))), _g("x", _T((0, 0.5, 0)), False)]
     assert n_distinct_sound(gs, NAMES) == 2
@@ -84,6 +116,7 @@ def test_more_ranked_goes_down_the_ranking_until_enough():
     scores = _scores(len(db))
     params = Params()
     assert (params.min_ranked, params.min_ranked_poses, params.distinct_ranked) == (3, 10, True)
+    assert params.keep_record_approach
     candidates = [{"pose": s.pose} for s in scores[:5]]
     grasps: list = []
     batches = []
@@ -113,7 +146,7 @@ def test_more_ranked_goes_down_the_ranking_until_enough():
 
 def test_paper_mode_is_unchanged():
     p = Params(mode="paper")
-    assert (p.min_ranked, p.min_ranked_poses, p.distinct_ranked) == (0, 0, False)
+    assert (p.min_ranked, p.min_ranked_poses, p.distinct_ranked, p.keep_record_approach) == (0, 0, False, False)
     db = load_database()
     assert list(more_ranked(_scores(len(db)), db, p, [], [], NAMES)) == []
 

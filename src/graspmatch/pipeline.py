@@ -294,12 +294,15 @@ def synthesize(
         ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: (not is_sound(g, hand.contact_names), -_Q(g)))
     else:
         ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: -_Q(g))
-    if params.distinct_ranked:  # graspmatch.ranking: repeated placements behind the distinct ones
+    if params.keep_record_approach or params.distinct_ranked:  # graspmatch.ranking
         from graspmatch.fallback import is_sound
-        from graspmatch.ranking import distinct_first
+        from graspmatch.ranking import distinct_first, record_approach_first, turned_under
 
         sound_group = (lambda g: is_sound(g, hand.contact_names)) if params.rank_sound_first else None
-        ranked = distinct_first(ranked, sound_group)
+        if params.keep_record_approach:  # palm turned up under the object against the record's: behind
+            ranked = record_approach_first(ranked, lambda g: turned_under(g, db.record(g.pose), obj.up), sound_group)
+        if params.distinct_ranked:  # repeated placements behind the distinct ones
+            ranked = distinct_first(ranked, sound_group)
     rejected = [g for g in grasps if _Q(g) <= 0]
     if top is not None:
         ranked = ranked[:top]

@@ -21,6 +21,19 @@ A user asks synthesis for a few grasps to choose from.  Two things, each a field
    whose placement repeats a better-ranked one's (:func:`same_placement`: wrist within
    :data:`SAME_WRIST_M` and hand orientation within :data:`SAME_ROTATION_RAD`) behind the
    distinct grasps of its group.  No grasp is dropped.
+3. **The record's approach kept** (``Params.keep_record_approach``, fast mode True).  Triangle
+   matching is blind to gravity: it may turn a grasp the person made from the side into one with
+   the hand under the object, palm up.  The gravity task's Q rewards exactly that (the palm
+   carries the weight): on 9 YCB objects of a leave-one-object-out run with the human database,
+   the rank correlation of Q with the palm's elevation was +0.45 (median), 61 % of the top-3
+   grasps had the palm facing up against 12 % of the people's own grasps of those objects, and
+   their contact maps matched the people's less (rank correlation of the score with the palm's
+   elevation -0.30).  A grasp is *turned under* (:func:`turned_under`) when its palm normal (the
+   hand frame's +y) rises more than :data:`UNDER_ELEVATION_RAD` above the object's horizontal
+   and more than :data:`UNDER_MARGIN_RAD` above its record's palm (on the record's object, each
+   object's own up axis); the ranking moves turned-under grasps behind the others of their group
+   (sound or not), Q order kept.  A record whose person grasped from below keeps such grasps in
+   place; none is dropped.
 """
 
 from __future__ import annotations
@@ -37,6 +50,10 @@ from graspmatch.transforms import rotation_angle_between
 SAME_WRIST_M = 0.02
 #: ... and their hand frames are turned by at most this angle [rad] (30 deg).
 SAME_ROTATION_RAD = np.pi / 6
+#: A grasp is turned under when its palm rises more than this above the horizontal [rad] (30 deg) ...
+UNDER_ELEVATION_RAD = np.pi / 6
+#: ... and more than this above its record's palm [rad] (30 deg).
+UNDER_MARGIN_RAD = np.pi / 6
 #: The poses past the plan are aligned in batches of this many (fixed, so that the poses tried do
 #: not depend on the number of jobs).
 BATCH = 2
@@ -111,3 +128,29 @@ def more_ranked(
             Attempt(s, db.record(s.pose), params, True, None, {"step": "more-ranked", "rank": r})
             for r, s in todo[k : k + BATCH]
         ]
+
+
+def palm_elevation(T_object_hand: Any, up: str) -> float:
+    """Angle [rad] of the palm normal (hand +y) above the horizontal plane of an object whose up
+    axis is ``up`` (+pi/2: palm facing up, the hand under the object)."""
+    from graspmatch.transforms import rotation_world_object
+
+    palm = rotation_world_object(up) @ np.asarray(T_object_hand, dtype=float)[:3, 1]
+    return float(np.arcsin(np.clip(palm[2] / np.linalg.norm(palm), -1.0, 1.0)))
+
+
+def turned_under(grasp: Any, record: Any, up: str) -> bool:
+    """Whether a grasp on an object with up axis ``up`` has its palm turned up under the object
+    against its record's (module docstring, 3)."""
+    e = palm_elevation(grasp.T_object_hand, up)
+    return e > UNDER_ELEVATION_RAD and e - palm_elevation(record.T_object_hand, record.object.up) > UNDER_MARGIN_RAD
+
+
+def record_approach_first(ranked: list[Any], under: Any, group: Any = None) -> list[Any]:
+    """``ranked`` with, within each group (``group(g)``, None: one), the grasps for which
+    ``under(g)`` is true moved behind the others (a stable sort: orders otherwise kept)."""
+    keys = {id(g): (group(g) if group is not None else 0) for g in ranked}
+    order = {}
+    for g in ranked:  # groups in their first appearance's order
+        order.setdefault(keys[id(g)], len(order))
+    return sorted(ranked, key=lambda g: (order[keys[id(g)]], bool(under(g))))
