@@ -24,11 +24,13 @@ A user asks synthesis for a few grasps to choose from.  Two things, each a field
 3. **The record's approach kept** (``Params.keep_record_approach``, fast mode True).  Triangle
    matching is blind to gravity: it may turn a grasp the person made from the side into one with
    the hand under the object, palm up.  The gravity task's Q rewards exactly that (the palm
-   carries the weight): on 9 YCB objects of a leave-one-object-out run with the human database,
-   the rank correlation of Q with the palm's elevation was +0.45 (median), 61 % of the top-3
-   grasps had the palm facing up against 12 % of the people's own grasps of those objects, and
-   their contact maps matched the people's less (rank correlation of the score with the palm's
-   elevation -0.30).  A grasp is *turned under* (:func:`turned_under`) when its palm normal (the
+   carries the weight).  Measured on 12 YCB objects, leave-one-object-out with the human
+   database (12 candidate poses, before this rule): the rank correlation of Q with the palm's
+   elevation was positive on all 9 objects with at least 5 sound grasps (median +0.45); 56 % of
+   the top-3 grasps had the palm facing up (more than 30 deg), against 34 % of all ranked grasps
+   and 18 % of the people's own grasps of those objects; and such grasps matched the people's
+   contact maps less (rank correlation of the score with the palm's elevation: median -0.30,
+   negative on 6 of 9).  A grasp is *turned under* (:func:`turned_under`) when its palm normal (the
    hand frame's +y) rises more than :data:`UNDER_ELEVATION_RAD` above the object's horizontal
    and more than :data:`UNDER_MARGIN_RAD` above its record's palm (on the record's object, each
    object's own up axis); the ranking moves turned-under grasps behind the others of their group
