@@ -46,6 +46,14 @@ field                  ``paper``                ``fast``
                        no link spheres)         point where that is tight (convex edges)
 ``pierce_thin_only``   False (unused)           True: pruning's piercing test counts parts
                                                 thinner than the link (walls), not edge cuts
+``min_ranked``         0                        3: while fewer distinct sound grasps exist, go
+                                                on down the E^w ranking (at most
+                                                ``min_ranked_poses`` = 10 more poses;
+                                                :mod:`graspmatch.ranking`)
+``distinct_ranked``    False                    True: a grasp repeating a better one's
+                                                placement ranks behind the distinct ones
+``keep_record_``       False                    True: a grasp turned palm-up under the object
+``approach``                                    against its record's approach ranks behind
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -119,6 +127,10 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "scaled_poses": (),
         "link_sphere_depth": "centre",
         "pierce_thin_only": False,
+        "min_ranked": 0,
+        "min_ranked_poses": 0,
+        "distinct_ranked": False,
+        "keep_record_approach": False,
     },
     "fast": {
         "search": "indexed",
@@ -134,6 +146,10 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "scaled_poses": FAST_SCALED_POSES,
         "link_sphere_depth": "far",
         "pierce_thin_only": True,
+        "min_ranked": 3,
+        "min_ranked_poses": 10,
+        "distinct_ranked": True,
+        "keep_record_approach": True,
     },
 }
 
@@ -275,6 +291,22 @@ class Params:
     #: under 1.5 cm.  The refined grasp's check still counts every piercing.  None: the mode's
     #: (paper: False, unused there; fast: True).
     pierce_thin_only: bool | None = None
+
+    # --- issue 9: a few distinct ranked grasps (ours; graspmatch.ranking) -----------------------
+    #: When fewer than this many sound grasps with distinct placements are left after the first
+    #: poses and the fallback, go on down the E^w ranking (the paper's tolerances) until there are
+    #: that many.  None: the mode's (paper: 0, off; fast: 3).
+    min_ranked: int | None = None
+    #: ... through at most this many more poses.  None: the mode's (paper: 0, fast: 10).
+    min_ranked_poses: int | None = None
+    #: Rank a grasp whose placement repeats a better-ranked one's (wrist within 2 cm, turned by at
+    #: most 30 deg) behind the distinct grasps of its group.  None: the mode's (paper: False,
+    #: fast: True).
+    distinct_ranked: bool | None = None
+    #: Rank a grasp whose palm faces up under the object (more than 30 deg above the horizontal)
+    #: and more than 30 deg above its record's palm behind the others of its group
+    #: (:func:`graspmatch.ranking.turned_under`).  None: the mode's (paper: False, fast: True).
+    keep_record_approach: bool | None = None
 
     # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------
     #: (ours) A potential contact point of a posed hand within this distance of the surface is a

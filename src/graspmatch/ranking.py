@@ -1,0 +1,158 @@
+"""A few distinct ranked grasps (ours, issue 9; fast mode only, paper mode unchanged).
+
+A user asks synthesis for a few grasps to choose from.  Two things, each a field of
+:class:`~graspmatch.params.Params`, make the first few ranked grasps useful alternatives:
+
+1. **Further down the E^w ranking until a few grasps are ranked** (``Params.min_ranked``, fast
+   mode 3; ``Params.min_ranked_poses``, fast mode 10).  The paper aligns a fixed number of
+   candidate poses (Table II: the best 5 by E^w).  With a database of a few hundred poses (a
+   retargeted human database: 291) five poses are a much smaller share of it than five of the
+   built-in 17, and they often leave only one or two sound grasps.  When, after the first poses
+   and the coverage fallback (:mod:`graspmatch.fallback`), fewer than ``min_ranked`` *distinct*
+   sound grasps (:func:`graspmatch.fallback.is_sound`, :func:`same_placement`) exist, synthesis
+   goes on down the E^w ranking, with the paper's tolerances, through at most ``min_ranked_poses``
+   more poses not aligned yet, and stops as soon as there are enough.  The poses go in fixed
+   batches of :data:`BATCH` (each pose's work depends only on the query and the pose), so the
+   result is the same for any number of jobs.  Candidates and grasps found this way carry
+   ``fallback: {"step": "more-ranked", "rank": r}``.
+2. **Distinct placements first** (``Params.distinct_ranked``, fast mode True).  Different
+   clusters of one pose are often refined onto nearly the same placement, so the top 3 can show
+   one grasp three times.  The ranking keeps its order (sound first, then by Q) but moves a grasp
+   whose placement repeats a better-ranked one's (:func:`same_placement`: wrist within
+   :data:`SAME_WRIST_M` and hand orientation within :data:`SAME_ROTATION_RAD`) behind the
+   distinct grasps of its group.  No grasp is dropped.
+3. **The record's approach kept** (``Params.keep_record_approach``, fast mode True).  Triangle
+   matching is blind to gravity: it may turn a grasp the person made from the side into one with
+   the hand under the object, palm up.  The gravity task's Q rewards exactly that (the palm
+   carries the weight).  Measured on 12 YCB objects, leave-one-object-out with the human
+   database (12 candidate poses, before this rule): the rank correlation of Q with the palm's
+   elevation was positive on all 9 objects with at least 5 sound grasps (median +0.45); 56 % of
+   the top-3 grasps had the palm facing up (more than 30 deg), against 34 % of all ranked grasps
+   and 18 % of the people's own grasps of those objects; and such grasps matched the people's
+   contact maps less (rank correlation of the score with the palm's elevation: median -0.30,
+   negative on 6 of 9).  A grasp is *turned under* (:func:`turned_under`) when its palm normal (the
+   hand frame's +y) rises more than :data:`UNDER_ELEVATION_RAD` above the object's horizontal
+   and more than :data:`UNDER_MARGIN_RAD` above its record's palm (on the record's object, each
+   object's own up axis); the ranking moves turned-under grasps behind the others of their group
+   (sound or not), Q order kept.  A record whose person grasped from below keeps such grasps in
+   place; none is dropped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+
+from graspmatch.params import Params
+from graspmatch.transforms import rotation_angle_between
+
+#: Two grasps have the same placement when their wrists lie within this distance [m] ...
+SAME_WRIST_M = 0.02
+#: ... and their hand frames are turned by at most this angle [rad] (30 deg).
+SAME_ROTATION_RAD = np.pi / 6
+#: A grasp is turned under when its palm rises more than this above the horizontal [rad] (30 deg) ...
+UNDER_ELEVATION_RAD = np.pi / 6
+#: ... and more than this above its record's palm [rad] (30 deg).
+UNDER_MARGIN_RAD = np.pi / 6
+#: The poses past the plan are aligned in batches of this many (fixed, so that the poses tried do
+#: not depend on the number of jobs).
+BATCH = 2
+
+
+def same_placement(a: Any, b: Any) -> bool:
+    """Whether two grasps (:class:`graspmatch.grasp.Grasp`) place the hand in nearly the same
+    way (module docstring)."""
+    Ta, Tb = np.asarray(a.T_object_hand, dtype=float), np.asarray(b.T_object_hand, dtype=float)
+    if np.linalg.norm(Ta[:3, 3] - Tb[:3, 3]) > SAME_WRIST_M:
+        return False
+    return float(rotation_angle_between(Ta[:3, :3], Tb[:3, :3])) <= SAME_ROTATION_RAD
+
+
+def distinct(grasps: list[Any]) -> list[Any]:
+    """The grasps whose placement repeats no earlier one's, in order (greedy)."""
+    kept: list[Any] = []
+    for g in grasps:
+        if not any(same_placement(g, k) for k in kept):
+            kept.append(g)
+    return kept
+
+
+def distinct_first(ranked: list[Any], group: Any = None) -> list[Any]:
+    """``ranked`` with, within each run of equal ``group(g)`` (None: one group), the grasps whose
+    placement repeats an earlier one's of the group moved behind the others (orders kept)."""
+    out: list[Any] = []
+    i = 0
+    while i < len(ranked):
+        j = i
+        key = group(ranked[i]) if group is not None else None
+        while j < len(ranked) and (group(ranked[j]) if group is not None else None) == key:
+            j += 1
+        run = ranked[i:j]
+        first = distinct(run)
+        ids = {id(g) for g in first}
+        out.extend(first + [g for g in run if id(g) not in ids])
+        i = j
+    return out
+
+
+def n_distinct_sound(grasps: list[Any], contact_names: list[str]) -> int:
+    """How many sound grasps (:func:`graspmatch.fallback.is_sound`) with distinct placements."""
+    from graspmatch.fallback import is_sound
+
+    return len(distinct([g for g in grasps if is_sound(g, contact_names)]))
+
+
+def more_ranked(
+    scores: list[Any],
+    db: Any,
+    params: Params,
+    candidates: list[dict[str, Any]],
+    grasps: list[Any],
+    contact_names: list[str],
+) -> Iterator[list[Any]]:
+    """Batches of :class:`graspmatch.fallback.Attempt` further down the E^w ranking (module
+    docstring, 1), while fewer than ``params.min_ranked`` distinct sound grasps exist; looks at
+    ``grasps`` (filled by the caller between batches) to decide whether to go on."""
+    from graspmatch.fallback import Attempt
+
+    need = int(params.min_ranked or 0)
+    budget = int(params.min_ranked_poses or 0)
+    if need <= 0 or budget <= 0:
+        return
+    tried = {c["pose"] for c in candidates}  # each was aligned with its own triangle and the paper's tolerances
+    todo = [(r, s) for r, s in enumerate(scores, 1) if s.pose not in tried][:budget]
+    for k in range(0, len(todo), BATCH):
+        if n_distinct_sound(grasps, contact_names) >= need:
+            return
+        yield [
+            Attempt(s, db.record(s.pose), params, True, None, {"step": "more-ranked", "rank": r})
+            for r, s in todo[k : k + BATCH]
+        ]
+
+
+def palm_elevation(T_object_hand: Any, up: str) -> float:
+    """Angle [rad] of the palm normal (hand +y) above the horizontal plane of an object whose up
+    axis is ``up`` (+pi/2: palm facing up, the hand under the object)."""
+    from graspmatch.transforms import rotation_world_object
+
+    palm = rotation_world_object(up) @ np.asarray(T_object_hand, dtype=float)[:3, 1]
+    return float(np.arcsin(np.clip(palm[2] / np.linalg.norm(palm), -1.0, 1.0)))
+
+
+def turned_under(grasp: Any, record: Any, up: str) -> bool:
+    """Whether a grasp on an object with up axis ``up`` has its palm turned up under the object
+    against its record's (module docstring, 3)."""
+    e = palm_elevation(grasp.T_object_hand, up)
+    return e > UNDER_ELEVATION_RAD and e - palm_elevation(record.T_object_hand, record.object.up) > UNDER_MARGIN_RAD
+
+
+def record_approach_first(ranked: list[Any], under: Any, group: Any = None) -> list[Any]:
+    """``ranked`` with, within each group (``group(g)``, None: one), the grasps for which
+    ``under(g)`` is true moved behind the others (a stable sort: orders otherwise kept)."""
+    keys = {id(g): (group(g) if group is not None else 0) for g in ranked}
+    order = {}
+    for g in ranked:  # groups in their first appearance's order
+        order.setdefault(keys[id(g)], len(order))
+    return sorted(ranked, key=lambda g: (order[keys[id(g)]], bool(under(g))))

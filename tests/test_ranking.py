@@ -1,0 +1,182 @@
+"""A few distinct ranked grasps (issue 9, :mod:`graspmatch.ranking`): placements compared, repeats
+ranked behind the distinct grasps, and the poses past the plan while fewer than
+``Params.min_ranked`` distinct sound grasps exist."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from graspmatch.database.store import load_database
+from graspmatch.fallback import is_sound
+from graspmatch.hand.model import HandModel
+from graspmatch.params import Params
+from graspmatch.pipeline import synthesize
+from graspmatch.ranking import (
+    BATCH,
+    SAME_ROTATION_RAD,
+    SAME_WRIST_M,
+    distinct,
+    distinct_first,
+    more_ranked,
+    n_distinct_sound,
+    palm_elevation,
+    record_approach_first,
+    same_placement,
+    turned_under,
+)
+from graspmatch.transforms import exp_so3
+
+NAMES = HandModel().contact_names
+
+
+def _T(t=(0.0, 0.0, 0.0), axis=(0.0, 0.0, 1.0), angle=0.0) -> list[list[float]]:
+    T = np.eye(4)
+    T[:3, :3] = exp_so3(np.asarray(axis, float) * angle)
+    T[:3, 3] = t
+    return T.tolist()
+
+
+def _g(name: str, T, sound: bool = True) -> SimpleNamespace:
+    contacts = [SimpleNamespace(name=n, achieved=sound) for n in ("thumb_distal_pad", "index_distal_pad", "palm_0")]
+    return SimpleNamespace(
+        name=name, T_object_hand=T, contacts=contacts, quality=SimpleNamespace(Q=1.0), max_penetration_m=0.001
+    )
+
+
+def test_same_placement_thresholds():
+    a = _g("a", _T())
+    assert same_placement(a, _g("b", _T(t=(SAME_WRIST_M * 0.9, 0, 0), angle=SAME_ROTATION_RAD * 0.9)))
+    assert not same_placement(a, _g("c", _T(t=(SAME_WRIST_M * 1.1, 0, 0))))
+    assert not same_placement(a, _g("d", _T(axis=(1, 0, 0), angle=SAME_ROTATION_RAD * 1.1)))
+    # symmetric
+    b = _g("e", _T(t=(0.005, 0.01, 0), axis=(0, 1, 0), angle=0.3))
+    assert same_placement(a, b) == same_placement(b, a)
+
+
+def test_distinct_first_moves_repeats_behind_and_drops_none():
+    a, a2 = _g("a", _T()), _g("a2", _T(t=(0.005, 0, 0)))
+    b = _g("b", _T(t=(0.1, 0, 0)))
+    c, c2 = _g("c", _T(axis=(1, 0, 0), angle=2.0)), _g("c2", _T(axis=(1, 0, 0), angle=2.05))
+    ranked = [a, a2, c2, b, c]
+    out = distinct_first(ranked)
+    assert [g.name for g in out] == ["a", "c2", "b", "a2", "c"]
+    assert [g.name for g in distinct(ranked)] == ["a", "c2", "b"]
+    # with groups (sound first), a repeat stays in its own group
+    u = _g("u", _T(t=(0.3, 0, 0)), sound=False)
+    u2 = _g("u2", _T(t=(0.3, 0.001, 0)), sound=False)
+    grouped = distinct_first([a, a2, b, u, u2], lambda g: is_sound(g, NAMES))
+    assert [g.name for g in grouped] == ["a", "b", "a2", "u", "u2"]
+    assert distinct_first([]) == []
+
+
+def _palm_at(elevation_deg: float) -> list[list[float]]:
+    """A hand pose whose palm normal (+y) rises ``elevation_deg`` above the x-y plane."""
+    return _T(axis=(1, 0, 0), angle=np.radians(elevation_deg))
+
+
+def test_turned_under_compares_the_palm_with_the_records():
+    assert palm_elevation(_palm_at(40.0), "+z") == pytest.approx(np.radians(40.0))
+    assert palm_elevation(_palm_at(0.0), "-y") == pytest.approx(-np.pi / 2)  # +y is down there
+    side = SimpleNamespace(T_object_hand=_palm_at(0.0), object=SimpleNamespace(up="+z"))
+    below = SimpleNamespace(T_object_hand=_palm_at(70.0), object=SimpleNamespace(up="+z"))
+    assert turned_under(_g("a", _palm_at(70.0)), side, "+z")
+    assert not turned_under(_g("b", _palm_at(20.0)), side, "+z")  # not above 30 deg
+    assert not turned_under(_g("c", _palm_at(70.0)), below, "+z")  # the person grasped from below
+    assert not turned_under(_g("d", _palm_at(-80.0)), side, "+z")  # from the top
+    # each object's own up axis: palm along the query's +z is "up" for up=+z, sideways for up=+y
+    up_z = _T(axis=(1, 0, 0), angle=np.pi / 2)
+    assert turned_under(_g("e", up_z), side, "+z") and not turned_under(_g("e", up_z), side, "+y")
+
+
+def test_record_approach_first_is_stable_within_groups():
+    gs = [_g(n, _T()) for n in "abcdef"]
+    under = {"b", "c", "e"}
+    group = {"a": 0, "b": 0, "c": 0, "d": 1, "e": 1, "f": 1}
+    out = record_approach_first(gs, lambda g: g.name in under, lambda g: group[g.name])
+    assert [g.name for g in out] == ["a", "b", "c", "d", "f", "e"]
+    # one group: every turned-under grasp behind, orders kept
+    assert [g.name for g in record_approach_first(gs, lambda g: g.name in under)] == ["a", "d", "f", "b", "c", "e"]
+
+
+def test_n_distinct_sound_counts_placements_of_sound_grasps():
+    gs = [_g("a", _T()), _g("a2", _T(t=(0.001, 0, 0))), _g("b", _T(t=(0.2, 0, 0))), _g("x", _T((0, 0.5, 0)), False)]
+    assert n_distinct_sound(gs, NAMES) == 2
+
+
+def _scores(n: int) -> list[SimpleNamespace]:
+    names = load_database().names
+    return [SimpleNamespace(pose=names[i % len(names)], E=1.0, Ew=1.0 + i) for i in range(n)]
+
+
+def test_more_ranked_goes_down_the_ranking_until_enough():
+    db = load_database()
+    scores = _scores(len(db))
+    params = Params()
+    assert (params.min_ranked, params.min_ranked_poses, params.distinct_ranked) == (3, 10, True)
+    assert params.keep_record_approach
+    candidates = [{"pose": s.pose} for s in scores[:5]]
+    grasps: list = []
+    batches = []
+    for batch in more_ranked(scores, db, params, candidates, grasps, NAMES):
+        batches.append(batch)
+    flat = [a for b in batches for a in b]
+    # nothing sound appeared: the whole budget, in fixed batches, past the poses already aligned
+    assert [a.score.pose for a in flat] == [s.pose for s in scores[5:15]]
+    assert all(len(b) <= BATCH for b in batches)
+    assert [a.fallback for a in flat] == [{"step": "more-ranked", "rank": r} for r in range(6, 16)]
+    assert all(a.extra and a.relaxed is None and a.params == params for a in flat)
+    # it stops once there are min_ranked distinct sound grasps (looked at between batches)
+    grasps = []
+    seen = []
+    for batch in more_ranked(scores, db, params, candidates, grasps, NAMES):
+        seen.extend(batch)
+        grasps.extend(_g(a.score.pose, _T(t=(0.1 * len(grasps), 0, 0))) for a in batch)
+    assert len(seen) == 4 and n_distinct_sound(grasps, NAMES) >= 3
+    # repeats of one placement do not count
+    grasps = []
+    seen = []
+    for batch in more_ranked(scores, db, params, candidates, grasps, NAMES):
+        seen.extend(batch)
+        grasps.extend(_g(a.score.pose, _T()) for a in batch)
+    assert len(seen) == 10
+
+
+def test_paper_mode_is_unchanged():
+    p = Params(mode="paper")
+    assert (p.min_ranked, p.min_ranked_poses, p.distinct_ranked, p.keep_record_approach) == (0, 0, False, False)
+    db = load_database()
+    assert list(more_ranked(_scores(len(db)), db, p, [], [], NAMES)) == []
+
+
+@pytest.fixture(scope="module")
+def mug():
+    """One candidate pose: on the built-in mug it leaves fewer than 3 distinct sound grasps (on
+    the machines we ran), so the further poses are exercised; the asserts hold either way."""
+    return synthesize("builtin:mug", poses=1, seed=0, jobs=1)
+
+
+def test_synthesis_ranks_distinct_placements_first(mug):
+    """Fast mode: sound grasps first; within them no grasp repeats a better-ranked one's placement
+    unless every distinct one ranks before it; past the plan, extra poses are marked."""
+    sound = [is_sound(g, mug.hand.contact_names) for g in mug.grasps]
+    assert sound == sorted(sound, reverse=True)
+    top = [g for g, s in zip(mug.grasps, sound, strict=True) if s]
+    d = distinct(top)
+    assert top[: len(d)] == d  # the distinct ones lead
+    more = [c for c in mug.candidates if (c.get("fallback") or {}).get("step") == "more-ranked"]
+    before = {c["pose"] for c in mug.candidates if c not in more}
+    assert not before & {c["pose"] for c in more}  # only poses not aligned yet
+    if len(d) < 3:  # fewer than min_ranked: the whole budget was aligned
+        assert len(more) == min(Params().min_ranked_poses, len(load_database()) - len(before))
+    for g in mug.grasps:
+        if g.fallback and g.fallback.get("step") == "more-ranked":
+            assert g.fallback["rank"] >= 2  # past the one candidate pose
+
+
+def test_further_poses_do_not_depend_on_jobs(mug):
+    again = synthesize("builtin:mug", poses=1, seed=0, jobs=2)
+    assert again.candidates == mug.candidates
+    assert [g.model_dump() for g in again.grasps] == [g.model_dump() for g in mug.grasps]
