@@ -45,7 +45,9 @@ def test_default_query_gives_ranked_grasps(spray):
     db = load_database()
     by_q = sorted(spray.grasps, key=lambda g: (not is_sound(g, names), -g.quality.Q))
     sound = lambda g: is_sound(g, names)  # noqa: E731
-    kept = record_approach_first(by_q, lambda g: turned_under(g, db.record(g.pose), "+z"), sound)
+    kept = by_q
+    if spray.parameters["keep_record_approach"]:
+        kept = record_approach_first(by_q, lambda g: turned_under(g, db.record(g.pose), "+z"), sound)
     assert [id(g) for g in spray.grasps] == [id(g) for g in distinct_first(kept, sound)]
     assert [g.rank for g in spray.grasps] == list(range(1, len(Q) + 1))
     for g in spray.rejected:

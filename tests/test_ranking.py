@@ -116,7 +116,7 @@ def test_more_ranked_goes_down_the_ranking_until_enough():
     scores = _scores(len(db))
     params = Params()
     assert (params.min_ranked, params.min_ranked_poses, params.distinct_ranked) == (3, 10, True)
-    assert params.keep_record_approach
+    assert not params.keep_record_approach  # off until measured on the whole run (graspmatch.ranking)
     candidates = [{"pose": s.pose} for s in scores[:5]]
     grasps: list = []
     batches = []

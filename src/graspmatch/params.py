@@ -48,8 +48,6 @@ field                  ``paper``                ``fast``
                                                 :mod:`graspmatch.ranking`)
 ``distinct_ranked``    False                    True: a grasp repeating a better one's
                                                 placement ranks behind the distinct ones
-``keep_record_``       False                    True: a grasp turned palm-up under the object
-``approach``                                    against its record's approach ranks behind
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -123,7 +121,6 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "min_ranked": 0,
         "min_ranked_poses": 0,
         "distinct_ranked": False,
-        "keep_record_approach": False,
     },
     "fast": {
         "search": "indexed",
@@ -140,7 +137,6 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "min_ranked": 3,
         "min_ranked_poses": 10,
         "distinct_ranked": True,
-        "keep_record_approach": True,
     },
 }
 
@@ -283,8 +279,9 @@ class Params:
     distinct_ranked: bool | None = None
     #: Rank a grasp whose palm faces up under the object (more than 30 deg above the horizontal)
     #: and more than 30 deg above its record's palm behind the others of its group
-    #: (:func:`graspmatch.ranking.turned_under`).  None: the mode's (paper: False, fast: True).
-    keep_record_approach: bool | None = None
+    #: (:func:`graspmatch.ranking.turned_under`).  Off in both modes for now (not yet measured on
+    #: the whole leave-one-object-out run; ``Params(keep_record_approach=True)`` turns it on).
+    keep_record_approach: bool | None = False
 
     # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------
     #: (ours) A potential contact point of a posed hand within this distance of the surface is a
