@@ -65,6 +65,7 @@ Mode = Literal["paper", "fast"]
 Search = Literal["paper", "indexed"]
 Tendons = Literal["paper", "anatomical"]
 
+
 @dataclass(frozen=True)
 class RelaxStep:
     """One documented relaxation step of the coverage fallback (ours, :mod:`graspmatch.fallback`).
