@@ -37,7 +37,7 @@ the animation shows the grasp.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -62,7 +62,7 @@ MAX_PENETRATION_M = 2e-3
 
 #: Phase boundaries as fractions of the duration (ours).
 T_SHAPE_START, T_PREGRASP, T_CLOSE = 0.2, 0.55, 0.75
-#: Pre-shape openings tried in this order (fraction of the way from final back to open): the
+#: Pre-shape openings of the plain plan (fraction of the way from final back to open): the
 #: default, one nearer the grasp's shape (fingers that wrap the object clear it better), open.
 OPENINGS = (0.4, 0.15, 1.0)
 
@@ -81,6 +81,19 @@ OPEN_POSE_DEG: dict[str, float] = {
     "thumb_ip_flex": 5.0,
 }
 
+#: A flat, wide-open digit (degrees, ours): fingers straight, the thumb spread beside the index
+#: out of the way of the palm (its CMC turned back from opposition).  A digit whose grasp-like
+#: pre-shape would sweep through the object reaches in like this.
+WIDE_POSE_DEG: dict[str, float] = {
+    **{f"{f}_mcp_flex": -10.0 for f in DIGITS[:4]},
+    **{f"{f}_pip_flex": 0.0 for f in DIGITS[:4]},
+    **{f"{f}_dip_flex": 0.0 for f in DIGITS[:4]},
+    "thumb_cmc_abd": 10.0,
+    "thumb_cmc_flex": -20.0,
+    "thumb_mcp_flex": 0.0,
+    "thumb_ip_flex": 0.0,
+}
+
 #: Joints that open for the pre-shape: the flexions, but for the thumb's base (its CMC turns the
 #: thenar eminence, which lies against the object in power grasps); the rest keep their final
 #: values.
@@ -88,6 +101,53 @@ FLEX_JOINTS = tuple(i for i, n in enumerate(JOINT_NAMES) if n.endswith("_flex") 
 DIGIT_JOINTS: dict[str, tuple[int, ...]] = {
     d: tuple(i for i, n in enumerate(JOINT_NAMES) if n.startswith(d)) for d in DIGITS
 }
+#: Proximal (0) to distal (2) level of each joint, for the closing orders.
+JOINT_LEVEL = np.array(
+    [
+        0
+        if ("_mcp_" in n and not n.startswith("thumb")) or n.startswith("thumb_cmc")
+        else 1
+        if n.endswith("_pip_flex") or n.startswith("thumb_mcp")
+        else 2
+        for n in JOINT_NAMES
+    ]
+)
+
+
+@dataclass(frozen=True)
+class DigitMotion:
+    """How one digit pre-shapes and closes.
+
+    Attributes:
+        reference: ``relaxed``: the pre-shape opens the digit's flexions (not the thumb's CMC)
+            toward :data:`OPEN_POSE_DEG`; ``wide``: every joint of the digit but the fingers'
+            ab/adduction opens toward :data:`WIDE_POSE_DEG` (the thumb leaves opposition).
+        opening: fraction of the way from the final angles to the reference.
+        order: the closing: ``together`` (every joint at once, in proportion), ``distal`` (the
+            outer joints curl first, the knuckle last: the curled digit swings onto the object)
+            or ``proximal`` (knuckle first).
+    """
+
+    reference: str = "relaxed"
+    opening: float = 0.4
+    order: str = "together"
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"reference": self.reference, "opening": float(self.opening), "order": self.order}
+
+
+#: The digit motions the planner tries, in this order, for each digit whose default motion
+#: (the first) reaches into the object: nearer the grasp's shape, open, wide open, wide open
+#: with the outer joints curling first.
+DIGIT_OPTIONS: tuple[DigitMotion, ...] = (
+    DigitMotion("relaxed", 0.4, "together"),
+    DigitMotion("relaxed", 0.15, "together"),
+    DigitMotion("relaxed", 1.0, "together"),
+    DigitMotion("wide", 1.0, "together"),
+    DigitMotion("wide", 1.0, "distal"),
+    DigitMotion("relaxed", 1.0, "distal"),
+    DigitMotion("wide", 1.0, "proximal"),
+)
 
 
 @dataclass(frozen=True)
@@ -122,6 +182,10 @@ class HandAnimation:
     exact: bool = True
 
     name: str = "reach_and_grasp"
+    #: (digit, DigitMotion) pairs: each digit's pre-shape and closing order.
+    digit_motions: tuple[tuple[str, DigitMotion], ...] = ()
+    #: The fingers close while the wrist makes its last move in (else after it arrived).
+    close_moving: bool = False
 
     @property
     def final_penetration_m(self) -> float:
@@ -152,6 +216,8 @@ class HandAnimation:
             "approach_m": float(self.approach_m),
             "approach_direction_object": [float(x) for x in self.approach_direction],
             "preshape_opening": float(self.opening),
+            "digit_motions": {d: m.as_dict() for d, m in self.digit_motions},
+            "close_while_moving_in": bool(self.close_moving),
         }
         if self.final_penetration_m > MAX_PENETRATION_M:
             out["note"] = (
@@ -179,13 +245,42 @@ def _ease(x: FloatArray) -> FloatArray:
     return x * x * (3.0 - 2.0 * x)
 
 
-def preshape(hand: HandModel, q_final: FloatArray, opening: float) -> FloatArray:
-    """Final ab/adductions, flexions opened by ``opening`` of the way to the open hand."""
+def preshape(
+    hand: HandModel, q_final: FloatArray, opening: float, digits: dict[str, DigitMotion] | None = None
+) -> FloatArray:
+    """The pre-shape: per digit its :class:`DigitMotion`'s opening toward its reference (default:
+    final ab/adductions, flexions opened by ``opening`` of the way to the open hand)."""
     q = np.array(q_final, dtype=float)
-    qo = open_pose(hand)
-    idx = np.array(FLEX_JOINTS)
-    q[idx] = q_final[idx] + opening * (qo[idx] - q_final[idx])
+    qo, qw = open_pose(hand), wide_pose(hand)
+    flex = set(FLEX_JOINTS)
+    for d, jj in DIGIT_JOINTS.items():
+        m = (digits or {}).get(d) or DigitMotion("relaxed", opening)
+        if m.reference == "wide":
+            idx = [j for j in jj if not (JOINT_NAMES[j].endswith("_mcp_abd") and d != "thumb")]
+            idx = [j for j in idx if JOINT_NAMES[j] != "thumb_mcp_abd"]
+            ref = qw
+        else:
+            idx, ref = [j for j in jj if j in flex], qo
+        q[idx] = q_final[idx] + m.opening * (ref[idx] - q_final[idx])
     return q
+
+
+def wide_pose(hand: HandModel) -> FloatArray:
+    """(21,) the flat, wide-open hand of :data:`WIDE_POSE_DEG` [rad] (other joints 0), within the
+    joint limits."""
+    q = np.zeros(len(JOINT_NAMES))
+    for n, v in WIDE_POSE_DEG.items():
+        q[JOINT_INDEX[n]] = np.deg2rad(v)
+    return hand.clip(q)
+
+
+def _staged(s: FloatArray, order: str) -> FloatArray:
+    """(n, 21) progress of each joint for the digit progress ``s`` (n,) in a closing order."""
+    s = np.asarray(s, dtype=float)[:, None]
+    if order == "together":
+        return np.repeat(s, len(JOINT_NAMES), axis=1)
+    level = JOINT_LEVEL if order == "proximal" else 2 - JOINT_LEVEL
+    return np.clip((s - 0.25 * level[None]) / 0.5, 0.0, 1.0)
 
 
 def keyframes(
@@ -193,22 +288,32 @@ def keyframes(
     q_final: FloatArray,
     T_final: FloatArray,
     direction: FloatArray,
-    opening: float,
+    opening: float = 0.4,
     approach_m: float = APPROACH_M,
     fps: int = FPS,
     duration_s: float = DURATION_S,
+    *,
+    digits: dict[str, DigitMotion] | None = None,
+    close_moving: bool = False,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Key times (n,), wrist poses (n, 4, 4) and joint angles (n, 21) of one plan."""
+    """Key times (n,), wrist poses (n, 4, 4) and joint angles (n, 21) of one plan.
+
+    ``digits`` gives each digit's pre-shape and closing (:class:`DigitMotion`; default: the
+    relaxed pre-shape at ``opening``, closing together).  ``close_moving``: the fingers close
+    while the wrist makes its last :data:`PREGRASP_M` move in (the reverse of opening the hand
+    while backing it away), instead of after it.
+    """
     n = round(duration_s * fps) + 1
     times = np.arange(n) / fps
     u = times / times[-1]
     qf = np.asarray(q_final, dtype=float)
-    qo, qp = open_pose(hand), preshape(hand, qf, opening)
+    qo, qp = open_pose(hand), preshape(hand, qf, opening, digits)
+    t_close, t_last = (T_PREGRASP, 1.0) if close_moving else (T_CLOSE, T_CLOSE)
     # distance back along the approach direction
     back = np.where(
         u < T_PREGRASP,
         approach_m + (PREGRASP_M - approach_m) * _ease(u / T_PREGRASP),
-        PREGRASP_M * (1.0 - _ease((u - T_PREGRASP) / (T_CLOSE - T_PREGRASP))),
+        PREGRASP_M * (1.0 - _ease((u - T_PREGRASP) / (max(t_last, T_CLOSE) - T_PREGRASP))),
     )
     back[-1] = 0.0
     T = np.repeat(np.asarray(T_final, dtype=float)[None], n, axis=0)
@@ -218,13 +323,17 @@ def keyframes(
     q = qo[None] + s_shape[:, None] * (qp - qo)[None]
     travel = {d: float(np.abs(qf[list(j)] - qp[list(j)]).max()) for d, j in DIGIT_JOINTS.items()}
     longest = max(max(travel.values()), 1e-9)
+    closing = u >= t_close
     for d, j in DIGIT_JOINTS.items():
         jj = list(j)
-        finish = T_CLOSE + (1.0 - T_CLOSE) * travel[d] / longest  # this digit stops here
-        span = max(finish - T_CLOSE, 1e-9)
-        s = np.clip((u - T_CLOSE) / span, 0.0, 1.0)
-        closing = u >= T_CLOSE
-        q[np.ix_(closing, jj)] = qp[jj][None] + s[closing][:, None] * (qf[jj] - qp[jj])[None]
+        m = (digits or {}).get(d) or DigitMotion("relaxed", opening)
+        if close_moving:  # every digit closes as the wrist moves in, all arriving together
+            s = _ease((u - t_close) / (1.0 - t_close))
+        else:
+            finish = t_close + (1.0 - t_close) * travel[d] / longest  # this digit stops here
+            s = np.clip((u - t_close) / max(finish - t_close, 1e-9), 0.0, 1.0)
+        prog = _staged(s[closing], m.order)[:, jj]
+        q[np.ix_(closing, jj)] = qp[jj][None] + prog * (qf[jj] - qp[jj])[None]
     q[-1] = qf
     return times, T, q
 
@@ -268,22 +377,24 @@ class _SkinGroups:
         self.order = order
         self.starts = np.concatenate([[0], np.cumsum(counts)])
 
-    def spheres(self, S: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def spheres(self, S: FloatArray, sel: np.ndarray | None = None) -> tuple[FloatArray, FloatArray]:
         """Centres (frames, groups, 3) and radii (frames, groups) for skinning matrices
-        (frames, 22, 4, 4)."""
+        (frames, 22, 4, 4), of every group or of the groups ``sel``."""
+        sel = np.arange(self.n_groups) if sel is None else np.asarray(sel, dtype=np.int64)
         f, nj = S.shape[:2]
+        centre, joint, others, radius = self.centre[sel], self.joint[sel], self.others[sel], self.radius[sel]
         # every joint's skinning matrix applied to every group's centre: one matrix product
-        ch = np.append(self.centre, np.ones((self.n_groups, 1)), axis=1)
-        Y = (np.ascontiguousarray(S[:, :, :3, :]).reshape(-1, 4) @ ch.T).reshape(f, nj, 3, self.n_groups)
+        ch = np.append(centre, np.ones((len(sel), 1)), axis=1)
+        Y = (np.ascontiguousarray(S[:, :, :3, :]).reshape(-1, 4) @ ch.T).reshape(f, nj, 3, len(sel))
         Y = Y.transpose(0, 3, 1, 2)  # (f, g, joint, 3)
-        g = np.arange(self.n_groups)
-        C = Y[:, g, self.joint]  # (f, g, 3)
-        moved = np.linalg.norm(Y[:, g[:, None], self.others] - C[:, :, None], axis=-1)  # (f, g, m)
+        g = np.arange(len(sel))
+        C = Y[:, g, joint]  # (f, g, 3)
+        moved = np.linalg.norm(Y[:, g[:, None], others] - C[:, :, None], axis=-1)  # (f, g, m)
         # ||R_k - R_j||_F^2 = 6 - 2 tr(R_k^T R_j) for rotations
         R = S[:, :, :3, :3]
         tr = np.einsum("fkab,fjab->fkj", R, R)
-        turn = np.sqrt(np.maximum(6.0 - 2.0 * tr[:, self.others, self.joint[:, None]], 0.0))  # (f, g, m)
-        rho = self.radius + (moved + turn * self.radius[None, :, None]).max(axis=-1)
+        turn = np.sqrt(np.maximum(6.0 - 2.0 * tr[:, others, joint[:, None]], 0.0))  # (f, g, m)
+        rho = radius + (moved + turn * radius[None, :, None]).max(axis=-1)
         return C, rho + SPHERE_MARGIN_M
 
     def members(self, groups: np.ndarray) -> np.ndarray:
@@ -340,23 +451,32 @@ class _Checker:
         self.grid = distance_grid(obj)
         self.skin, self.full = _skin_groups(hand.params.length_m, hand.params.breadth_m, hand.params.side)
         self._inv_bind = self.skin.inverse_bind
+        self.part = _group_parts(self.full)
+        self._cache: dict[bytes, float] = {}
 
     def _S(self, T: FloatArray, q: FloatArray) -> FloatArray:
         from graspmatch.export.skinned import joint_transforms_batch
 
         return np.asarray(T).reshape(-1, 4, 4)[:, None] @ joint_transforms_batch(self.hand, q) @ self._inv_bind[None]
 
-    def _near(self, S: FloatArray) -> tuple[np.ndarray, np.ndarray]:
-        """(frame, group) pairs whose sphere may reach into the object."""
-        groups = self.full
-        C, rho = groups.spheres(S)
+    def _near(self, S: FloatArray, want: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(frame, group) pairs whose sphere may reach into the object, among the (frame, part)
+        pairs that ``want`` (frames, len(PARTS)) marks."""
+        frames = np.flatnonzero(want.any(axis=1))
+        sel = np.flatnonzero(np.isin(self.part, np.flatnonzero(want.any(axis=0))))
+        if len(frames) == 0 or len(sel) == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        C, rho = self.full.spheres(S[frames], sel)
         Cf, r = C.reshape(-1, 3), rho.ravel()
         lb = self.grid.lower_bound(Cf)
         near = np.flatnonzero(lb < r)
         # the k-DOP bound, tighter away from the object, for the spheres the grid does not clear
         lb_far = self.grid.far_lower_bound(Cf[near], coarse=True)
         near = near[np.maximum(lb[near], lb_far) < r[near]]
-        return np.divmod(near, rho.shape[1])
+        f, g = np.divmod(near, len(sel))
+        f, g = frames[f], sel[g]
+        keep = want[f, self.part[g]]
+        return f[keep], g[keep]
 
     def _first_same(self, S: FloatArray) -> np.ndarray:
         """(frames, groups) the earliest frame from which a group's skinning matrices are
@@ -372,11 +492,43 @@ class _Checker:
 
     def penetration(self, T: FloatArray, q: FloatArray) -> FloatArray:
         """(n,) exact deepest penetration per frame over every skin vertex [m]."""
+        return self.penetration_parts(T, q).max(axis=1)
+
+    def _key(self, T: FloatArray, q: FloatArray, part: int) -> bytes:
+        """What a part's skin in one key depends on: the wrist pose and the part's joints."""
+        return part.to_bytes(1, "little") + T.tobytes() + q[_PART_JOINTS[part]].tobytes()
+
+    def penetration_parts(self, T: FloatArray, q: FloatArray, parts: Sequence[int] | None = None) -> FloatArray:
+        """(n, len(PARTS)) exact deepest penetration per frame and part of the skin [m] (only
+        ``parts`` when given; the others are 0).  A part in a pose seen before (this checker, any
+        plan) is not checked again: it is the same skin."""
+        T, q = np.asarray(T, dtype=float).reshape(-1, 4, 4), np.asarray(q, dtype=float).reshape(-1, len(JOINT_NAMES))
+        n_parts = len(PARTS)
+        out = np.zeros((len(T), n_parts))
+        want = np.zeros((len(T), n_parts), dtype=bool)
+        keys = {}
+        for fr in range(len(T)):
+            for pt in range(n_parts) if parts is None else parts:
+                key = self._key(T[fr], q[fr], pt)
+                hit = self._cache.get(key)
+                if hit is None:
+                    want[fr, pt] = True
+                    keys[fr, pt] = key
+                else:
+                    out[fr, pt] = hit
+        if want.any():
+            out[want] = self._penetration(T, q, want)[want]
+            for (fr, pt), key in keys.items():
+                self._cache[key] = float(out[fr, pt])
+        return out
+
+    def _penetration(self, T: FloatArray, q: FloatArray, want: np.ndarray) -> FloatArray:
         groups = self.full
         S = self._S(T, q)
-        f, g = self._near(S)
+        n_parts = len(PARTS)
+        f, g = self._near(S, want)
         if len(g) == 0:
-            return np.zeros(len(S))
+            return np.zeros((len(S), n_parts))
         # a group whose joints did not move since an earlier key is skinned once
         cf = self._first_same(S)[f, g]
         inst, which = np.unique(cf * groups.n_groups + g, return_inverse=True)
@@ -390,8 +542,9 @@ class _Checker:
         blen = lens[which]
         k = np.arange(int(blen.sum())) - np.repeat(np.cumsum(blen) - blen, blen)
         idx = np.repeat(offs[which], blen) + k
-        m = self.grid.exact_minimum(P_u[idx], L_u[idx], np.repeat(f, blen), len(S), ids=idx)
-        return np.maximum(-m, 0.0)
+        sets = np.repeat(f * n_parts + self.part[g], blen)
+        m = self.grid.exact_minimum(P_u[idx], L_u[idx], sets, len(S) * n_parts, ids=idx)
+        return np.maximum(-m, 0.0).reshape(len(S), n_parts)
 
     def start_clearance(self, T: FloatArray, q: FloatArray) -> float:
         """A lower bound of the distance of the whole skin to the object in one pose [m]."""
@@ -403,6 +556,32 @@ class _Checker:
         v = self.full.members(g)
         P = self.full.pose_pairs(S, np.zeros(len(v), dtype=np.int64), v)
         return float(self.grid.far_lower_bound(P).min())
+
+
+#: Parts of the skin for the planner: the palm (follows the wrist only), each digit (follows the
+#: wrist and that digit's joints), the webs between two fingers.
+PARTS: tuple[str, ...] = ("palm", *DIGITS, "web")
+
+
+#: The joints (indices into JOINT_NAMES) each part of :data:`PARTS` follows besides the wrist.
+_PART_JOINTS: tuple[list[int], ...] = (
+    [],
+    *(list(DIGIT_JOINTS[d]) for d in DIGITS),
+    list(range(len(JOINT_NAMES))),
+)
+
+
+def _group_parts(groups: _SkinGroups) -> np.ndarray:
+    """(groups,) the index into :data:`PARTS` of each skin group, from the joints it follows."""
+    from graspmatch.export.skinned import JOINT_NODE_NAMES
+
+    node_part = np.array([0 if n == "wrist" else 1 + DIGITS.index(n.split("_")[0]) for n in JOINT_NODE_NAMES])
+    cols = node_part[np.concatenate([groups.joint[:, None], groups.others], axis=1)]
+    out = np.zeros(groups.n_groups, dtype=np.int64)
+    for i, row in enumerate(cols):
+        digits = set(row.tolist()) - {0}
+        out[i] = 0 if not digits else (digits.pop() if len(digits) == 1 else len(PARTS) - 1)
+    return out
 
 
 @lru_cache(maxsize=8)
@@ -462,54 +641,76 @@ def reach_and_grasp(
         r = obj.signed_distance(P)
         return r.distance, r.closest
 
-    # directions, most natural first, each with the start pushed back until the whole open hand
-    # is far enough from the object; the openings in turn.  The first plan whose keys stay
-    # within `accept` is taken, else the one that penetrates least.  A plan is first tried at the
-    # key where the last plan penetrated most: when that key alone exceeds `accept` the plan is
-    # set aside with that lower bound of its score, and checked in full only if no plan passes.
+    # Wrist paths, most natural first: each direction with the start pushed back until the whole
+    # open hand is far enough from the object, the fingers closing after the wrist has arrived;
+    # then the same directions with the fingers closing as the wrist makes its last move in.
     qo = open_pose(hand)
-    accept: float | None = None
-    probe: int | None = None
-    tried: list[tuple[float, FloatArray, float, float, tuple[FloatArray, FloatArray, FloatArray], Any]] = []
-    chosen = None
+    paths: list[tuple[FloatArray, float, bool]] = []
     for direction in _directions(hand, Tf, closest):
         approach = APPROACH_M
         clear0 = check.start_clearance(_moved_back(Tf, direction, approach), qo)
         while clear0 < MIN_START_CLEARANCE_M and approach < MAX_APPROACH_M:
             approach = min(approach + (MIN_START_CLEARANCE_M - clear0) + 0.002, MAX_APPROACH_M)
             clear0 = check.start_clearance(_moved_back(Tf, direction, approach), qo)
-        for opening in OPENINGS:
-            plan = keyframes(hand, qf, Tf, direction, opening, approach, fps, duration_s)
-            if accept is not None and probe is not None:
-                at = float(check.penetration(plan[1][probe : probe + 1], plan[2][probe : probe + 1])[0])
-                if at > accept:
-                    tried.append((at, direction, opening, approach, plan, None))
-                    continue
-            pen = check.penetration(plan[1], plan[2])
-            if accept is None:
-                # the grasp itself (the last key) may touch a little deeper than zero: the motion
-                # must not add much to that
-                accept = max(float(pen[-1]), 0.5 * MAX_PENETRATION_M) + 0.25e-3
-            probe = int(np.argmax(pen))
-            if float(pen.max()) <= accept:
-                chosen = (float(pen.max()), direction, opening, approach, plan, pen)
-                break
-            tried.append((float(pen.max()), direction, opening, approach, plan, pen))
-        if chosen is not None:
+        paths.append((direction, approach, False))
+    paths += [(d, a, True) for d, a, _ in paths]
+
+    def plan(path: tuple[FloatArray, float, bool], motions: dict[str, DigitMotion]) -> Any:
+        direction, approach, moving = path
+        return keyframes(
+            hand,
+            qf,
+            Tf,
+            direction,
+            DIGIT_OPTIONS[0].opening,
+            approach,
+            fps,
+            duration_s,
+            digits=motions,
+            close_moving=moving,
+        )
+
+    # Per path: the default motion of every digit; each digit that reaches into the object tries
+    # the other DIGIT_OPTIONS in turn (only its own part of the skin is checked: a digit's skin
+    # follows the wrist and its own joints), keeping the least penetrating; the palm depends on
+    # the path alone.  The combination is then checked in full, exactly.  The first plan within
+    # `accept` is taken, else the one that penetrates least.
+    accept: float | None = None
+    best: tuple[float, tuple[FloatArray, float, bool], dict[str, DigitMotion], Any, FloatArray] | None = None
+    digit_parts = {d: 1 + i for i, d in enumerate(DIGITS)}
+    for path in paths:
+        motions = {d: DIGIT_OPTIONS[0] for d in DIGITS}
+        keys = plan(path, motions)
+        P = check.penetration_parts(keys[1], keys[2])
+        if accept is None:
+            final = float(P[-1].max())  # the grasp itself: the same last key in every plan
+            accept = (
+                final + 0.25e-3
+                if final > MAX_PENETRATION_M
+                else min(max(final, 0.5 * MAX_PENETRATION_M) + 0.25e-3, MAX_PENETRATION_M)
+            )
+        score = P.max(axis=0)
+        pen = P.max(axis=1)
+        if score[0] <= accept:  # else no finger motion can help: the palm follows the wrist
+            for option in DIGIT_OPTIONS[1:]:
+                failing = [d for d in DIGITS if score[digit_parts[d]] > accept]
+                if not failing:
+                    break
+                trial = {**motions, **{d: option for d in failing}}
+                Pd = check.penetration_parts(*plan(path, trial)[1:], parts=[digit_parts[d] for d in failing])
+                for d in failing:
+                    k = digit_parts[d]
+                    if Pd[:, k].max() < score[k]:
+                        motions[d], score[k] = option, float(Pd[:, k].max())
+            if any(m != DIGIT_OPTIONS[0] for m in motions.values()):
+                keys = plan(path, motions)
+                pen = check.penetration(keys[1], keys[2])
+        if best is None or float(pen.max()) < best[0]:
+            best = (float(pen.max()), path, motions, keys, pen)
+        if best[0] <= accept:
             break
-    if chosen is None:
-        # the least penetrating plan: full checks in increasing order of the (lower-bound) scores
-        tried.sort(key=lambda c: c[0])
-        for c in tried:
-            if chosen is not None and chosen[0] <= c[0]:
-                break
-            if c[5] is None:
-                pen = check.penetration(c[4][1], c[4][2])
-                c = (float(pen.max()), *c[1:5], pen)
-            if chosen is None or c[0] < chosen[0]:
-                chosen = c
-    assert chosen is not None
-    _score, direction, opening, approach, (times, T, q), pen = chosen
+    assert best is not None
+    _score, (direction, approach, moving), motions, (times, T, q), pen = best
     return HandAnimation(
         times=times,
         T_object_hand=T,
@@ -519,8 +720,10 @@ def reach_and_grasp(
         start_clearance_m=check.start_clearance(T[0], q[0]),
         approach_direction=direction,
         approach_m=approach,
-        opening=opening,
+        opening=max(m.opening for m in motions.values()),
         exact=check.grid.exact,
+        digit_motions=tuple((d, motions[d]) for d in DIGITS),
+        close_moving=moving,
     )
 
 

@@ -259,8 +259,8 @@ class DistanceGrid:
         starts = np.searchsorted(cs, np.arange(n_sets))
         ends = np.searchsorted(cs, np.arange(n_sets), side="right")
         pos = starts.copy()
-        known_ids = np.zeros(0, dtype=np.int64)
-        known_d = np.zeros(0)
+        # distances found so far, by id (NaN: not queried yet)
+        known_d = np.full(int(ids.max()) + 1 if ids is not None and len(ids) else 0, np.nan)
         while True:
             take = []
             for s in np.flatnonzero(pos < ends):
@@ -276,15 +276,13 @@ class DistanceGrid:
                 self.last_queries += len(d)
             else:
                 key = ids[idx]
-                new, first = np.unique(key[~np.isin(key, known_ids)], return_index=True)
+                fresh = np.isnan(known_d[key])
+                new, first = np.unique(key[fresh], return_index=True)
                 if len(new):
-                    rows = idx[~np.isin(key, known_ids)][first]
-                    dn = self.obj.signed_distance(P[rows]).distance
+                    dn = self.obj.signed_distance(P[idx[fresh][first]]).distance
                     self.last_queries += len(dn)
-                    known_ids = np.concatenate([known_ids, new])
-                    known_d = np.concatenate([known_d, dn])
-                order = np.argsort(known_ids)
-                d = known_d[order][np.searchsorted(known_ids[order], key)]
+                    known_d[new] = dn
+                d = known_d[key]
             np.minimum.at(best, sets[idx], d)
 
 
