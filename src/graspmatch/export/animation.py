@@ -5,20 +5,36 @@ Timeline (``DURATION_S`` = 1.2 s sampled at ``FPS`` = 30, 37 keys, linear interp
 * 0 - 0.55 of the time: the wrist moves in along the approach direction, from
   :data:`APPROACH_M` (15 cm) back to :data:`PREGRASP_M` (2 cm) back, keeping the final
   orientation; the fingers go from an open, relaxed hand (:data:`OPEN_POSE_DEG`) to the
-  *pre-shape* between 0.2 and 0.55.  The pre-shape keeps the final grasp's ab/adduction and
-  thumb opposition (the thumb's CMC angles) and opens every other flexion by a fraction
-  ``opening`` of the way back to the open hand.
+  *pre-shape* between 0.2 and 0.55.  Each digit pre-shapes after its own :class:`DigitMotion`:
+  by default it keeps the final grasp's ab/adduction and thumb opposition (the thumb's CMC
+  angles) and opens its other flexions by 0.4 of the way back to the open hand; a digit that
+  would reach into the object that way opens less, fully, or *wide* (:data:`WIDE_POSE_DEG`:
+  fingers straight, the thumb out of opposition, beside the index).
 * 0.55 - 0.75: the pre-shaped hand moves the last 2 cm into its final place.
 * 0.75 - 1.0: the fingers close to the final joint angles.  All digits start together and turn
   at the same angular speed, so each stops on reaching its final angles, where its contacts are;
-  the digit with the longest way to go stops last, at the last frame.
+  the digit with the longest way to go stops last, at the last frame.  A digit closes with all
+  its joints together, or the outer joints first (``distal``: the curled digit swings onto the
+  object) or the knuckle first (``proximal``).
+* Last resort (``close_moving``): the fingers close while the wrist makes its last 2 cm (0.55 -
+  1.0), the reverse of opening the hand while backing it off along the approach.
 
 The approach direction is the palm normal (out of the palm, toward the object): the hand comes
 from the back of the hand.  When that path meets the object, other directions are tried (away
-from the object's surface at the palm; blends of the two), and for each the pre-shape openings
-of :data:`OPENINGS` in turn, until the hand stays out of the object.  For each direction the
-start is moved farther back (up to :data:`MAX_APPROACH_M`) while any of the hand is closer than
-:data:`MIN_START_CLEARANCE_M` to the object (a lower bound of the distance: the object's k-DOP).
+from the object's surface at the palm; blends of the two), then the same with ``close_moving``.
+For each direction the start is moved farther back (up to :data:`MAX_APPROACH_M`) while any of
+the hand is closer than :data:`MIN_START_CLEARANCE_M` to the object (a lower bound of the
+distance: the object's k-DOP).
+
+The search is per digit: the skin splits into parts (:data:`PARTS`) that each follow the wrist
+and at most one digit's joints, so a digit's penetration along a wrist path depends on its own
+motion only.  On a path the planner checks every digit's default motion; each digit that goes
+deeper than the acceptance bound tries :data:`DIGIT_OPTIONS` in turn (checking its own part
+only) and keeps the least penetrating; the palm depends on the path alone (a path whose palm
+enters the object is dropped).  The combined plan is then checked in full.  The acceptance
+bound is the grasp's own penetration (the last key), at least 1 mm, plus 0.25 mm, capped at
+:data:`MAX_PENETRATION_M`.  Parts in poses already checked (the same wrist pose and joint
+angles: the keys after a digit has closed, the final grasp) are not checked again.
 
 Penetration is the object's signed distance at every vertex of the skinned hand
 (:mod:`graspmatch.export.skinned`), at every key, *exact*: the skin's vertices are grouped, each
@@ -26,7 +42,7 @@ group with a sphere that holds it in the key's pose (:class:`_SkinGroups`); a na
 distance grid of the object (:mod:`graspmatch.export.distance_grid`, built once per object) clears
 the spheres that cannot reach the object and bounds the rest vertex by vertex from below; the
 object is queried exactly only where a bound could undercut the deepest point found (branch and
-bound).  Planning costs about a tenth of a second per grasp (README).  The final grasp pose may
+bound).  Planning costs a few tenths of a second per grasp (README).  The final grasp pose may
 itself penetrate (synthesis checks fewer points than the skin has): the summary reports it per
 grasp (``final_penetration_m``) and says so in ``note`` when a key goes deeper than
 :data:`MAX_PENETRATION_M`.
