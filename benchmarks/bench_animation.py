@@ -3,6 +3,11 @@ distance grid, the skinned hand from its disk cache against a fresh build, and w
 
     python benchmarks/bench_animation.py [MESH]      (default: the YCB mustard bottle;
                                                       "builtin": the built-in spray bottle)
+    python benchmarks/bench_animation.py table [MESH ...]
+        per grasp of each object (default: TABLE_SCANS, the built-in spray bottle and YCB scans):
+        the clip's deepest penetration (exact, every skin vertex, every key) and where, the
+        final pose's own, the start's clearance, the plan chosen and its planning time; a
+        Markdown table and the summary
 
 CPU seconds (``time.process_time``) and wall seconds; the 2 cores are shared, so say the load.
 """
@@ -37,7 +42,135 @@ def _skin_process(cache: str) -> tuple[float, float]:
     return cpu, wall
 
 
+YCB = Path("/work/shared/data/ycb")
+#: The table's objects: the built-in spray bottle (YCB's own spray bottles, 021/022, are not in
+#: the data) and YCB scans: bottles, mug, boxes, cans, balls, fruit, tools, a cup.
+TABLE_SCANS = (
+    "builtin",
+    "006_mustard_bottle",
+    "025_mug",
+    "003_cracker_box",
+    "004_sugar_box",
+    "005_tomato_soup_can",
+    "010_potted_meat_can",
+    "054_softball",
+    "053_mini_soccer_ball",
+    "013_apple",
+    "042_adjustable_wrench",
+    "043_phillips_screwdriver",
+    "037_scissors",
+    "065-a_cups",
+)
+
+
+def _phase(frame: int, n: int, close_moving: bool) -> str:
+    from graspmatch.export.animation import T_CLOSE, T_PREGRASP, T_SHAPE_START
+
+    u = frame / (n - 1)
+    if frame == n - 1:
+        return "final"
+    if u < T_SHAPE_START:
+        return "approach"
+    if u < T_PREGRASP:
+        return "approach, pre-shaping"
+    if close_moving:
+        return "closing while moving in"
+    return "last move in" if u < T_CLOSE else "closing"
+
+
+def table(names: list[str]) -> None:
+    """Per grasp: the clip's penetration, start clearance and planning time (module docstring)."""
+    import graspmatch.export.animation as animation
+    from graspmatch.export.animation import MAX_PENETRATION_M, reach_and_grasp
+    from graspmatch.export.distance_grid import distance_grid
+    from graspmatch.export.skinned import skinned_hand
+    from graspmatch.objects import object_from_mesh
+    from graspmatch.pipeline import synthesize
+
+    print(f"load average at start: {os.getloadavg()}")
+    rows, times, over = [], [], []
+    per_object: dict[str, list[tuple[float, float, float, float, bool]]] = {}
+    for name in names:
+        path = None if name == "builtin" else (Path(name) if Path(name).is_file() else YCB / f"{name}.ply")
+        label = "spray bottle (built-in)" if path is None else path.stem
+        res = synthesize(None, seed=0) if path is None else synthesize(str(path), units="m", seed=0)
+        if not res.grasps:
+            print(f"{label}: no ranked grasp")
+            rows.append(f"| {label} | - | no ranked grasp | | | | | |")
+            continue
+        obj = object_from_mesh(res.mesh)
+        obj.signed_distance(np.zeros((1, 3)))
+        skinned_hand(res.hand)
+        c = time.process_time()
+        distance_grid(obj)
+        grid_s = time.process_time() - c
+        for g in res.grasps:
+            c = time.process_time()
+            a = reach_and_grasp(res.hand, g.q, g.T, obj)
+            dt = time.process_time() - c
+            times.append(dt)
+            pen = a.penetration_per_frame_m
+            k = int(np.argmax(pen))
+            groups: dict[str, list[str]] = {}
+            # (a planner before the per-digit motions has none: the table then measures it too)
+            default = getattr(animation, "DIGIT_OPTIONS", (None,))[0]
+            close_moving = bool(getattr(a, "close_moving", False))
+            for d, m in getattr(a, "digit_motions", ()):
+                if m != default:
+                    how = f"{m.reference} {m.opening:g}" + ("" if m.order == "together" else f" {m.order}")
+                    groups.setdefault(how, []).append(d)
+            changed = [f"{how}: {' '.join(ds)}" for how, ds in groups.items()]
+            per_object.setdefault(label, []).append(
+                (a.max_penetration_m, a.final_penetration_m, a.start_clearance_m, dt, bool(changed) or close_moving)
+            )
+            palm = float(a.approach_direction @ g.T[:3, 1])
+            plan = (
+                ("palm normal" if palm > 1 - 1e-9 else f"tilted ({np.degrees(np.arccos(min(palm, 1.0))):.0f} deg)")
+                + (", closing while moving in" if close_moving else "")
+                + ("; " + ", ".join(changed) if changed else "")
+            )
+            if a.max_penetration_m > MAX_PENETRATION_M:
+                over.append((label, g.rank, a.max_penetration_m, a.final_penetration_m))
+            rows.append(
+                f"| {label} | {g.rank} | {1000 * a.max_penetration_m:.2f} "
+                f"| {k} ({_phase(k, len(pen), close_moving)}) "
+                f"| {1000 * a.final_penetration_m:.2f} | {100 * a.start_clearance_m:.1f} | {dt:.2f} | {plan} |"
+            )
+            print(rows[-1], flush=True)
+        print(f"  ({label}: distance grid {grid_s:.2f} s CPU)")
+    print()
+    print(
+        "| object | rank | clip max penetration [mm] | at key | final pose [mm] | start clearance [cm] "
+        "| planning [s CPU] | plan |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    print("\n".join(rows))
+    print()
+    print(
+        "| object | grasps | clip max penetration by rank [mm] | final pose's own, largest [mm] "
+        "| start clearance [cm] | planning per grasp, median (max) [s CPU] | plans off the default |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for label, r in per_object.items():
+        pen, fin, clear, dt, changed = (np.array(x) for x in zip(*r, strict=True))
+        print(
+            f"| {label} | {len(r)} | {', '.join(f'{1000 * x:.2f}' for x in pen)} | {1000 * fin.max():.2f} "
+            f"| {100 * clear.min():.1f}-{100 * clear.max():.1f} | {np.median(dt):.2f} ({dt.max():.2f}) "
+            f"| {int(changed.sum())} |"
+        )
+    print()
+    t = np.array(times)
+    print(
+        f"{len(t)} grasps on {len(names)} objects: planning median {np.median(t):.2f} s CPU, mean {t.mean():.2f}, "
+        f"max {t.max():.2f}; over {1000 * MAX_PENETRATION_M:.0f} mm: {len(over)} {over}"
+    )
+    print(f"load average at end: {os.getloadavg()}")
+
+
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "table":
+        table(sys.argv[2:] or list(TABLE_SCANS))
+        return
     arg = sys.argv[1] if len(sys.argv) > 1 else str(DEFAULT)
     mesh = None if arg == "builtin" else Path(arg)
     from graspmatch.export.animation import reach_and_grasp

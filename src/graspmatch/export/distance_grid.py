@@ -262,13 +262,17 @@ class DistanceGrid:
         # distances found so far, by id (NaN: not queried yet)
         known_d = np.full(int(ids.max()) + 1 if ids is not None and len(ids) else 0, np.nan)
         while True:
-            take = []
-            for s in np.flatnonzero(pos < ends):
-                t = cand[pos[s] : min(pos[s] + chunk, ends[s])]
-                t = t[lower[t] < best[s]]
-                pos[s] = ends[s] if len(t) < min(chunk, ends[s] - pos[s]) else pos[s] + chunk
-                take.append(t)
-            idx = np.concatenate(take) if take else np.zeros(0, dtype=np.int64)
+            # the next `chunk` candidates of every set that has any left, those whose bound lies
+            # below the set's smallest value so far; a set whose window holds one that does not is
+            # done (its later candidates have larger bounds)
+            active = np.flatnonzero(pos < ends)
+            cnt = np.minimum(chunk, ends[active] - pos[active])
+            which = np.repeat(np.arange(len(active)), cnt)
+            t = cand[np.repeat(pos[active], cnt) + np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)]
+            ok = lower[t] < best[active[which]]
+            n_ok = np.bincount(which[ok], minlength=len(active))
+            pos[active] = np.where(n_ok < cnt, ends[active], pos[active] + chunk)
+            idx = t[ok]
             if len(idx) == 0:
                 return best
             if ids is None:
