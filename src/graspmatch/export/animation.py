@@ -76,6 +76,11 @@ MAX_APPROACH_M = 0.40
 #: Penetration the planner accepts [m] (the issue's bound: 2 mm at any frame).
 MAX_PENETRATION_M = 2e-3
 
+#: Approach directions tilted this far from the palm normal are tried after the others [deg]
+#: (ours), and the fingers close while moving in on the first this many directions only.
+TILT_DEG = 30.0
+N_CLOSE_MOVING_PATHS = 3
+
 #: Phase boundaries as fractions of the duration (ours).
 T_SHAPE_START, T_PREGRASP, T_CLOSE = 0.2, 0.55, 0.75
 #: Pre-shape openings of the plain plan (fraction of the way from final back to open): the
@@ -624,6 +629,10 @@ def _directions(hand: HandModel, T_final: FloatArray, sdf_full: Callable[..., An
             v = (1.0 - w) * palm_normal + w * toward
             if np.linalg.norm(v) > 1e-6:
                 out.append(v / np.linalg.norm(v))
+    # the palm normal tilted toward the fingers, the wrist, the thumb side and the little finger side
+    t = np.deg2rad(TILT_DEG)
+    for axis in (R[:, 0], -R[:, 0], R[:, 2], -R[:, 2]):
+        out.append(np.cos(t) * palm_normal + np.sin(t) * axis)
     return out
 
 
@@ -669,7 +678,7 @@ def reach_and_grasp(
             approach = min(approach + (MIN_START_CLEARANCE_M - clear0) + 0.002, MAX_APPROACH_M)
             clear0 = check.start_clearance(_moved_back(Tf, direction, approach), qo)
         paths.append((direction, approach, False))
-    paths += [(d, a, True) for d, a, _ in paths]
+    paths += [(d, a, True) for d, a, _ in paths[:N_CLOSE_MOVING_PATHS]]
 
     def plan(path: tuple[FloatArray, float, bool], motions: dict[str, DigitMotion]) -> Any:
         direction, approach, moving = path
