@@ -20,8 +20,10 @@ Timeline (``DURATION_S`` = 1.2 s sampled at ``FPS`` = 30, 37 keys, linear interp
   1.0), the reverse of opening the hand while backing it off along the approach.
 
 The approach direction is the palm normal (out of the palm, toward the object): the hand comes
-from the back of the hand.  When that path meets the object, other directions are tried (away
-from the object's surface at the palm; blends of the two), then the same with ``close_moving``.
+from the back of the hand.  When that path meets the object, other directions are tried (toward
+the object's surface nearest the palm, a blend of the two, the palm normal tilted by
+:data:`TILT_DEG` toward the fingers, the wrist and either side), then the first three with
+``close_moving``.
 For each direction the start is moved farther back (up to :data:`MAX_APPROACH_M`) while any of
 the hand is closer than :data:`MIN_START_CLEARANCE_M` to the object (a lower bound of the
 distance: the object's k-DOP).
