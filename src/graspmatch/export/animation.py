@@ -85,9 +85,6 @@ N_CLOSE_MOVING_PATHS = 3
 
 #: Phase boundaries as fractions of the duration (ours).
 T_SHAPE_START, T_PREGRASP, T_CLOSE = 0.2, 0.55, 0.75
-#: Pre-shape openings of the plain plan (fraction of the way from final back to open): the
-#: default, one nearer the grasp's shape (fingers that wrap the object clear it better), open.
-OPENINGS = (0.4, 0.15, 1.0)
 
 #: An open, relaxed hand (degrees, ours): fingers slightly flexed and spread, thumb out of the
 #: palm plane.
@@ -188,7 +185,8 @@ class HandAnimation:
             first key.
         approach_direction: (3,) unit direction the hand moves in (object frame).
         approach_m: how far back the start is along it [m].
-        opening: the pre-shape's opening (0 = final flexion, 1 = open hand).
+        opening: the largest of the digits' pre-shape openings (0 = final angles, 1 = the
+            reference open hand; each digit's in ``digit_motions``).
         exact: the object's mesh is closed, so the penetrations are exact (on an open mesh the
             grid's bounds may miss points near its holes).
     """
@@ -668,9 +666,10 @@ def reach_and_grasp(
         r = obj.signed_distance(P)
         return r.distance, r.closest
 
-    # Wrist paths, most natural first: each direction with the start pushed back until the whole
-    # open hand is far enough from the object, the fingers closing after the wrist has arrived;
-    # then the same directions with the fingers closing as the wrist makes its last move in.
+    # Wrist paths, most natural first: each direction (_directions) with the start pushed back
+    # until the whole open hand is far enough from the object, the fingers closing after the wrist
+    # has arrived; then the first N_CLOSE_MOVING_PATHS directions with the fingers closing as the
+    # wrist makes its last move in.
     qo = open_pose(hand)
     paths: list[tuple[FloatArray, float, bool]] = []
     for direction in _directions(hand, Tf, closest):
