@@ -121,13 +121,23 @@ def table(names: list[str]) -> None:
                     groups.setdefault(how, []).append(d)
             changed = [f"{how}: {' '.join(ds)}" for how, ds in groups.items()]
             per_object.setdefault(label, []).append(
-                (a.max_penetration_m, a.final_penetration_m, a.start_clearance_m, dt, bool(changed) or close_moving)
+                (
+                    a.max_penetration_m,
+                    a.final_penetration_m,
+                    a.start_clearance_m,
+                    dt,
+                    bool(changed) or close_moving or extracted,
+                )
             )
             palm = float(a.approach_direction @ g.T[:3, 1])
+            extracted = bool(getattr(a, "extracted", False))
             plan = (
-                ("palm normal" if palm > 1 - 1e-9 else f"tilted ({np.degrees(np.arccos(min(palm, 1.0))):.0f} deg)")
+                ("extraction path reversed, " if extracted else "")
+                + ("palm normal" if palm > 1 - 1e-9 else f"tilted ({np.degrees(np.arccos(min(palm, 1.0))):.0f} deg)")
                 + (", closing while moving in" if close_moving else "")
-                + ("; " + ", ".join(changed) if changed else "")
+                + ("; " + ", ".join(changed) if changed and not extracted else "")
+                + f"; {getattr(a, 'paths_tried', 0)} paths"
+                + (" (budget)" if getattr(a, "budget_exhausted", False) else "")
             )
             if a.max_penetration_m > MAX_PENETRATION_M:
                 over.append((label, g.rank, a.max_penetration_m, a.final_penetration_m))

@@ -55,6 +55,7 @@ the animation shows the grasp.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -82,6 +83,18 @@ MAX_PENETRATION_M = 2e-3
 #: (ours), and the fingers close while moving in on the first this many directions only.
 TILT_DEG = 30.0
 N_CLOSE_MOVING_PATHS = 3
+
+#: The extraction path (:func:`_extract`, ours): the wrist backs out of the grasp in steps of
+#: EXTRACT_STEP_M, this many keys (the clip's last EXTRACT_KEYS / 36 of the time, played in
+#: reverse); each digit opens toward the open hand by up to 1 / (steps left) of its remaining way
+#: per step, as far as it stays within the acceptance bound.
+EXTRACT_STEP_M = 0.003
+EXTRACT_KEYS = 14
+#: Planning budget per grasp (ours): the path search stops after this much CPU time [s] (the
+#: extraction path is tried before stopping if it was not yet), keeping the least penetrating
+#: plan found; the straight paths tried before the extraction path.
+PLAN_BUDGET_S = 1.5
+N_STRAIGHT_BEFORE_EXTRACTION = 1
 
 #: Phase boundaries as fractions of the duration (ours).
 T_SHAPE_START, T_PREGRASP, T_CLOSE = 0.2, 0.55, 0.75
@@ -207,6 +220,11 @@ class HandAnimation:
     digit_motions: tuple[tuple[str, DigitMotion], ...] = ()
     #: The fingers close while the wrist makes its last move in (else after it arrived).
     close_moving: bool = False
+    #: The clip's end is the extraction path (:func:`_extract`) played in reverse.
+    extracted: bool = False
+    #: Candidate paths checked, and whether the search stopped on :data:`PLAN_BUDGET_S`.
+    paths_tried: int = 0
+    budget_exhausted: bool = False
 
     @property
     def final_penetration_m(self) -> float:
@@ -239,6 +257,9 @@ class HandAnimation:
             "preshape_opening": float(self.opening),
             "digit_motions": {d: m.as_dict() for d, m in self.digit_motions},
             "close_while_moving_in": bool(self.close_moving),
+            "extraction_path": bool(self.extracted),
+            "paths_tried": int(self.paths_tried),
+            "planning_budget_exhausted": bool(self.budget_exhausted),
         }
         if self.final_penetration_m > MAX_PENETRATION_M:
             out["note"] = (
@@ -567,6 +588,33 @@ class _Checker:
         m = self.grid.exact_minimum(P_u[idx], L_u[idx], sets, len(S) * n_parts, ids=idx)
         return np.maximum(-m, 0.0).reshape(len(S), n_parts)
 
+    def retreat_direction(self, T: FloatArray, q: FloatArray) -> FloatArray | None:
+        """(3,) unit wrist translation that moves the skin near the object out of it fastest, or
+        None when no skin vertex is within the grid's band of the surface: the sum of the
+        object's distance gradients at those vertices, each weighted by how deep it is (``band``
+        less its distance), i.e. the negative gradient of the skin's total penetration into the
+        band with respect to the wrist's position."""
+        S = self._S(T[None], q[None])
+        C, rho = self.full.spheres(S)
+        band = self.grid.band
+        g = np.flatnonzero(self.grid.lower_bound(C[0]) < rho[0] + band)
+        if len(g) == 0:
+            return None
+        v = self.full.members(g)
+        P = self.full.pose_pairs(S, np.zeros(len(v), dtype=np.int64), v)
+        d = self.grid.estimate(P)
+        near = d < 0.9 * band
+        if not near.any():
+            return None
+        P, w = P[near], band - d[near]
+        h = 0.5 * self.grid.h
+        grad = np.stack(
+            [(self.grid.estimate(P + h * e) - self.grid.estimate(P - h * e)) / (2.0 * h) for e in np.eye(3)], axis=1
+        )
+        out = (w[:, None] * grad).sum(axis=0)
+        norm = float(np.linalg.norm(out))
+        return out / norm if norm > 1e-9 else None
+
     def start_clearance(self, T: FloatArray, q: FloatArray) -> float:
         """A lower bound of the distance of the whole skin to the object in one pose [m]."""
         S = self._S(T[None], q[None])
@@ -658,6 +706,7 @@ def reach_and_grasp(
     Returns:
         The animation, every key checked against the object at every skin vertex.
     """
+    t_start = time.process_time()
     qf = np.asarray(q_final, dtype=float)
     Tf = np.asarray(T_object_hand, dtype=float)
     check = _Checker(hand, obj)
@@ -701,42 +750,74 @@ def reach_and_grasp(
     # follows the wrist and its own joints), keeping the least penetrating; the palm depends on
     # the path alone.  The combination is then checked in full, exactly.  The first plan within
     # `accept` is taken, else the one that penetrates least.
-    accept: float | None = None
-    best: tuple[float, tuple[FloatArray, float, bool], dict[str, DigitMotion], Any, FloatArray] | None = None
+    final = float(check.penetration_parts(Tf, qf).max())  # the grasp itself: the last key of every plan
+    accept = (
+        final + 0.25e-3
+        if final > MAX_PENETRATION_M
+        else min(max(final, 0.5 * MAX_PENETRATION_M) + 0.25e-3, MAX_PENETRATION_M)
+    )
     digit_parts = {d: 1 + i for i, d in enumerate(DIGITS)}
-    for path in paths:
-        motions = {d: DIGIT_OPTIONS[0] for d in DIGITS}
-        keys = plan(path, motions)
-        P = check.penetration_parts(keys[1], keys[2])
-        if accept is None:
-            final = float(P[-1].max())  # the grasp itself: the same last key in every plan
-            accept = (
-                final + 0.25e-3
-                if final > MAX_PENETRATION_M
-                else min(max(final, 0.5 * MAX_PENETRATION_M) + 0.25e-3, MAX_PENETRATION_M)
-            )
-        score = P.max(axis=0)
-        pen = P.max(axis=1)
-        if score[0] <= accept:  # else no finger motion can help: the palm follows the wrist
-            for option in DIGIT_OPTIONS[1:]:
-                failing = [d for d in DIGITS if score[digit_parts[d]] > accept]
-                if not failing:
-                    break
-                trial = {**motions, **{d: option for d in failing}}
-                Pd = check.penetration_parts(*plan(path, trial)[1:], parts=[digit_parts[d] for d in failing])
-                for d in failing:
-                    k = digit_parts[d]
-                    if Pd[:, k].max() < score[k]:
-                        motions[d], score[k] = option, float(Pd[:, k].max())
-            if any(m != DIGIT_OPTIONS[0] for m in motions.values()):
-                keys = plan(path, motions)
-                pen = check.penetration(keys[1], keys[2])
-        if best is None or float(pen.max()) < best[0]:
-            best = (float(pen.max()), path, motions, keys, pen)
+    default = {d: DIGIT_OPTIONS[0] for d in DIGITS}
+    # The candidates in order: the first N_STRAIGHT_BEFORE_EXTRACTION straight paths, the
+    # extraction path (None), the rest.  The search stops at the first plan within `accept`, or
+    # once it has spent PLAN_BUDGET_S of CPU time (trying the extraction path first if it has not
+    # yet), keeping the least penetrating plan.
+    candidates: list[tuple[FloatArray, float, bool] | None] = [
+        *paths[:N_STRAIGHT_BEFORE_EXTRACTION],
+        None,
+        *paths[N_STRAIGHT_BEFORE_EXTRACTION:],
+    ]
+    # (score, direction, approach, close_moving, motions, keys, per-key penetration, extracted)
+    best: tuple[float, FloatArray, float, bool, dict[str, DigitMotion], Any, FloatArray, bool] | None = None
+    extracted, tried, exhausted = False, 0, False
+    while candidates:
+        if time.process_time() - t_start > PLAN_BUDGET_S:
+            exhausted = True
+            if extracted:
+                break
+            candidates = [None]
+        path = candidates.pop(0)
+        tried += 1
+        if path is None:
+            extracted = True
+            T_path, q_path = _extract(check, hand, Tf, qf, accept)
+            out = T_path[-1, :3, 3] - Tf[:3, 3]
+            direction = -out / np.linalg.norm(out) if np.linalg.norm(out) > 1e-9 else Tf[:3, 1].copy()
+            approach = APPROACH_M
+            clear0 = check.start_clearance(_moved_back(T_path[-1], direction, approach), qo)
+            while clear0 < MIN_START_CLEARANCE_M and approach < MAX_APPROACH_M:
+                approach = min(approach + (MIN_START_CLEARANCE_M - clear0) + 0.002, MAX_APPROACH_M)
+                clear0 = check.start_clearance(_moved_back(T_path[-1], direction, approach), qo)
+            keys = extraction_keyframes(hand, T_path, q_path, direction, approach, fps, duration_s)
+            pen = check.penetration(keys[1], keys[2])
+            if best is None or float(pen.max()) < best[0]:
+                best = (float(pen.max()), direction, approach, False, default, keys, pen, True)
+        else:
+            motions = dict(default)
+            keys = plan(path, motions)
+            P = check.penetration_parts(keys[1], keys[2])
+            score = P.max(axis=0)
+            pen = P.max(axis=1)
+            if score[0] <= accept:  # else no finger motion can help: the palm follows the wrist
+                for option in DIGIT_OPTIONS[1:]:
+                    failing = [d for d in DIGITS if score[digit_parts[d]] > accept]
+                    if not failing:
+                        break
+                    trial = {**motions, **{d: option for d in failing}}
+                    Pd = check.penetration_parts(*plan(path, trial)[1:], parts=[digit_parts[d] for d in failing])
+                    for d in failing:
+                        k = digit_parts[d]
+                        if Pd[:, k].max() < score[k]:
+                            motions[d], score[k] = option, float(Pd[:, k].max())
+                if any(m != DIGIT_OPTIONS[0] for m in motions.values()):
+                    keys = plan(path, motions)
+                    pen = check.penetration(keys[1], keys[2])
+            if best is None or float(pen.max()) < best[0]:
+                best = (float(pen.max()), path[0], path[1], path[2], motions, keys, pen, False)
         if best[0] <= accept:
             break
     assert best is not None
-    _score, (direction, approach, moving), motions, (times, T, q), pen = best
+    _score, direction, approach, moving, motions, (times, T, q), pen, was_extracted = best
     return HandAnimation(
         times=times,
         T_object_hand=T,
@@ -750,7 +831,94 @@ def reach_and_grasp(
         exact=check.grid.exact,
         digit_motions=tuple((d, motions[d]) for d in DIGITS),
         close_moving=moving,
+        extracted=was_extracted,
+        paths_tried=tried,
+        budget_exhausted=exhausted,
     )
+
+
+def _extract(
+    check: _Checker, hand: HandModel, T_final: FloatArray, q_final: FloatArray, accept: float
+) -> tuple[FloatArray, FloatArray]:
+    """The extraction path: (EXTRACT_KEYS + 1, 4, 4) wrist poses and (EXTRACT_KEYS + 1, 21) joint
+    angles from the grasp (the first) backing out of it, every pose within ``accept``.
+
+    Each step moves the wrist :data:`EXTRACT_STEP_M` along the first of: the object's retreat
+    direction at the current pose (:meth:`_Checker.retreat_direction`; the last step's direction
+    once the skin is clear of the band), its blend with the back of the hand, the back of the hand,
+    no move; with it each digit opens toward the open hand by the whole, half or none of its
+    step (1 / steps left of its remaining way), the most that keeps that digit within ``accept``
+    (a digit's skin follows the wrist and its own joints only), and the move is taken when the whole
+    skin stays within ``accept``.  Played in reverse it brings the hand onto the grasp along the
+    way the grasp itself lets it out."""
+    qo = open_pose(hand)
+    back_of_hand = -T_final[:3, 1]
+    T, q = np.array(T_final, dtype=float), np.array(q_final, dtype=float)
+    Ts, qs = [T], [q]
+    last = back_of_hand
+    openings = (1.0, 0.5, 0.0)
+    digit_parts = [(1 + i, list(DIGIT_JOINTS[d])) for i, d in enumerate(DIGITS)]
+    for k in range(EXTRACT_KEYS):
+        d = check.retreat_direction(T, q)
+        cands = [last, back_of_hand] if d is None else [d + last, d, back_of_hand, last]
+        cands = [c / np.linalg.norm(c) for c in cands if np.linalg.norm(c) > 1e-9] + [np.zeros(3)]
+        dq = (qo - q) / (EXTRACT_KEYS - k)
+        qb = np.stack([q + o * dq for o in openings])
+        step = None
+        for c in cands:  # the first candidate usually does: the others are checked only if not
+            Tb = np.repeat(T[None], len(openings), axis=0)
+            Tb[:, :3, 3] += EXTRACT_STEP_M * c
+            P = check.penetration_parts(Tb, qb, parts=range(1 + len(DIGITS)))
+            if P[0, 0] > accept:  # the palm follows the wrist alone
+                continue
+            qn = q.copy()
+            for part, jj in digit_parts:
+                ok = np.flatnonzero(P[:, part] <= accept)
+                if len(ok) == 0:
+                    break
+                qn[jj] = q[jj] + openings[ok[0]] * dq[jj]
+            else:
+                if check.penetration_parts(Tb[0], qn).max() <= accept:
+                    step = (Tb[0], qn, c)
+                    break
+        if step is None:  # cannot happen on the first step's "no move"; kept for safety
+            step = (T, q, np.zeros(3))
+        T, q = step[0], step[1]
+        if np.linalg.norm(step[2]) > 0:
+            last = step[2]
+        Ts.append(T)
+        qs.append(q)
+    return np.stack(Ts), np.stack(qs)
+
+
+def extraction_keyframes(
+    hand: HandModel,
+    T_path: FloatArray,
+    q_path: FloatArray,
+    direction: FloatArray,
+    approach_m: float,
+    fps: int = FPS,
+    duration_s: float = DURATION_S,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Key times, wrist poses and joint angles of a clip that ends on an extraction path
+    (:func:`_extract`, from the grasp out) played in reverse: the open hand starts ``approach_m``
+    back along ``direction`` from the path's far end, moves in along it while the fingers shape
+    toward the path's far end, then follows the path key by key onto the grasp."""
+    n = round(duration_s * fps) + 1
+    times = np.arange(n) / fps
+    m = len(T_path) - 1
+    n0 = n - 1 - m  # the key where the reversed path starts
+    u = np.arange(n0 + 1) / n0
+    T0, q0 = T_path[-1], q_path[-1]
+    T = np.repeat(T0[None], n, axis=0)
+    T[: n0 + 1, :3, 3] -= (approach_m * (1.0 - _ease(u)))[:, None] * direction[None]
+    qo = open_pose(hand)
+    s = _ease((u - T_SHAPE_START) / (1.0 - T_SHAPE_START))
+    q = np.repeat(q0[None], n, axis=0)
+    q[: n0 + 1] = qo[None] + s[:, None] * (q0 - qo)[None]
+    T[n0:] = T_path[::-1]
+    q[n0:] = q_path[::-1]
+    return times, T, q
 
 
 def _moved_back(T_final: FloatArray, direction: FloatArray, back: float) -> FloatArray:
