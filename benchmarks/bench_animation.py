@@ -119,6 +119,7 @@ def table(names: list[str]) -> None:
                 if m != default:
                     how = f"{m.reference} {m.opening:g}" + ("" if m.order == "together" else f" {m.order}")
                     groups.setdefault(how, []).append(d)
+            extracted = bool(getattr(a, "extracted", False))
             changed = [f"{how}: {' '.join(ds)}" for how, ds in groups.items()]
             per_object.setdefault(label, []).append(
                 (
@@ -130,7 +131,6 @@ def table(names: list[str]) -> None:
                 )
             )
             palm = float(a.approach_direction @ g.T[:3, 1])
-            extracted = bool(getattr(a, "extracted", False))
             plan = (
                 ("extraction path reversed, " if extracted else "")
                 + ("palm normal" if palm > 1 - 1e-9 else f"tilted ({np.degrees(np.arccos(min(palm, 1.0))):.0f} deg)")
