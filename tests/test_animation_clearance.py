@@ -117,3 +117,39 @@ def test_every_grasp_synthesize_writes_stays_within_2mm_of_the_spray_bottle(tmp_
     assert _brute_penetration(hand, obj, anim.T_object_hand[k], anim.q[k]) == pytest.approx(
         worst["animation"]["max_penetration_m"], abs=1e-9
     )
+
+
+@pytest.mark.parametrize("name", sorted(GRASPS))
+def test_extraction_path_alone_brings_the_hand_onto_the_failing_spray_grasps(spray, name, monkeypatch):
+    """With no planning budget the planner tries only the extraction path (back out of the grasp
+    along the object's retreat direction, played in reverse): on these grasps, where the plain plan
+    goes 1 cm deep, it must stay within 2 mm at every key by itself, and say so honestly."""
+    import graspmatch.export.animation as animation
+
+    hand = HandModel(HAND)
+    q, T = (np.asarray(x, dtype=float) for x in GRASPS[name])
+    monkeypatch.setattr(animation, "PLAN_BUDGET_S", 0.0)
+    anim = reach_and_grasp(hand, q, T, spray)
+    s = anim.summary()
+    assert anim.extracted and anim.paths_tried == 1 and anim.budget_exhausted
+    assert s["extraction_path"] and s["paths_tried"] == 1 and s["planning_budget_exhausted"]
+    pen = anim.penetration_per_frame_m
+    assert len(pen) == 37 and anim.max_penetration_m <= MAX_PENETRATION_M, pen.round(5).tolist()
+    assert s["within_bound"] == (anim.max_penetration_m <= MAX_PENETRATION_M)
+    # the checker's figures are the skin's, vertex by vertex, where the clip is deepest and in the
+    # middle of the reversed extraction
+    n0 = 36 - animation.EXTRACT_KEYS
+    for key in sorted({int(np.argmax(pen)), n0 + animation.EXTRACT_KEYS // 2}):
+        got = _brute_penetration(hand, spray, anim.T_object_hand[key], anim.q[key])
+        assert got == pytest.approx(pen[key], abs=1e-9), key
+    # the issue's clip: open relaxed hand >= 10 cm away, ending exactly on the grasp; the reversed
+    # extraction moves the wrist by at most one step per key and ends farther out than it starts
+    np.testing.assert_allclose(anim.q[0], open_pose(hand))
+    np.testing.assert_array_equal(anim.q[-1], q)
+    np.testing.assert_array_equal(anim.T_object_hand[-1], T)
+    assert anim.start_clearance_m >= MIN_START_CLEARANCE_M
+    steps = np.linalg.norm(np.diff(anim.T_object_hand[n0:, :3, 3], axis=0), axis=1)
+    assert steps.max() <= animation.EXTRACT_STEP_M + 1e-12
+    assert np.linalg.norm(anim.T_object_hand[n0, :3, 3] - T[:3, 3]) > 2 * animation.EXTRACT_STEP_M
+    # the wrist keeps its final orientation along the way
+    np.testing.assert_allclose(anim.T_object_hand[:, :3, :3], np.repeat(T[None, :3, :3], 37, axis=0), atol=1e-12)
