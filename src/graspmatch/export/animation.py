@@ -801,7 +801,7 @@ def reach_and_grasp(
             if score[0] <= accept:  # else no finger motion can help: the palm follows the wrist
                 for option in DIGIT_OPTIONS[1:]:
                     failing = [d for d in DIGITS if score[digit_parts[d]] > accept]
-                    if not failing:
+                    if not failing or time.process_time() - t_start > PLAN_BUDGET_S:
                         break
                     trial = {**motions, **{d: option for d in failing}}
                     Pd = check.penetration_parts(*plan(path, trial)[1:], parts=[digit_parts[d] for d in failing])
@@ -844,13 +844,15 @@ def _extract(
     angles from the grasp (the first) backing out of it, every pose within ``accept``.
 
     Each step moves the wrist :data:`EXTRACT_STEP_M` along the first of: the object's retreat
-    direction at the current pose (:meth:`_Checker.retreat_direction`; the last step's direction
-    once the skin is clear of the band), its blend with the back of the hand, the back of the hand,
-    no move; with it each digit opens toward the open hand by the whole, half or none of its
-    step (1 / steps left of its remaining way), the most that keeps that digit within ``accept``
-    (a digit's skin follows the wrist and its own joints only), and the move is taken when the whole
-    skin stays within ``accept``.  Played in reverse it brings the hand onto the grasp along the
-    way the grasp itself lets it out."""
+    direction at the current pose (:meth:`_Checker.retreat_direction`) plus the last step's
+    direction (momentum: between two surfaces the retreat direction alone zig-zags), the retreat
+    direction alone, the back of the hand, the last step's direction (once the skin is clear of
+    the grid's band: the last step's direction, the back of the hand), no move.  With it each digit
+    opens toward the open hand by the whole, half or none of its step (1 / steps left of its
+    remaining way), the most that keeps that digit within ``accept`` (a digit's skin follows the
+    wrist and its own joints only); the move is taken when the whole skin stays within
+    ``accept``.  When no move and no opening does, the path rests there for its remaining keys.
+    Played in reverse it brings the hand onto the grasp along the way the grasp lets it out."""
     qo = open_pose(hand)
     back_of_hand = -T_final[:3, 1]
     T, q = np.array(T_final, dtype=float), np.array(q_final, dtype=float)
@@ -881,8 +883,11 @@ def _extract(
                 if check.penetration_parts(Tb[0], qn).max() <= accept:
                     step = (Tb[0], qn, c)
                     break
-        if step is None:  # cannot happen on the first step's "no move"; kept for safety
-            step = (T, q, np.zeros(3))
+        if step is None or (np.array_equal(step[0], T) and np.array_equal(step[1], q)):
+            # stuck: no move and no opening keeps the skin within `accept`; the path rests here
+            Ts += [T] * (EXTRACT_KEYS - k)
+            qs += [q] * (EXTRACT_KEYS - k)
+            break
         T, q = step[0], step[1]
         if np.linalg.norm(step[2]) > 0:
             last = step[2]
