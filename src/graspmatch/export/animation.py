@@ -20,10 +20,18 @@ Timeline (``DURATION_S`` = 1.2 s sampled at ``FPS`` = 30, 37 keys, linear interp
   1.0), the reverse of opening the hand while backing it off along the approach.
 
 The approach direction is the palm normal (out of the palm, toward the object): the hand comes
-from the back of the hand.  When that path meets the object, other directions are tried (toward
-the object's surface nearest the palm, a blend of the two, the palm normal tilted by
+from the back of the hand.  When that path meets the object, the *extraction path* is tried
+(:func:`_extract`): from the grasp the wrist backs out in small steps along the object's retreat
+direction (the negative gradient of the skin's penetration into the distance grid's band with
+respect to the wrist position), each digit opening toward the open hand only as far as it stays
+clear, and the clip plays it in reverse for its last :data:`EXTRACT_KEYS` keys, after a straight
+move in to its far end (:func:`extraction_keyframes`).  Then other straight directions are tried
+(toward the object's surface nearest the palm, a blend of the two, the palm normal tilted by
 :data:`TILT_DEG` toward the fingers, the wrist and either side), then the first three with
-``close_moving``.
+``close_moving``.  The search stops at the first plan within the acceptance bound (below) or once
+it has spent :data:`PLAN_BUDGET_S` of CPU time on the grasp (the extraction path is tried before
+it stops, if it was not yet), keeping the least penetrating plan; the summary says how many paths
+were tried and whether the budget ran out.
 For each direction the start is moved farther back (up to :data:`MAX_APPROACH_M`) while any of
 the hand is closer than :data:`MIN_START_CLEARANCE_M` to the object (a lower bound of the
 distance: the object's k-DOP).
@@ -44,7 +52,8 @@ group with a sphere that holds it in the key's pose (:class:`_SkinGroups`); a na
 distance grid of the object (:mod:`graspmatch.export.distance_grid`, built once per object) clears
 the spheres that cannot reach the object and bounds the rest vertex by vertex from below; the
 object is queried exactly only where a bound could undercut the deepest point found (branch and
-bound).  Planning costs a few tenths of a second per grasp (README).  The final grasp pose may
+bound).  Planning costs a few tenths of a second per grasp, at most about PLAN_BUDGET_S plus
+the path in progress and the extraction path (README).  The final grasp pose may
 itself penetrate (synthesis checks fewer points than the skin has): the summary reports it per
 grasp (``final_penetration_m``) and says so in ``note`` when a key goes deeper than
 :data:`MAX_PENETRATION_M`.
@@ -199,7 +208,8 @@ class HandAnimation:
         approach_direction: (3,) unit direction the hand moves in (object frame).
         approach_m: how far back the start is along it [m].
         opening: the largest of the digits' pre-shape openings (0 = final angles, 1 = the
-            reference open hand; each digit's in ``digit_motions``).
+            reference open hand; each digit's in ``digit_motions``); on the extraction path the
+            largest fraction of a joint's way to the open hand at the path's far end.
         exact: the object's mesh is closed, so the penetrations are exact (on an open mesh the
             grid's bounds may miss points near its holes).
     """
@@ -216,7 +226,8 @@ class HandAnimation:
     exact: bool = True
 
     name: str = "reach_and_grasp"
-    #: (digit, DigitMotion) pairs: each digit's pre-shape and closing order.
+    #: (digit, DigitMotion) pairs: each digit's pre-shape and closing order (none on the
+    #: extraction path, whose digits open as far as they stay clear).
     digit_motions: tuple[tuple[str, DigitMotion], ...] = ()
     #: The fingers close while the wrist makes its last move in (else after it arrived).
     close_moving: bool = False
@@ -706,10 +717,10 @@ def reach_and_grasp(
     Returns:
         The animation, every key checked against the object at every skin vertex.
     """
-    t_start = time.process_time()
     qf = np.asarray(q_final, dtype=float)
     Tf = np.asarray(T_object_hand, dtype=float)
     check = _Checker(hand, obj)
+    t_start = time.process_time()  # the budget: after the object's distance grid (once per object)
 
     def closest(P: FloatArray) -> tuple[FloatArray, FloatArray]:
         r = obj.signed_distance(P)
@@ -770,6 +781,7 @@ def reach_and_grasp(
     # (score, direction, approach, close_moving, motions, keys, per-key penetration, extracted)
     best: tuple[float, FloatArray, float, bool, dict[str, DigitMotion], Any, FloatArray, bool] | None = None
     extracted, tried, exhausted = False, 0, False
+    extract_opening = 0.0
     while candidates:
         if time.process_time() - t_start > PLAN_BUDGET_S:
             exhausted = True
@@ -791,7 +803,11 @@ def reach_and_grasp(
             keys = extraction_keyframes(hand, T_path, q_path, direction, approach, fps, duration_s)
             pen = check.penetration(keys[1], keys[2])
             if best is None or float(pen.max()) < best[0]:
-                best = (float(pen.max()), direction, approach, False, default, keys, pen, True)
+                best = (float(pen.max()), direction, approach, False, {}, keys, pen, True)
+                # how far the digits opened along the way: of each joint's way to the open hand
+                way = qo - qf
+                moved = np.abs(way) > 1e-6
+                extract_opening = float(np.clip(((q_path[-1] - qf)[moved] / way[moved]).max(initial=0.0), 0.0, 1.0))
         else:
             motions = dict(default)
             keys = plan(path, motions)
@@ -827,9 +843,9 @@ def reach_and_grasp(
         start_clearance_m=check.start_clearance(T[0], q[0]),
         approach_direction=direction,
         approach_m=approach,
-        opening=max(m.opening for m in motions.values()),
+        opening=extract_opening if was_extracted else max(m.opening for m in motions.values()),
         exact=check.grid.exact,
-        digit_motions=tuple((d, motions[d]) for d in DIGITS),
+        digit_motions=tuple((d, motions[d]) for d in DIGITS if d in motions),
         close_moving=moving,
         extracted=was_extracted,
         paths_tried=tried,
