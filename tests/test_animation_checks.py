@@ -153,6 +153,11 @@ def test_summary_says_when_the_final_pose_penetrates():
     assert s["penetration_bound_m"] == MAX_PENETRATION_M
     motion = HandAnimation(max_penetration_m=2.5e-3, penetration_per_frame_m=np.array([0, 2.5e-3, 0, 0, 1e-3]), **base)
     assert "motion" in motion.summary()["note"] and motion.summary()["max_penetration_frame"] == 1
+    assert "motion" not in s["note"]
+    # the final pose too deep, and the motion deeper still: the note says both
+    both = HandAnimation(max_penetration_m=4e-3, penetration_per_frame_m=np.array([0, 4e-3, 0, 0, 3e-3]), **base)
+    note = both.summary()["note"]
+    assert "final grasp pose itself" in note and "3.00 mm" in note and "motion goes deeper, 4.00 mm at frame 1" in note
 
 
 def test_skinned_hand_disk_cache(tmp_path, monkeypatch):

@@ -247,7 +247,8 @@ class HandAnimation:
 
         ``within_bound`` says whether every key stays within :data:`MAX_PENETRATION_M`; when it
         does not, ``note`` says where the excess is: the final grasp pose itself (from synthesis,
-        which the animation must end on) or the motion.
+        which the animation must end on; and the motion too when it goes more than 0.25 mm deeper)
+        or the motion.
         """
         pen = np.asarray(self.penetration_per_frame_m, dtype=float)
         worst = int(np.argmax(pen))
@@ -277,6 +278,8 @@ class HandAnimation:
                 f"the final grasp pose itself penetrates the object by {1000 * self.final_penetration_m:.2f} mm "
                 f"(> {1000 * MAX_PENETRATION_M:.0f} mm, measured at the skin)"
             )
+            if self.max_penetration_m > self.final_penetration_m + 0.25e-3:
+                out["note"] += f"; the motion goes deeper, {1000 * self.max_penetration_m:.2f} mm at frame {worst}"
         elif self.max_penetration_m > MAX_PENETRATION_M:
             out["note"] = (
                 f"the motion penetrates the object by {1000 * self.max_penetration_m:.2f} mm at frame {worst} "
