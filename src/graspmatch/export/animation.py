@@ -104,6 +104,9 @@ EXTRACT_KEYS = 14
 #: plan found; the straight paths tried before the extraction path.
 PLAN_BUDGET_S = 1.5
 N_STRAIGHT_BEFORE_EXTRACTION = 1
+#: ... and when the grasp itself is deeper than MAX_PENETRATION_M (the bound is then its own depth
+#: + 0.25 mm): the straight paths, which leave such a pose as they found it, are tried first.
+N_STRAIGHT_BEFORE_EXTRACTION_DEEP = 3
 
 #: Phase boundaries as fractions of the duration (ours).
 T_SHAPE_START, T_PREGRASP, T_CLOSE = 0.2, 0.55, 0.75
@@ -776,11 +779,8 @@ def reach_and_grasp(
     # extraction path (None), the rest.  The search stops at the first plan within `accept`, or
     # once it has spent PLAN_BUDGET_S of CPU time (trying the extraction path first if it has not
     # yet), keeping the least penetrating plan.
-    candidates: list[tuple[FloatArray, float, bool] | None] = [
-        *paths[:N_STRAIGHT_BEFORE_EXTRACTION],
-        None,
-        *paths[N_STRAIGHT_BEFORE_EXTRACTION:],
-    ]
+    n_first = N_STRAIGHT_BEFORE_EXTRACTION if final <= MAX_PENETRATION_M else N_STRAIGHT_BEFORE_EXTRACTION_DEEP
+    candidates: list[tuple[FloatArray, float, bool] | None] = [*paths[:n_first], None, *paths[n_first:]]
     # (score, direction, approach, close_moving, motions, keys, per-key penetration, extracted)
     best: tuple[float, FloatArray, float, bool, dict[str, DigitMotion], Any, FloatArray, bool] | None = None
     extracted, tried, exhausted = False, 0, False
