@@ -259,16 +259,20 @@ class DistanceGrid:
         starts = np.searchsorted(cs, np.arange(n_sets))
         ends = np.searchsorted(cs, np.arange(n_sets), side="right")
         pos = starts.copy()
-        known_ids = np.zeros(0, dtype=np.int64)
-        known_d = np.zeros(0)
+        # distances found so far, by id (NaN: not queried yet)
+        known_d = np.full(int(ids.max()) + 1 if ids is not None and len(ids) else 0, np.nan)
         while True:
-            take = []
-            for s in np.flatnonzero(pos < ends):
-                t = cand[pos[s] : min(pos[s] + chunk, ends[s])]
-                t = t[lower[t] < best[s]]
-                pos[s] = ends[s] if len(t) < min(chunk, ends[s] - pos[s]) else pos[s] + chunk
-                take.append(t)
-            idx = np.concatenate(take) if take else np.zeros(0, dtype=np.int64)
+            # the next `chunk` candidates of every set that has any left, those whose bound lies
+            # below the set's smallest value so far; a set whose window holds one that does not is
+            # done (its later candidates have larger bounds)
+            active = np.flatnonzero(pos < ends)
+            cnt = np.minimum(chunk, ends[active] - pos[active])
+            which = np.repeat(np.arange(len(active)), cnt)
+            t = cand[np.repeat(pos[active], cnt) + np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt)]
+            ok = lower[t] < best[active[which]]
+            n_ok = np.bincount(which[ok], minlength=len(active))
+            pos[active] = np.where(n_ok < cnt, ends[active], pos[active] + chunk)
+            idx = t[ok]
             if len(idx) == 0:
                 return best
             if ids is None:
@@ -276,15 +280,13 @@ class DistanceGrid:
                 self.last_queries += len(d)
             else:
                 key = ids[idx]
-                new, first = np.unique(key[~np.isin(key, known_ids)], return_index=True)
+                fresh = np.isnan(known_d[key])
+                new, first = np.unique(key[fresh], return_index=True)
                 if len(new):
-                    rows = idx[~np.isin(key, known_ids)][first]
-                    dn = self.obj.signed_distance(P[rows]).distance
+                    dn = self.obj.signed_distance(P[idx[fresh][first]]).distance
                     self.last_queries += len(dn)
-                    known_ids = np.concatenate([known_ids, new])
-                    known_d = np.concatenate([known_d, dn])
-                order = np.argsort(known_ids)
-                d = known_d[order][np.searchsorted(known_ids[order], key)]
+                    known_d[new] = dn
+                d = known_d[key]
             np.minimum.at(best, sets[idx], d)
 
 
