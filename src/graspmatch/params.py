@@ -44,8 +44,6 @@ field                  ``paper``                ``fast``
                        skin points               (:mod:`graspmatch.thinwall`)
 ``link_sphere_depth``  ``"centre"`` (unused:    ``"far"``: a link sphere's depth by its far
                        no link spheres)         point where that is tight (convex edges)
-``pierce_thin_only``   False (unused)           True: pruning's piercing test counts parts
-                                                thinner than the link (walls), not edge cuts
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -133,7 +131,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "link_collision": True,
         "scaled_poses": FAST_SCALED_POSES,
         "link_sphere_depth": "far",
-        "pierce_thin_only": True,
+        "pierce_thin_only": False,
     },
 }
 
@@ -273,7 +271,8 @@ class Params:
     #: :func:`graspmatch.thinwall.pierces`); a link axis cutting a thick body's edge or corner is
     #: left to the 38-point check and the refinement, as the paper leaves every point penetration
     #: under 1.5 cm.  The refined grasp's check still counts every piercing.  None: the mode's
-    #: (paper: False, unused there; fast: True).
+    #: (False in both: measured on, coverage had 11 relaxed meshes, 2 fewer than expected without it; but the extra
+    #: alignments change the clustering, and the spray bottle's best Q fell from 27.7 to 5.6).
     pierce_thin_only: bool | None = None
 
     # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------
