@@ -271,7 +271,7 @@ class Params:
     #: :func:`graspmatch.thinwall.pierces`); a link axis cutting a thick body's edge or corner is
     #: left to the 38-point check and the refinement, as the paper leaves every point penetration
     #: under 1.5 cm.  The refined grasp's check still counts every piercing.  None: the mode's
-    #: (False in both: measured on, coverage had 11 relaxed meshes, 2 fewer than expected without it; but the extra
+    #: (False in both: measured on, coverage had 11 relaxed meshes, 12 without it; but the extra
     #: alignments change the clustering, and the spray bottle's best Q fell from 27.7 to 5.6).
     pierce_thin_only: bool | None = None
 
