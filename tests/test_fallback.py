@@ -16,6 +16,7 @@ from graspmatch.align.pruning import _contact_check
 from graspmatch.database.store import load_database
 from graspmatch.fallback import (
     COMPACT_MIN_AREA_M2,
+    RANKING_POSES,
     RELAX_POSES,
     SCALED_POSES,
     attempts,
@@ -163,6 +164,22 @@ def test_fast_mode_fallback_order_and_reports():
     assert len(messages) == 1 + 1 + len(FAST_RELAX_STEPS) + 1
     assert "shrunk" in messages[1]
     assert all(s.name in m for s, m in zip(FAST_RELAX_STEPS, messages[2:], strict=False))
+
+
+def test_fallback_ranking_stops_at_a_bounded_rank_on_a_large_database():
+    """A retargeted human database holds hundreds of poses: step 1 goes down the E^w ranking to
+    rank RANKING_POSES, not through all of them (it took 10-16 min on a small fruit)."""
+    base = load_database(None).records
+    records = {f"p{i:03d}": base[i % len(base)] for i in range(300)}
+    db = SimpleNamespace(record=records.__getitem__)
+    scores = [SimpleNamespace(pose=name) for name in records]
+    messages: list[str] = []
+    out = list(attempts(scores, db, Params(mode="fast"), 5, 5, [], NAMES, messages.append))
+    ranking = [a for a in out if a.fallback is not None and a.fallback["step"] == "ranking"]
+    assert len(ranking) == RANKING_POSES - 10
+    assert max(a.fallback["rank"] for a in ranking) == RANKING_POSES
+    assert f"({RANKING_POSES - 10} more poses)" in messages[0]
+    assert len(load_database(None).records) <= RANKING_POSES  # the built-in database: every pose
 
 
 def test_scaled_record_shrinks_the_contacts_only():

@@ -6,9 +6,11 @@ object (bowls, cups, markers, cutlery) that leaves nothing.  Rather than fail, f
 documented steps, each reported in ``grasps.json`` (a grasp's ``relaxed`` field, and the
 candidate's in ``candidates``) and on stderr, never silently:
 
-1. *further down the E^w ranking*, with the paper's tolerances: every remaining database pose,
-   best E^w first, and for each of the best :data:`RELAX_POSES` ``Params.compact_triangles`` (fast mode:
-   2) smaller alignment triangles of its contacts
+1. *further down the E^w ranking*, with the paper's tolerances: the remaining poses of the best
+   :data:`RANKING_POSES` (every pose of the built-in database; a retargeted human database holds
+   hundreds, and walking all of them took 10-16 min on a small fruit), best E^w first, and for
+   each of the best :data:`RELAX_POSES` ``Params.compact_triangles`` (fast mode: 2) smaller
+   alignment triangles of its contacts
    (:func:`compact_triangles`): the paper picks "one of the largest possible triangles" for early
    rejection only, and on an object thinner than that triangle it rejects every alignment
    before the contact check can look at one.  Reported as ``fallback: {...}``, not relaxed;
@@ -51,6 +53,9 @@ RELAX_POSES = 10
 SOUND_MIN_CONTACTS = 3
 #: ... one of them on the thumb, and its hand at most this deep inside the object [m].
 SOUND_MAX_PENETRATION_M = 5e-3
+#: Step 1 goes down the E^w ranking to this rank at most (ours: bounds the fallback's time on large
+#: databases; the built-in database has 17 poses).
+RANKING_POSES = 20
 #: The scaled poses (``Params.scaled_poses``) try the best this many poses by E^w (ours).
 SCALED_POSES = 10
 #: Smallest area of a compact alignment triangle [m^2] (2 cm^2: a well-conditioned fit).
@@ -174,11 +179,12 @@ def attempts(
         return
     say = warn if warn is not None else (lambda msg: None)
     tried = len(first)
+    ranked = scores[: max(RANKING_POSES, tried)]
     say(
-        f"no sound grasp from the best {tried} poses; going on down the E^w ranking ({len(scores) - tried} "
+        f"no sound grasp from the best {tried} poses; going on down the E^w ranking ({len(ranked) - tried} "
         f"more poses)" + (f" and {k_tri} smaller alignment triangles per pose" if k_tri else "")
     )
-    for r, s in enumerate(scores, 1):
+    for r, s in enumerate(ranked, 1):
         rec = db.record(s.pose)
         if r > RELAX_POSES and r <= tried:
             continue
