@@ -138,8 +138,12 @@ def test_table2_and_timings(quick):
     res = json.loads((quick / "results.json").read_text())
     tim = json.loads((quick / "timings.json").read_text())
     assert set(res["table2"]) == {"fast|sander|0", "paper|sander|0", "fast|sander|1", "paper|sander|1"}
-    for v in res["table2"].values():
-        assert len(v["candidates"]) == 2
+    for key, v in res["table2"].items():
+        # the query's 2 poses; fast mode may go on down the ranking for a few distinct grasps
+        # (graspmatch.ranking), each such pose marked extra with its fallback step
+        first = [c for c in v["candidates"] if not c["extra"]]
+        assert len(first) == 2 and v["candidates"][:2] == first
+        assert all(c.get("fallback") for c in v["candidates"][2:])
         assert v["n_candidates"] == len(v["grasps"])
         # clusters only for poses with more than 8 alignments (the paper's rule)
         for c in v["candidates"]:
@@ -147,7 +151,9 @@ def test_table2_and_timings(quick):
             if not c["clustered"]:
                 assert c["clusters"] == 0
         ranked = [g["Q"] for g in v["grasps"] if g["rank"] is not None]
-        assert ranked == sorted(ranked, reverse=True) and all(q > 0 for q in ranked)
+        assert all(q > 0 for q in ranked)
+        if key.startswith("paper|"):  # the paper ranks by Q; fast mode puts sound, distinct grasps first
+            assert ranked == sorted(ranked, reverse=True)
     # the softball pose aligns to the sander knob in both modes (the paper: 31 alignments, 4 clusters)
     soft = {m: next(c for c in res["table2"][f"{m}|sander|1"]["candidates"] if c["pose"] == "softball")
             for m in ("fast", "paper")}
