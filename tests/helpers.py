@@ -43,3 +43,19 @@ def synthesis_folder(out: Path) -> Path:
     assert len(res.grasps) >= 2, f"the spray bottle gave {len(res.grasps)} ranked grasp(s), expected >= 2"
     write_outputs(res, out)
     return out
+
+
+def curl(mcp: float, pip: float, dip: float):
+    """Joint angles [rad] with the index, middle and ring curled (mcp, pip, dip flexion), the little
+    finger straight and the thumb swung out of the way (the refinement tests' cylinder grasp)."""
+    import numpy as np
+
+    from graspmatch.hand.model import JOINT_INDEX
+
+    q = np.zeros(21)
+    for f in ("index", "middle", "ring"):
+        q[JOINT_INDEX[f"{f}_mcp_flex"]] = mcp
+        q[JOINT_INDEX[f"{f}_pip_flex"]] = pip
+        q[JOINT_INDEX[f"{f}_dip_flex"]] = dip
+    q[JOINT_INDEX["thumb_cmc_abd"]] = -0.8
+    return q

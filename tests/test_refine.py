@@ -11,6 +11,7 @@ from graspmatch.hand.model import JOINT_INDEX, SEGMENT_INDEX, HandModel
 from graspmatch.params import Params
 from graspmatch.refine import refine_grasp
 from graspmatch.transforms import apply_T, make_T, random_rotation
+from helpers import curl
 
 HAND = HandModel()
 SKIN = surface_samples(HAND)
@@ -40,17 +41,6 @@ def cylinder_sdf(radius: float, shift_hand: np.ndarray | None = None):
         return r - radius, c + np.outer(along, a) + radius * u, u
 
     return sdf
-
-
-def curl(mcp: float, pip: float, dip: float) -> np.ndarray:
-    """Index, middle and ring curled; little finger straight; thumb swung out of the way."""
-    q = np.zeros(21)
-    for f in ("index", "middle", "ring"):
-        q[JOINT_INDEX[f"{f}_mcp_flex"]] = mcp
-        q[JOINT_INDEX[f"{f}_pip_flex"]] = pip
-        q[JOINT_INDEX[f"{f}_dip_flex"]] = dip
-    q[JOINT_INDEX["thumb_cmc_abd"]] = -0.8
-    return q
 
 
 def skin_distance(q: np.ndarray, sdf, T: np.ndarray = T_OH) -> np.ndarray:

@@ -8,7 +8,7 @@ import pytest
 import trimesh
 
 from graspmatch.hand.geometry import surface_samples
-from graspmatch.hand.model import JOINT_INDEX, HandModel
+from graspmatch.hand.model import HandModel
 from graspmatch.objects import object_from_mesh
 from graspmatch.params import Params
 from graspmatch.refine import refine_grasp
@@ -21,6 +21,7 @@ from graspmatch.thinwall import (
     sphere_depth,
 )
 from graspmatch.transforms import apply_T, make_T
+from helpers import curl
 
 HAND = HandModel()
 SKIN = surface_samples(HAND)
@@ -29,16 +30,6 @@ AXIS_POINT_HAND = np.array([0.073, 0.038, 0.0])
 PADS = np.array([HAND.contact_id(f"{f}_distal_pad") for f in ("index", "middle", "ring")])
 #: Object frame: the cylinder's axis (the object's z) through the origin.
 T_OH = make_T(np.eye(3), -AXIS_POINT_HAND)
-
-
-def curl(mcp: float, pip: float, dip: float) -> np.ndarray:
-    q = np.zeros(21)
-    for f in ("index", "middle", "ring"):
-        q[JOINT_INDEX[f"{f}_mcp_flex"]] = mcp
-        q[JOINT_INDEX[f"{f}_pip_flex"]] = pip
-        q[JOINT_INDEX[f"{f}_dip_flex"]] = dip
-    q[JOINT_INDEX["thumb_cmc_abd"]] = -0.8
-    return q
 
 
 def solid_cylinder():

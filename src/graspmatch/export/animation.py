@@ -739,12 +739,7 @@ def reach_and_grasp(
     qo = open_pose(hand)
     paths: list[tuple[FloatArray, float, bool]] = []
     for direction in _directions(hand, Tf, closest):
-        approach = APPROACH_M
-        clear0 = check.start_clearance(_moved_back(Tf, direction, approach), qo)
-        while clear0 < MIN_START_CLEARANCE_M and approach < MAX_APPROACH_M:
-            approach = min(approach + (MIN_START_CLEARANCE_M - clear0) + 0.002, MAX_APPROACH_M)
-            clear0 = check.start_clearance(_moved_back(Tf, direction, approach), qo)
-        paths.append((direction, approach, False))
+        paths.append((direction, _clear_approach(check, Tf, direction, qo), False))
     paths += [(d, a, True) for d, a, _ in paths[:N_CLOSE_MOVING_PATHS]]
 
     def plan(path: tuple[FloatArray, float, bool], motions: dict[str, DigitMotion]) -> Any:
@@ -798,11 +793,7 @@ def reach_and_grasp(
             T_path, q_path = _extract(check, hand, Tf, qf, accept)
             out = T_path[-1, :3, 3] - Tf[:3, 3]
             direction = -out / np.linalg.norm(out) if np.linalg.norm(out) > 1e-9 else Tf[:3, 1].copy()
-            approach = APPROACH_M
-            clear0 = check.start_clearance(_moved_back(T_path[-1], direction, approach), qo)
-            while clear0 < MIN_START_CLEARANCE_M and approach < MAX_APPROACH_M:
-                approach = min(approach + (MIN_START_CLEARANCE_M - clear0) + 0.002, MAX_APPROACH_M)
-                clear0 = check.start_clearance(_moved_back(T_path[-1], direction, approach), qo)
+            approach = _clear_approach(check, T_path[-1], direction, qo)
             keys = extraction_keyframes(hand, T_path, q_path, direction, approach, fps, duration_s)
             pen = check.penetration(keys[1], keys[2])
             if best is None or float(pen.max()) < best[0]:
@@ -943,6 +934,17 @@ def extraction_keyframes(
     T[n0:] = T_path[::-1]
     q[n0:] = q_path[::-1]
     return times, T, q
+
+
+def _clear_approach(check: Any, T_end: FloatArray, direction: FloatArray, q_open: FloatArray) -> float:
+    """How far back [m] along ``direction`` from wrist pose ``T_end`` the clip starts: APPROACH_M,
+    pushed back until the open hand ``q_open`` is MIN_START_CLEARANCE_M clear (at most MAX_APPROACH_M)."""
+    approach = APPROACH_M
+    clear0 = check.start_clearance(_moved_back(T_end, direction, approach), q_open)
+    while clear0 < MIN_START_CLEARANCE_M and approach < MAX_APPROACH_M:
+        approach = min(approach + (MIN_START_CLEARANCE_M - clear0) + 0.002, MAX_APPROACH_M)
+        clear0 = check.start_clearance(_moved_back(T_end, direction, approach), q_open)
+    return approach
 
 
 def _moved_back(T_final: FloatArray, direction: FloatArray, back: float) -> FloatArray:
