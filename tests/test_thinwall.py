@@ -141,3 +141,48 @@ def test_a_wall_between_axis_points_is_found():
 def test_modes():
     assert Params(mode="fast").link_collision is True
     assert Params(mode="paper").link_collision is False
+
+
+@pytest.mark.parametrize("make", [solid_cylinder, lambda: cup(0.030)], ids=["cylinder", "cup-2mm-wall"])
+def test_distance_grid_bounds_are_sound(make):
+    """The grid's lower and upper bounds hold at random points and near the surface."""
+    from graspmatch.export.distance_grid import DistanceGrid
+
+    obj = make()
+    grid = DistanceGrid(obj)
+    rng = np.random.default_rng(5)
+    lo, hi = obj.mesh.bounds
+    S, _ = trimesh.sample.sample_surface(obj.mesh, 5000, seed=6)
+    P = np.concatenate([rng.uniform(lo - 0.05, hi + 0.05, (20000, 3)), S + rng.normal(0.0, 0.003, S.shape)])
+    d = obj.signed_distance(P).distance
+    lower, upper = grid.bounds(P)
+    assert (lower <= d + 1e-12).all() and (d <= upper + 1e-12).all()
+    # and they decide most signs (else the piercing test gains nothing)
+    assert np.mean((lower > 0) | (upper < 0)) >= 0.6
+
+
+@pytest.mark.parametrize("make", [solid_cylinder, lambda: cup(0.030)], ids=["cylinder", "cup-2mm-wall"])
+def test_pierce_check_with_grid_bounds_gives_the_exact_answers(closed_grasp, make):
+    """Pruning's piercing test reads the distance grid's bounds where they decide and the exact
+    distance elsewhere: the same answers as with exact distances everywhere, for fewer queries."""
+    from graspmatch.export.distance_grid import DistanceGrid
+
+    _, r = closed_grasp
+    obj = make()
+    grid = DistanceGrid(obj)
+    rng = np.random.default_rng(7)
+    Ts = np.array([make_T(np.eye(3), rng.normal(0.0, 0.006, 3)) @ r.T_object_hand for _ in range(300)])
+    check = PierceCheck(HAND, r.q)
+    calls = []
+
+    def counted(P):
+        calls.append(len(P))
+        return obj.signed_distance(P).distance
+
+    exact = check(Ts, counted)
+    n_exact = sum(calls)
+    calls.clear()
+    bounded = check(Ts, counted, None, grid.bounds)
+    np.testing.assert_array_equal(bounded, exact)
+    assert 0 < exact.sum() < len(Ts)  # some poses pierce, some do not: the comparison means something
+    assert sum(calls) < 0.8 * n_exact

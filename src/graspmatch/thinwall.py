@@ -48,6 +48,17 @@ the thin-part piercing test (mug, drill, softball, load 7-11): piercing test 0.8
 candidate, 1.11 ms with ``thin_only`` (the plain test flags 17-38 of the 200 shifted poses on
 these thick objects, ``thin_only`` none); refinement 56 ms per grasp with the spheres' ``r - d``,
 74 ms with the far point (97 ms without spheres, the first call building the trees).
+
+Pruning's piercing test reads the object's distance grid (``bounds``: sound lower and upper
+bounds of the signed distance, :meth:`graspmatch.export.distance_grid.DistanceGrid.bounds`) and
+queries the mesh only where they cannot decide a sign or certify a piece.  Its answers are those
+of the test with exact distances everywhere wherever the mesh's signed distance is 1-Lipschitz;
+on one YCB scan (the racquetball) the exact query flips sign within 0.1 mm at a point 9 mm from
+the surface, where the bounds say "outside": 1 to 2 of about 14,000 alignments per pose differ.
+Measured on a quiet machine (2 cores, one process): 3,000 random hand poses near each of five YCB
+scans, 0.8-1.8 s exact against 0.2-0.3 s with the grid (plus 0.05-0.1 s to build it, once per
+object); the human database's 5 candidate poses on the baseball, 10,000-12,000 valid alignments
+each: align 24.1 s before, 10.8 s after.
 """
 
 from __future__ import annotations
@@ -354,6 +365,27 @@ def _thin_at(X: FloatArray, r: FloatArray, closest: Closest, distance: Distance)
     return np.asarray(distance(X - 2.0 * r[:, None] * n), dtype=np.float64).reshape(-1) >= 0.0
 
 
+#: Lower and upper bounds of the signed distance at object-frame points (n, 3) -> (n,), (n,) [m]
+#: (:meth:`graspmatch.export.distance_grid.DistanceGrid.bounds`).
+Bounds = Callable[[FloatArray], tuple[FloatArray, FloatArray]]
+#: A bound decides a sign or a certificate only with this much to spare [m]; closer calls are
+#: queried exactly, so the test's answers are the exact test's.
+BOUND_SLACK_M = 1e-9
+
+
+def _lazy_distance(X: FloatArray, distance: Distance, bounds: Bounds | None) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Signed distances at X (n, 3) where bounds cannot tell the sign, else the lower bound (its
+    sign is the distance's), and which are exact."""
+    if bounds is None or len(X) == 0:
+        return np.asarray(distance(X), dtype=np.float64).reshape(-1), np.ones(len(X), dtype=bool)
+    lo, hi = bounds(X)
+    d = np.array(lo, dtype=np.float64)
+    q = (lo <= BOUND_SLACK_M) & (hi >= -BOUND_SLACK_M)
+    if q.any():
+        d[q] = np.asarray(distance(X[q]), dtype=np.float64).reshape(-1)
+    return d, q
+
+
 def pierces(
     P: FloatArray,
     skeleton: PierceSkeleton,
@@ -362,6 +394,7 @@ def pierces(
     levels: int = PIERCE_LEVELS,
     d: FloatArray | None = None,
     thin_only: Closest | None = None,
+    bounds: Bounds | None = None,
 ) -> tuple[NDArray[np.bool_], FloatArray]:
     """Whether each posed hand's links pass through a part of the object (module docstring).
 
@@ -374,6 +407,10 @@ def pierces(
         thin_only: the object's closest-point query: then only parts thinner than the link's
             diameter count (:func:`_thin_at`; pruning's form, ``Params.pierce_thin_only``); an
             axis cutting a thick body's edge is left to the collision check and the refinement.
+        bounds: sound bounds of ``distance`` (a closed mesh's distance grid): a point's sign and
+            a piece's certificate come from them where they decide with :data:`BOUND_SLACK_M`
+            to spare, and from ``distance`` elsewhere, so the answers are those of the test
+            with exact distances everywhere, for far fewer queries.
 
     Returns:
         (n,) True where some link pierces, and (n,) the largest link radius at a piercing [m]
@@ -381,7 +418,10 @@ def pierces(
     """
     n, k = P.shape[:2]
     if d is None:
-        d = np.asarray(distance(P.reshape(-1, 3)), dtype=np.float64).reshape(n, k)
+        dd, kn = _lazy_distance(P.reshape(-1, 3), distance, bounds)
+        d, known = dd.reshape(n, k), kn.reshape(n, k)
+    else:
+        known = np.ones((n, k), dtype=bool)
     out = np.zeros(n, dtype=bool)
     depth = np.zeros(n)
     rad = skeleton.radius
@@ -400,18 +440,40 @@ def pierces(
         depth = np.maximum(depth, np.where(hit, rad[ch][None, :], 0.0).max(axis=1, initial=0.0))
     # pieces with both ends outside: certify, halve the uncertain ones
     e = skeleton.edges
+    if not known.all():  # the ends of pieces the bounds cannot certify: exact, each point once
+        L0 = np.linalg.norm(P[:, e[:, 1]] - P[:, e[:, 0]], axis=2)
+        da, db = d[:, e[:, 0]], d[:, e[:, 1]]
+        lazy = (da > 0.0) & (db > 0.0) & (da + db < L0 + BOUND_SLACK_M) & ~out[:, None]
+        need = np.zeros((n, k), dtype=bool)
+        ii, jj = np.nonzero(lazy)
+        need[ii, e[jj, 0]] = True
+        need[ii, e[jj, 1]] = True
+        need &= ~known
+        if need.any():
+            d[need] = np.asarray(distance(P[need]), dtype=np.float64).reshape(-1)
+            known[need] = True
     pose = np.repeat(np.arange(n), len(e))
     A = P[:, e[:, 0]].reshape(-1, 3)
     B = P[:, e[:, 1]].reshape(-1, 3)
     dA, dB = d[:, e[:, 0]].ravel(), d[:, e[:, 1]].ravel()
+    kA, kB = known[:, e[:, 0]].ravel(), known[:, e[:, 1]].ravel()
     r_e = np.tile(np.minimum(rad[e[:, 0]], rad[e[:, 1]]), n)
     for _ in range(levels):
-        unsure = (dA > 0.0) & (dB > 0.0) & (dA + dB < np.linalg.norm(B - A, axis=1)) & ~out[pose]
+        L = np.linalg.norm(B - A, axis=1)
+        unsure = (dA > 0.0) & (dB > 0.0) & (dA + dB < L) & ~out[pose]
+        lazy = (dA > 0.0) & (dB > 0.0) & (dA + dB < L + BOUND_SLACK_M) & ~out[pose] & ~(kA & kB)
+        if lazy.any():  # bounds too loose to certify: exact ends, then the exact test
+            ia, ib = np.flatnonzero(lazy & ~kA), np.flatnonzero(lazy & ~kB)
+            dA[ia] = np.asarray(distance(A[ia]), dtype=np.float64).reshape(-1)
+            dB[ib] = np.asarray(distance(B[ib]), dtype=np.float64).reshape(-1)
+            kA[ia], kB[ib] = True, True
+            unsure = (dA > 0.0) & (dB > 0.0) & (dA + dB < L) & ~out[pose]
         if not unsure.any():
             break
         A, B, dA, dB, pose, r_e = A[unsure], B[unsure], dA[unsure], dB[unsure], pose[unsure], r_e[unsure]
+        kA, kB = kA[unsure], kB[unsure]
         M = 0.5 * (A + B)
-        dM = np.asarray(distance(M), dtype=np.float64).reshape(-1)
+        dM, kM = _lazy_distance(M, distance, bounds)
         inside = dM < 0.0
         if thin_only is not None and inside.any():
             ii = np.flatnonzero(inside)
@@ -422,6 +484,7 @@ def pierces(
         # both halves of the others go on
         A, B = np.concatenate([A, M]), np.concatenate([M, B])
         dA, dB = np.concatenate([dA, dM]), np.concatenate([dM, dB])
+        kA, kB = np.concatenate([kA, kM]), np.concatenate([kM, kB])
         pose, r_e = np.concatenate([pose, pose]), np.concatenate([r_e, r_e])
     return out, depth
 
@@ -440,13 +503,17 @@ class PierceCheck:
         self.H = hand.points_on_segments(hand.forward(np.asarray(q, dtype=np.float64)), sk.segment, sk.local)
 
     def __call__(
-        self, T_object_hand: FloatArray, distance: Distance, thin_only: Closest | None = None
+        self,
+        T_object_hand: FloatArray,
+        distance: Distance,
+        thin_only: Closest | None = None,
+        bounds: Bounds | None = None,
     ) -> NDArray[np.bool_]:
         T = np.asarray(T_object_hand, dtype=np.float64).reshape(-1, 4, 4)
         if len(T) == 0:
             return np.zeros(0, dtype=bool)
         P = np.einsum("nij,kj->nki", T[:, :3, :3], self.H) + T[:, None, :3, 3]
-        return pierces(P, self.skeleton, distance, thin_only=thin_only)[0]
+        return pierces(P, self.skeleton, distance, thin_only=thin_only, bounds=bounds)[0]
 
 
 def pierce_depth(hand: HandModel, q: FloatArray, T_object_hand: FloatArray, distance: Distance) -> float:

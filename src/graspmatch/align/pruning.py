@@ -46,7 +46,12 @@ from graspmatch.hand.model import HandModel
 from graspmatch.objects import GraspObject
 from graspmatch.params import Params
 from graspmatch.sampling import OrientedPoints
-from graspmatch.thinwall import PierceCheck
+from graspmatch.thinwall import Bounds, PierceCheck
+
+#: The piercing test reads the object's distance grid (:mod:`graspmatch.export.distance_grid`)
+#: once it has at least this many axis points to test (ours: about 0.2 s of exact queries, what
+#: the grid of a 16k-face scan costs to build); a grid already built is always used.
+PIERCE_GRID_MIN_POINTS = 40_000
 
 
 def _contact_check(
@@ -174,6 +179,19 @@ class _Pruner:
         self.pierce = PierceCheck(hand, record.q) if params.link_collision else None  # issue 13
         self.T_rec = record.T
 
+    def _bounds(self, n_poses: int) -> Bounds | None:
+        """The object's distance-grid bounds for the piercing test of ``n_poses`` wrist poses, when
+        they pay for the grid (it is built once per object and kept) and the mesh is closed (the
+        test's answers are the same either way: :func:`graspmatch.thinwall.pierces`)."""
+        from graspmatch.export.distance_grid import cached_distance_grid, distance_grid
+
+        if not getattr(self.obj, "watertight", False):
+            return None
+        grid = cached_distance_grid(self.obj)
+        if grid is None and n_poses * len(self.pierce.H) >= PIERCE_GRID_MIN_POINTS:  # type: ignore[union-attr]
+            grid = distance_grid(self.obj)
+        return None if grid is None else grid.bounds
+
     def __call__(self, cand: IntArray) -> _Kept:
         """(T_fit, cand, n after the contact check) of the candidates (k, 3) that pass both
         checks."""
@@ -198,5 +216,7 @@ class _Pruner:
         ok = ~deep.reshape(len(T_new), -1).any(axis=1)
         if self.pierce is not None and ok.any():  # no link through a part of the object (thin walls)
             thin = (lambda P: self.obj.signed_distance(P).closest) if p.pierce_thin_only else None
-            ok[ok] = ~self.pierce(T_new[ok], lambda P: self.obj.signed_distance(P).distance, thin)
+            ok[ok] = ~self.pierce(
+                T_new[ok], lambda P: self.obj.signed_distance(P).distance, thin, self._bounds(int(ok.sum()))
+            )
         return T_fit[ok], cand[ok], n_contact

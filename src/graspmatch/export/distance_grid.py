@@ -137,6 +137,8 @@ class DistanceGrid:
             values[inside] = values[nearest[inside]] - h * dist.ravel()[inside]
         self.values = values.reshape(tuple(self.shape))
         self._flat = values
+        #: nodes holding the exact signed distance (the band, and regions queried node by node)
+        self._exact_flat = ~far
         self._strides = np.array([self.shape[1] * self.shape[2], self.shape[2], 1], dtype=np.int64)
         # far field: the object's k-DOP
         V = np.asarray(mesh.vertices, dtype=float)
@@ -216,6 +218,67 @@ class DistanceGrid:
             out[~inside] = box + self.pad
         return out
 
+    def _bound_nodes(self) -> tuple[FloatArray, FloatArray]:
+        """Node values (flat) of sound lower and upper bounds for :meth:`bounds`, built on first
+        use: exact in the band; off it, the unsigned distance is at least the distance to the
+        nearest band node less ``eps`` (every surface point has a band node within ``eps``: the
+        nearest corner of its cell), so an outside node holds at least that (lower) and an inside
+        one at most minus that (upper); the other side is unbounded."""
+        if getattr(self, "_bnodes", None) is None:
+            from scipy import ndimage
+
+            ex = self._exact_flat.reshape(tuple(self.shape))
+            far = self.h * ndimage.distance_transform_edt(~ex).ravel() - self.eps
+            off = ~self._exact_flat
+            inside = off & (self._flat < 0.0)
+            outside = off & ~inside
+            lo, hi = self._flat.copy(), self._flat.copy()
+            lo[outside] = np.maximum(lo[outside], far[outside])
+            hi[outside] = np.inf
+            hi[inside] = -np.maximum(self.band, far[inside])
+            self._bnodes = (lo, hi)
+        return self._bnodes
+
+    def bounds(self, P: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Lower and upper bounds (n,), (n,) of the signed distance at points (n, 3) [m].
+
+        The trilinear interpolation of :meth:`_bound_nodes` less / plus ``eps`` (the lower
+        bound's convexity argument, from either side); +inf above where a cell has an outside
+        node off the band.  Outside the grid: the distance to its box plus ``pad`` from below,
+        +inf above.  Sound only on a closed mesh (:attr:`exact`).
+        """
+        P = np.asarray(P, dtype=float).reshape(-1, 3)
+        lo_n, hi_n = self._bound_nodes()
+        u = (P - self.lo) * (1.0 / self.h)
+        inside = np.all((u >= 0.0) & (u <= self.shape - 1), axis=1)
+        lower = np.empty(len(P))
+        upper = np.full(len(P), np.inf)
+        if not inside.all():
+            Q = P[~inside]
+            box = np.linalg.norm(np.maximum(np.maximum(self.lo - Q, Q - self.hi), 0.0), axis=1)
+            lower[~inside] = box + self.pad
+        if inside.any():
+            ui = u[inside]
+            i = np.minimum(ui.astype(np.int64), self.shape - 2)
+            t = ui - i
+            base = i @ self._strides
+            sx, sy, sz = self._strides
+            tx, ty, tz = t[:, 0:1], t[:, 1:2], t[:, 2:3]
+            offs = (0, sz, sy, sy + sz, sx, sx + sz, sx + sy, sx + sy + sz)
+            w = (
+                (1 - tx) * (1 - ty) * (1 - tz), (1 - tx) * (1 - ty) * tz, (1 - tx) * ty * (1 - tz),
+                (1 - tx) * ty * tz, tx * (1 - ty) * (1 - tz), tx * (1 - ty) * tz, tx * ty * (1 - tz), tx * ty * tz,
+            )  # fmt: skip
+            W = np.concatenate(w, axis=1)  # (m, 8)
+            idx = base[:, None] + np.asarray(offs)[None, :]
+            lower[inside] = np.einsum("ij,ij->i", W, lo_n[idx]) - self.eps
+            H = hi_n[idx]
+            fin = np.isfinite(H).all(axis=1)
+            up = np.full(len(base), np.inf)
+            up[fin] = np.einsum("ij,ij->i", W[fin], H[fin]) + self.eps
+            upper[inside] = up
+        return lower, upper
+
     def far_lower_bound(self, P: FloatArray, coarse: bool = False) -> FloatArray:
         """A lower bound of the signed distance at points (n, 3) from the object's k-DOP [m]:
         the largest distance past one of its support planes (``coarse``: fewer planes, faster,
@@ -291,6 +354,12 @@ class DistanceGrid:
 
 
 _GRIDS: weakref.WeakKeyDictionary[Any, DistanceGrid] = weakref.WeakKeyDictionary()
+
+
+def cached_distance_grid(obj: Any, spacing: float = GRID_SPACING_M) -> DistanceGrid | None:
+    """The object's grid if it is built already, else None."""
+    g = _GRIDS.get(obj)
+    return g if g is not None and g.h == spacing else None
 
 
 def distance_grid(obj: Any, spacing: float = GRID_SPACING_M) -> DistanceGrid:
