@@ -85,6 +85,7 @@ def table(names: list[str]) -> None:
     from graspmatch.export.distance_grid import distance_grid
     from graspmatch.export.skinned import skinned_hand
     from graspmatch.objects import object_from_mesh
+    from graspmatch.errors import NoGraspError
     from graspmatch.pipeline import synthesize
 
     print(f"load average at start: {os.getloadavg()}")
@@ -93,8 +94,11 @@ def table(names: list[str]) -> None:
     for name in names:
         path = None if name == "builtin" else (Path(name) if Path(name).is_file() else YCB / f"{name}.ply")
         label = "spray bottle (built-in)" if path is None else path.stem
-        res = synthesize(None, seed=0) if path is None else synthesize(str(path), units="m", seed=0)
-        if not res.grasps:
+        try:
+            res = synthesize(None, seed=0) if path is None else synthesize(str(path), units="m", seed=0)
+        except NoGraspError:
+            res = None
+        if res is None or not res.grasps:
             print(f"{label}: no ranked grasp")
             rows.append(f"| {label} | - | no ranked grasp | | | | | |")
             continue

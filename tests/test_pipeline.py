@@ -146,7 +146,14 @@ def test_nothing_survives_names_the_stage():
     # a 1.5 cm cube: no database grasp can be aligned on it
     with pytest.raises(NoGraspError, match="triangle matches") as ex:
         synthesize(trimesh.creation.box((0.015, 0.015, 0.015)), poses=2)
-    assert "after the contact check" in str(ex.value)
+    msg = str(ex.value)
+    assert "after the contact check" in msg
+    # one entry per pose (the fallback's attempts folded in), at most 10 poses named: a line a
+    # user can read (it listed every attempt, ~150 of them, before)
+    poses = {c["pose"] for c in ex.value.candidates}
+    assert len(ex.value.candidates) > len(poses)  # the fallback tried poses again
+    assert msg.count("after the collision check") == min(len(poses), 10)
+    assert len(msg) < 2500
 
 
 def test_fast_mode_finds_at_least_as_many_alignments_as_paper():

@@ -282,11 +282,7 @@ def synthesize(
     note("done", 1.0)
 
     if not grasps:
-        stages = "; ".join(
-            f"{c['pose']}: {c['triangle_matches']} triangle matches, {c['after_contact_check']} after "
-            f"the contact check, {c['alignments']} after the collision check"
-            for c in candidates
-        )
+        stages = _stage_summary(candidates)
         raise NoGraspError(f"no grasp survived alignment and pruning for {obj.name} ({stages})", candidates)
     if params.rank_sound_first:  # graspmatch.fallback.is_sound: sound grasps first, each by Q
         from graspmatch.fallback import is_sound
@@ -328,6 +324,28 @@ def synthesize(
         seconds["simulate"] = time.perf_counter() - t
         seconds["total"] = time.perf_counter() - t0
     return result
+
+
+def _stage_summary(candidates: list[dict[str, Any]], most: int = 10) -> str:
+    """Each pose's best counts over its attempts (first tries, smaller triangles, relaxation
+    steps), the first ``most`` poses, for the no-grasp error."""
+    best: dict[str, tuple[int, int, int, int]] = {}
+    for c in candidates:
+        v0, a0, m0, n0 = best.get(c["pose"], (0, 0, 0, 0))
+        best[c["pose"]] = (
+            max(v0, int(c["alignments"])),
+            max(a0, int(c["after_contact_check"])),
+            max(m0, int(c["triangle_matches"])),
+            n0 + 1,
+        )
+    parts = [
+        f"{pose}: {m} triangle matches, {a} after the contact check, {v} after the collision check"
+        + (f" (best of {n} attempts)" if n > 1 else "")
+        for pose, (v, a, m, n) in list(best.items())[:most]
+    ]
+    if len(best) > most:
+        parts.append(f"and {len(best) - most} more poses")
+    return "; ".join(parts)
 
 
 def resolve_jobs(jobs: int | None) -> int:
