@@ -300,8 +300,9 @@ class Params:
     distinct_ranked: bool | None = None
     #: Rank a grasp whose palm faces up under the object (more than 30 deg above the horizontal)
     #: and more than 30 deg above its record's palm behind the others of its group
-    #: (:func:`graspmatch.ranking.turned_under`).  Off in both modes for now (not yet measured on
-    #: the whole leave-one-object-out run; ``Params(keep_record_approach=True)`` turns it on).
+    #: (:func:`graspmatch.ranking.turned_under`).  Off in both modes: on the whole
+    #: leave-one-object-out run it changed neither database's count of objects reaching the human
+    #: reference (README); ``Params(keep_record_approach=True)`` turns it on.
     keep_record_approach: bool | None = False
 
     # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------

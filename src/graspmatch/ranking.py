@@ -21,9 +21,9 @@ A user asks synthesis for a few grasps to choose from.  Two things, each a field
    whose placement repeats a better-ranked one's (:func:`same_placement`: wrist within
    :data:`SAME_WRIST_M` and hand orientation within :data:`SAME_ROTATION_RAD`) behind the
    distinct grasps of its group.  No grasp is dropped.
-3. **The record's approach kept** (``Params.keep_record_approach``, off in both modes until it
-   is measured on the whole leave-one-object-out run; on 12 objects it changed which objects
-   reach the human reference by +1: see the README).  Triangle
+3. **The record's approach kept** (``Params.keep_record_approach``, off in both modes: on 12
+   objects it changed which objects reach the human reference by +1, on the whole
+   leave-one-object-out run by none: see the README).  Triangle
    matching is blind to gravity: it may turn a grasp the person made from the side into one with
    the hand under the object, palm up.  The gravity task's Q rewards exactly that (the palm
    carries the weight).  Measured on 12 YCB objects, leave-one-object-out with the human
