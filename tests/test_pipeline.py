@@ -16,7 +16,7 @@ from graspmatch.fallback import is_sound
 from graspmatch.grasp import load_grasps
 from graspmatch.pipeline import synthesize, write_outputs
 from graspmatch.quality import evaluate
-from graspmatch.ranking import distinct_first, record_approach_first, turned_under
+from graspmatch.ranking import distinct_first, record_up_order
 
 
 @pytest.fixture(scope="module")
@@ -33,22 +33,24 @@ def spray_out(spray, tmp_path_factory):
 
 def test_default_query_gives_ranked_grasps(spray):
     assert spray.object["name"] == "spray_bottle"
-    # the first 3 poses; more only while fewer than 3 distinct sound grasps (graspmatch.ranking)
+    # the first 3 poses; more only while fewer than min_ranked distinct sound grasps (graspmatch.ranking)
     assert [c["extra"] for c in spray.candidates[:3]] == [False] * 3
     assert all(c["fallback"]["step"] == "more-ranked" for c in spray.candidates[3:])
     assert len(spray.grasps) >= 2
     Q = [g.quality.Q for g in spray.grasps]
     assert all(q > 0 for q in Q)
-    # fast mode: sound grasps first, each group by Q, grasps turned palm-up against their record's
-    # behind, then repeated placements behind the distinct ones (graspmatch.ranking)
+    # fast mode: sound grasps that hold the task first, then the other sound ones, then the rest,
+    # each group by the record's turn against gravity; then repeated placements behind the
+    # distinct ones of their group (graspmatch.ranking)
     names = spray.hand.contact_names
     db = load_database()
-    by_q = sorted(spray.grasps, key=lambda g: (not is_sound(g, names), -g.quality.Q))
     sound = lambda g: is_sound(g, names)  # noqa: E731
-    kept = by_q
-    if spray.parameters["keep_record_approach"]:
-        kept = record_approach_first(by_q, lambda g: turned_under(g, db.record(g.pose), "+z"), sound)
-    assert [id(g) for g in spray.grasps] == [id(g) for g in distinct_first(kept, sound)]
+    assert spray.parameters["rank_record_up"] and not spray.parameters["keep_record_approach"]
+    order, group = record_up_order(list(reversed(spray.grasps)), sound, lambda g: db.record(g.pose), "+z")
+    assert [id(g) for g in spray.grasps] == [id(g) for g in distinct_first(order, group)]
+    groups = [group(g) for g in spray.grasps]
+    assert groups == sorted(groups, reverse=True)
+    assert groups[0] == (True, True)  # the first grasp is sound and holds the task
     assert [g.rank for g in spray.grasps] == list(range(1, len(Q) + 1))
     for g in spray.rejected:
         assert g.quality.Q == 0 and g.quality.reason and g.rank is None and g.quality.epsilon is None

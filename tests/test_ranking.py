@@ -24,8 +24,11 @@ from graspmatch.ranking import (
     n_distinct_sound,
     palm_elevation,
     record_approach_first,
+    record_up_angle,
+    record_up_order,
     same_placement,
     turned_under,
+    up_in_hand,
 )
 from graspmatch.transforms import exp_so3
 
@@ -115,7 +118,7 @@ def test_more_ranked_goes_down_the_ranking_until_enough():
     db = load_database()
     scores = _scores(len(db))
     params = Params()
-    assert (params.min_ranked, params.min_ranked_poses, params.distinct_ranked) == (3, 10, True)
+    assert (params.min_ranked, params.min_ranked_poses, params.distinct_ranked) == (6, 10, True)
     assert not params.keep_record_approach  # off until measured on the whole run (graspmatch.ranking)
     candidates = [{"pose": s.pose} for s in scores[:5]]
     grasps: list = []
@@ -134,7 +137,8 @@ def test_more_ranked_goes_down_the_ranking_until_enough():
     for batch in more_ranked(scores, db, params, candidates, grasps, NAMES):
         seen.extend(batch)
         grasps.extend(_g(a.score.pose, _T(t=(0.1 * len(grasps), 0, 0))) for a in batch)
-    assert len(seen) == 4 and n_distinct_sound(grasps, NAMES) >= 3
+    need = params.min_ranked
+    assert len(seen) == -(-need // BATCH) * BATCH and n_distinct_sound(grasps, NAMES) >= need
     # repeats of one placement do not count
     grasps = []
     seen = []
@@ -147,6 +151,7 @@ def test_more_ranked_goes_down_the_ranking_until_enough():
 def test_paper_mode_is_unchanged():
     p = Params(mode="paper")
     assert (p.min_ranked, p.min_ranked_poses, p.distinct_ranked, p.keep_record_approach) == (0, 0, False, False)
+    assert p.rank_record_up is False and Params().rank_record_up is True
     db = load_database()
     assert list(more_ranked(_scores(len(db)), db, p, [], [], NAMES)) == []
 
@@ -163,13 +168,23 @@ def test_synthesis_ranks_distinct_placements_first(mug):
     unless every distinct one ranks before it; past the plan, extra poses are marked."""
     sound = [is_sound(g, mug.hand.contact_names) for g in mug.grasps]
     assert sound == sorted(sound, reverse=True)
+    # the sound grasps that hold the task lead (graspmatch.ranking, rank_record_up); within each
+    # group the distinct placements lead, ordered by the record's turn against gravity
+    holds = [s and g.quality.Q >= 1.0 for g, s in zip(mug.grasps, sound, strict=True)]
+    assert holds == sorted(holds, reverse=True)
+    db = load_database()
+    for members in ([g for g, h in zip(mug.grasps, holds, strict=True) if h],
+                    [g for g, s, h in zip(mug.grasps, sound, holds, strict=True) if s and not h]):  # fmt: skip
+        d = distinct(members)
+        assert members[: len(d)] == d
+        ang = [record_up_angle(g.T_object_hand, "+z", db.record(g.pose)) for g in d]
+        assert ang == sorted(ang)
     top = [g for g, s in zip(mug.grasps, sound, strict=True) if s]
     d = distinct(top)
-    assert top[: len(d)] == d  # the distinct ones lead
     more = [c for c in mug.candidates if (c.get("fallback") or {}).get("step") == "more-ranked"]
     before = {c["pose"] for c in mug.candidates if c not in more}
     assert not before & {c["pose"] for c in more}  # only poses not aligned yet
-    if len(d) < 3:  # fewer than min_ranked: the whole budget was aligned
+    if len(d) < Params().min_ranked:  # fewer than min_ranked: the whole budget was aligned
         assert len(more) == min(Params().min_ranked_poses, len(load_database()) - len(before))
     for g in mug.grasps:
         if g.fallback and g.fallback.get("step") == "more-ranked":
@@ -180,3 +195,31 @@ def test_further_poses_do_not_depend_on_jobs(mug):
     again = synthesize("builtin:mug", poses=1, seed=0, jobs=2)
     assert again.candidates == mug.candidates
     assert [g.model_dump() for g in again.grasps] == [g.model_dump() for g in mug.grasps]
+
+
+def test_record_up_angle_is_the_turn_against_gravity_only():
+    rec = SimpleNamespace(T_object_hand=_T(t=(0.1, 0, 0)), object=SimpleNamespace(up="+z"))
+    assert record_up_angle(rec.T_object_hand, "+z", rec) == pytest.approx(0.0, abs=1e-9)
+    # turned about the vertical and moved: the same turn against gravity (objects have no front)
+    assert record_up_angle(_T(t=(0, 0.3, 0), axis=(0, 0, 1), angle=2.0), "+z", rec) == pytest.approx(0.0, abs=1e-7)
+    # tilted about a horizontal axis by 40 deg
+    assert record_up_angle(_T(axis=(1, 0, 0), angle=np.radians(40)), "+z", rec) == pytest.approx(np.radians(40))
+    # another up axis: on a +y-up object the same hand is turned by 90 deg against gravity
+    assert record_up_angle(_T(), "+y", rec) == pytest.approx(np.pi / 2)
+    assert np.linalg.norm(up_in_hand(_T(axis=(0.3, 0.2, 0.9), angle=1.1), "-x")) == pytest.approx(1.0)
+
+
+def test_record_up_order_groups_then_angle():
+    rec = SimpleNamespace(T_object_hand=_T(), object=SimpleNamespace(up="+z"))
+    tilt = {"a": 50, "b": 10, "c": 80, "d": 5, "e": 30, "f": 0}
+    Q = {"a": 4.0, "b": 2.0, "c": 9.0, "d": 0.5, "e": 3.0, "f": 100.0}
+    sound = {"a": True, "b": True, "c": True, "d": True, "e": False, "f": False}
+    gs = []
+    for n in "abcdef":
+        g = _g(n, _T(axis=(1, 0, 0), angle=np.radians(tilt[n])))
+        g.quality = SimpleNamespace(Q=Q[n])
+        gs.append(g)
+    out, group = record_up_order(gs, lambda g: sound[g.name], lambda g: rec, "+z")
+    # sound and holding (Q >= 1) by angle: b, a, c; sound, not holding: d; the rest by angle: f, e
+    assert [g.name for g in out] == ["b", "a", "c", "d", "f", "e"]
+    assert [group(g) for g in out] == [(True, True)] * 3 + [(True, False)] + [(False, True)] * 2

@@ -125,3 +125,36 @@ def test_pierce_thin_only_still_finds_a_link_through_a_wall(wall_m):
     for kw in ({}, {"thin_only": lambda X: sd(X)[1]}):
         hit, depth = pierces(P[None], sk, lambda X: sd(X)[0], **kw)
         assert hit[0] and depth[0] == pytest.approx(0.008)
+
+
+@pytest.mark.parametrize(
+    "mesh",
+    [trimesh.creation.box((0.06, 0.04, 0.1)), trimesh.creation.cylinder(radius=0.03, height=0.12, sections=64)],
+    ids=["box", "cylinder"],
+)
+def test_distance_grid_bounds_spare_cap_queries_and_change_nothing(mesh):
+    """With the object's distance-grid bounds, cap points that cannot be the deepest are not
+    queried; every sphere's value is the same as with every cap point queried."""
+    from graspmatch.export.distance_grid import DistanceGrid
+
+    obj = object_from_mesh(mesh, "solid")
+    grid = DistanceGrid(obj)
+    rng = np.random.default_rng(11)
+    S, _ = trimesh.sample.sample_surface(obj.mesh, 400, seed=12)
+    r = rng.uniform(0.004, 0.012, len(S))
+    c = S + rng.normal(0.0, 0.006, S.shape)  # centres near the surface: most spheres reach in
+    sd = obj.signed_distance(c)
+    asked = []
+
+    def query(X):
+        asked.append(len(X))
+        q = obj.signed_distance(X)
+        return q.distance, q.closest, q.normal
+
+    plain = sphere_signed_distance(c, r, sd.distance, sd.closest, query)
+    n_plain = sum(asked)
+    asked.clear()
+    bounded = sphere_signed_distance(c, r, sd.distance, sd.closest, query, bounds=grid.bounds)
+    np.testing.assert_array_equal(bounded, plain)
+    assert n_plain >= 50 * 19  # the caps of at least 50 spheres were queried: a real comparison
+    assert sum(asked) < n_plain

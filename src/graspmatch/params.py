@@ -44,12 +44,16 @@ field                  ``paper``                ``fast``
                        skin points               (:mod:`graspmatch.thinwall`)
 ``link_sphere_depth``  ``"centre"`` (unused:    ``"far"``: a link sphere's depth by its far
                        no link spheres)         point where that is tight (convex edges)
-``min_ranked``         0                        3: while fewer distinct sound grasps exist, go
+``min_ranked``         0                        6: while fewer distinct sound grasps exist, go
                                                 on down the E^w ranking (at most
                                                 ``min_ranked_poses`` = 10 more poses;
                                                 :mod:`graspmatch.ranking`)
 ``distinct_ranked``    False                    True: a grasp repeating a better one's
                                                 placement ranks behind the distinct ones
+``rank_record_up``     False                    True: sound grasps that hold the task first,
+                                                each group by how closely it keeps its
+                                                record's turn against gravity
+                                                (:mod:`graspmatch.ranking`)
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -126,6 +130,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "min_ranked": 0,
         "min_ranked_poses": 0,
         "distinct_ranked": False,
+        "rank_record_up": False,
     },
     "fast": {
         "search": "indexed",
@@ -141,9 +146,10 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "scaled_poses": FAST_SCALED_POSES,
         "link_sphere_depth": "far",
         "pierce_thin_only": False,
-        "min_ranked": 3,
+        "min_ranked": 6,
         "min_ranked_poses": 10,
         "distinct_ranked": True,
+        "rank_record_up": True,
     },
 }
 
@@ -290,7 +296,7 @@ class Params:
     # --- issue 9: a few distinct ranked grasps (ours; graspmatch.ranking) -----------------------
     #: When fewer than this many sound grasps with distinct placements are left after the first
     #: poses and the fallback, go on down the E^w ranking (the paper's tolerances) until there are
-    #: that many.  None: the mode's (paper: 0, off; fast: 3).
+    #: that many.  None: the mode's (paper: 0, off; fast: 6).
     min_ranked: int | None = None
     #: ... through at most this many more poses.  None: the mode's (paper: 0, fast: 10).
     min_ranked_poses: int | None = None
@@ -298,6 +304,11 @@ class Params:
     #: most 30 deg) behind the distinct grasps of its group.  None: the mode's (paper: False,
     #: fast: True).
     distinct_ranked: bool | None = None
+    #: Rank the sound grasps that hold the task (Q >= 1) first, then the other sound ones, then
+    #: the rest, each group by the angle between the object's up direction seen from the hand
+    #: and its record's (:func:`graspmatch.ranking.record_up_angle`), instead of by Q.  None: the
+    #: mode's (paper: False, by Q; fast: True).
+    rank_record_up: bool | None = None
     #: Rank a grasp whose palm faces up under the object (more than 30 deg above the horizontal)
     #: and more than 30 deg above its record's palm behind the others of its group
     #: (:func:`graspmatch.ranking.turned_under`).  Off in both modes: on the whole

@@ -290,11 +290,15 @@ def synthesize(
         ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: (not is_sound(g, hand.contact_names), -_Q(g)))
     else:
         ranked = sorted([g for g in grasps if _Q(g) > 0], key=lambda g: -_Q(g))
-    if params.keep_record_approach or params.distinct_ranked:  # graspmatch.ranking
+    if params.keep_record_approach or params.distinct_ranked or params.rank_record_up:  # graspmatch.ranking
         from graspmatch.fallback import is_sound
-        from graspmatch.ranking import distinct_first, record_approach_first, turned_under
+        from graspmatch.ranking import distinct_first, record_approach_first, record_up_order, turned_under
 
         sound_group = (lambda g: is_sound(g, hand.contact_names)) if params.rank_sound_first else None
+        if params.rank_record_up:  # sound and holding first, each group by the record's turn against gravity
+            ranked, sound_group = record_up_order(
+                ranked, lambda g: is_sound(g, hand.contact_names), lambda g: db.record(g.pose), obj.up
+            )
         if params.keep_record_approach:  # palm turned up under the object against the record's: behind
             ranked = record_approach_first(ranked, lambda g: turned_under(g, db.record(g.pose), obj.up), sound_group)
         if params.distinct_ranked:  # repeated placements behind the distinct ones
@@ -492,6 +496,11 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
             refine=params.prescreen_refine,
         )  # fmt: skip
         t_quality += time.perf_counter() - t
+    bounds = None  # the far-point test's cap queries are spared where the distance grid decides
+    if params.link_collision and params.link_sphere_depth == "far" and getattr(obj, "watertight", False):
+        from graspmatch.export.distance_grid import distance_grid
+
+        bounds = distance_grid(obj).bounds
     for ci, cands in enumerate(rep_lists):
         best_g: Grasp | None = None
         for a in cands:
@@ -508,6 +517,7 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
                 params=p_att,
                 optimise_wrist=bool(params.refine_wrist),
                 link_collision=bool(params.link_collision),
+                distance_bounds=bounds,
             )
             t_refine += time.perf_counter() - t
             t = time.perf_counter()

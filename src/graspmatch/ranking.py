@@ -38,6 +38,18 @@ A user asks synthesis for a few grasps to choose from.  Two things, each a field
    object's own up axis); the ranking moves turned-under grasps behind the others of their group
    (sound or not), Q order kept.  A record whose person grasped from below keeps such grasps in
    place; none is dropped.
+4. **The record's turn against gravity kept** (``Params.rank_record_up``, fast mode True).  The
+   gravity task's Q rewards a palm under the object (3. above), and Q is rugged: it changes by
+   several times between neighbouring placements, so ranking by it picks among sound grasps
+   almost at random as far as a person is concerned.  The person who made a record chose how to
+   turn the hand with respect to gravity (a ball from the side, thumb up; a can from above).  The
+   ranking puts first the sound grasps that hold the task (Q >= 1: the hand resists the task's
+   wrenches at the object's mass), then the other sound grasps, then the rest, and orders each
+   group by :func:`record_up_angle`: the angle between the object's up direction seen from the
+   hand and the same for the record on its own object (0 when the transfer kept the hand's turn
+   against gravity; the turn about the vertical is free, since objects have no common front).
+   Measured on the leave-one-object-out run against the people's own grasps (README): with the
+   human database the top 3 reach the people's reference on more objects than by Q.
 """
 
 from __future__ import annotations
@@ -148,6 +160,45 @@ def turned_under(grasp: Any, record: Any, up: str) -> bool:
     against its record's (module docstring, 3)."""
     e = palm_elevation(grasp.T_object_hand, up)
     return e > UNDER_ELEVATION_RAD and e - palm_elevation(record.T_object_hand, record.object.up) > UNDER_MARGIN_RAD
+
+
+def up_in_hand(T_object_hand: Any, up: str) -> np.ndarray:
+    """The object's up direction in the hand frame (unit (..., 3)): how the hand is turned with
+    respect to gravity, whatever its turn about the vertical."""
+    from graspmatch.transforms import rotation_world_object
+
+    u = rotation_world_object(up).T @ np.array([0.0, 0.0, 1.0])  # up, in the object frame
+    R = np.asarray(T_object_hand, dtype=float)[..., :3, :3]
+    return np.einsum("...ji,j->...i", R, u)
+
+
+def record_up_angle(T_object_hand: Any, up: str, record: Any) -> float:
+    """Angle [rad] between the object's up seen from the hand posed by ``T_object_hand`` on an
+    object whose up axis is ``up`` and the record's own (its object's up, seen from its hand)."""
+    a = up_in_hand(T_object_hand, up)
+    b = up_in_hand(record.T_object_hand, record.object.up)
+    return float(np.arccos(np.clip(float(a @ b), -1.0, 1.0)))
+
+
+#: Q at or above this: the grasp holds the task at the object's mass (the task's wrenches scaled by Q).
+HOLDS_Q = 1.0
+
+
+def record_up_order(ranked: list[Any], sound: Any, record: Any, up: str) -> tuple[list[Any], Any]:
+    """``ranked`` reordered by module docstring 4: (sound and holding the task, sound, the rest),
+    each by :func:`record_up_angle` (Q breaking exact ties); and the group function."""
+
+    def q(g: Any) -> float:
+        return g.quality.Q if g.quality is not None else 0.0
+
+    def group(g: Any) -> tuple[bool, bool]:
+        return (bool(sound(g)), q(g) >= HOLDS_Q)
+
+    def key(g: Any) -> tuple[bool, bool, float, float]:
+        s, h = group(g)
+        return (not s, not h, record_up_angle(g.T_object_hand, up, record(g)), -q(g))
+
+    return sorted(ranked, key=key), group
 
 
 def record_approach_first(ranked: list[Any], under: Any, group: Any = None) -> list[Any]:

@@ -55,6 +55,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -116,15 +118,22 @@ def _with_link_spheres(hand: HandModel, seg: IntArray, loc: FloatArray) -> tuple
 
 
 def _sphere_d(
-    sdf: SignedDistance, p: FloatArray, rad: FloatArray, d: FloatArray, closest: FloatArray, far: bool
+    sdf: SignedDistance,
+    p: FloatArray,
+    rad: FloatArray,
+    d: FloatArray,
+    closest: FloatArray,
+    far: bool,
+    bounds: Any = None,
 ) -> FloatArray:
     """Signed distances of samples (radius 0) and link spheres: ``d - r``, or with ``far`` the
-    far-point test of :func:`graspmatch.thinwall.sphere_signed_distance`."""
+    far-point test of :func:`graspmatch.thinwall.sphere_signed_distance` (``bounds``: the
+    object's distance-grid bounds, which spare queries and change no value)."""
     if not far or len(p) == 0:
         return d - rad
     from graspmatch.thinwall import sphere_signed_distance
 
-    return sphere_signed_distance(p, rad, d, closest, lambda X: _query(sdf, X))
+    return sphere_signed_distance(p, rad, d, closest, lambda X: _query(sdf, X), bounds=bounds)
 
 
 def _pierce_depth(hand: HandModel, q: FloatArray, T: FloatArray, sdf: SignedDistance) -> float:
@@ -212,6 +221,7 @@ def refine_grasp(
     stall_window: int = 5,
     stall_fraction: float = 0.02,
     link_collision: bool = False,
+    distance_bounds: Any = None,
 ) -> Refinement:
     """Refine one grasp by damped least-squares IK (see the module docstring).
 
@@ -299,7 +309,7 @@ def refine_grasp(
     moved = d_c0 <= P.refine_max_gap_m
     d_s, cl_s, _ = _query(signed_distance, ps_o)
     ref_p, ref_d = ps_o.copy(), d_s - rad_s  # last exact look at each skin sample (a Lipschitz bound)
-    d_s = _sphere_d(signed_distance, ps_o, rad_s, d_s, cl_s, far)
+    d_s = _sphere_d(signed_distance, ps_o, rad_s, d_s, cl_s, far, distance_bounds)
     pen_before = float(max(0.0, -min(d_s.min(initial=np.inf), d_c0.min(initial=np.inf))))
 
     mv = np.flatnonzero(moved)
@@ -315,7 +325,7 @@ def refine_grasp(
         cand = np.flatnonzero(reach < skin_margin_m)
         d, cl, nrm = _query(signed_distance, ps_o[cand])
         ref_p[cand], ref_d[cand] = ps_o[cand], d - rad_s[cand]
-        d = _sphere_d(signed_distance, ps_o[cand], rad_s[cand], d, cl, far)
+        d = _sphere_d(signed_distance, ps_o[cand], rad_s[cand], d, cl, far, distance_bounds)
         inside = d < 0.0
         pen_idx, pen_d, pen_n = cand[inside], d[inside], nrm[inside]
         err_c = float(np.sqrt(np.einsum("ij,ij->i", e_c, e_c)).max(initial=0.0))
@@ -381,7 +391,7 @@ def refine_grasp(
     # exact deepest penetration; samples whose Lipschitz bound is >= 0 cannot be inside
     maybe_inside = np.flatnonzero(ref_d - np.linalg.norm(ps_o - ref_p, axis=1) < 0.0)
     d_s1, cl_s1, _ = _query(signed_distance, ps_o[maybe_inside])
-    d_s1 = _sphere_d(signed_distance, ps_o[maybe_inside], rad_s[maybe_inside], d_s1, cl_s1, far)
+    d_s1 = _sphere_d(signed_distance, ps_o[maybe_inside], rad_s[maybe_inside], d_s1, cl_s1, far, distance_bounds)
     pen_after = float(max(0.0, -min(d_s1.min(initial=np.inf), d_c1.min(initial=np.inf))))
     if link_collision:  # a link through a wall is at least its radius deep, whatever the points say
         pen_after = max(pen_after, _pierce_depth(hand, q, T, signed_distance))

@@ -227,6 +227,7 @@ def sphere_signed_distance(
     d_centre: FloatArray,
     closest: FloatArray,
     query: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]],
+    bounds: Bounds | None = None,
 ) -> FloatArray:
     """How far each sphere is outside the object, negative: how deep it reaches in [m]
     (``Params.link_sphere_depth == "far"``, fast mode, ours).
@@ -251,6 +252,9 @@ def sphere_signed_distance(
         centre: (n, 3) sphere centres, object frame [m]; radius: (n,) [m] (0: a point, unchanged).
         d_centre: (n,) the centres' signed distances; closest: (n, 3) their closest surface points.
         query: the object's signed distance query, points (k, 3) -> (distance, closest, normal).
+        bounds: sound bounds of the signed distance (a closed mesh's distance grid): a cap point
+            whose lower bound is not below its far point's distance cannot be the deepest and is
+            not queried (the result is the same).
     """
     c = np.asarray(centre, dtype=np.float64).reshape(-1, 3)
     r = np.asarray(radius, dtype=np.float64).reshape(-1)
@@ -262,15 +266,23 @@ def sphere_signed_distance(
     u = (np.asarray(closest, dtype=np.float64).reshape(-1, 3)[todo] - c[todo]) / d[todo, None]
     dirs = _cap_directions(u, CAP_ANGLES_RAD, CAP_POINTS)  # (t, 19, 3)
     X = c[todo, None, :] + r[todo, None, None] * dirs
-    dx, cx, _ = query(X.reshape(-1, 3))
-    dx = np.asarray(dx, dtype=np.float64).reshape(len(todo), -1)
-    cx = np.asarray(cx, dtype=np.float64).reshape(len(todo), -1, 3)
-    way = cx[:, 0] - X[:, 0]  # the far point's nearest way out
+    # the far point first: the cap around it matters only where the far point is tight
+    d0, c0, _ = query(X[:, 0])
+    d0 = np.asarray(d0, dtype=np.float64).reshape(-1)
+    way = np.asarray(c0, dtype=np.float64).reshape(-1, 3) - X[:, 0]  # the far point's nearest way out
     norm = np.linalg.norm(way, axis=1)
     back = np.einsum("ij,ij->i", way, u) <= EXIT_BACKWARD_COS * np.maximum(norm, 1e-12)
-    tight = (dx[:, 0] < 0.0) & back
-    depth = np.maximum(-dx.min(axis=1), 0.0)
-    out[todo[tight]] = np.maximum(-depth[tight], out[todo[tight]])
+    tight = np.flatnonzero((d0 < 0.0) & back)
+    if len(tight) == 0:
+        return out
+    Y = X[tight, 1:].reshape(-1, 3)
+    dx = np.repeat(d0[tight], X.shape[1] - 1)  # a cap point that cannot go deeper: the far point's
+    ask = np.arange(len(Y)) if bounds is None else np.flatnonzero(bounds(Y)[0] < dx - BOUND_SLACK_M)
+    if len(ask):
+        dx[ask] = np.asarray(query(Y[ask])[0], dtype=np.float64).reshape(-1)
+    dx = dx.reshape(len(tight), -1)
+    depth = np.maximum(-np.minimum(dx.min(axis=1), d0[tight]), 0.0)
+    out[todo[tight]] = np.maximum(-depth, out[todo[tight]])
     return out
 
 
