@@ -21,6 +21,7 @@ import pytest
 from graspmatch.errors import GraspFileError, InputFileError, OptionError
 from graspmatch.export.gltf import read_glb_nodes
 from graspmatch.viewer import LAYERS, ResultScene, ViewerServer, export_html, load_result_folder
+from graspmatch.viewer._scene import FOV_DEG
 from graspmatch.viewer.export import SECONDS_PER_GRASP
 from graspmatch.viewer.server import start_viser, stop_viser
 from helpers import synthesis_folder
@@ -170,6 +171,13 @@ def test_scene_shows_one_grasp_at_a_time_and_toggles_layers(result_dir: Path) ->
         obj = read_glb_nodes(result_dir / "grasp_01.glb")["object"]
         assert np.linalg.norm(cam.look_at - obj.bounds.mean(axis=0)) < np.linalg.norm(obj.extents)
         assert np.linalg.norm(cam.position - cam.look_at) > 0.5 * np.linalg.norm(obj.extents)
+        # ... and frames the grasp shown: every point of its hand inside the field of view
+        assert cam is scene.cameras[2]
+        nodes = read_glb_nodes(result_dir / "grasp_02.glb")
+        hand = np.vstack([np.asarray(m.vertices) for k, m in nodes.items() if k.startswith("hand")])
+        view = (cam.look_at - cam.position) / np.linalg.norm(cam.look_at - cam.position)
+        ray = (hand - cam.position) / np.linalg.norm(hand - cam.position, axis=1)[:, None]
+        assert np.degrees(np.arccos(np.clip(ray @ view, -1, 1))).max() < FOV_DEG / 2
     finally:
         stop_viser(server)
 

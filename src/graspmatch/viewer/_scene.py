@@ -154,6 +154,7 @@ class ResultScene:
     ranks: list[int] = field(default_factory=list)
     shown: int | None = None
     camera: CameraPose | None = None
+    cameras: dict[int, CameraPose] = field(default_factory=dict)
     region_note: str | None = None
     clips: dict[int, HandClip] = field(default_factory=dict)
     clip_time: float | None = None
@@ -185,6 +186,7 @@ class ResultScene:
             if name != "region":
                 self._layers[name] = scene.add_frame(f"/{name}", show_axes=False)
         first_hand = None
+        hand_points: dict[int, np.ndarray] = {}
         for g in grasps:
             rank = int(g["rank"])
             self.ranks.append(rank)
@@ -209,6 +211,7 @@ class ResultScene:
             hv = np.vstack(verts)
             if first_hand is None:
                 first_hand = hv
+            hand_points[rank] = hv
             tag = node_name(rank)
             clip = None
             try:
@@ -271,7 +274,9 @@ class ResultScene:
             self._grasp_nodes[rank] = made
         assert object_mesh is not None and first_hand is not None  # load_result_folder requires a grasp
         self._add_region(scene, object_mesh)
-        self.camera = frame_grasp(np.asarray(object_mesh.vertices), first_hand, up)
+        obj_v = np.asarray(object_mesh.vertices)
+        self.cameras = {r: frame_grasp(obj_v, hv, up) for r, hv in hand_points.items()}
+        self.camera = self.cameras[self.ranks[0]]
         cam = server.initial_camera
         cam.fov = math.radians(FOV_DEG)
         cam.position = tuple(self.camera.position)
@@ -329,6 +334,7 @@ class ResultScene:
         for h in self._grasp_nodes[rank]:
             h.visible = True
         self.shown = rank
+        self.camera = self.cameras.get(rank, self.camera)  # the view that frames it
         if rank in self.clips and self.clip_time is not None:
             self.pose_clip(self.clip_time)
 

@@ -321,9 +321,11 @@ class ViewerServer:
             client.camera.look_at = tuple(cam.look_at)
 
     def show(self, rank: int) -> None:
-        """Show grasp ``rank`` in every connected page."""
+        """Show grasp ``rank`` in every connected page, each camera framing it."""
         self.scene.show(rank)
         self.details.content = grasp_details(self.scene.grasp(rank))
+        for client in self._viser.get_clients().values():
+            self._frame(client)
 
     @property
     def shown(self) -> int | None:
