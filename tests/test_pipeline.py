@@ -17,6 +17,7 @@ from graspmatch.grasp import load_grasps
 from graspmatch.pipeline import synthesize, write_outputs
 from graspmatch.quality import evaluate
 from graspmatch.ranking import distinct_first, record_up_order
+from helpers import DATA
 
 
 @pytest.fixture(scope="module")
@@ -236,3 +237,37 @@ def test_fast_mode_goes_on_down_the_ranking_when_nothing_holds():
     assert all(g.quality.Q <= 0 for g in rejected)
     r2 = run(extra_poses=2)[0]
     assert [c["pose"] for c in r2] == [c["pose"] for c in cands[: len(r2)]] and len(r2) <= 3
+
+
+@pytest.mark.skipif(not (DATA / "ycb" / "007_tuna_fish_can.ply").is_file(), reason="needs ../shared/data/ycb")
+def test_settle_leaves_every_cluster_grasp_no_deeper():
+    """refine.settle (fast mode's settle_rounds): each cluster's grasp refined again while deeper
+    than settle_above_m is kept only when shallower and as sound, so the same cluster's grasp is
+    never deeper with it than without it, and a grasp deeper than 1 mm without it is shallower or
+    unchanged (any machine, any draw: alignment and clustering do not see it)."""
+    from graspmatch.params import Params
+
+    assert Params.preset("paper").settle_rounds == 0 and Params.preset("fast").settle_rounds == 2
+    mesh = DATA / "ycb" / "007_tuna_fish_can.ply"
+    off = synthesize(mesh, units="m", seed=0, settle_rounds=0)
+    on = synthesize(mesh, units="m", seed=0)
+    with pytest.raises(OptionError, match="settle_rounds"):
+        synthesize(mesh, units="m", settle_rounds=-1)
+
+    def by_cluster(res):
+        out: dict = {}
+        for g in [*res.grasps, *res.rejected]:
+            out.setdefault((g.pose, g.cluster, str(g.relaxed), str(g.fallback)), []).append(g)
+        return {k: v[0] for k, v in out.items() if len(v) == 1}
+
+    a, b = by_cluster(off), by_cluster(on)
+    common = sorted(set(a) & set(b))
+    assert len(common) >= 3
+    for k in common:
+        pa, pb = a[k].max_penetration_m, b[k].max_penetration_m
+        assert pb <= pa + 1e-12, (k, pa, pb)
+        if pa <= Params().settle_above_m:  # not settled: the very same grasp
+            assert np.array_equal(a[k].q, b[k].q) and np.array_equal(a[k].T, b[k].T)
+        elif pb < pa:  # settled: as sound as before, Q > 0
+            assert b[k].quality.Q > 0
+            assert is_sound(b[k], on.hand.contact_names) or not is_sound(a[k], off.hand.contact_names)

@@ -9,7 +9,7 @@ import pytest
 from graspmatch.hand.geometry import surface_samples
 from graspmatch.hand.model import JOINT_INDEX, SEGMENT_INDEX, HandModel
 from graspmatch.params import Params
-from graspmatch.refine import refine_grasp
+from graspmatch.refine import Refinement, refine_grasp, settle
 from graspmatch.transforms import apply_T, make_T, random_rotation
 from helpers import curl
 
@@ -137,15 +137,11 @@ def test_skin_samples_can_be_given_explicitly() -> None:
     q0 = curl(1.0, 1.2, 0.6)
     distal = [SEGMENT_INDEX[f"{f}_distal"] for f in ("index", "middle", "ring")]
     keep = np.isin(SKIN.segment, distal)
-    res = refine_grasp(
-        HAND, q0, T_OH, PADS, sdf, skin_segment=SKIN.segment[keep], skin_local=SKIN.local[keep]
-    )
+    res = refine_grasp(HAND, q0, T_OH, PADS, sdf, skin_segment=SKIN.segment[keep], skin_local=SKIN.local[keep])
     d1 = skin_distance(res.q, sdf)
     assert d1[keep].min() > -0.0015
     with pytest.raises(ValueError, match="skin_local"):
-        refine_grasp(
-            HAND, q0, T_OH, PADS, sdf, skin_segment=SKIN.segment, skin_local=SKIN.local[:5]
-        )
+        refine_grasp(HAND, q0, T_OH, PADS, sdf, skin_segment=SKIN.segment, skin_local=SKIN.local[:5])
 
 
 def test_wrist_option_clears_a_penetrating_palm() -> None:
@@ -271,3 +267,47 @@ def test_bad_inputs() -> None:
         refine_grasp(HAND, np.zeros(21), T_OH, np.array([38]), sdf)
     with pytest.raises(ValueError, match="signed_distance"):
         refine_grasp(HAND, np.zeros(21), T_OH, PADS, lambda p: (np.zeros(1), p, p))
+
+
+# --------------------------------------------------------------------------- settle (issue 16)
+def _fake_refinement(depth: float, q: np.ndarray) -> Refinement:
+    z = np.zeros(0)
+    return Refinement(q, T_OH, np.zeros((0, 3)), z, z, np.zeros(0, dtype=bool), 1, False, depth, depth)
+
+
+def test_settle_repeats_while_deeper_and_shallower_each_round() -> None:
+    depths = iter([0.004, 0.002, 0.0025, 0.0001])
+    calls = []
+
+    def refine_from(q, T):
+        calls.append(q[0])
+        return _fake_refinement(next(depths), q + 1.0)
+
+    out = list(settle(refine_from, np.zeros(21), T_OH, 0.006, rounds=5, above_m=0.001))
+    # 6 -> 4 -> 2 mm kept; the round that went deeper (2.5 mm) ends it and is not yielded
+    assert [r.max_penetration_m for r in out] == [0.004, 0.002]
+    assert calls == [0.0, 1.0, 2.0]  # each round starts where the one before ended
+    assert list(settle(refine_from, np.zeros(21), T_OH, 0.0009, rounds=5, above_m=0.001)) == []  # shallow
+    depths = iter([0.004, 0.002, 0.001])
+    assert len(list(settle(refine_from, np.zeros(21), T_OH, 0.006, rounds=2, above_m=0.001))) == 2  # rounds
+
+
+def test_settle_clears_what_one_refinement_leaves() -> None:
+    # fingers curled deep into the cylinder and the palm 6 mm in: one refinement stalls at 6.3 mm
+    # (12 iterations, its targets and wrist allowance fixed at its start); one more round clears it
+    sdf = cylinder_sdf(0.024, shift_hand=np.array([0.0, -0.010, 0.0]))
+    q0 = curl(1.0, 1.2, 0.6)
+
+    def refine_from(q, T):
+        return refine_grasp(HAND, q, T, PADS, sdf, optimise_wrist=True)
+
+    first = refine_from(q0, T_OH)
+    assert first.max_penetration_m > 0.004 and not first.converged
+    out = list(settle(refine_from, first.q, first.T_object_hand, first.max_penetration_m, rounds=2, above_m=0.001))
+    assert out, "no round was shallower"
+    last = out[-1]
+    assert last.max_penetration_m < 0.001
+    assert skin_distance(last.q, sdf, last.T_object_hand).min() > -0.001
+    assert np.abs(last.contact_distance_after).max() < 0.002  # the pads stay on the surface
+    assert in_limits(last.q)
+    assert np.linalg.norm(last.T_object_hand[:3, 3] - first.T_object_hand[:3, 3]) < 0.03

@@ -54,6 +54,10 @@ field                  ``paper``                ``fast``
                                                 each group by how closely it keeps its
                                                 record's turn against gravity
                                                 (:mod:`graspmatch.ranking`)
+``settle_rounds``      0: one refinement, as    2: a cluster's grasp still deeper than
+                       the paper                ``settle_above_m`` (1 mm) is refined again
+                                                from where it ended, up to 2 more rounds
+                                                (:func:`graspmatch.refine.settle`)
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -131,6 +135,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "min_ranked_poses": 0,
         "distinct_ranked": False,
         "rank_record_up": False,
+        "settle_rounds": 0,
     },
     "fast": {
         "search": "indexed",
@@ -150,6 +155,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "min_ranked_poses": 10,
         "distinct_ranked": True,
         "rank_record_up": True,
+        "settle_rounds": 2,
     },
 }
 
@@ -315,6 +321,17 @@ class Params:
     #: leave-one-object-out run it changed neither database's count of objects reaching the human
     #: reference (README); ``Params(keep_record_approach=True)`` turns it on.
     keep_record_approach: bool | None = False
+
+    # --- issue 16: grasps that the skinned hand's animation can end in (ours; refine.settle) ----
+    #: A cluster's refined grasp deeper than ``settle_above_m`` (refinement's own measure) is
+    #: refined again from where it ended (new targets: the contacts' nearest surface points there;
+    #: the wrist's 3 cm allowance counted from there), up to this many more rounds, while each
+    #: round leaves it shallower; kept only when it stays as sound (:func:`graspmatch.refine.settle`).
+    #: None: the mode's (paper: 0, one refinement as in the paper; fast: 2).
+    settle_rounds: int | None = None
+    #: ... deeper than this [m] (ours: half the animation's 2 mm bound, since the skinned hand lies
+    #: up to about 1 mm either side of the rigid hand's measure).
+    settle_above_m: float = 1e-3
 
     # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------
     #: (ours) A potential contact point of a posed hand within this distance of the surface is a

@@ -96,6 +96,7 @@ def synthesize(
     mu: float | None = None,
     tendons: str | None = None,
     extra_poses: int | None = None,
+    settle_rounds: int | None = None,
     jobs: int | None = None,
     fallback: bool = True,
     progress: Progress | None = None,
@@ -126,6 +127,10 @@ def synthesize(
             E^w ranking for up to this many more poses, stopping at the first that gives one
             (ours; default: the mode's, 5 in fast mode, 0 in paper mode).  Candidates tried this
             way are marked ``"extra": true``.
+        settle_rounds: refine each cluster's grasp still deeper than ``Params.settle_above_m``
+            (1 mm) again from where it ended, up to this many more rounds, keeping it while
+            shallower and as sound (ours, :func:`graspmatch.refine.settle`; default: the mode's,
+            2 in fast mode, 0 in paper mode).
         jobs: worker processes for the candidate poses (None or 0: every core; 1: none).  Each
             pose's alignment, clustering, refinement and quality depend only on the query and the
             pose, so the result is the same for any number of jobs; the stage seconds (align,
@@ -167,7 +172,14 @@ def synthesize(
     if tendons not in (None, "paper", "anatomical"):
         raise OptionError(f"--tendons must be 'paper' or 'anatomical', not {tendons!r}")
     changes: dict[str, Any] = {"seed": seed, "candidate_poses": poses}
-    for name, value in (("mu", mu), ("tendons", tendons), ("extra_poses", extra_poses)):
+    if settle_rounds is not None and settle_rounds < 0:
+        raise OptionError(f"settle_rounds must be at least 0, got {settle_rounds}")
+    for name, value in (
+        ("mu", mu),
+        ("tendons", tendons),
+        ("extra_poses", extra_poses),
+        ("settle_rounds", settle_rounds),
+    ):
         if value is not None:
             changes[name] = value
     if not fallback:  # graspmatch.fallback off: no smaller triangles, no relaxation steps
@@ -422,7 +434,7 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
     from graspmatch.align import align_pose
     from graspmatch.cluster import cluster_rotations
     from graspmatch.quality import evaluate
-    from graspmatch.refine import refine_grasp
+    from graspmatch.refine import refine_grasp, settle
 
     obj, query, params, hand, index, skin, seed = (
         ctx.obj,
@@ -501,68 +513,89 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
         from graspmatch.export.distance_grid import distance_grid
 
         bounds = distance_grid(obj).bounds
+
+    def refine_from(q0: np.ndarray, T0: np.ndarray) -> Any:
+        return refine_grasp(
+            hand,
+            q0,
+            T0,
+            rec.contact_ids,
+            sdf,
+            skin_segment=skin.segment,
+            skin_local=skin.local,
+            params=p_att,
+            optimise_wrist=bool(params.refine_wrist),
+            link_collision=bool(params.link_collision),
+            distance_bounds=bounds,
+        )
+
+    def grasp_of(ref: Any, ci: int) -> Grasp:
+        """The evaluated grasp of a refinement (Q; epsilon below, for the ranked grasps only:
+        a 6-D hull each)."""
+        q, T = ref.q, ref.T_object_hand
+        P = apply_T(T, hand.contact_positions(q, rec.contact_ids))
+        d, _closest, normal = sdf(P)
+        ok = np.abs(d) <= params.contact_achieved_m
+        g = Grasp(
+            object=obj_ref,
+            hand=hand_ref,
+            task=task_name,
+            mu=params.mu,
+            tendons=cast(Any, params.tendons),
+            mode=params.mode,
+            T_object_hand=np.asarray(T).tolist(),
+            joint_angles=hand.angles_to_dict(q),
+            contacts=[
+                Contact(
+                    id=int(i),
+                    name=names[int(i)],
+                    position=P[k].tolist(),
+                    normal=normal[k].tolist(),
+                    distance=float(d[k]),
+                    achieved=bool(ok[k]),
+                )
+                for k, i in enumerate(rec.contact_ids)
+            ],
+            pose=score.pose,
+            cluster=int(ci),
+            cluster_size=int(cl.sizes[ci]) if cl.clustered else 1,
+            contacts_achieved=int(ok.sum()),
+            contacts_desired=len(rec.contact_ids),
+            max_penetration_m=float(ref.max_penetration_m),
+            match=Match(E=score.E, Ew=score.Ew),
+            relaxed=att.relaxed,
+            fallback=att.fallback,
+        )
+        ev = evaluate(g, obj, task=task_obj, tendons=tendon_model, hand=hand, properties=props, epsilon=False)
+        alphas = [float(x) for x in ev.quality.alphas]
+        g.quality = Quality(Q=float(ev.quality.Q), alphas=alphas, reason=ev.quality.reason)
+        return g
+
+    sound_names = names if params.rank_sound_first else None
     for ci, cands in enumerate(rep_lists):
         best_g: Grasp | None = None
         for a in cands:
-            T0 = al.T_object_hand[a]
             t = time.perf_counter()
-            ref = refine_grasp(
-                hand,
-                rec.q,
-                T0,
-                rec.contact_ids,
-                sdf,
-                skin_segment=skin.segment,
-                skin_local=skin.local,
-                params=p_att,
-                optimise_wrist=bool(params.refine_wrist),
-                link_collision=bool(params.link_collision),
-                distance_bounds=bounds,
-            )
+            ref = refine_from(rec.q, al.T_object_hand[a])
             t_refine += time.perf_counter() - t
             t = time.perf_counter()
-            q, T = ref.q, ref.T_object_hand
-            P = apply_T(T, hand.contact_positions(q, rec.contact_ids))
-            d, _closest, normal = sdf(P)
-            ok = np.abs(d) <= params.contact_achieved_m
-            g = Grasp(
-                object=obj_ref,
-                hand=hand_ref,
-                task=task_name,
-                mu=params.mu,
-                tendons=cast(Any, params.tendons),
-                mode=params.mode,
-                T_object_hand=np.asarray(T).tolist(),
-                joint_angles=hand.angles_to_dict(q),
-                contacts=[
-                    Contact(
-                        id=int(i),
-                        name=names[int(i)],
-                        position=P[k].tolist(),
-                        normal=normal[k].tolist(),
-                        distance=float(d[k]),
-                        achieved=bool(ok[k]),
-                    )
-                    for k, i in enumerate(rec.contact_ids)
-                ],
-                pose=score.pose,
-                cluster=int(ci),
-                cluster_size=int(cl.sizes[ci]) if cl.clustered else 1,
-                contacts_achieved=int(ok.sum()),
-                contacts_desired=len(rec.contact_ids),
-                max_penetration_m=float(ref.max_penetration_m),
-                match=Match(E=score.E, Ew=score.Ew),
-                relaxed=att.relaxed,
-                fallback=att.fallback,
-            )
-            ev = evaluate(g, obj, task=task_obj, tendons=tendon_model, hand=hand, properties=props, epsilon=False)
-            g.quality = Quality(
-                Q=float(ev.quality.Q), alphas=[float(x) for x in ev.quality.alphas], reason=ev.quality.reason
-            )  # epsilon: below, for the ranked grasps only (a 6-D hull each)
+            g = grasp_of(ref, ci)
             t_quality += time.perf_counter() - t
-            if best_g is None or _better(g, best_g, names if params.rank_sound_first else None):
+            if best_g is None or _better(g, best_g, sound_names):
                 best_g = g
         assert best_g is not None
+        if params.settle_rounds:  # refine.settle: deep grasps refined again, kept while as sound
+            t = time.perf_counter()
+            rounds = settle(
+                refine_from, best_g.q, best_g.T, float(best_g.max_penetration_m or 0.0), int(params.settle_rounds),
+                params.settle_above_m,
+            )  # fmt: skip
+            for ref in rounds:
+                g = grasp_of(ref, ci)
+                if not _keeps_soundness(g, best_g, hand.contact_names):
+                    break
+                best_g = g
+            t_refine += time.perf_counter() - t
         grasps.append(best_g)
     seconds.update(cluster=t_cluster, refine=t_refine, quality=t_quality)
     return entry, grasps, seconds
@@ -583,6 +616,19 @@ def _better(g: Grasp, than: Grasp, sound_names: list[str] | None) -> bool:
         if a != b:
             return a
     return _Q(g) > _Q(than) * (1.0 + 1e-9) if _Q(than) > 0 else _Q(g) > 0
+
+
+def _keeps_soundness(g: Grasp, than: Grasp, contact_names: list[str]) -> bool:
+    """Whether a settled grasp ``g`` may replace ``than`` (:func:`graspmatch.refine.settle`): Q > 0,
+    sound when ``than`` was (:func:`graspmatch.fallback.is_sound`), and no fewer achieved contacts
+    than the fewer of ``than``'s and the sound minimum (3)."""
+    from graspmatch.fallback import SOUND_MIN_CONTACTS, is_sound
+
+    if _Q(g) <= 0:
+        return False
+    if is_sound(than, contact_names) and not is_sound(g, contact_names):
+        return False
+    return g.contacts_achieved >= min(than.contacts_achieved, SOUND_MIN_CONTACTS)
 
 
 def write_outputs(

@@ -52,9 +52,8 @@ with an analytic distance (10-20 iterations).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-
 from typing import Any
 
 import numpy as np
@@ -72,7 +71,7 @@ IntArray = NDArray[np.int64]
 #: outward unit surface normals at those points (n, 3)).
 SignedDistance = Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]]
 
-__all__ = ["Refinement", "SignedDistance", "refine_grasp"]
+__all__ = ["Refinement", "SignedDistance", "refine_grasp", "settle"]
 
 
 @dataclass(frozen=True)
@@ -407,3 +406,42 @@ def refine_grasp(
         max_penetration_before_m=pen_before,
         max_penetration_m=pen_after,
     )
+
+
+def settle(
+    refine_from: Callable[[FloatArray, FloatArray], Refinement],
+    q: FloatArray,
+    T_object_hand: FloatArray,
+    depth_m: float,
+    rounds: int,
+    above_m: float,
+) -> Iterator[Refinement]:
+    """Refine a grasp again from where a refinement ended, while it is deeper than ``above_m``
+    (ours, ``Params.settle_rounds``; issue 16: the skinned hand's animation must end within 2 mm).
+
+    One refinement stops at its iteration cap or when it stalls, with its targets (the contacts'
+    nearest surface points at its start) and its wrist allowance (``max_wrist_shift_m`` from its
+    start) fixed; deep grasps are often left where the contacts' old targets hold the fingers
+    in.  Another round starts from the pose reached, with new targets and a new allowance.
+
+    Args:
+        refine_from: ``(q, T_object_hand) -> Refinement``, the refinement to repeat (the same
+            contacts, distance and settings).
+        q, T_object_hand: the pose the last refinement ended in.
+        depth_m: its deepest penetration [m] (``Refinement.max_penetration_m``).
+        rounds: at most this many more refinements.
+        above_m: stop once the grasp is no deeper than this [m].
+
+    Yields:
+        Each further refinement that is shallower than the one before; stops at the first that
+        is not (which is not yielded), at ``above_m`` or after ``rounds``.  The caller may stop
+        early (e.g. when a round loses a contact it needs).
+    """
+    for _ in range(rounds):
+        if depth_m <= above_m:
+            return
+        ref = refine_from(q, T_object_hand)
+        if not ref.max_penetration_m < depth_m:
+            return
+        yield ref
+        q, T_object_hand, depth_m = ref.q, ref.T_object_hand, ref.max_penetration_m
