@@ -4,7 +4,7 @@ A user asks synthesis for a few grasps to choose from.  Two things, each a field
 :class:`~graspmatch.params.Params`, make the first few ranked grasps useful alternatives:
 
 1. **Further down the E^w ranking until a few grasps are ranked** (``Params.min_ranked``, fast
-   mode 3; ``Params.min_ranked_poses``, fast mode 10).  The paper aligns a fixed number of
+   mode 6; ``Params.min_ranked_poses``, fast mode 10).  The paper aligns a fixed number of
    candidate poses (Table II: the best 5 by E^w).  With a database of a few hundred poses (a
    retargeted human database: 291) five poses are a much smaller share of it than five of the
    built-in 17, and they often leave only one or two sound grasps.  When, after the first poses
