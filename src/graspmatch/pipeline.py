@@ -595,7 +595,7 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
                 if not _keeps_soundness(g, best_g, hand.contact_names):
                     break
                 best_g = g
-            t_refine += time.perf_counter() - t
+            t_refine += time.perf_counter() - t  # its refinements and their evaluations
         grasps.append(best_g)
     seconds.update(cluster=t_cluster, refine=t_refine, quality=t_quality)
     return entry, grasps, seconds
