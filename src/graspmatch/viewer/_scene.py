@@ -185,7 +185,6 @@ class ResultScene:
         for name in LAYERS:
             if name != "region":
                 self._layers[name] = scene.add_frame(f"/{name}", show_axes=False)
-        first_hand = None
         hand_points: dict[int, np.ndarray] = {}
         for g in grasps:
             rank = int(g["rank"])
@@ -209,8 +208,6 @@ class ResultScene:
                 faces.append(np.asarray(m.faces) + off)
                 off += len(m.vertices)
             hv = np.vstack(verts)
-            if first_hand is None:
-                first_hand = hv
             hand_points[rank] = hv
             tag = node_name(rank)
             clip = None
@@ -272,7 +269,7 @@ class ResultScene:
             top = hv[np.argmax(hv @ up)]
             made.append(scene.add_label(f"/labels/{tag}", grasp_label(g), position=tuple(top + 0.01 * up)))
             self._grasp_nodes[rank] = made
-        assert object_mesh is not None and first_hand is not None  # load_result_folder requires a grasp
+        assert object_mesh is not None and hand_points  # load_result_folder requires a grasp
         self._add_region(scene, object_mesh)
         obj_v = np.asarray(object_mesh.vertices)
         self.cameras = {r: frame_grasp(obj_v, hv, up) for r, hv in hand_points.items()}
