@@ -324,7 +324,15 @@ def test_clip_is_sampled_and_skinned_like_the_glb(clip_dir: Path) -> None:
 def test_served_clip_plays_pauses_and_scrubs(clip_dir: Path, result_dir: Path) -> None:
     import time
 
+    def until(what: str, ok) -> None:  # the player thread catches up (no fixed sleeps: CI may be loaded)
+        deadline = time.perf_counter() + 20
+        while not ok():
+            assert time.perf_counter() < deadline, what
+            time.sleep(0.01)
+
+    now = [0.0]  # the playback clock, stepped by the test
     with ViewerServer(clip_dir) as s:
+        s.clock = lambda: now[0]
         assert set(s.scene.clips) == {1}
         bones = s.scene._grasp_nodes[1][0].bones
         clip = s.scene.clips[1]
@@ -340,23 +348,28 @@ def test_served_clip_plays_pauses_and_scrubs(clip_dir: Path, result_dir: Path) -
         np.testing.assert_allclose(bones[0].position, static[0, :3, 3] + OFFSET / 2, atol=1e-6)
         s.play()
         assert s.playing and s.play_button.label == "pause"
-        time.sleep(0.2)
+        now[0] += 0.2  # 0.2 s of playback from the middle
+        until("the clip did not advance", lambda: s.clip_slider.value > CLIP_S / 2 + 0.1)
         s.pause()
         t = s.clip_slider.value
-        assert CLIP_S / 2 < t < CLIP_S and not s.playing and s.play_button.label == "play"
+        assert t == pytest.approx(CLIP_S / 2 + 0.2, abs=1e-3)
+        assert not s.playing and s.play_button.label == "play"
         np.testing.assert_allclose(bones[0].position, clip.joint_transforms(t)[0, :3, 3], atol=2e-3)
+        now[0] += 5.0  # paused: time passing moves nothing
+        time.sleep(0.05)
+        assert s.clip_slider.value == pytest.approx(t, abs=1e-6)
         s.play()  # plays to the end and stops on the final grasp
-        deadline = time.perf_counter() + 10
-        while s.playing:
-            assert time.perf_counter() < deadline, "the clip did not end"
-            time.sleep(0.05)
+        now[0] += CLIP_S
+        until("the clip did not end", lambda: not s.playing)
         assert s.clip_slider.value == pytest.approx(CLIP_S, abs=1e-4)
         np.testing.assert_allclose(bones[0].position, static[0, :3, 3], atol=1e-6)
+        assert s.play_button.label == "play"
         s.loop_box.value = True
         s.seek(CLIP_S - 0.1)
         s.play()
-        time.sleep(0.4)  # past the end: looped back near the start, still playing
-        assert s.playing and s.clip_slider.value < CLIP_S - 0.1
+        now[0] += 0.4  # past the end: looped back to the start, still playing
+        until("the clip did not loop", lambda: s.clip_slider.value < CLIP_S - 0.1)
+        assert s.playing
         s.pause()
         s.show(2)  # grasp #2 has no clip: nothing to pose, no error
         s.show(1)

@@ -21,6 +21,7 @@ import contextlib
 import io
 import socket
 import threading
+import time
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -214,6 +215,8 @@ class ViewerServer:
         self._playing = threading.Event()
         self._local = threading.local()  # .driving: this thread is moving the slider (not a user)
         self._player: threading.Thread | None = None
+        # the playback clock [s]; replaceable so that a test can step time instead of waiting on it
+        self.clock = time.perf_counter
         dur = self.scene.clip_duration
         if dur <= 0:
             return
@@ -282,14 +285,12 @@ class ViewerServer:
         fps = PLAYBACK_FPS
 
         def run() -> None:
-            import time
-
-            t0, base = time.perf_counter(), start
+            t0, base = self.clock(), start
             while self._playing.is_set() and not self._closed.is_set():
-                t = base + (time.perf_counter() - t0)
+                t = base + (self.clock() - t0)
                 if t >= dur:
                     if self.loop_box is not None and self.loop_box.value:
-                        t0, base, t = time.perf_counter(), 0.0, 0.0
+                        t0, base, t = self.clock(), 0.0, 0.0
                     else:
                         self.scene.pose_clip(None)
                         self._set_slider(dur)
