@@ -253,9 +253,11 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
     tl = page.evaluate(f"{gm}.timeline")
     assert [r["rank"] for r in tl] == list(range(1, n + 1))
     # the page plays its timeline by itself
-    t0 = page.evaluate(f"{gm}.time()")
-    time.sleep(0.6)
-    assert page.evaluate(f"{gm}.time()") != t0 and page.evaluate(f"{gm}.playing()")
+    t0, t = page.evaluate(f"{gm}.time()"), time.perf_counter()
+    while page.evaluate(f"{gm}.time()") == t0:  # a loaded machine may take a while for its first frames
+        assert time.perf_counter() - t < 10, "the timeline did not play by itself"
+        time.sleep(0.1)
+    assert page.evaluate(f"{gm}.playing()")
     # a row click: that grasp's final pose, paused, the row marked
     rows.nth(0).click()
     t = time.perf_counter()
