@@ -253,3 +253,14 @@ def test_thin_rod_gets_a_reported_fallback_grasp():
 def test_real_objects_the_stages_missed_get_a_valid_grasp(mesh):
     r = synthesize(DATA / mesh, units="m", seed=0)
     assert _valid(r.grasps[0])
+    # fast mode ranks sound grasps only (within 2 mm when some are); the others (Q > 0) are kept,
+    # listed apart, best Q first
+    assert all(_valid(g) for g in r.grasps)
+    bound = 2e-3 if any(_valid(g) and g.max_penetration_m <= 2e-3 for g in r.grasps) else 5e-3
+    assert all(g.max_penetration_m <= bound for g in r.grasps)
+    assert all(
+        g.quality.Q > 0 and g.rank is None and not (_valid(g) and g.max_penetration_m <= bound) for g in r.unranked
+    )
+    assert [g.quality.Q for g in r.unranked] == sorted((g.quality.Q for g in r.unranked), reverse=True)
+    data = r.to_json()
+    assert len(data["unranked"]) == len(r.unranked) and len(data["grasps"]) == len(r.grasps)

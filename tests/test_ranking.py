@@ -27,6 +27,7 @@ from graspmatch.ranking import (
     record_up_angle,
     record_up_order,
     same_placement,
+    split_ranked,
     turned_under,
     up_in_hand,
 )
@@ -223,3 +224,44 @@ def test_record_up_order_groups_then_angle():
     # sound and holding (Q >= 1) by angle: b, a, c; sound, not holding: d; the rest by angle: f, e
     assert [g.name for g in out] == ["b", "a", "c", "d", "f", "e"]
     assert [group(g) for g in out] == [(True, True)] * 3 + [(True, False)] + [(False, True)] * 2
+
+
+def _scored(name: str, Q: float, sound: bool, depth_mm: float) -> SimpleNamespace:
+    return SimpleNamespace(name=name, quality=SimpleNamespace(Q=Q), sound=sound, max_penetration_m=depth_mm / 1000)
+
+
+def test_split_ranked_keeps_the_shallow_sound_grasps_in_order_and_lists_the_rest_by_Q() -> None:
+    ranked = [_scored("a", 5, True, 0.5), _scored("b", 9, True, 3.0), _scored("c", 2, True, 1.9), _scored("d", 30, False, 12)]
+    keep, out = split_ranked(ranked, lambda g: g.sound, 2e-3)
+    assert [g.name for g in keep] == ["a", "c"]  # the ranking's order, not Q's
+    assert [g.name for g in out] == ["d", "b"]  # best Q first
+    # no sound grasp within the bound: the sound ones stay ranked
+    keep, out = split_ranked([ranked[1], ranked[3]], lambda g: g.sound, 2e-3)
+    assert [g.name for g in keep] == ["b"] and [g.name for g in out] == ["d"]
+    # nothing sound: the best effort stays ranked, nothing left out
+    keep, out = split_ranked([ranked[3]], lambda g: g.sound, 2e-3)
+    assert [g.name for g in keep] == ["d"] and out == []
+    # no depth bound: only soundness; neither rule (the paper's ranking): all kept
+    keep, out = split_ranked(ranked, lambda g: g.sound, None)
+    assert [g.name for g in keep] == ["a", "b", "c"] and [g.name for g in out] == ["d"]
+    keep, out = split_ranked(ranked, lambda g: g.sound, None, sound_only=False)
+    assert keep == ranked and out == []
+
+
+def test_fast_mode_ranks_only_sound_grasps_within_the_animation_bound_paper_mode_all() -> None:
+    from graspmatch.export.animation import MAX_PENETRATION_M
+
+    assert Params.preset("fast").ranked_max_penetration_m == MAX_PENETRATION_M
+    assert Params.preset("fast").rank_unsound is False
+    assert Params.preset("paper").rank_unsound is True and Params.preset("paper").ranked_max_penetration_m is None
+    hand = HandModel()
+    r = synthesize(None, seed=0)
+    sound = [is_sound(g, hand.contact_names) for g in r.grasps]
+    if any(sound):
+        assert all(sound)
+    if any(is_sound(g, hand.contact_names) and g.max_penetration_m <= MAX_PENETRATION_M for g in r.grasps + r.unranked):
+        assert all(g.max_penetration_m <= MAX_PENETRATION_M for g in r.grasps)
+    assert [g.rank for g in r.grasps] == list(range(1, len(r.grasps) + 1))
+    assert all(g.rank is None and g.quality.Q > 0 for g in r.unranked)
+    p = synthesize(None, seed=0, mode="paper")
+    assert p.unranked == [] and p.to_json()["unranked"] == []

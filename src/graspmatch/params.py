@@ -58,6 +58,11 @@ field                  ``paper``                ``fast``
                        the paper                ``settle_above_m`` (1 mm) is refined again
                                                 from where it ended, up to 2 more rounds
                                                 (:func:`graspmatch.refine.settle`)
+``rank_unsound``       True: every grasp with   False: grasps that are not sound leave the
+                       Q > 0 is ranked          ranking for ``unranked`` while sound ones exist
+                                                (:func:`graspmatch.ranking.split_ranked`)
+(``ranked_max_         None: no bound           2 mm: so do sound grasps deeper than this,
+penetration_m``)                                while shallower sound ones exist
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -136,6 +141,8 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "distinct_ranked": False,
         "rank_record_up": False,
         "settle_rounds": 0,
+        "rank_unsound": True,
+        "ranked_max_penetration_m": None,
     },
     "fast": {
         "search": "indexed",
@@ -156,6 +163,8 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "distinct_ranked": True,
         "rank_record_up": True,
         "settle_rounds": 2,
+        "rank_unsound": False,
+        "ranked_max_penetration_m": 2e-3,
     },
 }
 
@@ -332,6 +341,18 @@ class Params:
     #: ... deeper than this [m] (ours: half the animation's 2 mm bound, since the skinned hand lies
     #: up to about 1 mm either side of the rigid hand's measure).
     settle_above_m: float = 1e-3
+    #: Rank grasps that are not sound (:func:`graspmatch.fallback.is_sound`: fewer than 3
+    #: contacts, none on the thumb, or the hand more than 5 mm inside the object) when sound ones
+    #: exist.  False: they leave the ranking for the result's ``unranked`` list (grasps.json's
+    #: ``unranked``), best Q first (:func:`graspmatch.ranking.split_ranked`).  None: the mode's
+    #: (paper: True, every grasp with Q > 0 ranked, as in the paper; fast: False).
+    rank_unsound: bool | None = None
+    #: Sound grasps whose hand is deeper than this inside the object [m] leave the ranking too
+    #: while shallower sound ones exist: the skinned hand's reach-and-grasp clip ends in the
+    #: grasp and must stay within 2 mm (:data:`graspmatch.export.animation.MAX_PENETRATION_M`),
+    #: which it cannot when the grasp itself is deeper.  None: the mode's (paper: no bound; fast:
+    #: 2 mm; a large value, e.g. 1.0, turns it off in fast mode).
+    ranked_max_penetration_m: float | None = None
 
     # --- Sec. V: recording a grasp (graspmatch.database.add) ---------------------------------------
     #: (ours) A potential contact point of a posed hand within this distance of the surface is a

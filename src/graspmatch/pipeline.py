@@ -37,8 +37,9 @@ Progress = Callable[[str, float], None]
 
 @dataclass
 class SynthesisResult:
-    """Everything ``grasps.json`` holds (see :meth:`to_json`); ``grasps`` (ranked, Q > 0) and
-    ``rejected`` (Q = 0) are :class:`~graspmatch.grasp.Grasp` models."""
+    """Everything ``grasps.json`` holds (see :meth:`to_json`); ``grasps`` (ranked, Q > 0),
+    ``rejected`` (Q = 0) and ``unranked`` (Q > 0, left out of the ranking) are
+    :class:`~graspmatch.grasp.Grasp` models."""
 
     object: dict[str, Any]
     grasps: list[Grasp]
@@ -50,6 +51,9 @@ class SynthesisResult:
     hand: HandModel = field(repr=False)
     #: legal but meaningless inputs or results (graspmatch._checks.synthesis_warnings)
     warnings: list[str] = field(default_factory=list)
+    #: grasps with Q > 0 left out of the ranking while better ones exist (not sound, or deeper
+    #: than ``Params.ranked_max_penetration_m``; fast mode), best Q first
+    unranked: list[Grasp] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -62,6 +66,7 @@ class SynthesisResult:
             "seconds": self.seconds,
             "grasps": [g.to_json() for g in self.grasps],
             "rejected": [g.to_json() for g in self.rejected],
+            "unranked": [g.to_json() for g in self.unranked],
             "warnings": self.warnings,
         }
 
@@ -315,6 +320,15 @@ def synthesize(
             ranked = record_approach_first(ranked, lambda g: turned_under(g, db.record(g.pose), obj.up), sound_group)
         if params.distinct_ranked:  # repeated placements behind the distinct ones
             ranked = distinct_first(ranked, sound_group)
+    unranked: list[Grasp] = []
+    if not params.rank_unsound or params.ranked_max_penetration_m is not None:  # graspmatch.ranking
+        from graspmatch.fallback import is_sound
+        from graspmatch.ranking import split_ranked
+
+        ranked, unranked = split_ranked(
+            ranked, lambda g: is_sound(g, hand.contact_names), params.ranked_max_penetration_m,
+            sound_only=not params.rank_unsound,
+        )  # fmt: skip
     rejected = [g for g in grasps if _Q(g) <= 0]
     if top is not None:
         ranked = ranked[:top]
@@ -330,8 +344,9 @@ def synthesize(
     parameters.update(poses=poses, task=task_name, database=str(db.root))
     notes = synthesis_warnings(task_obj.wrenches, params.mu, [_Q(g) for g in ranked])
     result = SynthesisResult(
-        obj_ref.model_dump(mode="json"), ranked, rejected, candidates, parameters, seconds, obj.mesh, hand, notes
-    )
+        obj_ref.model_dump(mode="json"), ranked, rejected, candidates, parameters, seconds, obj.mesh, hand, notes,
+        unranked=unranked,
+    )  # fmt: skip
     if simulate or rank == "sim":
         from graspmatch.simulate import simulate_result
 
@@ -681,6 +696,7 @@ def write_outputs(
         written.append(p)
     data["grasps"] = ranked
     data["rejected"] = [moved(g).to_json() for g in result.rejected]
+    data["unranked"] = [moved(g).to_json() for g in result.unranked]
     tmp = d / "grasps.json.tmp"
     tmp.write_text(json.dumps(data, indent=1) + "\n")
     tmp.replace(d / "grasps.json")

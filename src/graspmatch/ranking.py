@@ -50,11 +50,21 @@ A user asks synthesis for a few grasps to choose from.  Two things, each a field
    against gravity; the turn about the vertical is free, since objects have no common front).
    Measured on the leave-one-object-out run against the people's own grasps (README): with the
    human database the top 3 reach the people's reference on more objects than by Q.
+5. **Only grasps that can be shown** (``Params.rank_unsound``, fast mode False, and
+   ``Params.ranked_max_penetration_m``, fast mode 2 mm; :func:`split_ranked`).  Ranking every
+   grasp with Q > 0 put, behind the sound ones, grasps with the hand 9-16 mm inside the object
+   (binoculars, duck, bowl) and sound ones 2-3 mm inside (a mug's thumb base): no
+   reach-and-grasp clip can end in such a pose within the animation's 2 mm
+   (:data:`graspmatch.export.animation.MAX_PENETRATION_M`).  While sound grasps no deeper than
+   the bound exist, only those are ranked; else, while sound ones exist, only those; else every
+   grasp with Q > 0 stays ranked (the best effort, as before).  Those left out are listed in the
+   result's ``unranked`` (grasps.json), best Q first: nothing is lost.  The search for more
+   grasps (1. above) counts sound grasps as before.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -116,6 +126,31 @@ def n_distinct_sound(grasps: list[Any], contact_names: list[str]) -> int:
     from graspmatch.fallback import is_sound
 
     return len(distinct([g for g in grasps if is_sound(g, contact_names)]))
+
+
+def split_ranked(
+    ranked: list[Any],
+    sound: Callable[[Any], bool],
+    max_penetration_m: float | None,
+    *,
+    sound_only: bool = True,
+) -> tuple[list[Any], list[Any]]:
+    """The ranked grasps that stay ranked, in their order, and those left out, best Q first
+    (module docstring, 5): the first rule that some grasp meets of (sound and no deeper than
+    ``max_penetration_m`` [m], when given), (sound, when ``sound_only``), decides; when none
+    does, every grasp stays ranked."""
+    rules: list[Callable[[Any], bool]] = []
+    if max_penetration_m is not None:
+        rules.append(lambda g: sound(g) and float(g.max_penetration_m or 0.0) <= max_penetration_m)
+    if sound_only:
+        rules.append(sound)
+    for rule in rules:
+        keep = [bool(rule(g)) for g in ranked]
+        if any(keep):
+            out = [g for g, k in zip(ranked, keep, strict=True) if not k]
+            out.sort(key=lambda g: -(float(g.quality.Q) if g.quality is not None else 0.0))
+            return [g for g, k in zip(ranked, keep, strict=True) if k], out
+    return list(ranked), []
 
 
 def more_ranked(

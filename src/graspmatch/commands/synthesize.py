@@ -159,6 +159,14 @@ def synthesize_cmd(
             f"{len(res.rejected)} grasp(s) screened out with Q = 0 (the contacts cannot hold the task "
             "wrenches; reasons in grasps.json): " + ", ".join(f"{p} x{n}" for p, n in by_pose.items())
         )
+    if res.unranked:
+        deep = res.parameters.get("ranked_max_penetration_m")
+        con.print(
+            f"{len(res.unranked)} grasp(s) with Q > 0 left out of the ranking while better ones exist: not "
+            "sound (fewer than 3 contacts, none on the thumb, or the hand over 5 mm inside)"
+            + (f" or deeper than {1000 * deep:g} mm" if deep is not None else "")
+            + "; listed in grasps.json's unranked"
+        )
     if out is not None:
         con.print(f"wrote {out}/grasps.json and {len(res.grasps)} GLB file(s)")
 

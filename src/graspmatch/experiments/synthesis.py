@@ -71,6 +71,7 @@ class QueryRun:
             after_contact_check, alignments, clusters, clustered.
         grasps: ranked grasps (Q > 0), as in ``grasps.json``.
         rejected: grasps with Q = 0, with ``quality.reason``.
+        unranked: grasps with Q > 0 left out of the ranking (``SynthesisResult.unranked``).
         error: the NoGraspError message when every candidate was pruned, else None.
         result: the SynthesisResult (None when every candidate was pruned).
     """
@@ -85,11 +86,12 @@ class QueryRun:
     rejected: list[dict[str, Any]]
     error: str | None = None
     result: SynthesisResult | None = field(default=None, repr=False)
+    unranked: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def all_grasps(self) -> list[dict[str, Any]]:
-        """Ranked then rejected grasps: every refined cluster representative."""
-        return [*self.grasps, *self.rejected]
+        """Ranked, rejected then unranked grasps: every refined cluster representative."""
+        return [*self.grasps, *self.rejected, *self.unranked]
 
     def n_candidates(self) -> int:
         """Grasp candidates sent to the quality metric (clusters, or alignments if unclustered)."""
@@ -183,6 +185,7 @@ def run_query(
         [g.to_json() for g in res.grasps],
         [g.to_json() for g in res.rejected],
         result=res,
+        unranked=[g.to_json() for g in res.unranked],
     )
 
 

@@ -208,6 +208,17 @@ class ViewerServer:
                     for g in rejected
                 ]
                 gui.add_markdown("\n".join(lines))
+        unranked = data.get("unranked") or []
+        if unranked:
+            with gui.add_folder(f"Left out of the ranking: {len(unranked)}", expand_by_default=False):
+                lines = ["| pose | Q | contacts | inside [mm] |", "|:--|--:|--:|--:|"]
+                lines += [
+                    f"| {g['pose']} c{g.get('cluster')} | {_fmt((g.get('quality') or {}).get('Q'))} | "
+                    f"{g.get('contacts_achieved')}/{g.get('contacts_desired')} | "
+                    f"{1000 * float(g.get('max_penetration_m') or 0.0):.1f} |"
+                    for g in unranked
+                ]
+                gui.add_markdown("\n".join(lines))
 
     def _build_clip_gui(self) -> None:
         """Play / pause, the time slider and loop for the reach-and-grasp clip (when there is one)."""
