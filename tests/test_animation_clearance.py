@@ -20,6 +20,7 @@ from graspmatch.export.animation import (
 )
 from graspmatch.export.skinned import skinned_hand
 from graspmatch.hand.model import HandModel, HandParams
+from helpers import DATA
 
 # Two ranked grasps of the built-in spray bottle (synthesize(None, seed=0), ranks 6 and 9): the
 # fingers nearly straight against the bottle, the thumb in opposition.  The plain plan's relaxed
@@ -153,3 +154,52 @@ def test_extraction_path_alone_brings_the_hand_onto_the_failing_spray_grasps(spr
     assert np.linalg.norm(anim.T_object_hand[n0, :3, 3] - T[:3, 3]) > 2 * animation.EXTRACT_STEP_M
     # the wrist keeps its final orientation along the way
     np.testing.assert_allclose(anim.T_object_hand[:, :3, :3], np.repeat(T[None, :3, :3], 37, axis=0), atol=1e-12)
+
+
+# Two ranked grasps of real scans (synthesize(..., seed=0), 2026-12-22) that the planner used to
+# take more than 2 mm into the object: the Stanford bunny's rank 1 (the hand round its head,
+# wedged: no move along the retreat direction or out of the palm stays clear, it leaves
+# sideways) and the YCB skillet lid's rank 2 (the fingers over the rim: every straight way in
+# to the extraction path's far end that is not from above passes the rim).
+REAL_GRASPS = {
+    "grab_objects/stanfordbunny.stl": (
+        [0.7272182757660894, -0.3482446271807689, 1.6638613982404395, -0.07937678530593859, 1.1337517289582415,
+         0.14906583673985596, 0.5252616606535192, 0.3875112045862248, 0.8959418595812341, -0.1414003817635854,
+         0.6482169423936164, 0.41317731010447795, 0.8671218936295828, -0.22296807690059936, 0.29994916994188553,
+         0.5018450584762919, 0.8726249883679251, -0.8726646194351683, -0.09894251513414533, -0.15116784708706554,
+         1.079715357085483],
+        [[0.431244296038099, 0.14557432422479333, 0.8904136528945972, -0.000636566883606123],
+         [-0.9003685890817822, 0.005987007867517875, 0.43508684136810605, 0.05056521192131805],
+         [0.058006559366035944, -0.9893292029770925, 0.13365241190201324, 0.02747191606416579],
+         [0.0, 0.0, 0.0, 1.0]],
+    ),
+    "ycb/028_skillet_lid.ply": (
+        [1.140285422585, 0.0, 1.144313964844, 0.832228338068, 1.257733556368791, -0.16105435634176407,
+         1.6933967018793568, 1.0295046938085177, 1.0481729416666312, 0.0584765930991429, 1.5456155628643733,
+         1.3962634015954636, 0.65326060213155, 0.15621015889240272, 0.8478864055346305, 1.2156290391558038,
+         -0.3010375368548023, 0.5781967297537215, 0.9599310885968813, 0.2617993877991494, 1.3962634015954636],
+        [[0.33357916488383743, -0.21006355721457462, -0.9190202623913529, -0.025433377439558265],
+         [-0.38409565898365006, -0.920559418208603, 0.07099917110341375, 0.08031476471440549],
+         [-0.8609270965101709, 0.3293078490983742, -0.387763942388759, 0.11181188344320629],
+         [0.0, 0.0, 0.0, 1.0]],
+    ),
+}  # fmt: skip
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason=f"shared real data absent ({DATA})")
+@pytest.mark.parametrize("mesh", sorted(REAL_GRASPS))
+def test_extraction_leaves_wedged_and_rim_grasps_within_the_bound(mesh):
+    from graspmatch.pipeline import resolve_object
+
+    obj = resolve_object(DATA / mesh, units="m")
+    hand = HandModel(HAND)
+    q, T = (np.asarray(x, dtype=float) for x in REAL_GRASPS[mesh])
+    anim = reach_and_grasp(hand, q, T, obj)
+    pen = anim.penetration_per_frame_m
+    assert anim.extracted and len(pen) == 37
+    assert anim.max_penetration_m <= MAX_PENETRATION_M, pen.round(5).tolist()
+    assert anim.start_clearance_m >= MIN_START_CLEARANCE_M
+    np.testing.assert_array_equal(anim.q[-1], q)
+    np.testing.assert_array_equal(anim.T_object_hand[-1], T)
+    k = int(np.argmax(pen))  # the checker's figure is the skin's, vertex by vertex
+    assert _brute_penetration(hand, obj, anim.T_object_hand[k], anim.q[k]) == pytest.approx(pen[k], abs=1e-9)

@@ -231,7 +231,12 @@ def _scored(name: str, Q: float, sound: bool, depth_mm: float) -> SimpleNamespac
 
 
 def test_split_ranked_keeps_the_shallow_sound_grasps_in_order_and_lists_the_rest_by_Q() -> None:
-    ranked = [_scored("a", 5, True, 0.5), _scored("b", 9, True, 3.0), _scored("c", 2, True, 1.9), _scored("d", 30, False, 12)]
+    ranked = [
+        _scored("a", 5, True, 0.5),
+        _scored("b", 9, True, 3.0),
+        _scored("c", 2, True, 1.9),
+        _scored("d", 30, False, 12),
+    ]
     keep, out = split_ranked(ranked, lambda g: g.sound, 2e-3)
     assert [g.name for g in keep] == ["a", "c"]  # the ranking's order, not Q's
     assert [g.name for g in out] == ["d", "b"]  # best Q first

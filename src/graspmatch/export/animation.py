@@ -23,9 +23,12 @@ The approach direction is the palm normal (out of the palm, toward the object): 
 from the back of the hand.  When that path meets the object, the *extraction path* is tried
 (:func:`_extract`): from the grasp the wrist backs out in small steps along the object's retreat
 direction (the negative gradient of the skin's penetration into the distance grid's band with
-respect to the wrist position), each digit opening toward the open hand only as far as it stays
-clear, and the clip plays it in reverse for its last :data:`EXTRACT_KEYS` keys, after a straight
-move in to its far end (:func:`extraction_keyframes`).  Then other straight directions are tried
+respect to the wrist position; when no such step stays clear, a hand wedged round a part leaves
+sideways or along it: the 26 cube-neighbour directions of the hand frame, nearest the retreat
+direction first), each digit opening toward the open hand only as far as it stays clear (each
+step within :data:`EXTRACT_ACCEPT_M`), and the clip plays it in reverse for its last
+:data:`EXTRACT_KEYS` keys, after a straight move in to its far end (:func:`extraction_keyframes`)
+along the first of several ways in (:func:`_ways_in`) that adds no depth.  Then other straight directions are tried
 (toward the object's surface nearest the palm, a blend of the two, the palm normal tilted by
 :data:`TILT_DEG` toward the fingers, the wrist and either side), then the first three with
 ``close_moving``.  The search stops at the first plan within the acceptance bound (below) or once
@@ -64,6 +67,7 @@ the animation shows the grasp.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -99,6 +103,10 @@ N_CLOSE_MOVING_PATHS = 3
 #: per step, as far as it stays within the acceptance bound.
 EXTRACT_STEP_M = 0.003
 EXTRACT_KEYS = 14
+#: The extraction path's steps may go this deep [m] even when the plan's acceptance bound is
+#: tighter (ours): a hand wedged in a grasp (a bunny's ear, an elephant's trunk) often cannot
+#: back out 3 mm without touching 1.25 mm deep; the path still stays within the issue's 2 mm.
+EXTRACT_ACCEPT_M = MAX_PENETRATION_M - 0.25e-3
 #: Planning budget per grasp (ours): the path search stops after this much CPU time [s] (the
 #: extraction path is tried before stopping if it was not yet), keeping the least penetrating
 #: plan found; the straight paths tried before the extraction path.
@@ -790,12 +798,23 @@ def reach_and_grasp(
         tried += 1
         if path is None:
             extracted = True
-            T_path, q_path = _extract(check, hand, Tf, qf, accept)
-            out = T_path[-1, :3, 3] - Tf[:3, 3]
-            direction = -out / np.linalg.norm(out) if np.linalg.norm(out) > 1e-9 else Tf[:3, 1].copy()
-            approach = _clear_approach(check, T_path[-1], direction, qo)
-            keys = extraction_keyframes(hand, T_path, q_path, direction, approach, fps, duration_s)
-            pen = check.penetration(keys[1], keys[2])
+            T_path, q_path = _extract(check, hand, Tf, qf, max(accept, EXTRACT_ACCEPT_M))
+            # the way in to the path's far end (_ways_in): the first that stays within `accept`,
+            # else the one that penetrates least
+            ways = _ways_in(check, Tf, T_path, q_path)
+            way_in = None
+            n0 = round(duration_s * fps) - (len(T_path) - 1)  # the key where the reversed path starts
+            pen_path = check.penetration(T_path[::-1], q_path[::-1])  # the same for every way in
+            for direction in ways:
+                approach = _clear_approach(check, T_path[-1], direction, qo)
+                keys = extraction_keyframes(hand, T_path, q_path, direction, approach, fps, duration_s)
+                pen = np.concatenate([check.penetration(keys[1][:n0], keys[2][:n0]), pen_path])
+                if way_in is None or float(pen.max()) < float(way_in[3].max()):
+                    way_in = (direction, approach, keys, pen)
+                if float(pen.max()) <= max(accept, float(pen_path.max())):  # the way in adds nothing
+                    break
+            assert way_in is not None
+            direction, approach, keys, pen = way_in
             if best is None or float(pen.max()) < best[0]:
                 best = (float(pen.max()), direction, approach, False, {}, keys, pen, True)
                 # how far the digits opened along the way: of each joint's way to the open hand
@@ -864,6 +883,7 @@ def _extract(
     ``accept``.  When no move and no opening does, the path rests there for its remaining keys.
     Played in reverse it brings the hand onto the grasp along the way the grasp lets it out."""
     qo = open_pose(hand)
+    R_final = T_final[:3, :3]
     back_of_hand = -T_final[:3, 1]
     T, q = np.array(T_final, dtype=float), np.array(q_final, dtype=float)
     Ts, qs = [T], [q]
@@ -873,7 +893,10 @@ def _extract(
     for k in range(EXTRACT_KEYS):
         d = check.retreat_direction(T, q)
         cands = [last, back_of_hand] if d is None else [d + last, d, back_of_hand, last]
-        cands = [c / np.linalg.norm(c) for c in cands if np.linalg.norm(c) > 1e-9] + [np.zeros(3)]
+        cands = [c / np.linalg.norm(c) for c in cands if np.linalg.norm(c) > 1e-9]
+        ref = last if d is None else d  # then sideways and along: the neighbours not against it
+        sideways = sorted((R_final @ v for v in _NEIGHBOURS), key=lambda v: -float(v @ ref))
+        cands += [v for v in sideways if float(v @ ref) > -0.2] + [np.zeros(3)]
         dq = (qo - q) / (EXTRACT_KEYS - k)
         qb = np.stack([q + o * dq for o in openings])
         step = None
@@ -904,6 +927,30 @@ def _extract(
         Ts.append(T)
         qs.append(q)
     return np.stack(Ts), np.stack(qs)
+
+
+#: Unit directions toward the 26 neighbours of a cube's centre (faces, edges, corners): the
+#: further moves the extraction path tries, in the hand frame, when none of its first ones does
+#: (ours: a hand round an ear or a handle leaves it sideways or along it, not along the gradient).
+_NEIGHBOURS = tuple(
+    np.array(c, dtype=float) / np.linalg.norm(c) for c in itertools.product((-1, 0, 1), repeat=3) if any(c)
+)
+
+
+def _ways_in(check: _Checker, T_final: FloatArray, T_path: FloatArray, q_path: FloatArray) -> list[FloatArray]:
+    """Directions to move in along to the extraction path's far end, in order: against the
+    whole path's displacement, against its last step (where the hand left the object), against
+    the object's retreat direction there, from the back of the hand, then :data:`_NEIGHBOURS`
+    (hand frame), nearest the first first (the far end is clear of the object, but the straight
+    way to it may pass an edge: a lid's rim)."""
+    R = T_final[:3, :3]
+    out = T_path[-1, :3, 3] - T_final[:3, 3]
+    ways = [out, T_path[-1, :3, 3] - T_path[-2, :3, 3]]
+    r = check.retreat_direction(T_path[-1], q_path[-1])
+    ways += ([] if r is None else [r]) + [-R[:, 1]]
+    ways = [-w / np.linalg.norm(w) for w in ways if np.linalg.norm(w) > 1e-9]
+    ref = ways[0] if ways else R[:, 1]
+    return ways + sorted((R @ v for v in _NEIGHBOURS), key=lambda v: -float(v @ ref))
 
 
 def extraction_keyframes(
