@@ -129,7 +129,7 @@ def test_extraction_path_alone_brings_the_hand_onto_the_failing_spray_grasps(spr
 
     hand = HandModel(HAND)
     q, T = (np.asarray(x, dtype=float) for x in GRASPS[name])
-    monkeypatch.setattr(animation, "PLAN_BUDGET_S", 0.0)
+    monkeypatch.setattr(animation, "PLAN_BUDGET_CHECKS", 0)
     anim = reach_and_grasp(hand, q, T, spray)
     s = anim.summary()
     assert anim.extracted and anim.paths_tried == 1 and anim.budget_exhausted
@@ -188,15 +188,18 @@ REAL_GRASPS = {
 
 @pytest.mark.skipif(not DATA.is_dir(), reason=f"shared real data absent ({DATA})")
 @pytest.mark.parametrize("mesh", sorted(REAL_GRASPS))
-def test_extraction_leaves_wedged_and_rim_grasps_within_the_bound(mesh):
+def test_extraction_leaves_wedged_and_rim_grasps_within_the_bound(mesh, monkeypatch):
+    import graspmatch.export.animation as animation
     from graspmatch.pipeline import resolve_object
+
+    monkeypatch.setattr(animation, "PLAN_BUDGET_CHECKS", 0)  # the extraction path alone
 
     obj = resolve_object(DATA / mesh, units="m")
     hand = HandModel(HAND)
     q, T = (np.asarray(x, dtype=float) for x in REAL_GRASPS[mesh])
     anim = reach_and_grasp(hand, q, T, obj)
     pen = anim.penetration_per_frame_m
-    assert anim.extracted and len(pen) == 37
+    assert anim.extracted and anim.paths_tried == 1 and len(pen) == 37
     assert anim.max_penetration_m <= MAX_PENETRATION_M, pen.round(5).tolist()
     assert anim.start_clearance_m >= MIN_START_CLEARANCE_M
     np.testing.assert_array_equal(anim.q[-1], q)

@@ -158,8 +158,12 @@ def test_results_identical_to_synthesize_one_by_one(done: tuple[Path, list[dict]
         assert sorted(p.name for p in (out / name).iterdir()) == sorted(p.name for p in (tmp_path / name).iterdir())
 
 
-def test_rerun_skips_finished_and_redoes_on_change(done: tuple[Path, list[dict], Path]) -> None:
-    out, first, bad = done
+def test_rerun_skips_finished_and_redoes_on_change(done: tuple[Path, list[dict], Path], tmp_path: Path) -> None:
+    import shutil
+
+    src, first, bad = done  # a copy: the module's folder stays as the other tests expect it
+    out = tmp_path / "out"
+    shutil.copytree(src, out)
     stamp = (out / "mug" / "grasps.json").stat().st_mtime_ns
     rows = graspmatch.batch([OBJECTS[0], OBJECTS[1], bad], out, workers=0, **QUICK)
     assert [r["resumed"] for r in rows] == [True, True, True]
@@ -241,6 +245,12 @@ def test_jobs_above_one_is_refused_with_dask_workers(tmp_path: Path) -> None:
     assert not (tmp_path / "out").exists()
 
 
+def _complete(out: Path) -> set[str]:
+    """The objects whose record and result folder are both written (a batch writes the record
+    first, then moves the folder into place)."""
+    return {p.stem for p in _records(out) if (out / p.stem / "grasps.json").is_file()}
+
+
 def test_sigkill_mid_run_then_resume(tmp_path: Path) -> None:
     out = tmp_path / "out"
     objects = ["builtin:mug", "builtin:phone", "builtin:water_bottle", "builtin:mug"]  # the last is "mug-2"
@@ -249,14 +259,14 @@ def test_sigkill_mid_run_then_resume(tmp_path: Path) -> None:
     proc = subprocess.Popen(cmd, env=_env(), start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     t = time.perf_counter()
     try:
-        while len(_records(out)) < 1:
+        while len(_complete(out)) < 1:
             assert proc.poll() is None, proc.stderr.read().decode()
             assert time.perf_counter() - t < 400, "no object finished in 400 s"
             time.sleep(0.2)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the batch and its Dask workers, at once
         proc.wait(timeout=30)
-    finished = {p.stem for p in _records(out)}
+    finished = _complete(out)
     assert 1 <= len(finished) < len(objects), "kill came too late to test anything"
     stamps = {n: (out / n / "grasps.json").stat().st_mtime_ns for n in finished}
     # only complete folders: every object folder is a complete, loadable result

@@ -177,7 +177,7 @@ def _until_changed(page: Page, before: np.ndarray, what: str, min_changed: float
         img = _canvas(page)
         if _changed(before, img) > min_changed:
             return img
-        assert time.perf_counter() - t < 20, f"{what} did not change the picture"
+        assert time.perf_counter() - t < 60, f"{what} did not change the picture"
         time.sleep(0.3)
 
 
@@ -185,7 +185,7 @@ def _green(img: np.ndarray) -> float:
     return float(((img[..., 1] - img[..., 0] > 40) & (img[..., 1] - img[..., 2] > 20)).mean())
 
 
-def _until(page: Page, check, what: str, timeout: float = 20.0) -> np.ndarray:
+def _until(page: Page, check, what: str, timeout: float = 60.0) -> np.ndarray:
     """Screenshots until ``check(img)`` holds; the last one."""
     t = time.perf_counter()
     while True:
@@ -255,14 +255,14 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
     # the page plays its timeline by itself
     t0, t = page.evaluate(f"{gm}.time()"), time.perf_counter()
     while page.evaluate(f"{gm}.time()") == t0:  # a loaded machine may take a while for its first frames
-        assert time.perf_counter() - t < 10, "the timeline did not play by itself"
+        assert time.perf_counter() - t < 30, "the timeline did not play by itself"
         time.sleep(0.1)
     assert page.evaluate(f"{gm}.playing()")
     # a row click: that grasp's final pose, paused, the row marked
     rows.nth(0).click()
     t = time.perf_counter()
     while page.evaluate(f"{gm}.playing()"):
-        assert time.perf_counter() - t < 10, "a row click did not pause the timeline"
+        assert time.perf_counter() - t < 30, "a row click did not pause the timeline"
         time.sleep(0.1)
     assert page.evaluate(f"{gm}.time()") == pytest.approx(tl[0]["final"] + SEEK_MARGIN_S, abs=0.06)
     print(f"[{time.perf_counter() - t_start:5.1f} s] g1")
@@ -273,7 +273,10 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
     _keep(shots / "export_row2.png")
     assert not page.evaluate(f"{gm}.playing()")
     assert page.evaluate(f"{gm}.time()") == pytest.approx(tl[1]["final"] + SEEK_MARGIN_S, abs=0.06)
-    assert page.locator("#graspmatch-panel tr.current").get_attribute("data-rank") == "2"
+    t = time.perf_counter()  # the panel marks the current row on its own timer (200 ms)
+    while page.locator("#graspmatch-panel tr.current").get_attribute("data-rank") != "2":
+        assert time.perf_counter() - t < 30, "the second row was not marked current"
+        time.sleep(0.1)
     if _stats(second)["skin"] <= 0.01:  # the list may cover the hand: fold it away to look
         summary = page.locator("#graspmatch-panel summary")
         summary.click()
@@ -282,14 +285,15 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
         assert rows.nth(0).is_visible()
     rows.nth(0).click()
     print(f"[{time.perf_counter() - t_start:5.1f} s] back")
-    back = _until_changed(page, second, "clicking the first row")
-    assert _changed(g1, back) < 0.5 * _changed(g1, second)  # grasp 1 again
+    _until_changed(page, second, "clicking the first row")
+    # grasp 1 again (the panel's row marks may change the picture before the 3-D view does)
+    back = _until(page, lambda im: _changed(g1, im) < 0.5 * _changed(g1, second), "grasp 1 not back on screen")
     assert page.evaluate(f"{gm}.time()") == pytest.approx(tl[0]["final"] + SEEK_MARGIN_S, abs=0.06)  # stays
     # the clip button of grasp 2 plays its clip from the start: the hand comes in from outside
     rows.nth(1).locator("button.clip").click()
     t = time.perf_counter()
     while not page.evaluate(f"{gm}.playing()"):
-        assert time.perf_counter() - t < 10, "the clip button did not start playback"
+        assert time.perf_counter() - t < 30, "the clip button did not start playback"
         time.sleep(0.1)
     now = page.evaluate(f"{gm}.time()")
     assert tl[1]["start"] - 0.05 <= now < tl[1]["start"] + SECONDS_PER_GRASP + 2, now

@@ -190,9 +190,9 @@ class Database:
         d = self.root / "cache"
         try:
             d.mkdir(exist_ok=True)
-            probe = d / ".write-test"
-            probe.write_text("")
-            probe.unlink()
+            fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=d)  # its own name: processes share d
+            os.close(fd)
+            os.unlink(probe)
             return d
         except OSError:
             alt = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "graspmatch"

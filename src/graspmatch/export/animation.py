@@ -32,7 +32,8 @@ along the first of several ways in (:func:`_ways_in`) that adds no depth.  Then 
 (toward the object's surface nearest the palm, a blend of the two, the palm normal tilted by
 :data:`TILT_DEG` toward the fingers, the wrist and either side), then the first three with
 ``close_moving``.  The search stops at the first plan within the acceptance bound (below) or once
-it has spent :data:`PLAN_BUDGET_S` of CPU time on the grasp (the extraction path is tried before
+it has checked :data:`PLAN_BUDGET_CHECKS` (key, skin part) pairs for the grasp (about 1.5 s of
+CPU here; a count, so that every machine makes the same plan; the extraction path is tried before
 it stops, if it was not yet), keeping the least penetrating plan; the summary says how many paths
 were tried and whether the budget ran out.
 For each direction the start is moved farther back (up to :data:`MAX_APPROACH_M`) while any of
@@ -55,8 +56,8 @@ group with a sphere that holds it in the key's pose (:class:`_SkinGroups`); a na
 distance grid of the object (:mod:`graspmatch.export.distance_grid`, built once per object) clears
 the spheres that cannot reach the object and bounds the rest vertex by vertex from below; the
 object is queried exactly only where a bound could undercut the deepest point found (branch and
-bound).  Planning costs a few tenths of a second per grasp, at most about PLAN_BUDGET_S plus
-the path in progress and the extraction path (README).  The final grasp pose may
+bound).  Planning costs a few tenths of a second per grasp, at most about the budget's
+:data:`PLAN_BUDGET_CHECKS` plus the path in progress and the extraction path (README).  The final grasp pose may
 itself penetrate (synthesis checks fewer points than the skin has): the summary reports it per
 grasp (``final_penetration_m``) and says so in ``note`` when a key goes deeper than
 :data:`MAX_PENETRATION_M`.
@@ -68,7 +69,6 @@ the animation shows the grasp.
 from __future__ import annotations
 
 import itertools
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -107,10 +107,14 @@ EXTRACT_KEYS = 14
 #: tighter (ours): a hand wedged in a grasp (a bunny's ear, an elephant's trunk) often cannot
 #: back out 3 mm without touching 1.25 mm deep; the path still stays within the issue's 2 mm.
 EXTRACT_ACCEPT_M = MAX_PENETRATION_M - 0.25e-3
-#: Planning budget per grasp (ours): the path search stops after this much CPU time [s] (the
-#: extraction path is tried before stopping if it was not yet), keeping the least penetrating
-#: plan found; the straight paths tried before the extraction path.
-PLAN_BUDGET_S = 1.5
+#: Planning budget per grasp (ours): the path search stops once it has checked this many (key,
+#: skin part) pairs not checked before (the extraction path is tried before stopping if it was
+#: not yet), keeping the least penetrating plan found.  A count of the work, not a time, so that
+#: the plan is the same on every machine and under any load; on the 2026-12-22 machine a pair
+#: costs 0.45-0.95 ms of CPU (median 0.74 ms over 26 grasps of 5 real meshes), so the budget is
+#: about 1.5 s of CPU there.
+PLAN_BUDGET_CHECKS = 2000
+#: The straight paths tried before the extraction path.
 N_STRAIGHT_BEFORE_EXTRACTION = 1
 #: ... and when the grasp itself is deeper than MAX_PENETRATION_M (the bound is then its own depth
 #: + 0.25 mm): the straight paths, which leave such a pose as they found it, are tried first.
@@ -244,7 +248,7 @@ class HandAnimation:
     close_moving: bool = False
     #: The clip's end is the extraction path (:func:`_extract`) played in reverse.
     extracted: bool = False
-    #: Candidate paths checked, and whether the search stopped on :data:`PLAN_BUDGET_S`.
+    #: Candidate paths checked, and whether the search stopped on :data:`PLAN_BUDGET_CHECKS`.
     paths_tried: int = 0
     budget_exhausted: bool = False
 
@@ -520,6 +524,8 @@ class _Checker:
         self._inv_bind = self.skin.inverse_bind
         self.part = _group_parts(self.full)
         self._cache: dict[bytes, float] = {}
+        #: (key, part) pairs checked so far (cache misses): the planner's budget counts these
+        self.checked = 0
 
     def _S(self, T: FloatArray, q: FloatArray) -> FloatArray:
         from graspmatch.export.skinned import joint_transforms_batch
@@ -584,6 +590,7 @@ class _Checker:
                 else:
                     out[fr, pt] = hit
         if want.any():
+            self.checked += int(want.sum())
             out[want] = self._penetration(T, q, want)[want]
             for (fr, pt), key in keys.items():
                 self._cache[key] = float(out[fr, pt])
@@ -734,7 +741,9 @@ def reach_and_grasp(
     qf = np.asarray(q_final, dtype=float)
     Tf = np.asarray(T_object_hand, dtype=float)
     check = _Checker(hand, obj)
-    t_start = time.process_time()  # the budget: after the object's distance grid (once per object)
+    def spent() -> bool:  # the budget (PLAN_BUDGET_CHECKS), counted from here on
+        return check.checked > PLAN_BUDGET_CHECKS
+
 
     def closest(P: FloatArray) -> tuple[FloatArray, FloatArray]:
         r = obj.signed_distance(P)
@@ -780,7 +789,7 @@ def reach_and_grasp(
     default = {d: DIGIT_OPTIONS[0] for d in DIGITS}
     # The candidates in order: the first N_STRAIGHT_BEFORE_EXTRACTION straight paths, the
     # extraction path (None), the rest.  The search stops at the first plan within `accept`, or
-    # once it has spent PLAN_BUDGET_S of CPU time (trying the extraction path first if it has not
+    # once it has spent PLAN_BUDGET_CHECKS (trying the extraction path first if it has not
     # yet), keeping the least penetrating plan.
     n_first = N_STRAIGHT_BEFORE_EXTRACTION if final <= MAX_PENETRATION_M else N_STRAIGHT_BEFORE_EXTRACTION_DEEP
     candidates: list[tuple[FloatArray, float, bool] | None] = [*paths[:n_first], None, *paths[n_first:]]
@@ -789,7 +798,7 @@ def reach_and_grasp(
     extracted, tried, exhausted = False, 0, False
     extract_opening = 0.0
     while candidates:
-        if time.process_time() - t_start > PLAN_BUDGET_S:
+        if spent():
             exhausted = True
             if extracted:
                 break
@@ -830,7 +839,7 @@ def reach_and_grasp(
             if score[0] <= accept:  # else no finger motion can help: the palm follows the wrist
                 for option in DIGIT_OPTIONS[1:]:
                     failing = [d for d in DIGITS if score[digit_parts[d]] > accept]
-                    if not failing or time.process_time() - t_start > PLAN_BUDGET_S:
+                    if not failing or spent():
                         break
                     trial = {**motions, **{d: option for d in failing}}
                     Pd = check.penetration_parts(*plan(path, trial)[1:], parts=[digit_parts[d] for d in failing])

@@ -294,9 +294,10 @@ class ViewerServer:
         if self.play_button is not None:
             self.play_button.label = "pause"
         fps = PLAYBACK_FPS
+        t_play = self.clock()  # read here, not in the thread: time counts from the call
 
         def run() -> None:
-            t0, base = self.clock(), start
+            t0, base = t_play, start
             while self._playing.is_set() and not self._closed.is_set():
                 t = base + (self.clock() - t0)
                 if t >= dur:
@@ -309,9 +310,9 @@ class ViewerServer:
                 self.scene.pose_clip(t)
                 self._set_slider(t)
                 time.sleep(1.0 / fps)
-            self._playing.clear()
-            if self.play_button is not None:
+            if self.play_button is not None:  # the label first: once `playing` is off, all is done
                 self.play_button.label = "play"
+            self._playing.clear()
 
         self._player = threading.Thread(target=run, name="graspmatch-clip", daemon=True)
         self._player.start()
