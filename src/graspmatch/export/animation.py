@@ -741,9 +741,9 @@ def reach_and_grasp(
     qf = np.asarray(q_final, dtype=float)
     Tf = np.asarray(T_object_hand, dtype=float)
     check = _Checker(hand, obj)
+
     def spent() -> bool:  # the budget (PLAN_BUDGET_CHECKS), counted from here on
         return check.checked > PLAN_BUDGET_CHECKS
-
 
     def closest(P: FloatArray) -> tuple[FloatArray, FloatArray]:
         r = obj.signed_distance(P)
