@@ -5,7 +5,10 @@ Runs :func:`graspmatch.pipeline.synthesize` for seeds 0..N-1 on real YCB scans f
 first ``--poses`` by E^w) and the valid alignments per candidate pose; then the three figures the
 issue names:
 
-* **Q ratio**: the worst seed's best Q over the best seed's (target >= 0.7);
+* **Q ratio**: the worst seed's best Q (its rank-1 grasp's) over the best seed's (target >= 0.7);
+  beside it, for information, the same ratio of each seed's largest Q over its ranked grasps
+  (fast mode's rank 1 is chosen by the record's turn against gravity, not by Q: that ratio is
+  the search's own spread, without the ranking's choice);
 * **same candidates**: seeds whose candidate poses (as a set) are the modal set (target >= 9/10);
 * **same best pose**: seeds whose best grasp's pose is the modal one, or whose hand placement (wrist
   pose ``T_object_hand``) is within 1 cm and 15 deg of the modal placement (target >= 8/10).  The
@@ -63,6 +66,7 @@ def run_one(scan: str, seed: int, mode: str, poses: int) -> dict[str, Any]:
             "scan": scan,
             "seed": seed,
             "Q": 0.0,
+            "Q_top": 0.0,
             "pose": None,
             "T": None,
             "candidates": [c["pose"] for c in cands if not c.get("extra")],
@@ -75,6 +79,7 @@ def run_one(scan: str, seed: int, mode: str, poses: int) -> dict[str, Any]:
         "scan": scan,
         "seed": seed,
         "Q": float(best["quality"]["Q"]) if best else 0.0,
+        "Q_top": max((float(_plain(g)["quality"]["Q"]) for g in r.grasps), default=0.0),
         "pose": best["pose"] if best else None,
         "T": np.asarray(best["T_object_hand"]) if best else None,
         "candidates": [c["pose"] for c in r.candidates if not c["extra"]],
@@ -102,6 +107,8 @@ def figures(runs: list[dict[str, Any]]) -> dict[str, Any]:
     qs = [r["Q"] for r in runs]
     qmax = max(qs)
     q_ratio = min(qs) / qmax if qmax > 0 else 0.0
+    tops = [r.get("Q_top", r["Q"]) for r in runs]
+    top_ratio = min(tops) / max(tops) if max(tops) > 0 else 0.0
     sets = Counter(frozenset(r["candidates"]) for r in runs)
     modal_set, n_same_set = sets.most_common(1)[0]
     poses = Counter(r["pose"] for r in runs)
@@ -127,6 +134,7 @@ def figures(runs: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "n": n,
         "q_ratio": q_ratio,
+        "top_ratio": top_ratio,
         "q_min": min(qs),
         "q_max": qmax,
         "same_set": n_same_set,
@@ -174,18 +182,22 @@ def main() -> None:
         f = figures(runs)
         summary.append((s, f))
         print(
-            f"Q ratio {f['q_ratio']:.2f} (min {f['q_min']:.2f}, max {f['q_max']:.2f}); same candidates "
+            f"Q ratio {f['q_ratio']:.2f} (min {f['q_min']:.2f}, max {f['q_max']:.2f}; largest Q ratio "
+            f"{f['top_ratio']:.2f}); same candidates "
             f"{f['same_set']}/{f['n']}; same best pose/placement {f['same_pose']}/{f['n']} "
             f"(modal {f['modal_pose']})"
         )
     n = args.seeds
     print(
-        f"\n| scan | Q ratio (>= 0.7) | same candidates (>= {math.ceil(0.9 * n)}/{n}) | "
+        f"\n| scan | Q ratio (>= 0.7) | largest-Q ratio | same candidates (>= {math.ceil(0.9 * n)}/{n}) | "
         f"same best pose (>= {math.ceil(0.8 * n)}/{n}) |"
     )
-    print("|---|---|---|---|")
+    print("|---|---|---|---|---|")
     for s, f in summary:
-        print(f"| {s} | {f['q_ratio']:.2f} | {f['same_set']}/{n} | {f['same_pose']}/{n} ({f['modal_pose']}) |")
+        print(
+            f"| {s} | {f['q_ratio']:.2f} | {f['top_ratio']:.2f} | {f['same_set']}/{n} | "
+            f"{f['same_pose']}/{n} ({f['modal_pose']}) |"
+        )
     ok = [f["q_ratio"] >= 0.7 and f["same_set"] >= 0.9 * n and f["same_pose"] >= 0.8 * n for _, f in summary]
     print(f"\nscans meeting all three: {sum(ok)}/{len(ok)}")
 
