@@ -213,6 +213,28 @@ def test_cache_reused_then_rebuilt_on_change(tmp_path, monkeypatch):
     assert not list((root / "cache").glob("*.tmp"))
 
 
+def test_cache_of_the_per_pose_layout_is_read_and_rewritten_packed(tmp_path, monkeypatch):
+    root = _make_small_db(tmp_path / "db")
+    first = load_database(root).pose_features()
+    (cache,) = (root / "cache").glob("match-*.npz")
+    with np.load(cache) as z:
+        assert set(z.files) == {"values", "weights", "epsilon", "offsets"}  # a few arrays for all poses
+    # the layout of earlier versions: three arrays per pose
+    arrays = {}
+    for i, f in enumerate(first):
+        arrays[f"v{i}"], arrays[f"w{i}"], arrays[f"e{i}"] = f.values, f.weights, np.float64(f.epsilon)
+    np.savez(cache, **arrays)
+    monkeypatch.setattr(store, "compute_pose_features", lambda *a, **k: pytest.fail("the cache was not read"))
+    again = load_database(root).pose_features()
+    for a, b in zip(first, again, strict=True):
+        np.testing.assert_array_equal(a.values, b.values)
+        np.testing.assert_array_equal(a.weights, b.weights)
+        assert a.epsilon == b.epsilon
+    with np.load(cache) as z:
+        assert "offsets" in z.files  # rewritten packed
+    assert not list((root / "cache").glob("*.tmp"))
+
+
 def test_cache_write_is_atomic(tmp_path, monkeypatch):
     root = _make_small_db(tmp_path / "db", names=("baseball", "phone", "mug"))
     db = load_database(root)
@@ -240,7 +262,7 @@ def test_corrupt_cache_is_rebuilt(tmp_path):
     again = db.pose_features()
     np.testing.assert_allclose(again[1].weights, good[1].weights)
     with np.load(cache) as z:
-        assert "w0" in z
+        assert "offsets" in z and "weights" in z  # rewritten, a valid cache again
 
 
 # ----------------------------------------------------------------------------- db add

@@ -16,6 +16,7 @@ package) keeps its cache under ``~/.cache/graspmatch`` instead.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -213,24 +214,55 @@ class Database:
         cache = self.cache_path(params)
         if cache.exists():
             try:
-                with np.load(cache) as z:
-                    return [PoseFeatures(z[f"v{i}"], z[f"w{i}"], float(z[f"e{i}"])) for i in range(len(self.records))]
+                feats, packed = _read_pose_features(cache, len(self.records))
+                if not packed:  # a cache of the one-array-per-pose layout: rewrite it packed
+                    with contextlib.suppress(OSError):
+                        _write_pose_features(cache, feats)
+                return feats
             except (OSError, KeyError, ValueError):
                 pass  # corrupt or stale: rebuild
         feats = compute_pose_features(self, params, progress=progress)
-        arrays: dict[str, Any] = {}  # Any: numpy's savez stub would match the values to allow_pickle
-        for i, f in enumerate(feats):
-            arrays[f"v{i}"], arrays[f"w{i}"], arrays[f"e{i}"] = f.values, f.weights, np.float64(f.epsilon)
-        fd, tmp = tempfile.mkstemp(dir=cache.parent, suffix=".npz.tmp")
-        os.close(fd)
-        try:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, **arrays)
-            os.replace(tmp, cache)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        _write_pose_features(cache, feats)
         return feats
+
+
+def _read_pose_features(cache: Path, n: int) -> tuple[list[PoseFeatures], bool]:
+    """The poses' features from a cache file, and whether it was in the packed layout (a few
+    arrays for all poses; reading 3 arrays per pose of a 289-pose database took 0.29 s, most of a
+    match query) rather than one array per pose and field (still read)."""
+    with np.load(cache) as z:
+        if "offsets" in z.files:
+            off = z["offsets"]
+            if len(off) != n + 1:
+                raise ValueError(f"{cache}: {len(off) - 1} poses, expected {n}")
+            V, W, E = z["values"], z["weights"], z["epsilon"]
+            return [PoseFeatures(V[off[i] : off[i + 1]], W[off[i] : off[i + 1]], float(E[i])) for i in range(n)], True
+        return [PoseFeatures(z[f"v{i}"], z[f"w{i}"], float(z[f"e{i}"])) for i in range(n)], False
+
+
+def _write_pose_features(cache: Path, feats: list[PoseFeatures]) -> None:
+    """Write the packed layout (:func:`_read_pose_features`) atomically (a temporary file, then
+    a rename: a reader never sees half a cache)."""
+    sizes = [len(f.values) for f in feats]
+    arrays = {
+        "values": np.concatenate([np.asarray(f.values, dtype=np.float64).reshape(-1, 3) for f in feats])
+        if feats
+        else np.zeros((0, 3)),
+        "weights": np.concatenate([np.asarray(f.weights, dtype=np.float64).reshape(-1) for f in feats])
+        if feats
+        else np.zeros(0),
+        "epsilon": np.array([f.epsilon for f in feats], dtype=np.float64),
+        "offsets": np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
+    }
+    fd, tmp = tempfile.mkstemp(dir=cache.parent, suffix=".npz.tmp")
+    os.close(fd)
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, cache)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def record_features(record: GraspRecord) -> FeatureSet:
