@@ -449,3 +449,19 @@ def test_held_and_not_held_are_shown(result_dir: Path, tmp_path: Path) -> None:
     text = export_html(d, tmp_path / "sim.html").read_text(encoding="utf-8")
     panel = re.search(r'<div id="graspmatch-panel">.*?</div>', text, re.S).group(0)
     assert "held (dirs)" in panel and ">held 6/6<" in panel and ">not held 2/6<" in panel
+
+
+def test_grasps_left_out_of_the_ranking_are_listed(result_dir: Path, tmp_path: Path) -> None:
+    d = _copy(result_dir, tmp_path / "r")
+    data = json.loads((d / "grasps.json").read_text())
+    deep = {**data["grasps"][0], "rank": None, "max_penetration_m": 0.0123}
+    deep.pop("glb", None)
+    data["unranked"] = [deep]
+    (d / "grasps.json").write_text(json.dumps(data))
+    with ViewerServer(d) as s:
+        assert s.unranked_md is not None
+        text = s.unranked_md.content
+        assert deep["pose"] in text and "12.3" in text  # pose and depth [mm]
+        assert set(s.buttons) == {g["rank"] for g in data["grasps"]}  # not among the ranked buttons
+    with ViewerServer(result_dir) as s:
+        assert s.unranked_md is None

@@ -209,6 +209,7 @@ class ViewerServer:
                 ]
                 gui.add_markdown("\n".join(lines))
         unranked = data.get("unranked") or []
+        self.unranked_md = None  # the table of grasps left out of the ranking (grasps.json's unranked)
         if unranked:
             with gui.add_folder(f"Left out of the ranking: {len(unranked)}", expand_by_default=False):
                 lines = ["| pose | Q | contacts | inside [mm] |", "|:--|--:|--:|--:|"]
@@ -218,7 +219,7 @@ class ViewerServer:
                     f"{1000 * float(g.get('max_penetration_m') or 0.0):.1f} |"
                     for g in unranked
                 ]
-                gui.add_markdown("\n".join(lines))
+                self.unranked_md = gui.add_markdown("\n".join(lines))
 
     def _build_clip_gui(self) -> None:
         """Play / pause, the time slider and loop for the reach-and-grasp clip (when there is one)."""
