@@ -67,9 +67,10 @@ def _visible_at(rec: dict, t: float) -> dict[str, bool]:
     return vis
 
 
-def _get(url: str) -> tuple[int, str, bytes]:
+def _get(url: str, timeout: float = 60.0) -> tuple[int, str, bytes]:
+    """One GET (a loaded machine may be slow to answer: up to ``timeout`` s)."""
     try:
-        with urllib.request.urlopen(url, timeout=10) as r:
+        with urllib.request.urlopen(url, timeout=timeout) as r:
             return r.status, r.headers.get("Content-Type", ""), r.read()
     except urllib.error.HTTPError as e:
         return e.code, "", b""
@@ -270,7 +271,14 @@ def test_cli_serves_on_a_printed_free_port(result_dir: Path) -> None:
         [*CLI, "view", str(result_dir), "--no-browser"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     try:
-        line = proc.stdout.readline()
+        import threading
+
+        first: list[str] = []  # the first line, read in a thread so that a silent CLI cannot hang the test
+        reader = threading.Thread(target=lambda: first.append(proc.stdout.readline()), daemon=True)
+        reader.start()
+        reader.join(timeout=120)
+        assert first, "the CLI printed nothing in 120 s"
+        line = first[0]
         m = re.search(r"(http://127\.0\.0\.1:(\d+)/)", line)
         assert m, f"no URL printed: {line!r} {proc.stderr.read() if proc.poll() is not None else ''}"
         status, ctype, _ = _get(m.group(1))
