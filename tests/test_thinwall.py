@@ -186,3 +186,29 @@ def test_pierce_check_with_grid_bounds_gives_the_exact_answers(closed_grasp, mak
     np.testing.assert_array_equal(bounded, exact)
     assert 0 < exact.sum() < len(Ts)  # some poses pierce, some do not: the comparison means something
     assert sum(calls) < 0.8 * n_exact
+
+
+@pytest.mark.parametrize("make", [solid_cylinder, lambda: cup(0.030)], ids=["cylinder", "cup-2mm-wall"])
+def test_bound_certified_segments_hold_no_point_inside(make):
+    """A piece of axis that the grid's lower bounds certify (ends and cut points outside, each
+    sub-piece covered by its ends' balls) has no point inside the object: checked at 64 points
+    along each; and the certificate fires where the ends' bounds alone cannot certify."""
+    from graspmatch.export.distance_grid import DistanceGrid
+    from graspmatch.thinwall import _bound_certified
+
+    obj = make()
+    grid = DistanceGrid(obj)
+    rng = np.random.default_rng(11)
+    S, N = trimesh.sample.sample_surface(obj.mesh, 4000, seed=12)
+    face_n = obj.mesh.face_normals[N]
+    A = S + face_n * rng.uniform(0.002, 0.012, (len(S), 1)) + rng.normal(0.0, 0.002, S.shape)
+    B = A + rng.normal(0.0, 1.0, S.shape) * (0.01 / np.sqrt(3.0))  # pieces of about 1 cm
+    lo_a, lo_b = grid.bounds(A)[0], grid.bounds(B)[0]
+    out = (lo_a > 0) & (lo_b > 0)
+    A, B, lo_a, lo_b = A[out], B[out], lo_a[out], lo_b[out]
+    ok = _bound_certified(A, B, lo_a, lo_b, grid.bounds)
+    ends_alone = lo_a + lo_b >= np.linalg.norm(B - A, axis=1)
+    assert (ok & ~ends_alone).sum() > 20  # the cut point certifies what the ends could not
+    t = np.linspace(0.0, 1.0, 64)
+    X = (A[ok, None, :] + t[None, :, None] * (B - A)[ok, None, :]).reshape(-1, 3)
+    assert (obj.signed_distance(X).distance > 0.0).all()

@@ -398,6 +398,29 @@ def _lazy_distance(X: FloatArray, distance: Distance, bounds: Bounds | None) -> 
     return d, q
 
 
+#: A piece of axis with both ends outside that the ends' bounds cannot certify is cut into this
+#: many sub-pieces, and certified when the bounds at their ends can (ours, :func:`_bound_certified`).
+CERTIFY_SPLITS = 2
+
+
+def _bound_certified(
+    A: FloatArray, B: FloatArray, lo_a: FloatArray, lo_b: FloatArray, bounds: Bounds, splits: int = CERTIFY_SPLITS
+) -> NDArray[np.bool_]:
+    """(m,) True where the segment from A (m, 3) to B (m, 3), whose ends are outside with lower
+    bounds (or exact distances) ``lo_a``, ``lo_b`` (m,), is certified to lie outside the object by
+    lower bounds alone: cut into ``splits`` equal sub-pieces, every cut point's lower bound is
+    positive and each sub-piece is shorter than its ends' lower bounds together (the balls of
+    those radii hold no surface, so they cover the sub-piece with no material; both with
+    :data:`BOUND_SLACK_M` to spare).  A certified segment holds no point inside, so the exact
+    test (which looks for one at midpoints) answers "clear" on it too."""
+    t = np.arange(1, splits) / splits
+    S = A[:, None, :] + t[None, :, None] * (B - A)[:, None, :]  # (m, splits - 1, 3): the cut points
+    inner = np.asarray(bounds(S.reshape(-1, 3))[0], dtype=np.float64).reshape(len(A), splits - 1)
+    lo = np.concatenate([lo_a[:, None], inner, lo_b[:, None]], axis=1)
+    sub = np.linalg.norm(B - A, axis=1) / splits
+    return (inner > BOUND_SLACK_M).all(axis=1) & (lo[:, :-1] + lo[:, 1:] >= sub[:, None] + BOUND_SLACK_M).all(axis=1)
+
+
 def pierces(
     P: FloatArray,
     skeleton: PierceSkeleton,
@@ -421,8 +444,10 @@ def pierces(
             axis cutting a thick body's edge is left to the collision check and the refinement.
         bounds: sound bounds of ``distance`` (a closed mesh's distance grid): a point's sign and
             a piece's certificate come from them where they decide with :data:`BOUND_SLACK_M`
-            to spare, and from ``distance`` elsewhere, so the answers are those of the test
-            with exact distances everywhere, for far fewer queries.
+            to spare (a piece the ends' bounds cannot certify is tried again cut at its
+            midpoint, :func:`_bound_certified`, before its ends are queried), and from
+            ``distance`` elsewhere, so the answers are those of the test with exact distances
+            everywhere, for far fewer queries.
 
     Returns:
         (n,) True where some link pierces, and (n,) the largest link radius at a piercing [m]
@@ -452,10 +477,16 @@ def pierces(
         depth = np.maximum(depth, np.where(hit, rad[ch][None, :], 0.0).max(axis=1, initial=0.0))
     # pieces with both ends outside: certify, halve the uncertain ones
     e = skeleton.edges
+    cleared = np.zeros((n, len(e)), dtype=bool)  # pieces the bounds certify between their ends
     if not known.all():  # the ends of pieces the bounds cannot certify: exact, each point once
         L0 = np.linalg.norm(P[:, e[:, 1]] - P[:, e[:, 0]], axis=2)
         da, db = d[:, e[:, 0]], d[:, e[:, 1]]
         lazy = (da > 0.0) & (db > 0.0) & (da + db < L0 + BOUND_SLACK_M) & ~out[:, None]
+        if bounds is not None and lazy.any():  # first the bounds at points between the ends
+            ii, jj = np.nonzero(lazy)
+            ok = _bound_certified(P[ii, e[jj, 0]], P[ii, e[jj, 1]], da[ii, jj], db[ii, jj], bounds)
+            cleared[ii[ok], jj[ok]] = True
+            lazy &= ~cleared
         need = np.zeros((n, k), dtype=bool)
         ii, jj = np.nonzero(lazy)
         need[ii, e[jj, 0]] = True
@@ -470,6 +501,10 @@ def pierces(
     dA, dB = d[:, e[:, 0]].ravel(), d[:, e[:, 1]].ravel()
     kA, kB = known[:, e[:, 0]].ravel(), known[:, e[:, 1]].ravel()
     r_e = np.tile(np.minimum(rad[e[:, 0]], rad[e[:, 1]]), n)
+    if cleared.any():  # certified clear: no point inside, nothing to look for
+        keep = ~cleared.ravel()
+        pose, A, B, dA, dB = pose[keep], A[keep], B[keep], dA[keep], dB[keep]
+        kA, kB, r_e = kA[keep], kB[keep], r_e[keep]
     for _ in range(levels):
         L = np.linalg.norm(B - A, axis=1)
         unsure = (dA > 0.0) & (dB > 0.0) & (dA + dB < L) & ~out[pose]
