@@ -243,16 +243,11 @@ def _read_pose_features(cache: Path, n: int) -> tuple[list[PoseFeatures], bool]:
 def _write_pose_features(cache: Path, feats: list[PoseFeatures]) -> None:
     """Write the packed layout (:func:`_read_pose_features`) atomically (a temporary file, then
     a rename: a reader never sees half a cache)."""
-    sizes = [len(f.values) for f in feats]
-    arrays = {
-        "values": np.concatenate([np.asarray(f.values, dtype=np.float64).reshape(-1, 3) for f in feats])
-        if feats
-        else np.zeros((0, 3)),
-        "weights": np.concatenate([np.asarray(f.weights, dtype=np.float64).reshape(-1) for f in feats])
-        if feats
-        else np.zeros(0),
+    arrays = {  # a leading empty block each, so that a database of no poses writes too
+        "values": np.concatenate([np.zeros((0, 3)), *(np.reshape(f.values, (-1, 3)) for f in feats)]),
+        "weights": np.concatenate([np.zeros(0), *(np.reshape(f.weights, -1) for f in feats)]),
         "epsilon": np.array([f.epsilon for f in feats], dtype=np.float64),
-        "offsets": np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
+        "offsets": np.cumsum([0, *(len(f.values) for f in feats)]).astype(np.int64),
     }
     fd, tmp = tempfile.mkstemp(dir=cache.parent, suffix=".npz.tmp")
     os.close(fd)

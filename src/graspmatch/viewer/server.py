@@ -131,6 +131,16 @@ def grasp_details(g: dict[str, Any]) -> str:
     return "\n".join(rows)
 
 
+def _reason(g: dict[str, Any]) -> list[str]:
+    """A screened-out grasp's cell: why its Q is 0."""
+    return [(g.get("quality") or {}).get("reason") or ""]
+
+
+def _q_depth(g: dict[str, Any]) -> list[str]:
+    """An unranked grasp's cells: its Q and how deep the hand is inside [mm]."""
+    return [_fmt((g.get("quality") or {}).get("Q")), f"{1000 * float(g.get('max_penetration_m') or 0.0):.1f}"]
+
+
 class ViewerServer:
     """The viewer for one result folder, served on 127.0.0.1 by viser.
 
@@ -198,28 +208,29 @@ class ViewerServer:
                 b.on_click(lambda _e, r=int(g["rank"]): self.show(r))
                 self.buttons[int(g["rank"])] = b
         self.details = gui.add_markdown(grasp_details(self.scene.grasp(self.scene.ranks[0])))
-        rejected = data.get("rejected") or []
-        if rejected:
-            with gui.add_folder(f"Screened out (Q = 0): {len(rejected)}", expand_by_default=False):
-                lines = ["| pose | contacts | reason |", "|:--|--:|:--|"]
-                lines += [
-                    f"| {g['pose']} c{g.get('cluster')} | {g.get('contacts_achieved')}/"
-                    f"{g.get('contacts_desired')} | {(g.get('quality') or {}).get('reason') or ''} |"
-                    for g in rejected
-                ]
-                gui.add_markdown("\n".join(lines))
-        unranked = data.get("unranked") or []
-        self.unranked_md = None  # the table of grasps left out of the ranking (grasps.json's unranked)
-        if unranked:
-            with gui.add_folder(f"Left out of the ranking: {len(unranked)}", expand_by_default=False):
-                lines = ["| pose | Q | contacts | inside [mm] |", "|:--|--:|--:|--:|"]
-                lines += [
-                    f"| {g['pose']} c{g.get('cluster')} | {_fmt((g.get('quality') or {}).get('Q'))} | "
-                    f"{g.get('contacts_achieved')}/{g.get('contacts_desired')} | "
-                    f"{1000 * float(g.get('max_penetration_m') or 0.0):.1f} |"
-                    for g in unranked
-                ]
-                self.unranked_md = gui.add_markdown("\n".join(lines))
+        # grasps that are not ranked, each in a folded table: what says why they are not
+        self._grasp_table(gui, "Screened out (Q = 0): {n}", data.get("rejected"), [("reason", ":--")], _reason)
+        self.unranked_md = self._grasp_table(  # grasps.json's unranked (None when there are none)
+            gui, "Left out of the ranking: {n}", data.get("unranked"), [("Q", "--:"), ("inside [mm]", "--:")], _q_depth
+        )
+
+    @staticmethod
+    def _grasp_table(gui: Any, title: str, grasps: Any, columns: list[tuple[str, str]], cells: Any) -> Any:
+        """A folded Markdown table of ``grasps`` (``title`` with ``{n}``: their number): pose and
+        cluster, contacts, then ``columns`` ((header, Markdown alignment)) filled by ``cells(g)``;
+        its handle, or None when there are no grasps."""
+        if not grasps:
+            return None
+        with gui.add_folder(title.format(n=len(grasps)), expand_by_default=False):
+            head = " | ".join(["pose", "contacts", *(c for c, _ in columns)])
+            lines = [f"| {head} |", "|:--|--:|" + "".join(f"{a}|" for _, a in columns)]
+            lines += [
+                f"| {g['pose']} c{g.get('cluster')} | {g.get('contacts_achieved')}/{g.get('contacts_desired')} | "
+                + " | ".join(cells(g))
+                + " |"
+                for g in grasps
+            ]
+            return gui.add_markdown("\n".join(lines))
 
     def _build_clip_gui(self) -> None:
         """Play / pause, the time slider and loop for the reach-and-grasp clip (when there is one)."""
