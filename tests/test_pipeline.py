@@ -271,3 +271,20 @@ def test_settle_leaves_every_cluster_grasp_no_deeper():
         elif pb < pa:  # settled: as sound as before, Q > 0
             assert b[k].quality.Q > 0
             assert is_sound(b[k], on.hand.contact_names) or not is_sound(a[k], off.hand.contact_names)
+
+
+def test_outputs_do_not_depend_on_the_number_of_writers(spray, tmp_path):
+    """The GLBs (animated) and grasps.json are the same byte for byte with 1 and 2 writer
+    processes: the animation planner's budget counts checks, never time."""
+    spray2 = type(spray)(**{**spray.__dict__, "grasps": spray.grasps[:3]})
+    one, two = tmp_path / "one", tmp_path / "two"
+    files1 = write_outputs(spray2, one, animation=True, jobs=1)
+    files2 = write_outputs(spray2, two, animation=True, jobs=2)
+    assert [p.name for p in files1] == [p.name for p in files2] == ["grasps.json"] + [
+        f"grasp_{i:02d}.glb" for i in range(1, 4)
+    ]
+    for a, b in zip(files1, files2, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    data = json.loads((two / "grasps.json").read_text())
+    assert [g["glb"] for g in data["grasps"]] == ["grasp_01.glb", "grasp_02.glb", "grasp_03.glb"]
+    assert all(g["animation"]["within_bound"] for g in data["grasps"])

@@ -311,3 +311,35 @@ def test_settle_clears_what_one_refinement_leaves() -> None:
     assert np.abs(last.contact_distance_after).max() < 0.002  # the pads stay on the surface
     assert in_limits(last.q)
     assert np.linalg.norm(last.T_object_hand[:3, 3] - first.T_object_hand[:3, 3]) < 0.03
+
+
+def test_distance_bounds_spare_queries_and_change_nothing() -> None:
+    """With a closed object's distance grid, the start's look at the skin queries only the samples
+    the grid cannot clear, and the refinement ends exactly where it ends without the grid."""
+    import trimesh
+
+    from graspmatch.export.distance_grid import distance_grid
+    from graspmatch.objects import object_from_mesh
+
+    T_cyl = make_T(T_OH[:3, :3], apply_T(T_OH, AXIS_POINT_HAND))  # the cylinder's axis is T's z
+    obj = object_from_mesh(trimesh.creation.cylinder(radius=0.024, height=0.3, sections=64, transform=T_cyl))
+    assert obj.watertight
+    counted: list[int] = []
+
+    def sdf(p: np.ndarray):
+        counted.append(len(p))
+        return obj.distance_arrays(p)
+
+    q0 = curl(1.1, 1.3, 0.7)
+    plain = refine_grasp(HAND, q0, T_OH, PADS, sdf, link_collision=True)
+    n_plain = sum(counted)
+    counted.clear()
+    bounded = refine_grasp(
+        HAND, q0, T_OH, PADS, sdf, link_collision=True, distance_bounds=distance_grid(obj).bounds
+    )
+    np.testing.assert_array_equal(bounded.q, plain.q)
+    np.testing.assert_array_equal(bounded.T_object_hand, plain.T_object_hand)
+    assert bounded.iterations == plain.iterations
+    assert bounded.max_penetration_m == plain.max_penetration_m
+    assert bounded.max_penetration_before_m == plain.max_penetration_before_m
+    assert sum(counted) < n_plain

@@ -54,6 +54,9 @@ class SynthesisResult:
     #: grasps with Q > 0 left out of the ranking while better ones exist (not sound, or deeper
     #: than ``Params.ranked_max_penetration_m``; fast mode), best Q first
     unranked: list[Grasp] = field(default_factory=list)
+    #: the object synthesis ran on (its ``mesh`` is ``mesh``), so that :func:`write_outputs`
+    #: reuses its distance tree and grid; None: rebuilt from ``mesh``
+    graspable: GraspObject | None = field(default=None, repr=False, compare=False)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -345,7 +348,7 @@ def synthesize(
     notes = synthesis_warnings(task_obj.wrenches, params.mu, [_Q(g) for g in ranked])
     result = SynthesisResult(
         obj_ref.model_dump(mode="json"), ranked, rejected, candidates, parameters, seconds, obj.mesh, hand, notes,
-        unranked=unranked,
+        unranked=unranked, graspable=obj,
     )  # fmt: skip
     if simulate or rank == "sim":
         from graspmatch.simulate import simulate_result
@@ -434,6 +437,10 @@ def _map_poses(ctx: _PoseContext, items: list[Any], n_jobs: int) -> Any:
     ctx.obj.signed_distance(np.zeros((1, 3)))  # build the distance tree once, before forking
     if ctx.params.search == "indexed":  # and the fast search's sorted hub rows
         ctx.index.hub_rows(ctx.params.seed, ctx.params.align_max_hubs)
+    if ctx.params.link_collision and getattr(ctx.obj, "watertight", False):  # and the distance grid
+        from graspmatch.export.distance_grid import distance_grid
+
+        distance_grid(ctx.obj)
     _CTX = ctx
     try:
         with mp.get_context("fork").Pool(n_jobs) as pool:
@@ -646,20 +653,91 @@ def _keeps_soundness(g: Grasp, than: Grasp, contact_names: list[str]) -> bool:
     return g.contacts_achieved >= min(than.contacts_achieved, SOUND_MIN_CONTACTS)
 
 
+@dataclass(eq=False)
+class _OutputContext:
+    """What writing every ranked grasp's GLB reads (shared by the forked workers)."""
+
+    result: SynthesisResult
+    folder: Path
+    obj: GraspObject | None
+    hand_geometry: str
+
+
+_OUT: _OutputContext | None = None  # the context the forked writers inherit
+
+
+def _grasp_output(ctx: _OutputContext, i: int) -> tuple[str, dict[str, Any]]:
+    """Plan (when animated) and write the ``i``-th ranked grasp's GLB (1-based): (its file name,
+    the fields it adds to the grasp's JSON)."""
+    from graspmatch.export.animation import reach_and_grasp
+    from graspmatch.export.gltf import write_grasp_glb
+    from graspmatch.export.openxr import openxr_joints
+
+    res = ctx.result
+    g = res.grasps[i - 1]
+    anim = reach_and_grasp(res.hand, g.q, g.T, ctx.obj) if ctx.obj is not None else None
+    p = write_grasp_glb(
+        ctx.folder / f"grasp_{i:02d}.glb",
+        res.mesh,
+        res.hand,
+        g.q,
+        g.T,
+        g.contact_positions,
+        contact_names=[c.name for c in g.touching()],
+        hand_geometry=ctx.hand_geometry,  # type: ignore[arg-type]
+        animation=anim,
+    )
+    extra: dict[str, Any] = {"openxr": openxr_joints(res.hand, g.q, g.T)}
+    if anim is not None:
+        extra["animation"] = anim.summary()
+    return p.name, extra
+
+
+def _grasp_output_work(i: int) -> tuple[str, dict[str, Any]]:
+    assert _OUT is not None
+    return _grasp_output(_OUT, i)
+
+
+def _map_outputs(ctx: _OutputContext, n_jobs: int) -> list[tuple[str, dict[str, Any]]]:
+    """:func:`_grasp_output` of every ranked grasp, in order, in ``n_jobs`` forked processes (in
+    this process when 1, from a daemonic worker, or where fork is unavailable)."""
+    import multiprocessing as mp
+
+    items = list(range(1, len(ctx.result.grasps) + 1))
+    forkable = "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
+    if n_jobs <= 1 or len(items) <= 1 or not forkable:
+        return [_grasp_output(ctx, i) for i in items]
+    global _OUT
+    if ctx.obj is not None:  # the distance tree and grid once, before forking
+        from graspmatch.export.distance_grid import distance_grid
+
+        ctx.obj.signed_distance(np.zeros((1, 3)))
+        distance_grid(ctx.obj)
+    _OUT = ctx
+    try:
+        with mp.get_context("fork").Pool(min(n_jobs, len(items))) as pool:
+            return pool.map(_grasp_output_work, items, chunksize=1)
+    finally:
+        _OUT = None
+
+
 def write_outputs(
-    result: SynthesisResult, out: str | Path, *, hand_geometry: str = "skinned", animation: bool = False
+    result: SynthesisResult,
+    out: str | Path,
+    *,
+    hand_geometry: str = "skinned",
+    animation: bool = False,
+    jobs: int | None = 1,
 ) -> list[Path]:
     """Write ``grasps.json`` and ``grasp_NN.glb`` into ``out``; the mesh is copied beside them.
 
     ``hand_geometry`` (``skinned``/``rigid``) and ``animation`` (the ``reach_and_grasp``
     animation, its summary stored per grasp as ``animation``) are passed to the GLB writer; each
-    grasp also gets its OpenXR hand joints (``openxr``, :mod:`graspmatch.export.openxr`).
+    grasp also gets its OpenXR hand joints (``openxr``, :mod:`graspmatch.export.openxr`).  The
+    grasps' files are written by ``jobs`` processes (:func:`resolve_jobs`; default 1); the files
+    do not depend on it (the animation planner's budget counts checks, not time).
     """
     import json
-
-    from graspmatch.export.animation import reach_and_grasp
-    from graspmatch.export.gltf import write_grasp_glb
-    from graspmatch.export.openxr import openxr_joints
 
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
@@ -673,28 +751,17 @@ def write_outputs(
         ref = g.object.model_copy(update={"path": mesh_path.name, "units": "m", "source_path": src})
         return g.model_copy(update={"object": ref, **update})
 
-    written = []
-    ranked = []
-    obj = object_from_mesh(result.mesh, name=str(result.object.get("name") or "object")) if animation else None
-    for i, g in enumerate(result.grasps, 1):
-        anim = reach_and_grasp(result.hand, g.q, g.T, obj) if obj is not None else None
-        p = write_grasp_glb(
-            d / f"grasp_{i:02d}.glb",
-            result.mesh,
-            result.hand,
-            g.q,
-            g.T,
-            g.contact_positions,
-            contact_names=[c.name for c in g.touching()],
-            hand_geometry=hand_geometry,  # type: ignore[arg-type]
-            animation=anim,
-        )
-        extra = {"openxr": openxr_joints(result.hand, g.q, g.T)}
-        if anim is not None:
-            extra["animation"] = anim.summary()
-        ranked.append(moved(g, glb=p.name, **extra).to_json())
-        written.append(p)
-    data["grasps"] = ranked
+    obj = None
+    if animation:
+        obj = result.graspable
+        if obj is None or obj.mesh is not result.mesh:
+            obj = object_from_mesh(result.mesh, name=str(result.object.get("name") or "object"))
+    ctx = _OutputContext(result, d, obj, hand_geometry)
+    files = _map_outputs(ctx, resolve_jobs(jobs))
+    written = [d / name for name, _ in files]
+    data["grasps"] = [
+        moved(g, glb=name, **extra).to_json() for g, (name, extra) in zip(result.grasps, files, strict=True)
+    ]
     data["rejected"] = [moved(g).to_json() for g in result.rejected]
     data["unranked"] = [moved(g).to_json() for g in result.unranked]
     tmp = d / "grasps.json.tmp"

@@ -44,8 +44,10 @@ A 1-Lipschitz signed distance changes by at most the distance a point has moved,
 seen at distance ``d_ref`` and moved by ``s`` since cannot be closer than ``d_ref - s``; samples
 with ``d_ref - s`` above the margin are skipped.  (Signed distances that are not exact distances,
 e.g. scaled, should be exact enough for this bound; all distances the pipeline uses are.)  The
-skin is looked at in full once, at the start; later calls carry only the tens to a few hundred
-samples near the surface.  The callable should hold a prebuilt spatial index (e.g. an
+skin is looked at in full once, at the start (with ``distance_bounds``, a closed object's
+distance grid, only the samples whose grid bound is below the margin are queried there; the
+others start from that bound); later calls carry only the tens to a few hundred samples near the
+surface.  The callable should hold a prebuilt spatial index (e.g. an
 ``igl.AABB``), as it is called once per iteration.  About 0.6 ms per iteration and 5-10 ms per grasp
 with an analytic distance (10-20 iterations).
 """
@@ -250,6 +252,9 @@ def refine_grasp(
         link_collision: also push out spheres inside the links (centre distance minus radius,
             or the far-point test when ``params.link_sphere_depth == "far"``) and report a link
             through a part of the object (:mod:`graspmatch.thinwall`, ours).
+        distance_bounds: sound (lower, upper) bounds of the signed distance at points (a closed
+            object's :meth:`graspmatch.export.distance_grid.DistanceGrid.bounds`), or None; they
+            spare exact queries and change no result.
 
     Returns:
         The :class:`Refinement`.
@@ -306,9 +311,18 @@ def refine_grasp(
     kin, pc_h, pc_o, ps_o = pose(q, T)
     d_c0, targets, _ = _query(signed_distance, pc_o)
     moved = d_c0 <= P.refine_max_gap_m
-    d_s, cl_s, _ = _query(signed_distance, ps_o)
-    ref_p, ref_d = ps_o.copy(), d_s - rad_s  # last exact look at each skin sample (a Lipschitz bound)
-    d_s = _sphere_d(signed_distance, ps_o, rad_s, d_s, cl_s, far, distance_bounds)
+    # last look at each skin sample: ref_d <= its signed distance less its radius (a Lipschitz
+    # bound from ref_p); exact where the distance grid's bound cannot clear the sample
+    ref_p = ps_o.copy()
+    if distance_bounds is not None:
+        ref_d = distance_bounds(ps_o)[0] - rad_s
+        look = np.flatnonzero(ref_d < skin_margin_m)
+    else:
+        ref_d = np.zeros(len(ps_o))
+        look = np.arange(len(ps_o))
+    d_s, cl_s, _ = _query(signed_distance, ps_o[look])
+    ref_d[look] = d_s - rad_s[look]
+    d_s = _sphere_d(signed_distance, ps_o[look], rad_s[look], d_s, cl_s, far, distance_bounds)
     pen_before = float(max(0.0, -min(d_s.min(initial=np.inf), d_c0.min(initial=np.inf))))
 
     mv = np.flatnonzero(moved)

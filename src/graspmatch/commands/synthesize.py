@@ -123,7 +123,7 @@ def synthesize_cmd(
             rank=rank,
         )
         if tmp is not None:
-            write_outputs(res, tmp, hand_geometry=hand_geometry, animation=animation)
+            write_outputs(res, tmp, hand_geometry=hand_geometry, animation=animation, jobs=jobs)
     print_warnings(res.warnings)
     if json_out:
         typer.echo(json.dumps(res.to_json(), indent=1))
