@@ -8,7 +8,12 @@ Times, as separate processes (``python -m graspmatch``, the source ``graspmatch`
 * ``graspmatch synthesize SCAN --out DIR`` (start-up, load, synthesis, grasps.json and the GLBs)
   in fast and in paper mode, alternating, in the same run;
 
-each the median of ``--repeats`` (default 5) runs: wall time and the child's CPU time (user +
+graspmatch's sources are byte-compiled first (``compileall``, into the ignored ``__pycache__``
+folders), as ``pip install`` does for an installed package: with ``PYTHONDONTWRITEBYTECODE`` set
+(as on the development machine) an editable install would otherwise compile every module of
+graspmatch in every process (about 0.1 s of ``--help``, 0.2 s of ``synthesize``).
+
+Each figure is the median of ``--repeats`` (default 5) runs: wall time and the child's CPU time (user +
 system; CPU time is less inflated than wall time when other jobs share the cores).  Then the median
 of each stage of grasps.json's ``seconds``, the fast/paper ratios, the pipeline's total over its
 features stage, and the valid alignments per candidate pose of each mode.
@@ -63,6 +68,11 @@ def main() -> None:
     if not mesh.exists():
         raise SystemExit(f"{mesh} not found (the benchmark needs ../shared/data)")
     py = sys.executable
+    import compileall
+
+    import graspmatch
+
+    compileall.compile_dir(str(Path(graspmatch.__file__).parent), quiet=1)
     load = os.getloadavg()
     help_t = [timed([py, "-m", "graspmatch", "--help"]) for _ in range(args.repeats)]
     import_t = [timed([py, "-c", "import graspmatch"]) for _ in range(args.repeats)]

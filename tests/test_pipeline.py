@@ -288,3 +288,14 @@ def test_outputs_do_not_depend_on_the_number_of_writers(spray, tmp_path):
     data = json.loads((two / "grasps.json").read_text())
     assert [g["glb"] for g in data["grasps"]] == ["grasp_01.glb", "grasp_02.glb", "grasp_03.glb"]
     assert all(g["animation"]["within_bound"] for g in data["grasps"])
+
+
+def test_a_result_crosses_processes_without_its_distance_tree(spray):
+    """Batch and experiments workers send results back pickled: the object synthesis ran on (its
+    igl tree cannot be pickled) stays behind, everything grasps.json holds arrives."""
+    import pickle
+
+    assert spray.graspable is not None
+    back = pickle.loads(pickle.dumps(spray))
+    assert back.graspable is None
+    assert back.to_json() == spray.to_json()

@@ -58,6 +58,11 @@ class SynthesisResult:
     #: reuses its distance tree and grid; None: rebuilt from ``mesh``
     graspable: GraspObject | None = field(default=None, repr=False, compare=False)
 
+    def __getstate__(self) -> dict[str, Any]:
+        # a result crosses process boundaries (batch, experiments) without its object: the
+        # distance tree cannot be pickled, and the receiver rebuilds it from ``mesh`` if needed
+        return {**self.__dict__, "graspable": None}
+
     def to_json(self) -> dict[str, Any]:
         return {
             "format": GRASPS_FORMAT,
