@@ -6,7 +6,10 @@ Usage::
 
 Prints the median wall time of :func:`graspmatch.quality.grasp_quality` under the gravity task (5
 wrenches, i.e. 5 LPs) for a 12-contact subset of the example grasp (the issue's target:
-<= 5 ms) and for all 20 contacts, plus Ferrari-Canny epsilon for comparison.
+<= 5 ms) and for all 20 contacts, plus Ferrari-Canny epsilon (target also <= 5 ms) on the same
+grasps and on 40 seeded random whole-hand-like grasps (8-16 contacts on spheres and boxes).
+Each epsilon line also gives the time with the previous nearest-facet search (the subset hull
+rebuilt by Qhull every round) and the old/new ratio, measured alternately in the same run.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import time
 import numpy as np
 
 from graspmatch.example import example_grasp
+from graspmatch.quality import epsilon as epsilon_module
 from graspmatch.quality import ferrari_canny_epsilon, grasp_quality, gravity_task
 
 #: The 12-contact grasp: three contacts per finger except the little finger, thumb pad and
@@ -46,6 +50,49 @@ def _median_ms(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
         fn()
         times.append(time.perf_counter() - t0)
     return 1e3 * statistics.median(times)
+
+
+def random_grasps(count: int = 40, seed: int = 40) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
+    """(positions, outward normals, centre of mass, torque scale) of ``count`` random grasps:
+    8-16 contacts on a sphere of radius 3-6 cm or on the faces of an 8 cm cube, normals tilted by
+    ~0.2 rad, centre of mass ~5 mm off (as tests/test_quality.py builds them)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for case in range(count):
+        m = int(rng.integers(8, 17))
+        d = rng.normal(size=(m, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        if case % 2 == 0:
+            p, n = rng.uniform(0.03, 0.06) * d, d
+        else:
+            k = np.argmax(np.abs(d), axis=1)
+            n = np.zeros((m, 3))
+            n[np.arange(m), k] = np.sign(d[np.arange(m), k])
+            p = 0.04 * d / np.abs(d[np.arange(m), k])[:, None]
+        n = n + 0.2 * rng.normal(size=(m, 3))
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        com = 0.005 * rng.normal(size=3)
+        out.append((p, n, com, float(np.linalg.norm(p - com, axis=1).max())))
+    return out
+
+
+def _epsilon_new_old_ms(grasps, repeats: int) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+    """Median over the grasps of each grasp's median :func:`ferrari_canny_epsilon` time [ms],
+    with the current nearest-facet search and with the previous one, run alternately."""
+    current = epsilon_module._nearest_facet_distance
+    times: dict[str, list[list[float]]] = {"new": [[] for _ in grasps], "old": [[] for _ in grasps]}
+    try:
+        for _ in range(repeats + 1):  # the first pass warms up and is dropped
+            for key, search in (("new", current), ("old", epsilon_module._rebuilt_nearest_facet_distance)):
+                epsilon_module._nearest_facet_distance = search
+                for i, (p, n, com, rho) in enumerate(grasps):
+                    t0 = time.perf_counter()
+                    ferrari_canny_epsilon(p, n, com, torque_scale_m=rho)
+                    times[key][i].append(time.perf_counter() - t0)
+    finally:
+        epsilon_module._nearest_facet_distance = current
+    new, old = (1e3 * statistics.median([statistics.median(t[1:]) for t in times[k]]) for k in ("new", "old"))
+    return new, old
 
 
 def main() -> None:
@@ -81,16 +128,14 @@ def main() -> None:
             f"quality, gravity task ({len(task.wrenches)} LPs), {label}: median {ms:.2f} ms "
             f"over {args.repeats} runs  (Q = {r.Q:.3f})"
         )
-        eps_ms = _median_ms(
-            lambda s=s: ferrari_canny_epsilon(
-                g.contact_positions[s],
-                g.contact_normals[s],
-                np.zeros(3),
-                torque_scale_m=g.object.torque_scale_m,
-            ),
-            max(20, args.repeats // 10),
-        )
-        print(f"ferrari-canny epsilon, {label}: median {eps_ms:.2f} ms")
+        grasp = (g.contact_positions[s], g.contact_normals[s], np.zeros(3), g.object.torque_scale_m)
+        new, old = _epsilon_new_old_ms([grasp], max(20, args.repeats // 2))
+        print(f"ferrari-canny epsilon, {label}: median {new:.2f} ms  (previous search {old:.2f} ms, {old / new:.1f}x)")
+    new, old = _epsilon_new_old_ms(random_grasps(), max(5, args.repeats // 20))
+    print(
+        f"ferrari-canny epsilon, 40 random grasps of 8-16 contacts: median {new:.2f} ms  "
+        f"(previous search {old:.2f} ms, {old / new:.1f}x)"
+    )
 
 
 if __name__ == "__main__":

@@ -375,7 +375,8 @@ def test_epsilon_known_cases() -> None:
 
 def test_epsilon_equals_the_full_hull_on_random_grasps() -> None:
     """The expanding subset hull gives the full hull's epsilon (to 1e-9) on random grasps: 2-10
-    contacts on spheres, boxes and flat patches, normals tilted, three friction coefficients."""
+    contacts on spheres, boxes and flat patches, normals tilted, three friction coefficients
+    (0 when the full hull's value is <= 1e-10, i.e. no force closure)."""
     from graspmatch.quality.epsilon import full_hull_epsilon
 
     rng = np.random.default_rng(11)
@@ -409,6 +410,72 @@ def test_epsilon_equals_the_full_hull_on_random_grasps() -> None:
         assert e.epsilon == pytest.approx(ref if ref > 1e-10 else 0.0, abs=1e-9)
         n_positive += e.epsilon > 0
     assert n_positive >= 8  # the cases include force-closure grasps
+
+
+def _whole_hand_like_grasps(seed: int, count: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
+    """8-16 contacts on a sphere (radius 3-6 cm) or the faces of a cube, normals tilted."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for case in range(count):
+        m = int(rng.integers(8, 17))
+        d = rng.normal(size=(m, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        if case % 2 == 0:
+            p, n = rng.uniform(0.03, 0.06) * d, d
+        else:
+            k = np.argmax(np.abs(d), axis=1)
+            n = np.zeros((m, 3))
+            n[np.arange(m), k] = np.sign(d[np.arange(m), k])
+            p = 0.04 * d / np.abs(d[np.arange(m), k])[:, None]
+        n = n + 0.2 * rng.normal(size=(m, 3))
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        com = 0.005 * rng.normal(size=3)
+        out.append((p, n, com, float(np.linalg.norm(p - com, axis=1).max())))
+    return out
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_epsilon_equals_the_full_hull_on_whole_hand_like_grasps(seed: int) -> None:
+    """The incrementally updated subset hull gives the full hull's epsilon to 1e-9 (relative) on
+    grasps of 8-16 contacts, for two friction coefficients (0 without force closure); so does the
+    previous search (the subset hull rebuilt by Qhull every round), kept for the benchmark."""
+    from graspmatch.quality.epsilon import _rebuilt_nearest_facet_distance, full_hull_epsilon
+
+    n_positive = 0
+    for i, (p, n, com, rho) in enumerate(_whole_hand_like_grasps(seed, 6)):
+        mu = (0.5, 0.3)[i % 2]
+        e = ferrari_canny_epsilon(p, n, com, torque_scale_m=rho, mu=mu)
+        W = primitive_wrenches(p, n, com, mu=mu, n_edges=8, torque_scale_m=rho)
+        ref = full_hull_epsilon(W)
+        if ref <= 1e-10:
+            assert e.epsilon == 0.0 and e.reason
+            continue
+        assert e.reason is None
+        assert e.epsilon == pytest.approx(ref, rel=1e-9, abs=1e-12)
+        assert _rebuilt_nearest_facet_distance(W) == pytest.approx(ref, rel=1e-9, abs=1e-12)
+        n_positive += 1
+    assert n_positive >= 4
+
+
+@pytest.mark.parametrize("force", ["unsafe_update", "updated_facets_fail"])
+def test_epsilon_hands_over_to_qhull(monkeypatch: pytest.MonkeyPatch, force: str) -> None:
+    """When the incremental update refuses a point (ill-conditioned plane, broken horizon) or the
+    updated facets do not hold the subset, the subset's hull is rebuilt by Qhull: same value."""
+    from graspmatch.quality import epsilon as eps_mod
+
+    if force == "unsafe_update":
+        monkeypatch.setattr(eps_mod, "PENCIL_TOL", np.inf)
+    else:
+        monkeypatch.setattr(eps_mod, "HOLDS_TOL", -1.0)
+    for p, n, com, rho in _whole_hand_like_grasps(7, 3):
+        e = ferrari_canny_epsilon(p, n, com, torque_scale_m=rho)
+        W = primitive_wrenches(p, n, com, mu=params.Params().mu, n_edges=8, torque_scale_m=rho)
+        assert e.epsilon == pytest.approx(eps_mod.full_hull_epsilon(W), rel=1e-9, abs=1e-12)
+    p, n = _box_contacts()  # symmetric: coplanar points and merged facets
+    rho = 0.03 * np.sqrt(3)
+    assert ferrari_canny_epsilon(p, n, np.zeros(3), torque_scale_m=rho, mu=0.5).epsilon == pytest.approx(
+        0.23570, abs=1e-5
+    )
 
 
 def test_epsilon_of_the_example_and_fig26() -> None:

@@ -23,10 +23,30 @@ Computation (ours): the hull of all ``m x n_edges`` wrenches in 6-D has thousand
 nearest facet (distance d, outward unit normal u) gives a lower bound d; the support value
 ``h(u) = max_w u . w`` over *all* wrenches gives an upper bound (the half-space ``u . x <= h(u)``
 holds all of W, so epsilon <= h(u)).  When ``h(u) <= d + SUPPORT_TOL`` the two agree and epsilon =
-d; otherwise the wrenches that lie beyond the nearest facets are added to S and the hull is
-rebuilt.  S starts as the supports along the 12 coordinate half-axes; it ends with 20-70
-of the 100-160 wrenches of a whole-hand grasp.  The value equals the full hull's
-(:func:`full_hull_epsilon`) to round-off (tested to 1e-9 on random grasps).
+d; otherwise the support point (the wrench farthest beyond that facet) joins S.  S starts as the
+supports along the 12 coordinate half-axes; it ends with 20-40 of the 100-160 wrenches of a
+whole-hand grasp, after 10-20 additions.  A value h(u) <= INSIDE_TOL ends the search at once (no
+force closure).
+
+Only the starting hull comes from Qhull (scipy ConvexHull, triangulated 'Qt', with its facet
+adjacency); each addition updates it in place (:class:`_Hull`, beneath-beyond): the facets that
+see the new point are removed and every horizon ridge gets a new simplex through the point.  The
+new facet's plane is the member of the pencil of planes through the ridge (spanned by the planes
+of its two old facets) that passes through the point, a weighted sum of two known planes with no
+linear system to solve; a point on a kept facet's plane (within COPLANAR_TOL, as on symmetric
+grasps where a contact's 8 cone wrenches are coplanar) inherits that plane exactly.  Anything the
+update does not handle exactly -- an ill-conditioned pencil (PENCIL_TOL), a horizon that is not a
+closed cycle of ridges, or, at the end, a point of S more than HOLDS_TOL outside an updated facet
+-- hands over to Qhull, which rebuilds the hull of S, and the search goes on; a Qhull precision
+error falls back to the full hull.  The value equals the full hull's (:func:`full_hull_epsilon`)
+to round-off (tested to 1e-9 on random grasps of 2-16 contacts, also with every hand-over forced).
+
+Measured with ``python benchmarks/bench_quality.py --repeats 100`` (wall-time medians on 2 cores
+shared with other work, load average 0.4-2.7; the previous search, which rebuilt the subset hull
+with Qhull every round and added the supports of the 4 nearest facets per round, measured
+alternately in the same runs): 12-contact example grasp 3.4-4.5 ms (previous 9.8-13.5 ms,
+2.6-3.1x), all 20 contacts 3.3-5.0 ms (previous 6.0-8.6 ms, 1.7-1.9x), median over 40 random
+grasps of 8-16 contacts 3.2-5.0 ms (previous 8.3-12.3 ms, 2.1-2.6x).
 """
 
 from __future__ import annotations
@@ -48,8 +68,13 @@ DEFAULT_CONE_EDGES = 8
 INSIDE_TOL = 1e-10
 #: A wrench counts as beyond a facet of the subset's hull when farther than this (wrench units).
 SUPPORT_TOL = 1e-12
-#: Facets (nearest first) whose support points are added to the subset per round.
-FACETS_PER_ROUND = 4
+#: A point counts as on a facet's plane (the facet is kept, not replaced) within this height.
+COPLANAR_TOL = 1e-12
+#: The incremental update hands over to Qhull when a new plane's pencil combination loses more
+#: than this fraction of its length (the two facets of the ridge nearly opposite).
+PENCIL_TOL = 1e-6
+#: The updated facets must hold every point of the subset to this height, else Qhull rebuilds.
+HOLDS_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -149,34 +174,205 @@ def full_hull_epsilon(W: FloatArray) -> float:
     return float((-hull.equations[:, -1]).min())
 
 
+#: Ridge keys are 4 vertex indices as digits in base len(W) + 1, exact in float64 below 2**53.
+_MAX_INCREMENTAL = 9000
+# The ridges of a 5-simplex: its vertices but the j-th.
+_DROP6 = np.array([[c for c in range(6) if c != j] for j in range(6)])
+
+
+def _subridge_key_matrix(base: int) -> FloatArray:
+    """(5, 5) matrix K: for a sorted ridge r (5 vertex indices < base), ``(r @ K)[i]`` is the key
+    of r without r[i] (its 4 remaining indices as digits in ``base``, exact in float64)."""
+    K = np.zeros((5, 5))
+    for i in range(5):
+        rest = [c for c in range(5) if c != i]
+        for pos, c in enumerate(rest):
+            K[c, i] = float(base) ** (3 - pos)
+    return K
+
+
+class _Unsafe(Exception):
+    """The incremental update met a case it does not handle exactly; rebuild with Qhull."""
+
+
+class _Hull:
+    """Triangulated hull of a subset of W, updated point by point (beneath-beyond).
+
+    Facet i is the 5-simplex ``V[i]`` (indices into W) on the plane ``E[i, :6] . x + E[i, 6] = 0``
+    (unit outward normal, inside <= 0, so ``-E[i, 6]`` is the origin's distance); ``NB[i, k]`` is
+    the facet across the ridge opposite ``V[i, k]``.  Slots of removed facets are reused; free
+    slots have ``E = (0, ..., 0, -inf)`` (never visible, never nearest).  Starts from Qhull's
+    triangulated hull ('Qt').
+    """
+
+    def __init__(self, W: FloatArray, idx: NDArray[np.intp]) -> None:
+        hull = ConvexHull(W[idx])
+        m = len(hull.simplices)
+        nb = hull.neighbors
+        # every facet must be its neighbours' neighbour, or the ridge bookkeeping is void
+        if not (nb[nb] == np.arange(m)[:, None, None]).any(axis=2).all():
+            raise QhullError("inconsistent facet adjacency")
+        cap = max(1024, 4 * m)
+        self.V = np.zeros((cap, 6), dtype=np.intp)
+        self.NB = np.zeros((cap, 6), dtype=np.intp)
+        self.E = np.zeros((cap, 7))
+        self.E[:, 6] = -np.inf
+        self.V[:m] = idx[hull.simplices]
+        self.NB[:m] = nb
+        self.E[:m] = hull.equations
+        self.m = m  # slots in use (alive or free)
+        self.W = W
+        self.W1 = np.hstack([W, np.ones((len(W), 1))])
+        self.K = _subridge_key_matrix(len(W) + 1)
+
+    def _grow(self, need: int) -> None:
+        cap = len(self.E)
+        while cap < need:
+            cap *= 2
+        for name in ("V", "NB", "E"):
+            a = getattr(self, name)
+            b = np.zeros((cap, a.shape[1]), dtype=a.dtype)
+            b[: len(a)] = a
+            setattr(self, name, b)
+        self.E[self.m :, 6] = -np.inf
+
+    def insert(self, p: int) -> None:
+        """Add W[p], which lies beyond at least one facet by more than COPLANAR_TOL.
+
+        The facets that see p are removed; each horizon ridge (between a removed facet g and a
+        kept facet f) gets the new facet ridge + p.  Its plane is the one of the pencil through
+        the ridge that passes through p: ``s_g (f's plane) - s_f (g's plane)`` with s the heights
+        of p over f and g, so no linear system is solved and the orientation comes out outward.
+        A facet that p lies on (``|s_f| <= COPLANAR_TOL``) counts as kept and its plane is
+        inherited exactly (the new simplex lies in it).
+        """
+        m = self.m
+        V, NB, E = self.V, self.NB, self.E
+        s = E[:m] @ self.W1[p]
+        vis = s > COPLANAR_TOL
+        gi = np.flatnonzero(vis)
+        g, j = np.nonzero(~vis[NB[gi]])
+        g = gi[g]
+        f = NB[g, j]
+        h = len(g)
+        R = np.sort(V[g[:, None], _DROP6[j]], axis=1)  # (h, 5) horizon ridges
+        sg = s[g]
+        sf = s[f]
+        sf[sf >= -COPLANAR_TOL] = 0.0
+        e = sg[:, None] * E[f] - sf[:, None] * E[g]
+        nn = np.sqrt(np.einsum("ij,ij->i", e[:, :6], e[:, :6]))
+        if not np.all(nn > PENCIL_TOL * (sg - sf)):
+            raise _Unsafe("f and g nearly opposite: the pencil plane is ill-conditioned")
+        # the new facets' mutual adjacency: the one opposite R[:, i] shares R minus R[:, i], and
+        # each such 4-subset (a ridge of the horizon) must occur exactly twice
+        keys = (R @ self.K).ravel()
+        order = np.argsort(keys, kind="stable")
+        ks = keys[order]
+        if len(ks) % 2 or not np.array_equal(ks[0::2], ks[1::2]) or not (ks[2::2] > ks[1:-1:2]).all():
+            raise _Unsafe("the horizon is not a closed ridge cycle")
+        k = len(gi)
+        if h <= k:
+            new, free = gi[:h], gi[h:]
+        else:
+            if m + h - k > len(E):
+                self._grow(m + h - k)
+                V, NB, E = self.V, self.NB, self.E
+            new, free = np.concatenate([gi, np.arange(m, m + h - k)]), gi[:0]
+            self.m = m + h - k
+        a, c = order[0::2], order[1::2]
+        qa, qc = a // 5, c // 5
+        nbn = np.empty((h, 6), dtype=np.intp)
+        flat = nbn.reshape(-1)
+        flat[a + qa] = new[qc]  # row a // 5, column a % 5 of the (h, 6) array
+        flat[c + qc] = new[qa]
+        nbn[:, 5] = f
+        NB[f, np.argmax(NB[f] == g[:, None], axis=1)] = new  # f's side of the ridge
+        V[new, :5] = R
+        V[new, 5] = p
+        NB[new] = nbn
+        E[new] = e / nn[:, None]
+        E[free] = 0.0
+        E[free, 6] = -np.inf
+
+    def nearest(self) -> int:
+        return int(np.argmax(self.E[: self.m, 6]))  # largest offset = smallest distance
+
+    def holds(self, in_s: NDArray[np.bool_]) -> bool:
+        """Every point of the subset lies inside every facet's plane (to HOLDS_TOL)."""
+        E = self.E[: self.m]
+        E = E[np.isfinite(E[:, 6])]
+        return bool((E @ self.W1[in_s].T).max() <= HOLDS_TOL)
+
+
 def _nearest_facet_distance(W: FloatArray) -> float:
-    """:func:`full_hull_epsilon` by the expanding subset hull (module docstring).
+    """:func:`full_hull_epsilon` by the expanding subset hull (module docstring), when it is
+    positive; a value <= INSIDE_TOL otherwise.
 
     Raises QhullError when even the full set is degenerate for Qhull.
     """
+    if len(W) >= _MAX_INCREMENTAL:  # ridge keys would not be exact in float64
+        return _rebuilt_nearest_facet_distance(W)
+    dirs = np.vstack([np.eye(6), -np.eye(6)])
+    start = np.unique(np.argmax(dirs @ W.T, axis=1))
+    in_s = np.zeros(len(W), dtype=bool)
+    in_s[start] = True
+    try:
+        hull = _Hull(W, start)
+    except QhullError:  # the axis supports span less than 6-D: start from every wrench
+        return full_hull_epsilon(W)
+    rebuilt = True  # the current facets are Qhull's, not updated
+    for _ in range(len(W) + 1):
+        i = hull.nearest()
+        d = -hull.E[i, 6]
+        heights = W @ hull.E[i, :6]
+        j = int(np.argmax(heights))
+        if heights[j] <= INSIDE_TOL:  # a half-space through (nearly) the origin holds all W
+            return float(heights[j])
+        if heights[j] <= d + SUPPORT_TOL or in_s[j]:
+            # certified: the nearest facet is a facet of conv(W) (or beyond only by round-off
+            # of a point already in S), provided the updated facets still hold S
+            if rebuilt or hull.holds(in_s):
+                return float(d)
+        else:
+            in_s[j] = True
+            try:
+                hull.insert(j)
+                rebuilt = False
+                continue
+            except _Unsafe:
+                pass
+        try:  # hand over to Qhull: the hull of S rebuilt, then updated again
+            hull = _Hull(W, np.flatnonzero(in_s))
+        except QhullError:
+            return full_hull_epsilon(W)
+        rebuilt = True
+    return full_hull_epsilon(W)
+
+
+def _rebuilt_nearest_facet_distance(W: FloatArray) -> float:
+    """The previous method, kept for comparison (benchmarks/bench_quality.py): the same
+    expanding subset, but the supports of the 4 nearest facets are added per round and the hull
+    is rebuilt by Qhull every round."""
     dirs = np.vstack([np.eye(6), -np.eye(6)])
     start = np.unique(np.argmax(dirs @ W.T, axis=1))
     in_s = np.zeros(len(W), dtype=bool)
     in_s[start] = True
     try:
         hull = ConvexHull(W[start])
-    except QhullError:  # the axis supports span less than 6-D: start from every wrench
+    except QhullError:
         return full_hull_epsilon(W)
     for _ in range(len(W) + 1):
         eq = hull.equations
         dist = -eq[:, -1]
-        # nearest facets first; ties by facet order (Qhull's facet list is deterministic)
-        near = np.argsort(dist, kind="stable")[:FACETS_PER_ROUND]
-        h = eq[near, :6] @ W.T  # (f, k) heights of every wrench over each facet's plane
+        near = np.argsort(dist, kind="stable")[:4]
+        h = eq[near, :6] @ W.T
         beyond = h.max(axis=1) > dist[near] + SUPPORT_TOL
         if not beyond[0]:
-            return float(dist[near[0]])  # certified: the nearest facet is a facet of conv(W)
+            return float(dist[near[0]])
         add = np.unique(np.argmax(h[beyond], axis=1))
         add = add[~in_s[add]]
-        if len(add) == 0:  # beyond only by round-off of points already in S
+        if len(add) == 0:
             return float(dist[near[0]])
         in_s[add] = True
-        # rebuilt, not updated: Qhull's incremental mode exits the process on some precision
-        # errors of nearly symmetric grasps (scipy 1.17)
         hull = ConvexHull(W[in_s])
     return full_hull_epsilon(W)
