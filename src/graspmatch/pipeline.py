@@ -20,6 +20,7 @@ from typing import Any, cast
 import numpy as np
 import trimesh
 
+from graspmatch._parallel import forked_pool
 from graspmatch._version import __version__
 from graspmatch.database.store import Database, load_database
 from graspmatch.errors import NoGraspError, OptionError
@@ -448,7 +449,7 @@ def _map_poses(ctx: _PoseContext, items: list[Any], n_jobs: int) -> Any:
         distance_grid(ctx.obj)
     _CTX = ctx
     try:
-        with mp.get_context("fork").Pool(n_jobs) as pool:
+        with forked_pool(n_jobs) as pool:
             yield from pool.imap(_pose_work, items)
     finally:
         _CTX = None
@@ -713,14 +714,14 @@ def _map_outputs(ctx: _OutputContext, n_jobs: int) -> list[tuple[str, dict[str, 
     if n_jobs <= 1 or len(items) <= 1 or not forkable:
         return [_grasp_output(ctx, i) for i in items]
     global _OUT
-    if ctx.obj is not None:  # the distance tree and grid once, before forking
-        from graspmatch.export.distance_grid import distance_grid
+    if ctx.obj is not None:  # the distance tree, the grid and the skin's groups once, before forking
+        from graspmatch.export.animation import _Checker
 
         ctx.obj.signed_distance(np.zeros((1, 3)))
-        distance_grid(ctx.obj)
+        _Checker(ctx.result.hand, ctx.obj)
     _OUT = ctx
     try:
-        with mp.get_context("fork").Pool(min(n_jobs, len(items))) as pool:
+        with forked_pool(min(n_jobs, len(items))) as pool:
             return pool.map(_grasp_output_work, items, chunksize=1)
     finally:
         _OUT = None

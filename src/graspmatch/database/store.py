@@ -367,6 +367,8 @@ def _numerators(
     """Eq. 5 numerators of every record, grouped by object, in forked workers when it pays."""
     import multiprocessing as mp
 
+    from graspmatch._parallel import forked_pool
+
     groups: dict[str, list[int]] = {}
     for i, r in enumerate(db.records):
         groups.setdefault(f"{db.mesh_path(r)}|{r.object.units}|{r.object.up}", []).append(i)
@@ -389,7 +391,7 @@ def _numerators(
         try:
             # largest objects first, so no worker is left with a big one at the end
             order = sorted(range(len(work)), key=lambda k: -len(work[k]))
-            with mp.get_context("fork").Pool(n_jobs) as pool:
+            with forked_pool(n_jobs) as pool:
                 for k, res in zip(order, pool.imap(_numerator_work, [work[k] for k in order]), strict=True):
                     done(work[k], res)
         finally:

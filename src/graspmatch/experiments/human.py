@@ -188,6 +188,7 @@ def evaluate_human_database(
     """
     import multiprocessing as mp
 
+    from graspmatch._parallel import forked_pool
     from graspmatch.pipeline import resolve_jobs
     from graspmatch.retarget.graspit import load_graspit_hand
 
@@ -218,7 +219,7 @@ def evaluate_human_database(
         global _CTX
         _CTX = ctx
         try:
-            with mp.get_context("fork").Pool(n_jobs) as pool:
+            with forked_pool(n_jobs) as pool:
                 for k, row in enumerate(pool.imap(_object_work, chosen)):
                     rows.append(row)
                     note(f"human database: {row['object']} ({k + 1}/{len(chosen)})", (k + 1) / len(chosen))

@@ -477,6 +477,7 @@ def _map_queries(fn: Callable[[Any], Any], items: list[Any], objects: dict[str, 
     query's result depends only on the query, so nothing but the seconds depends on the jobs."""
     import multiprocessing as mp
 
+    from graspmatch._parallel import forked_pool
     from graspmatch.pipeline import resolve_jobs
 
     global _QCTX
@@ -487,7 +488,7 @@ def _map_queries(fn: Callable[[Any], Any], items: list[Any], objects: dict[str, 
     try:
         if n_jobs <= 1:
             return [fn(it) for it in items]
-        with mp.get_context("fork").Pool(n_jobs) as pool:
+        with forked_pool(n_jobs) as pool:
             return pool.map(fn, items, chunksize=1)
     finally:
         _QCTX = None
