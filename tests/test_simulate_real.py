@@ -54,3 +54,24 @@ def test_synthesize_rank_sim_orders_by_simulation() -> None:
         s = g.simulation
         assert s.get("error") or set(s["directions"]) == {"+x", "-x", "+y", "-y", "+z", "-z"}
     assert res.seconds["simulate"] > 0
+
+
+RACQUETBALL = DATA / "ycb" / "057_racquetball.ply"
+
+
+@pytest.mark.skipif(not RACQUETBALL.is_file(), reason=f"real data absent: {RACQUETBALL}")
+def test_simulation_rows_do_not_depend_on_the_number_of_processes() -> None:
+    """The experiments' MuJoCo section runs its (mesh, mode) rows in forked processes: every
+    number but the seconds is the same as in one process, in the same order."""
+    from graspmatch.experiments.simulation import run_simulation
+
+    kw = dict(modes=("fast", "paper"), objects=(("ycb/057_racquetball.ply", "+z"),), human_database=None)
+    one = run_simulation(DATA, jobs=1, **kw)
+    two = run_simulation(DATA, jobs=2, **kw)
+    for r in (*one["objects"], *two["objects"]):
+        r.pop("seconds", None)
+    assert [(r["file"], r["mode"]) for r in two["objects"]] == [
+        ("ycb/057_racquetball.ply", "fast"),
+        ("ycb/057_racquetball.ply", "paper"),
+    ]
+    assert two == one

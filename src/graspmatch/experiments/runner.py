@@ -425,7 +425,9 @@ def run_experiments(
     note("physical validation (MuJoCo)", 0.9)
     from graspmatch.experiments.simulation import experiment_section
 
-    R.results["simulation"], R.timings["simulation"] = experiment_section(config.data_dir, config.quick, config.seed)
+    R.results["simulation"], R.timings["simulation"] = experiment_section(
+        config.data_dir, config.quick, config.seed, jobs=config.jobs
+    )
 
     R.timings["total_s"] = time.perf_counter() - t_start
     note("report", 0.97)

@@ -61,6 +61,68 @@ def _top(grasps: list[dict[str, Any]], key: Callable[[dict[str, Any]], Any]) -> 
     return min(grasps, key=key) if grasps else None
 
 
+def _simulate_row(f: str, up: str, mode: str, data: Path, seed: int, jobs: int | None) -> dict[str, Any]:
+    """One row of :func:`run_simulation`: synthesise and simulate one mesh in one mode."""
+    from graspmatch.errors import GraspmatchError
+    from graspmatch.objects import load_object
+    from graspmatch.pipeline import synthesize
+    from graspmatch.simulate import grasp_field, grasp_Q, sim_sort_key
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        obj = load_object(data / f, units="m", up=up, name=Path(f).stem)
+    row: dict[str, Any] = {"file": f, "mode": mode, "error": None}
+    t0 = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = synthesize(obj, mode=mode, seed=seed, simulate=True, jobs=jobs)
+    except GraspmatchError as e:
+        row.update(error=str(e), ranked=0)
+        return row
+    gs = res.grasps
+    sims = [grasp_field(g, "simulation") or {} for g in gs]
+
+    def brief(g: dict[str, Any] | None) -> dict[str, Any] | None:
+        if g is None:
+            return None
+        s = grasp_field(g, "simulation") or {}
+        dz = (s.get("directions") or {}).get("-z") or {}
+        return {
+            "pose": grasp_field(g, "pose"),
+            "Q": grasp_Q(g),
+            "held": bool(s.get("held")),
+            "held_directions": int(s.get("held_directions", 0)),
+            "error": s.get("error"),
+            "displacement_m": dz.get("displacement_m"),
+            "rotation_deg": dz.get("rotation_deg"),
+        }
+
+    row.update(
+        ranked=len(gs),
+        mass_kg=res.object["mass_kg"],
+        held_all=float(np.mean([bool(s.get("held")) for s in sims])) if sims else None,
+        errors=sum(1 for s in sims if s.get("error")),
+        top_q=brief(_top(gs, lambda g: -grasp_Q(g))),
+        top_sim=brief(_top(gs, sim_sort_key)),
+        seconds={
+            "synthesize": res.seconds["total"] - res.seconds.get("simulate", 0.0),
+            "simulate": res.seconds.get("simulate", 0.0),
+            "per_grasp": [s.get("seconds") for s in sims],
+            "wall": time.perf_counter() - t0,
+        },
+    )
+    return row
+
+
+_ROWS: tuple[Path, int] | None = None  # (data folder, seed) the forked row workers inherit
+
+
+def _simulate_row_work(item: tuple[str, str, str]) -> dict[str, Any]:
+    assert _ROWS is not None
+    return _simulate_row(*item, _ROWS[0], _ROWS[1], 1)
+
+
 def run_simulation(
     data_dir: str | Path,
     *,
@@ -69,76 +131,51 @@ def run_simulation(
     seed: int = 0,
     human_database: str | Path | None = HUMAN_DATABASE,
     progress: Progress | None = None,
+    jobs: int | None = 1,
 ) -> dict[str, Any]:
     """Synthesise and simulate each mesh in each mode (module docstring); JSON-ready numbers.
 
     Args:
         human_database: the imported human-grasp database of the reference row (a folder or a
             named database); None: not run.
+        jobs: the (mesh, mode) rows run in this many forked processes
+            (:func:`graspmatch.pipeline.resolve_jobs`; default 1, in this process); the numbers
+            do not depend on it, only the seconds.
 
     Returns:
         ``{"objects": [{"file", "mode", "error", "ranked", "held_all", "top_q": {...},
         "top_sim": {...}, "seconds": {...}}, ...], "summary": {mode: {...}}, "human": {...}
         (:func:`run_human_reference`), "missing": [...]}``.
     """
-    from graspmatch.errors import GraspmatchError
-    from graspmatch.objects import load_object
-    from graspmatch.pipeline import synthesize
-    from graspmatch.simulate import grasp_field, grasp_Q, protocol, sim_sort_key
+    import multiprocessing as mp
 
+    from graspmatch._parallel import forked_pool
+    from graspmatch.pipeline import resolve_jobs
+    from graspmatch.simulate import protocol
+
+    global _ROWS
     note = progress or (lambda stage, frac: None)
     data = Path(data_dir)
     missing = [f for f, _ in objects if not (data / f).is_file()]
     chosen = [(f, up) for f, up in objects if f not in missing]
+    items = [(f, up, mode) for f, up in chosen for mode in modes]
+    n_jobs = min(resolve_jobs(jobs), len(items))
+    if "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
+        n_jobs = 1
     rows: list[dict[str, Any]] = []
-    n = len(chosen) * len(modes)
-    for i, (f, up) in enumerate(chosen):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            obj = load_object(data / f, units="m", up=up, name=Path(f).stem)
-        for j, mode in enumerate(modes):
-            note(f"simulation: {f} ({mode})", (i * len(modes) + j) / max(n, 1))
-            row: dict[str, Any] = {"file": f, "mode": mode, "error": None}
-            t0 = time.perf_counter()
-            try:
-                res = synthesize(obj, mode=mode, seed=seed, simulate=True)
-            except GraspmatchError as e:
-                row.update(error=str(e), ranked=0)
-                rows.append(row)
-                continue
-            gs = res.grasps
-            sims = [grasp_field(g, "simulation") or {} for g in gs]
-
-            def brief(g: dict[str, Any] | None) -> dict[str, Any] | None:
-                if g is None:
-                    return None
-                s = grasp_field(g, "simulation") or {}
-                dz = (s.get("directions") or {}).get("-z") or {}
-                return {
-                    "pose": grasp_field(g, "pose"),
-                    "Q": grasp_Q(g),
-                    "held": bool(s.get("held")),
-                    "held_directions": int(s.get("held_directions", 0)),
-                    "error": s.get("error"),
-                    "displacement_m": dz.get("displacement_m"),
-                    "rotation_deg": dz.get("rotation_deg"),
-                }
-
-            row.update(
-                ranked=len(gs),
-                mass_kg=res.object["mass_kg"],
-                held_all=float(np.mean([bool(s.get("held")) for s in sims])) if sims else None,
-                errors=sum(1 for s in sims if s.get("error")),
-                top_q=brief(_top(gs, lambda g: -grasp_Q(g))),
-                top_sim=brief(_top(gs, sim_sort_key)),
-                seconds={
-                    "synthesize": res.seconds["total"] - res.seconds.get("simulate", 0.0),
-                    "simulate": res.seconds.get("simulate", 0.0),
-                    "per_grasp": [s.get("seconds") for s in sims],
-                    "wall": time.perf_counter() - t0,
-                },
-            )
-            rows.append(row)
+    if n_jobs <= 1:
+        for i, (f, up, mode) in enumerate(items):
+            note(f"simulation: {f} ({mode})", i / max(len(items), 1))
+            rows.append(_simulate_row(f, up, mode, data, seed, None))  # synthesis on every core
+    else:
+        _ROWS = (data, seed)
+        try:
+            with forked_pool(n_jobs) as pool:
+                for i, row in enumerate(pool.imap(_simulate_row_work, items)):
+                    note(f"simulation: {row['file']} ({row['mode']})", (i + 1) / len(items))
+                    rows.append(row)
+        finally:
+            _ROWS = None
     summary: dict[str, Any] = {}
     for mode in modes:
         ok = [r for r in rows if r["mode"] == mode and r.get("top_q")]
@@ -284,12 +321,17 @@ def run_human_reference(
 
 
 def experiment_section(
-    data_dir: Path | None, quick: bool, seed: int, human_database: str | Path | None = HUMAN_DATABASE
+    data_dir: Path | None,
+    quick: bool,
+    seed: int,
+    human_database: str | Path | None = HUMAN_DATABASE,
+    jobs: int | None = 1,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """The section's numbers (deterministic for a seed) and its timings, for ``graspmatch experiments``.
 
     ``quick``: two meshes, fast mode only.  ``human_database``: the reference row's database
     (default the locally imported ``ycb-affordance``; the row says when it is not built).
+    ``jobs``: processes for the (mesh, mode) rows (:func:`run_simulation`).
     """
     if data_dir is None or not Path(data_dir).is_dir():
         return {"skipped": "the shared data folder (../shared/data) is absent; no real meshes simulated"}, {}
@@ -300,6 +342,7 @@ def experiment_section(
         objects=objects,
         seed=seed,
         human_database=human_database,
+        jobs=jobs,
     )
     timings = {f"{r['mode']}|{r['file']}": r.pop("seconds") for r in sim["objects"] if "seconds" in r}
     for r in (sim["human"] or {}).get("objects") or []:
