@@ -31,7 +31,9 @@ def synthesize_cmd(
     jobs: Annotated[
         int,
         typer.Option(
-            min=0, help="Worker processes for the candidate poses (0: every core); results do not depend on it."
+            min=0,
+            help="Worker processes for the candidate poses and the GLB files (0: every core); "
+            "results do not depend on it.",
         ),
     ] = 0,
     mode: Annotated[str, typer.Option(help="'fast' (default) or 'paper' (the paper's method as written).")] = "fast",
