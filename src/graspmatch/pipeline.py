@@ -426,14 +426,35 @@ class _PoseContext:
 _CTX: _PoseContext | None = None  # the context the forked workers inherit
 
 
-def _pose_work(att: Any) -> tuple[dict[str, Any], list[Grasp], dict[str, float]]:
+@dataclass(eq=False)
+class _PosePlan:
+    """One attempt after alignment, clustering and the choice of representatives: what each of
+    its clusters' refinements needs (picklable: the workers refine the clusters of every pose of
+    a round, so that one pose with many clusters does not keep one process busy alone)."""
+
+    att: Any
+    entry: dict[str, Any]
+    seconds: dict[str, float]
+    #: per cluster: (j, 4, 4) the alignments to refine, the best predicted first
+    starts: list[np.ndarray]
+    #: per cluster: its size (1 when the pose was not clustered)
+    sizes: list[int]
+
+
+def _pose_work(att: Any) -> _PosePlan:
     assert _CTX is not None
-    return _pose_grasps(_CTX, att)
+    return _plan_pose(_CTX, att)
+
+
+def _cluster_work(task: tuple[_PosePlan, int]) -> tuple[Grasp, float, float]:
+    assert _CTX is not None
+    return _cluster_grasp(_CTX, *task)
 
 
 def _map_poses(ctx: _PoseContext, items: list[Any], n_jobs: int) -> Any:
     """:func:`_pose_grasps` over the items in order, in ``n_jobs`` forked processes (in this
-    process when 1, or where fork is unavailable)."""
+    process when 1, or where fork is unavailable): first every item's plan (:func:`_plan_pose`),
+    then every cluster of every item (:func:`_cluster_grasp`); the same results as one process."""
     import multiprocessing as mp
 
     if n_jobs <= 1 or len(items) <= 1 or "fork" not in mp.get_all_start_methods():
@@ -450,46 +471,43 @@ def _map_poses(ctx: _PoseContext, items: list[Any], n_jobs: int) -> Any:
     _CTX = ctx
     try:
         with forked_pool(n_jobs) as pool:
-            yield from pool.imap(_pose_work, items)
+            plans = pool.map(_pose_work, items, chunksize=1)
+            tasks = [(plan, ci) for plan in plans for ci in range(len(plan.starts))]
+            done = iter(pool.map(_cluster_work, tasks, chunksize=1))
     finally:
         _CTX = None
+    for plan in plans:
+        yield _assemble(plan, [next(done) for _ in plan.starts])
+
+
+def _assemble(
+    plan: _PosePlan, clusters: list[tuple[Grasp, float, float]]
+) -> tuple[dict[str, Any], list[Grasp], dict[str, float]]:
+    """The attempt's (candidates entry, grasps, seconds) from its plan and its clusters' grasps."""
+    seconds = dict(plan.seconds)
+    seconds["refine"] += sum(c[1] for c in clusters)
+    seconds["quality"] += sum(c[2] for c in clusters)
+    return plan.entry, [c[0] for c in clusters], seconds
 
 
 def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Grasp], dict[str, float]]:
     """Align, prune, cluster, refine and evaluate one attempt (a candidate pose with its
     parameters, :class:`graspmatch.fallback.Attempt`): (its candidates entry, its grasps, seconds
     per stage).  Depends only on the query and the attempt, not on other poses."""
+    plan = _plan_pose(ctx, att)
+    return _assemble(plan, [_cluster_grasp(ctx, plan, ci) for ci in range(len(plan.starts))])
+
+
+def _plan_pose(ctx: _PoseContext, att: Any) -> _PosePlan:
+    """Align, prune and cluster one attempt, and choose each cluster's alignments to refine."""
     from graspmatch.align import align_pose
     from graspmatch.cluster import cluster_rotations
-    from graspmatch.quality import evaluate
-    from graspmatch.refine import refine_grasp, settle
 
-    obj, query, params, hand, index, skin, seed = (
-        ctx.obj,
-        ctx.query,
-        ctx.params,
-        ctx.hand,
-        ctx.index,
-        ctx.skin,
-        ctx.seed,
-    )
-    obj_ref, hand_ref, task_name, task_obj, tendon_model, props = (
-        ctx.obj_ref,
-        ctx.hand_ref,
-        ctx.task_name,
-        ctx.task_obj,
-        ctx.tendon_model,
-        ctx.props,
-    )
+    obj, query, params, hand, index, seed = ctx.obj, ctx.query, ctx.params, ctx.hand, ctx.index, ctx.seed
     score, rec, p_att = att.score, att.record, att.params  # p_att: this attempt's tolerances
-    sdf = obj.distance_arrays
-    surface = query.surface
-    names = hand.contact_names
-    grasps: list[Grasp] = []
-    t_align = t_cluster = t_refine = t_quality = 0.0
     t = time.perf_counter()
-    al = align_pose(rec, obj, query.points, query.features, p_att, hand=hand, surface=surface, index=index)
-    t_align += time.perf_counter() - t
+    al = align_pose(rec, obj, query.points, query.features, p_att, hand=hand, surface=query.surface, index=index)
+    seconds = {"align": time.perf_counter() - t, "cluster": 0.0, "refine": 0.0, "quality": 0.0}
     entry = {
         "pose": score.pose,
         "extra": att.extra,
@@ -504,9 +522,8 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
         **({"relaxed": att.relaxed} if att.relaxed else {}),
         **({"fallback": att.fallback} if att.fallback else {}),
     }
-    seconds = {"align": t_align, "cluster": 0.0, "refine": 0.0, "quality": 0.0}
     if al.n_valid == 0:
-        return entry, grasps, seconds
+        return _PosePlan(att, entry, seconds, [], [])
     t = time.perf_counter()
     cl = cluster_rotations(
         al.T_object_hand[:, :3, :3],
@@ -514,7 +531,7 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
         max_k=params.max_clusters,
         min_to_cluster=params.min_alignments_to_cluster,
     )
-    t_cluster += time.perf_counter() - t
+    seconds["cluster"] = time.perf_counter() - t
     entry["clusters"] = int(cl.k) if cl.clustered else 0
     entry["clustered"] = bool(cl.clustered)
     rep_lists = [[int(a)] for a in cl.representatives]
@@ -526,8 +543,8 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
 
         def predict(T_a: np.ndarray) -> float:
             return predicted_quality(
-                hand, rec.q, rec.contact_ids, T_a, sdf, task=task_obj, tendons=tendon_model,
-                center_of_mass=props.center_of_mass, mu=params.mu, distance_tol_m=p_att.contact_distance_tol_m,
+                hand, rec.q, rec.contact_ids, T_a, obj.distance_arrays, task=ctx.task_obj, tendons=ctx.tendon_model,
+                center_of_mass=ctx.props.center_of_mass, mu=params.mu, distance_tol_m=p_att.contact_distance_tol_m,
                 p_hand=p_hand,
             )  # fmt: skip
 
@@ -535,7 +552,23 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
             al.T_object_hand, cl.labels, cl.representatives, predict, budget=params.prescreen_budget, seed=seed,
             refine=params.prescreen_refine,
         )  # fmt: skip
-        t_quality += time.perf_counter() - t
+        seconds["quality"] += time.perf_counter() - t
+    starts = [np.asarray(al.T_object_hand[np.asarray(c, dtype=np.int64)]) for c in rep_lists]
+    sizes = [int(cl.sizes[ci]) if cl.clustered else 1 for ci in range(len(rep_lists))]
+    return _PosePlan(att, entry, seconds, starts, sizes)
+
+
+def _cluster_grasp(ctx: _PoseContext, plan: _PosePlan, ci: int) -> tuple[Grasp, float, float]:
+    """Refine and evaluate cluster ``ci`` of a planned attempt: its grasp (the better of its
+    refined alignments, then settled), and the seconds of refinement and of quality."""
+    from graspmatch.quality import evaluate
+    from graspmatch.refine import refine_grasp, settle
+
+    obj, params, hand, skin = ctx.obj, ctx.params, ctx.hand, ctx.skin
+    att = plan.att
+    score, rec, p_att = att.score, att.record, att.params
+    sdf = obj.distance_arrays
+    names = hand.contact_names
     bounds = None  # the far-point test's cap queries are spared where the distance grid decides
     if params.link_collision and params.link_sphere_depth == "far" and getattr(obj, "watertight", False):
         from graspmatch.export.distance_grid import distance_grid
@@ -557,17 +590,17 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
             distance_bounds=bounds,
         )
 
-    def grasp_of(ref: Any, ci: int) -> Grasp:
-        """The evaluated grasp of a refinement (Q; epsilon below, for the ranked grasps only:
+    def grasp_of(ref: Any) -> Grasp:
+        """The evaluated grasp of a refinement (Q; epsilon later, for the ranked grasps only:
         a 6-D hull each)."""
         q, T = ref.q, ref.T_object_hand
         P = apply_T(T, hand.contact_positions(q, rec.contact_ids))
         d, _closest, normal = sdf(P)
         ok = np.abs(d) <= params.contact_achieved_m
         g = Grasp(
-            object=obj_ref,
-            hand=hand_ref,
-            task=task_name,
+            object=ctx.obj_ref,
+            hand=ctx.hand_ref,
+            task=ctx.task_name,
             mu=params.mu,
             tendons=cast(Any, params.tendons),
             mode=params.mode,
@@ -586,7 +619,7 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
             ],
             pose=score.pose,
             cluster=int(ci),
-            cluster_size=int(cl.sizes[ci]) if cl.clustered else 1,
+            cluster_size=plan.sizes[ci],
             contacts_achieved=int(ok.sum()),
             contacts_desired=len(rec.contact_ids),
             max_penetration_m=float(ref.max_penetration_m),
@@ -594,39 +627,39 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
             relaxed=att.relaxed,
             fallback=att.fallback,
         )
-        ev = evaluate(g, obj, task=task_obj, tendons=tendon_model, hand=hand, properties=props, epsilon=False)
+        ev = evaluate(
+            g, obj, task=ctx.task_obj, tendons=ctx.tendon_model, hand=hand, properties=ctx.props, epsilon=False
+        )
         alphas = [float(x) for x in ev.quality.alphas]
         g.quality = Quality(Q=float(ev.quality.Q), alphas=alphas, reason=ev.quality.reason)
         return g
 
     sound_names = names if params.rank_sound_first else None
-    for ci, cands in enumerate(rep_lists):
-        best_g: Grasp | None = None
-        for a in cands:
-            t = time.perf_counter()
-            ref = refine_from(rec.q, al.T_object_hand[a])
-            t_refine += time.perf_counter() - t
-            t = time.perf_counter()
-            g = grasp_of(ref, ci)
-            t_quality += time.perf_counter() - t
-            if best_g is None or _better(g, best_g, sound_names):
-                best_g = g
-        assert best_g is not None
-        if params.settle_rounds:  # refine.settle: deep grasps refined again, kept while as sound
-            t = time.perf_counter()
-            rounds = settle(
-                refine_from, best_g.q, best_g.T, float(best_g.max_penetration_m or 0.0), int(params.settle_rounds),
-                params.settle_above_m,
-            )  # fmt: skip
-            for ref in rounds:
-                g = grasp_of(ref, ci)
-                if not _keeps_soundness(g, best_g, hand.contact_names):
-                    break
-                best_g = g
-            t_refine += time.perf_counter() - t  # its refinements and their evaluations
-        grasps.append(best_g)
-    seconds.update(cluster=t_cluster, refine=t_refine, quality=t_quality)
-    return entry, grasps, seconds
+    t_refine = t_quality = 0.0
+    best_g: Grasp | None = None
+    for T_start in plan.starts[ci]:
+        t = time.perf_counter()
+        ref = refine_from(rec.q, T_start)
+        t_refine += time.perf_counter() - t
+        t = time.perf_counter()
+        g = grasp_of(ref)
+        t_quality += time.perf_counter() - t
+        if best_g is None or _better(g, best_g, sound_names):
+            best_g = g
+    assert best_g is not None
+    if params.settle_rounds:  # refine.settle: deep grasps refined again, kept while as sound
+        t = time.perf_counter()
+        rounds = settle(
+            refine_from, best_g.q, best_g.T, float(best_g.max_penetration_m or 0.0), int(params.settle_rounds),
+            params.settle_above_m,
+        )  # fmt: skip
+        for ref in rounds:
+            g = grasp_of(ref)
+            if not _keeps_soundness(g, best_g, hand.contact_names):
+                break
+            best_g = g
+        t_refine += time.perf_counter() - t  # its refinements and their evaluations
+    return best_g, t_refine, t_quality
 
 
 def _Q(g: Grasp) -> float:
