@@ -61,15 +61,28 @@ RACQUETBALL = DATA / "ycb" / "057_racquetball.ply"
 
 @pytest.mark.skipif(not RACQUETBALL.is_file(), reason=f"real data absent: {RACQUETBALL}")
 def test_simulation_rows_do_not_depend_on_the_number_of_processes() -> None:
-    """The experiments' MuJoCo section runs its (mesh, mode) rows in forked processes: every
-    number but the seconds is the same as in one process, in the same order."""
+    """The experiments' MuJoCo section runs its (mesh, mode) rows in forked processes, and
+    simulates the real-mesh section's syntheses instead of making them again: every number but
+    the seconds is the same as in one process that synthesises each row, in the same order."""
     from graspmatch.experiments.simulation import run_simulation
+    from graspmatch.objects import load_object
+    from graspmatch.pipeline import synthesize
 
     kw = dict(modes=("fast", "paper"), objects=(("ycb/057_racquetball.ply", "+z"),), human_database=None)
     one = run_simulation(DATA, jobs=1, **kw)
     two = run_simulation(DATA, jobs=2, **kw)
-    for r in (*one["objects"], *two["objects"]):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        made = synthesize(load_object(RACQUETBALL, units="m", up="+z", name="057_racquetball"), mode="fast", seed=0)
+    before = made.to_json()
+    reused = run_simulation(DATA, jobs=2, synthesized={("ycb/057_racquetball.ply", "fast"): made}, **kw)
+    assert made.to_json() == before  # simulated on a copy
+    assert (
+        reused["objects"][0]["seconds"]["synthesis_reused"] and "synthesis_reused" not in two["objects"][0]["seconds"]
+    )
+    for r in (*one["objects"], *two["objects"], *reused["objects"]):
         r.pop("seconds", None)
+    assert reused == one
     assert [(r["file"], r["mode"]) for r in two["objects"]] == [
         ("ycb/057_racquetball.ply", "fast"),
         ("ycb/057_racquetball.ply", "paper"),

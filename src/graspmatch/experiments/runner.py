@@ -414,7 +414,7 @@ def run_experiments(
 
     # ------------------------------------------------------------ real meshes
     note("real meshes", 0.8)
-    _real_meshes(R, db, cols, params, can_render, note)
+    real_results = _real_meshes(R, db, cols, params, can_render, note)
     if config.database is not None:
         from graspmatch.experiments.human import evaluate_human_database
 
@@ -426,7 +426,7 @@ def run_experiments(
     from graspmatch.experiments.simulation import experiment_section
 
     R.results["simulation"], R.timings["simulation"] = experiment_section(
-        config.data_dir, config.quick, config.seed, jobs=config.jobs
+        config.data_dir, config.quick, config.seed, jobs=config.jobs, synthesized=real_results
     )
 
     R.timings["total_s"] = time.perf_counter() - t_start
@@ -512,18 +512,20 @@ def _matrix_outputs(R: ExperimentResults, name: str, M: MatchMatrix, stem_E: str
 
 
 def _real_meshes(R: ExperimentResults, db: Database, cols: list[str], params: Params, can_render: bool,
-                 note: Progress) -> None:
+                 note: Progress) -> dict[tuple[str, str], Any]:
+    """The real-mesh section; returns its fast-mode syntheses by (mesh file, "fast") for the
+    MuJoCo section, when they are the calls it makes (the built-in database, its seed, 5 poses)."""
     cfg = R.config
     data = cfg.data_dir
     if data is None or not Path(data).is_dir():
         R.results["real"] = {"skipped": "the shared data folder (../shared/data) is absent; real meshes not run"}
-        return
+        return {}
     chosen = [r for r in REAL_OBJECTS if not cfg.quick or r[0] in QUICK_REAL]
     missing = [f for f, _, _ in chosen if not (Path(data) / f).is_file()]
     chosen = [r for r in chosen if r[0] not in missing]
     if not chosen:
         R.results["real"] = {"skipped": f"none of the real meshes is in {data}"}
-        return
+        return {}
     objs: list[tuple[str, GraspObject, tuple[str, ...]]] = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -557,6 +559,9 @@ def _real_meshes(R: ExperimentResults, db: Database, cols: list[str], params: Pa
         if paths:
             figures.montage(paths, R.out / "real_best.png", 4, "Best grasp per real mesh (fast mode)")
             R.figures["real_best"] = "real_best.png"
+    if cfg.poses != 5:  # the MuJoCo section synthesises with synthesize's defaults (5 poses)
+        return {}
+    return {(f, "fast"): run.result for (f, _, _), run in zip(objs, real_runs, strict=True) if run.result is not None}
 
 
 def _jsonable(x: Any) -> Any:

@@ -61,25 +61,38 @@ def _top(grasps: list[dict[str, Any]], key: Callable[[dict[str, Any]], Any]) -> 
     return min(grasps, key=key) if grasps else None
 
 
-def _simulate_row(f: str, up: str, mode: str, data: Path, seed: int, jobs: int | None) -> dict[str, Any]:
-    """One row of :func:`run_simulation`: synthesise and simulate one mesh in one mode."""
+def _simulate_row(
+    f: str, up: str, mode: str, data: Path, seed: int, jobs: int | None, done: Any = None
+) -> dict[str, Any]:
+    """One row of :func:`run_simulation`: synthesise and simulate one mesh in one mode; ``done``:
+    that synthesis already made (the same call, e.g. by the experiments' real-mesh section), then
+    only simulated (a copy)."""
     from graspmatch.errors import GraspmatchError
     from graspmatch.objects import load_object
     from graspmatch.pipeline import synthesize
-    from graspmatch.simulate import grasp_field, grasp_Q, sim_sort_key
+    from graspmatch.simulate import grasp_field, grasp_Q, sim_sort_key, simulate_result
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obj = load_object(data / f, units="m", up=up, name=Path(f).stem)
     row: dict[str, Any] = {"file": f, "mode": mode, "error": None}
     t0 = time.perf_counter()
-    try:
+    if done is not None:
+        import pickle
+
+        res = pickle.loads(pickle.dumps(done))  # the caller's result stays as it was
+        t = time.perf_counter()
+        simulate_result(res, mu=float(res.parameters["mu"]), rank="q")  # as synthesize(simulate=True)
+        res.seconds["simulate"] = time.perf_counter() - t
+        res.seconds["total"] = res.seconds.get("total", 0.0) + res.seconds["simulate"]
+    else:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = synthesize(obj, mode=mode, seed=seed, simulate=True, jobs=jobs)
-    except GraspmatchError as e:
-        row.update(error=str(e), ranked=0)
-        return row
+            obj = load_object(data / f, units="m", up=up, name=Path(f).stem)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = synthesize(obj, mode=mode, seed=seed, simulate=True, jobs=jobs)
+        except GraspmatchError as e:
+            row.update(error=str(e), ranked=0)
+            return row
     gs = res.grasps
     sims = [grasp_field(g, "simulation") or {} for g in gs]
 
@@ -110,6 +123,7 @@ def _simulate_row(f: str, up: str, mode: str, data: Path, seed: int, jobs: int |
             "simulate": res.seconds.get("simulate", 0.0),
             "per_grasp": [s.get("seconds") for s in sims],
             "wall": time.perf_counter() - t0,
+            **({"synthesis_reused": True} if done is not None else {}),
         },
     )
     return row
@@ -118,9 +132,10 @@ def _simulate_row(f: str, up: str, mode: str, data: Path, seed: int, jobs: int |
 _ROWS: tuple[Path, int] | None = None  # (data folder, seed) the forked row workers inherit
 
 
-def _simulate_row_work(item: tuple[str, str, str]) -> dict[str, Any]:
+def _simulate_row_work(item: tuple[str, str, str, Any]) -> dict[str, Any]:
     assert _ROWS is not None
-    return _simulate_row(*item, _ROWS[0], _ROWS[1], 1)
+    f, up, mode, done = item
+    return _simulate_row(f, up, mode, _ROWS[0], _ROWS[1], 1, done)
 
 
 def run_simulation(
@@ -132,6 +147,7 @@ def run_simulation(
     human_database: str | Path | None = HUMAN_DATABASE,
     progress: Progress | None = None,
     jobs: int | None = 1,
+    synthesized: dict[tuple[str, str], Any] | None = None,
 ) -> dict[str, Any]:
     """Synthesise and simulate each mesh in each mode (module docstring); JSON-ready numbers.
 
@@ -141,6 +157,9 @@ def run_simulation(
         jobs: the (mesh, mode) rows run in this many forked processes
             (:func:`graspmatch.pipeline.resolve_jobs`; default 1, in this process); the numbers
             do not depend on it, only the seconds.
+        synthesized: results of ``synthesize(mesh, mode=mode, seed=seed)`` already made, by
+            (mesh file, mode), with the mesh loaded as here (``units="m"``, its up axis): they
+            are simulated without synthesising again (the numbers are the same).
 
     Returns:
         ``{"objects": [{"file", "mode", "error", "ranked", "held_all", "top_q": {...},
@@ -158,15 +177,16 @@ def run_simulation(
     data = Path(data_dir)
     missing = [f for f, _ in objects if not (data / f).is_file()]
     chosen = [(f, up) for f, up in objects if f not in missing]
-    items = [(f, up, mode) for f, up in chosen for mode in modes]
+    done = synthesized or {}
+    items = [(f, up, mode, done.get((f, mode))) for f, up in chosen for mode in modes]
     n_jobs = min(resolve_jobs(jobs), len(items))
     if "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
         n_jobs = 1
     rows: list[dict[str, Any]] = []
     if n_jobs <= 1:
-        for i, (f, up, mode) in enumerate(items):
+        for i, (f, up, mode, res) in enumerate(items):
             note(f"simulation: {f} ({mode})", i / max(len(items), 1))
-            rows.append(_simulate_row(f, up, mode, data, seed, None))  # synthesis on every core
+            rows.append(_simulate_row(f, up, mode, data, seed, None, res))  # synthesis on every core
     else:
         _ROWS = (data, seed)
         try:
@@ -326,12 +346,14 @@ def experiment_section(
     seed: int,
     human_database: str | Path | None = HUMAN_DATABASE,
     jobs: int | None = 1,
+    synthesized: dict[tuple[str, str], Any] | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """The section's numbers (deterministic for a seed) and its timings, for ``graspmatch experiments``.
 
     ``quick``: two meshes, fast mode only.  ``human_database``: the reference row's database
     (default the locally imported ``ycb-affordance``; the row says when it is not built).
-    ``jobs``: processes for the (mesh, mode) rows (:func:`run_simulation`).
+    ``jobs``: processes for the (mesh, mode) rows; ``synthesized``: syntheses already made
+    (:func:`run_simulation`).
     """
     if data_dir is None or not Path(data_dir).is_dir():
         return {"skipped": "the shared data folder (../shared/data) is absent; no real meshes simulated"}, {}
@@ -343,6 +365,7 @@ def experiment_section(
         seed=seed,
         human_database=human_database,
         jobs=jobs,
+        synthesized=synthesized,
     )
     timings = {f"{r['mode']}|{r['file']}": r.pop("seconds") for r in sim["objects"] if "seconds" in r}
     for r in (sim["human"] or {}).get("objects") or []:
