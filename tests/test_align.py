@@ -344,3 +344,46 @@ def test_index_must_belong_to_the_points(coke) -> None:
     other = pts.subset(np.arange(100))
     with pytest.raises(ValueError, match="index was built for other points"):
         align_pose(rec, obj, pts, feats, FAST, hand=HandModel(), index=index_points(other))
+
+
+def test_relaxed_contact_check_matches_its_definition():
+    """The fallback's relaxed contact test rejects early, contact by contact; it must keep exactly
+    the candidates whose triangle contacts all pass and at least ceil(fraction x m) of all m do
+    (every contact tested on every candidate, the definition)."""
+    import math
+
+    from scipy.spatial import cKDTree
+
+    from graspmatch.align.pruning import _contact_count_check
+    from graspmatch.params import Params
+    from graspmatch.pipeline import resolve_object
+    from graspmatch.sampling import sample_oriented_points
+    from graspmatch.transforms import random_rotation
+
+    pts = sample_oriented_points(resolve_object("builtin:mug"), 1e6, seed=0)
+    tree = cKDTree(pts.points)
+    rng = np.random.default_rng(1)
+    kept = 0
+    for _ in range(6):
+        m = int(rng.integers(5, 16))
+        idx = rng.choice(len(pts.points), m)
+        C = pts.points[idx] + rng.normal(scale=0.004, size=(m, 3))
+        Cn = pts.normals[idx] + rng.normal(scale=0.5, size=(m, 3))
+        Cn /= np.linalg.norm(Cn, axis=1, keepdims=True)
+        T = np.tile(np.eye(4), (2000, 1, 1))
+        turn = rng.random(2000) < 0.3
+        T[turn, :3, :3] = [random_rotation(int(s)) for s in rng.integers(0, 2**31, int(turn.sum()))]
+        T[:, :3, 3] = rng.normal(scale=0.01, size=(2000, 3))
+        order = rng.permutation(m)
+        for frac in (0.5, 0.75):
+            p = Params(contact_min_fraction=frac)
+            Y = np.einsum("nij,kj->nki", T[:, :3, :3], C) + T[:, None, :3, 3]
+            Yn = np.einsum("nij,kj->nki", T[:, :3, :3], Cn)
+            dist, nn = tree.query(Y, distance_upper_bound=p.contact_distance_tol_m)
+            ok = np.isfinite(dist)
+            ok[ok] = np.einsum("ij,ij->i", Yn[ok], pts.normals[nn[ok]]) >= math.cos(p.contact_normal_tol_rad)
+            want = ok[:, order[-3:]].all(axis=1) & (ok.sum(axis=1) >= math.ceil(frac * m - 1e-9))
+            got = _contact_count_check(tree, pts, C, Cn, T, p, order, None)
+            np.testing.assert_array_equal(got, want)
+            kept += int(want.sum())
+    assert 0 < kept < 6 * 2 * 2000  # both outcomes occur

@@ -115,18 +115,23 @@ def _contact_count_check(
     if bound is not None and n:  # lossless: drop candidates with too many contacts surely too far
         near = bound(Y) <= params.contact_distance_tol_m
         alive = np.flatnonzero(near[:, order[-3:]].all(axis=1) & (near.sum(axis=1) >= need))
-    if len(alive) == 0:
-        return out
-    T, Y = T[alive], Y[alive]
-    n = len(alive)
-    Yn = np.einsum("nij,kj->nki", T[:, :3, :3], Cn)
-    dist, nn = tree.query(Y.reshape(-1, 3), distance_upper_bound=params.contact_distance_tol_m)
-    ok = np.isfinite(dist)
-    nn = np.where(ok, nn, 0)
+    # contact by contact over the candidates still alive (early rejection, the same answer): the
+    # triangle's three must pass, then a candidate leaves once more than m - need have failed
+    R = T[:, :3, :3]
     cos_tol = math.cos(params.contact_normal_tol_rad)
-    ok &= np.einsum("ij,ij->i", Yn.reshape(-1, 3), points.normals[nn]) >= cos_tol
-    ok = ok.reshape(n, m)
-    out[alive] = ok[:, order[-3:]].all(axis=1) & (ok.sum(axis=1) >= need)
+    fails = np.zeros(n, dtype=np.int64)
+    for k, c in enumerate(np.concatenate([order[-3:], order[:-3]])):
+        if len(alive) == 0:
+            break
+        dist, nn = tree.query(Y[alive, c], distance_upper_bound=params.contact_distance_tol_m)
+        ok = np.isfinite(dist)
+        ok[ok] = np.einsum("ij,ij->i", R[alive[ok]] @ Cn[c], points.normals[nn[ok]]) >= cos_tol
+        if k < 3:
+            alive = alive[ok]
+            continue
+        fails[alive[~ok]] += 1
+        alive = alive[fails[alive] <= m - need]
+    out[alive] = True
     return out
 
 
