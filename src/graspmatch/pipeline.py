@@ -145,10 +145,12 @@ def synthesize(
             (1 mm) again from where it ended, up to this many more rounds, keeping it while
             shallower and as sound (ours, :func:`graspmatch.refine.settle`; default: the mode's,
             2 in fast mode, 0 in paper mode).
-        jobs: worker processes for the candidate poses (None or 0: every core; 1: none).  Each
-            pose's alignment, clustering, refinement and quality depend only on the query and the
-            pose, so the result is the same for any number of jobs; the stage seconds (align,
-            cluster, refine, quality) are then each stage's share of the parallel wall time.
+        jobs: worker processes for the candidate poses (None or 0: every core; 1: none), forked
+            with one BLAS thread each (:func:`graspmatch._parallel.forked_pool`): each pose's
+            alignment, clustering and choice of representatives, then each of its clusters'
+            refinement and quality, depend only on the query, the pose and the cluster, so the
+            result is the same for any number of jobs; the stage seconds (align, cluster, refine,
+            quality) are then each stage's share of the parallel wall time.
         fallback: False turns off the coverage fallback of :mod:`graspmatch.fallback` (smaller
             alignment triangles and relaxation steps when no grasp is sound; fast mode only) and
             the further poses of :mod:`graspmatch.ranking` (``Params.min_ranked``).
