@@ -264,3 +264,23 @@ def test_real_objects_the_stages_missed_get_a_valid_grasp(mesh):
     assert [g.quality.Q for g in r.unranked] == sorted((g.quality.Q for g in r.unranked), reverse=True)
     data = r.to_json()
     assert len(data["unranked"]) == len(r.unranked) and len(data["grasps"]) == len(r.grasps)
+
+
+def test_fallback_attempts_in_parallel_give_the_one_at_a_time_result():
+    """After the first poses the fallback's attempts are made two at a time, each batch drawn
+    before its results are known; an attempt the plan would not have made one at a time is
+    dropped, and its messages are not said.  The result and the messages match jobs=1."""
+    import warnings
+
+    rod = trimesh.creation.cylinder(radius=0.009, height=0.12, sections=48)
+    out = {}
+    for jobs in (1, 2):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            r = synthesize(rod, seed=0, jobs=jobs)
+        data = r.to_json()
+        data.pop("seconds")
+        out[jobs] = (data, [str(w.message) for w in caught if issubclass(w.category, UserWarning)])
+    assert out[2][0] == out[1][0]
+    assert out[2][1] == out[1][1] and any("no sound grasp" in m for m in out[1][1])
+    assert any(c.get("relaxed") or c.get("fallback") for c in out[1][0]["candidates"])

@@ -13,6 +13,7 @@ from __future__ import annotations
 import itertools
 import time
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -283,28 +284,30 @@ def synthesize(
     # graspmatch.fallback plans the attempts: the first `poses` candidates, then the extra poses
     # and the fallback steps, each decided by looking at the grasps found so far.  The first
     # `poses` are independent: in parallel (results in E^w order, the same for any number of
-    # jobs); the rest one at a time.
-    plan = attempts(scores, db, params, poses, int(params.extra_poses or 0), grasps, hand.contact_names, warn)
+    # jobs); the rest `n_jobs` at a time, speculatively (_speculate: an attempt that one at a
+    # time would not have been made is dropped, so the result is the same).
+    n_jobs = resolve_jobs(jobs)
+    later = _Later(warn)
+    plan = later.counted(
+        attempts(scores, db, params, poses, int(params.extra_poses or 0), grasps, hand.contact_names, later.say)
+    )
     first = list(itertools.islice(plan, min(poses, len(scores))))
-    n_jobs = min(resolve_jobs(jobs), len(first))
-    t_par = time.perf_counter()
-    for k, work in enumerate(_map_poses(ctx, first, n_jobs)):
-        note(f"align {first[k].score.pose}", min((k + 1) / max(poses, 1), 1.0))
-        collect(work)
-    if n_jobs > 1:  # stage seconds as shares of the parallel section's wall time (by worker time)
-        wall, busy = time.perf_counter() - t_par, sum(stage_s.values())
-        for k in stage_s:
-            stage_s[k] *= wall / busy if busy > 0 else 0.0
-    for att in plan:  # the extra poses and fallback steps, while nothing holds (graspmatch.fallback)
-        note(f"align {att.score.pose}", 1.0)
-        collect(_pose_grasps(ctx, att))
-    if params.min_ranked:  # graspmatch.ranking: on down the E^w ranking for a few ranked grasps
-        from graspmatch.ranking import more_ranked
+    with _PoseRunner(ctx, n_jobs) as runner:
+        t_par = time.perf_counter()
+        for k, work in enumerate(runner.run(first)):
+            note(f"align {first[k].score.pose}", min((k + 1) / max(poses, 1), 1.0))
+            collect(work)
+        _as_wall_shares(stage_s, {}, t_par, min(n_jobs, len(first)))
+        before, t_par = dict(stage_s), time.perf_counter()
+        _speculate(runner, plan, later, grasps, hand.contact_names, n_jobs, collect, note)
+        _as_wall_shares(stage_s, before, t_par, n_jobs)
+        if params.min_ranked:  # graspmatch.ranking: on down the E^w ranking for a few ranked grasps
+            from graspmatch.ranking import more_ranked
 
-        for batch in more_ranked(scores, db, params, candidates, grasps, hand.contact_names):
-            for work in _map_poses(ctx, batch, min(resolve_jobs(jobs), len(batch))):
-                note(f"align {work[0]['pose']}", 1.0)
-                collect(work)
+            for batch in more_ranked(scores, db, params, candidates, grasps, hand.contact_names):
+                for work in runner.run(batch):
+                    note(f"align {work[0]['pose']}", 1.0)
+                    collect(work)
     seconds.update(stage_s)
     seconds["total"] = time.perf_counter() - t0
     note("done", 1.0)
@@ -404,6 +407,86 @@ def resolve_jobs(jobs: int | None) -> int:
     return int(jobs)
 
 
+class _Later:
+    """The fallback plan's messages, held until the attempt they come before is made: the plan
+    (:func:`graspmatch.fallback.attempts`) says them as it goes, and :func:`_speculate` draws
+    attempts before it knows they will be made."""
+
+    def __init__(self, warn: Callable[[str], None]) -> None:
+        self.warn = warn
+        self.drawn = 0  # attempts drawn from the plan so far
+        self.held: list[tuple[int, str]] = []  # (attempts drawn before it, message)
+
+    def say(self, message: str) -> None:
+        self.held.append((self.drawn, message))
+
+    def counted(self, plan: Any) -> Any:
+        for att in plan:
+            self.drawn += 1
+            yield att
+
+    def release(self, upto: int) -> None:
+        """Say the messages that come before attempt ``upto`` (0-based, all attempts drawn)."""
+        while self.held and self.held[0][0] <= upto:
+            self.warn(self.held.pop(0)[1])
+
+
+def _gate_closed(att: Any, grasps: list[Grasp], contact_names: list[str]) -> bool:
+    """Whether the fallback plan, made one attempt at a time, would have stopped before ``att``
+    (:func:`graspmatch.fallback.attempts`): an extra pose once some grasp has Q > 0, a fallback
+    step once some grasp is sound."""
+    from graspmatch.fallback import is_sound
+
+    if att.relaxed is not None or att.fallback is not None:
+        return any(is_sound(g, contact_names) for g in grasps)
+    if att.extra:
+        return any(_Q(g) > 0 for g in grasps)
+    return False
+
+
+def _speculate(
+    runner: _PoseRunner,
+    plan: Any,
+    later: _Later,
+    grasps: list[Grasp],
+    contact_names: list[str],
+    n_jobs: int,
+    collect: Callable[[Any], None],
+    note: Progress,
+) -> None:
+    """The attempts after the first poses, ``n_jobs`` at a time: each batch is drawn before its
+    results are known, then taken in order while the plan would have gone on; the first attempt
+    it would not have made ends the plan (it and the rest of its batch are dropped)."""
+    from graspmatch.fallback import is_sound
+
+    index = later.drawn  # attempts drawn before this one
+    while True:
+        batch = list(itertools.islice(plan, max(1, n_jobs)))
+        if not batch:
+            break
+        works = runner.run(batch)
+        for att, work in zip(batch, works, strict=True):
+            if _gate_closed(att, grasps, contact_names):
+                return
+            later.release(index)
+            note(f"align {att.score.pose}", 1.0)
+            collect(work)
+            index += 1
+    if not any(is_sound(g, contact_names) for g in grasps):
+        later.release(index)  # the plan's closing message, when it ran to its end
+
+
+def _as_wall_shares(stage_s: dict[str, float], before: dict[str, float], t0: float, n_jobs: int) -> None:
+    """With workers, the stage seconds added since ``before`` become shares of the section's wall
+    time (by worker time)."""
+    if n_jobs <= 1:
+        return
+    added = {k: v - before.get(k, 0.0) for k, v in stage_s.items()}
+    wall, busy = time.perf_counter() - t0, sum(added.values())
+    for k in stage_s:
+        stage_s[k] = before.get(k, 0.0) + (added[k] * wall / busy if busy > 0 else 0.0)
+
+
 @dataclass(eq=False)
 class _PoseContext:
     """What every candidate pose's work reads (built once per query, shared by the workers)."""
@@ -453,33 +536,56 @@ def _cluster_work(task: tuple[_PosePlan, int]) -> tuple[Grasp, float, float]:
     return _cluster_grasp(_CTX, *task)
 
 
-def _map_poses(ctx: _PoseContext, items: list[Any], n_jobs: int) -> Any:
-    """:func:`_pose_grasps` over the items in order, in ``n_jobs`` forked processes (in this
-    process when 1, or where fork is unavailable): first every item's plan (:func:`_plan_pose`),
-    then every cluster of every item (:func:`_cluster_grasp`); the same results as one process."""
-    import multiprocessing as mp
+class _PoseRunner:
+    """Runs attempts (:func:`_pose_grasps`) in order, in ``n_jobs`` forked processes kept for
+    the whole synthesis (in this process when 1, or where fork is unavailable): for a batch,
+    first every attempt's plan (:func:`_plan_pose`), then every cluster of every attempt
+    (:func:`_cluster_grasp`); the same results as one process."""
 
-    if n_jobs <= 1 or len(items) <= 1 or "fork" not in mp.get_all_start_methods():
-        yield from (_pose_grasps(ctx, it) for it in items)
-        return
-    global _CTX
-    ctx.obj.signed_distance(np.zeros((1, 3)))  # build the distance tree once, before forking
-    if ctx.params.search == "indexed":  # and the fast search's sorted hub rows
-        ctx.index.hub_rows(ctx.params.seed, ctx.params.align_max_hubs)
-    if ctx.params.link_collision and getattr(ctx.obj, "watertight", False):  # and the distance grid
-        from graspmatch.export.distance_grid import distance_grid
+    def __init__(self, ctx: _PoseContext, n_jobs: int) -> None:
+        import multiprocessing as mp
 
-        distance_grid(ctx.obj)
-    _CTX = ctx
-    try:
-        with forked_pool(n_jobs) as pool:
-            plans = pool.map(_pose_work, items, chunksize=1)
-            tasks = [(plan, ci) for plan in plans for ci in range(len(plan.starts))]
-            done = iter(pool.map(_cluster_work, tasks, chunksize=1))
-    finally:
-        _CTX = None
-    for plan in plans:
-        yield _assemble(plan, [next(done) for _ in plan.starts])
+        self.ctx = ctx
+        self.n_jobs = n_jobs if "fork" in mp.get_all_start_methods() else 1
+        self._stack: ExitStack | None = None
+        self._pool: Any = None
+
+    def __enter__(self) -> _PoseRunner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        global _CTX
+        if self._stack is not None:
+            self._stack.close()
+            self._stack = None
+            self._pool = None
+            _CTX = None
+
+    def _forked(self) -> Any:
+        """The pool, forked on first use (after the shared structures are built)."""
+        global _CTX
+        if self._pool is None:
+            ctx = self.ctx
+            ctx.obj.signed_distance(np.zeros((1, 3)))  # build the distance tree once, before forking
+            if ctx.params.search == "indexed":  # and the fast search's sorted hub rows
+                ctx.index.hub_rows(ctx.params.seed, ctx.params.align_max_hubs)
+            if ctx.params.link_collision and getattr(ctx.obj, "watertight", False):  # and the grid
+                from graspmatch.export.distance_grid import distance_grid
+
+                distance_grid(ctx.obj)
+            _CTX = ctx
+            self._stack = ExitStack()
+            self._pool = self._stack.enter_context(forked_pool(self.n_jobs))
+        return self._pool
+
+    def run(self, items: list[Any]) -> list[tuple[dict[str, Any], list[Grasp], dict[str, float]]]:
+        if self.n_jobs <= 1 or len(items) <= 1:
+            return [_pose_grasps(self.ctx, it) for it in items]
+        pool = self._forked()
+        plans = pool.map(_pose_work, items, chunksize=1)
+        tasks = [(plan, ci) for plan in plans for ci in range(len(plan.starts))]
+        done = iter(pool.map(_cluster_work, tasks, chunksize=1))
+        return [_assemble(plan, [next(done) for _ in plan.starts]) for plan in plans]
 
 
 def _assemble(
