@@ -4,7 +4,8 @@ Runs ``synthesize`` (fast mode, whole object, gravity task, seed 0) on every mes
 ``../shared/data/ycb`` and ``../shared/data/grab_objects`` (all but ``table.stl`` and
 ``hand.stl``) with each database asked for (default: the built-in one; ``ycb-affordance``, the
 human database, is run when it can be loaded and skipped with a note otherwise), on a process
-pool (``--jobs``, default 2: both cores), and prints per mesh:
+pool (``--jobs``, default 2: both cores; each worker synthesises with ``jobs=1``, one mesh per
+core; ``--jobs 1``: one mesh at a time on every core), and prints per mesh:
 
 * the outcome: ``grasp`` (a valid grasp without relaxation), ``relaxed`` (a valid grasp that
   needed a relaxation step of the fallback, the step named), or ``none: STAGE`` (the stage that
@@ -88,8 +89,9 @@ def _none_stage(candidates: list[dict[str, Any]]) -> str:
     return "refinement"
 
 
-def run_one(path: str, database: str) -> dict[str, Any]:
-    """Synthesise one mesh; the outcome row (never raises)."""
+def run_one(path: str, database: str, jobs: int = 1) -> dict[str, Any]:
+    """Synthesise one mesh with ``jobs`` worker processes of its own (1 when the benchmark's
+    pool already uses the cores); the outcome row (never raises)."""
     warnings.simplefilter("ignore")
     from graspmatch.errors import GraspmatchError, NoGraspError
     from graspmatch.pipeline import synthesize
@@ -97,7 +99,7 @@ def run_one(path: str, database: str) -> dict[str, Any]:
     row: dict[str, Any] = {"mesh": f"{Path(path).parent.name}/{Path(path).name}", "database": database}
     t0 = time.perf_counter()
     try:
-        r = synthesize(path, units="m", mode="fast", seed=0, database=database)
+        r = synthesize(path, units="m", mode="fast", seed=0, database=database, jobs=jobs)
     except NoGraspError as e:
         row.update(outcome=f"none: {_none_stage(e.candidates)}", seconds=time.perf_counter() - t0)
         row["message"] = str(e)[:300]
@@ -253,7 +255,10 @@ def main() -> None:
     rows: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as ex:
-        futs = {ex.submit(run_one, p, db): (p, db) for p, db in jobs}
+        # one synthesis per core: each runs its poses in this worker alone (the results do not
+        # depend on the jobs; nested pools would run 4 processes on 2 cores)
+        inner = 1 if args.jobs > 1 else 0
+        futs = {ex.submit(run_one, p, db, inner): (p, db) for p, db in jobs}
         for k, f in enumerate(as_completed(futs), 1):
             r = f.result()
             rows.append(r)
