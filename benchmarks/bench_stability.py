@@ -50,8 +50,9 @@ PLACE_M = 0.01
 PLACE_RAD = math.radians(15.0)
 
 
-def run_one(scan: str, seed: int, mode: str, poses: int) -> dict[str, Any]:
-    """One synthesis; the figures the table needs (best Q 0 and pose None when nothing holds)."""
+def run_one(scan: str, seed: int, mode: str, poses: int, jobs: int = 1) -> dict[str, Any]:
+    """One synthesis (``jobs`` worker processes of its own); the figures the table needs (best Q 0
+    and pose None when nothing holds)."""
     from graspmatch.errors import NoGraspError
     from graspmatch.pipeline import synthesize
 
@@ -59,7 +60,7 @@ def run_one(scan: str, seed: int, mode: str, poses: int) -> dict[str, Any]:
     t0 = time.perf_counter()
     c0 = time.process_time()
     try:
-        r = synthesize(str(DATA / "ycb" / f"{scan}.ply"), units="m", mode=mode, seed=seed, poses=poses)
+        r = synthesize(str(DATA / "ycb" / f"{scan}.ply"), units="m", mode=mode, seed=seed, poses=poses, jobs=jobs)
     except NoGraspError as e:
         cands = e.candidates
         return {
@@ -160,7 +161,8 @@ def main() -> None:
     t0 = time.perf_counter()
     results = []
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as ex:
-        futs = [ex.submit(run_one, s, k, args.mode, args.poses) for s, k in jobs]
+        inner = 1 if args.jobs > 1 else 0  # one synthesis per core (the figures do not depend on it)
+        futs = [ex.submit(run_one, s, k, args.mode, args.poses, inner) for s, k in jobs]
         for f in futs:  # one line per run as it completes (in order), for long runs
             r = f.result()
             results.append(r)
