@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from graspmatch.example import example_grasp
+from graspmatch.example import example_grasp, random_contact_sets
 from graspmatch.quality import epsilon as epsilon_module
 from graspmatch.quality import ferrari_canny_epsilon, grasp_quality, gravity_task
 
@@ -50,30 +50,6 @@ def _median_ms(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
         fn()
         times.append(time.perf_counter() - t0)
     return 1e3 * statistics.median(times)
-
-
-def random_grasps(count: int = 40, seed: int = 40) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
-    """(positions, outward normals, centre of mass, torque scale) of ``count`` random grasps:
-    8-16 contacts on a sphere of radius 3-6 cm or on the faces of an 8 cm cube, normals tilted by
-    ~0.2 rad, centre of mass ~5 mm off (as tests/test_quality.py builds them)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for case in range(count):
-        m = int(rng.integers(8, 17))
-        d = rng.normal(size=(m, 3))
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        if case % 2 == 0:
-            p, n = rng.uniform(0.03, 0.06) * d, d
-        else:
-            k = np.argmax(np.abs(d), axis=1)
-            n = np.zeros((m, 3))
-            n[np.arange(m), k] = np.sign(d[np.arange(m), k])
-            p = 0.04 * d / np.abs(d[np.arange(m), k])[:, None]
-        n = n + 0.2 * rng.normal(size=(m, 3))
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        com = 0.005 * rng.normal(size=3)
-        out.append((p, n, com, float(np.linalg.norm(p - com, axis=1).max())))
-    return out
 
 
 def _epsilon_new_old_ms(grasps, repeats: int) -> tuple[float, float]:  # type: ignore[no-untyped-def]
@@ -131,7 +107,7 @@ def main() -> None:
         grasp = (g.contact_positions[s], g.contact_normals[s], np.zeros(3), g.object.torque_scale_m)
         new, old = _epsilon_new_old_ms([grasp], max(20, args.repeats // 2))
         print(f"ferrari-canny epsilon, {label}: median {new:.2f} ms  (previous search {old:.2f} ms, {old / new:.1f}x)")
-    new, old = _epsilon_new_old_ms(random_grasps(), max(5, args.repeats // 20))
+    new, old = _epsilon_new_old_ms(random_contact_sets(40, seed=40), max(5, args.repeats // 20))
     print(
         f"ferrari-canny epsilon, 40 random grasps of 8-16 contacts: median {new:.2f} ms  "
         f"(previous search {old:.2f} ms, {old / new:.1f}x)"

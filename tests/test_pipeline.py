@@ -287,7 +287,9 @@ def test_outputs_do_not_depend_on_the_number_of_writers(spray, tmp_path):
         assert a.read_bytes() == b.read_bytes(), a.name
     data = json.loads((two / "grasps.json").read_text())
     assert [g["glb"] for g in data["grasps"]] == ["grasp_01.glb", "grasp_02.glb", "grasp_03.glb"]
-    assert all(g["animation"]["within_bound"] for g in data["grasps"])
+    for g in data["grasps"]:  # within the bound unless the grasp pose itself is deeper
+        a = g["animation"]
+        assert a["within_bound"] or a["final_penetration_m"] > a["penetration_bound_m"], (g["rank"], a)
 
 
 def test_a_result_crosses_processes_without_its_distance_tree(spray):

@@ -15,7 +15,7 @@ from scipy.optimize import least_squares
 
 from graspmatch import params
 from graspmatch.errors import OptionError, TaskError
-from graspmatch.example import example_grasp
+from graspmatch.example import example_grasp, random_contact_sets
 from graspmatch.hand import JOINT_INDEX, HandModel, HandParams
 from graspmatch.hand.tendons import load_tendon_model
 from graspmatch.quality import (
@@ -412,28 +412,6 @@ def test_epsilon_equals_the_full_hull_on_random_grasps() -> None:
     assert n_positive >= 8  # the cases include force-closure grasps
 
 
-def _whole_hand_like_grasps(seed: int, count: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
-    """8-16 contacts on a sphere (radius 3-6 cm) or the faces of a cube, normals tilted."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for case in range(count):
-        m = int(rng.integers(8, 17))
-        d = rng.normal(size=(m, 3))
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        if case % 2 == 0:
-            p, n = rng.uniform(0.03, 0.06) * d, d
-        else:
-            k = np.argmax(np.abs(d), axis=1)
-            n = np.zeros((m, 3))
-            n[np.arange(m), k] = np.sign(d[np.arange(m), k])
-            p = 0.04 * d / np.abs(d[np.arange(m), k])[:, None]
-        n = n + 0.2 * rng.normal(size=(m, 3))
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        com = 0.005 * rng.normal(size=3)
-        out.append((p, n, com, float(np.linalg.norm(p - com, axis=1).max())))
-    return out
-
-
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_epsilon_equals_the_full_hull_on_whole_hand_like_grasps(seed: int) -> None:
     """The incrementally updated subset hull gives the full hull's epsilon to 1e-9 (relative) on
@@ -442,7 +420,7 @@ def test_epsilon_equals_the_full_hull_on_whole_hand_like_grasps(seed: int) -> No
     from graspmatch.quality.epsilon import _rebuilt_nearest_facet_distance, full_hull_epsilon
 
     n_positive = 0
-    for i, (p, n, com, rho) in enumerate(_whole_hand_like_grasps(seed, 6)):
+    for i, (p, n, com, rho) in enumerate(random_contact_sets(6, seed)):
         mu = (0.5, 0.3)[i % 2]
         e = ferrari_canny_epsilon(p, n, com, torque_scale_m=rho, mu=mu)
         W = primitive_wrenches(p, n, com, mu=mu, n_edges=8, torque_scale_m=rho)
@@ -467,7 +445,7 @@ def test_epsilon_hands_over_to_qhull(monkeypatch: pytest.MonkeyPatch, force: str
         monkeypatch.setattr(eps_mod, "PENCIL_TOL", np.inf)
     else:
         monkeypatch.setattr(eps_mod, "HOLDS_TOL", -1.0)
-    for p, n, com, rho in _whole_hand_like_grasps(7, 3):
+    for p, n, com, rho in random_contact_sets(3, 7):
         e = ferrari_canny_epsilon(p, n, com, torque_scale_m=rho)
         W = primitive_wrenches(p, n, com, mu=params.Params().mu, n_edges=8, torque_scale_m=rho)
         assert e.epsilon == pytest.approx(eps_mod.full_hull_epsilon(W), rel=1e-9, abs=1e-12)

@@ -7,6 +7,14 @@ from contextlib import contextmanager
 from typing import Any
 
 
+def forkable() -> bool:
+    """Whether this process can fork a pool: the platform has fork, and this is not itself a
+    daemonic pool worker (which may not have children)."""
+    import multiprocessing as mp
+
+    return "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
+
+
 @contextmanager
 def forked_pool(n_jobs: int) -> Iterator[Any]:
     """A ``multiprocessing`` pool of ``n_jobs`` forked processes whose BLAS runs one thread each.

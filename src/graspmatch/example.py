@@ -137,3 +137,32 @@ def example_grasp(side: Literal["right", "left"] = "right") -> Grasp:
     height).  The object's +z (its axis) is up, so the hand holds it thumb-up from the side.
     """
     return Grasp.model_validate_json(_example_cached(side))
+
+
+# --------------------------------------------------------------------------- random contact sets
+def random_contact_sets(count: int, seed: int) -> list[tuple[FloatArray, FloatArray, FloatArray, float]]:
+    """``count`` seeded random whole-hand-like contact sets, for the epsilon tests and benchmark:
+    (positions (m, 3) [m], outward normals (m, 3), centre of mass (3,) [m], torque scale [m]).
+
+    8-16 contacts, alternately on a sphere of radius 3-6 cm and on the faces of an 8 cm cube;
+    normals tilted by about 0.2 rad; the centre of mass about 5 mm off the origin; the torque
+    scale the largest contact distance from it.
+    """
+    rng = np.random.default_rng(seed)
+    out = []
+    for case in range(count):
+        m = int(rng.integers(8, 17))
+        d = rng.normal(size=(m, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        if case % 2 == 0:
+            p, n = rng.uniform(0.03, 0.06) * d, d
+        else:
+            k = np.argmax(np.abs(d), axis=1)
+            n = np.zeros((m, 3))
+            n[np.arange(m), k] = np.sign(d[np.arange(m), k])
+            p = 0.04 * d / np.abs(d[np.arange(m), k])[:, None]
+        n = n + 0.2 * rng.normal(size=(m, 3))
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        com = 0.005 * rng.normal(size=3)
+        out.append((p, n, com, float(np.linalg.norm(p - com, axis=1).max())))
+    return out

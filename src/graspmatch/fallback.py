@@ -257,6 +257,18 @@ def attempts(
     say(f"no sound grasp after {len(steps)} relaxation steps")
 
 
+def stops_before(att: Attempt, grasps: list[Any], contact_names: list[str]) -> bool:
+    """Whether :func:`attempts`, drawn one attempt at a time with ``grasps`` the grasps found so
+    far, would have stopped before ``att``: an extra pose once some grasp has Q > 0, a fallback
+    step once some grasp is sound (its checks, for callers that draw attempts ahead of their
+    results)."""
+    if att.relaxed is not None or att.fallback is not None:
+        return any(is_sound(g, contact_names) for g in grasps)
+    if att.extra:
+        return any(_Q(g) > 0 for g in grasps)
+    return False
+
+
 class RelaxationWarning(UserWarning):
     """Emitted (on stderr by the CLI) for each fallback step synthesis takes."""
 

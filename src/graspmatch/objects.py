@@ -348,7 +348,6 @@ class _DistanceField:
         return np.asarray(self._fwn.winding_number(P), dtype=np.float64)
 
     def query(self, P: FloatArray, sign: str) -> SignedDistance:
-
         d2, face, closest = self.tree.squared_distance(self.V, self.F, P)
         face = np.asarray(face, dtype=np.int64)
         closest = np.asarray(closest, dtype=np.float64)

@@ -21,7 +21,7 @@ from typing import Any, cast
 import numpy as np
 import trimesh
 
-from graspmatch._parallel import forked_pool
+from graspmatch._parallel import forkable, forked_pool
 from graspmatch._version import __version__
 from graspmatch.database.store import Database, load_database
 from graspmatch.errors import NoGraspError, OptionError
@@ -431,19 +431,6 @@ class _Later:
             self.warn(self.held.pop(0)[1])
 
 
-def _gate_closed(att: Any, grasps: list[Grasp], contact_names: list[str]) -> bool:
-    """Whether the fallback plan, made one attempt at a time, would have stopped before ``att``
-    (:func:`graspmatch.fallback.attempts`): an extra pose once some grasp has Q > 0, a fallback
-    step once some grasp is sound."""
-    from graspmatch.fallback import is_sound
-
-    if att.relaxed is not None or att.fallback is not None:
-        return any(is_sound(g, contact_names) for g in grasps)
-    if att.extra:
-        return any(_Q(g) > 0 for g in grasps)
-    return False
-
-
 def _speculate(
     runner: _PoseRunner,
     plan: Any,
@@ -457,7 +444,7 @@ def _speculate(
     """The attempts after the first poses, ``n_jobs`` at a time: each batch is drawn before its
     results are known, then taken in order while the plan would have gone on; the first attempt
     it would not have made ends the plan (it and the rest of its batch are dropped)."""
-    from graspmatch.fallback import is_sound
+    from graspmatch.fallback import is_sound, stops_before
 
     index = later.drawn  # attempts drawn before this one
     while True:
@@ -466,7 +453,7 @@ def _speculate(
             break
         works = runner.run(batch)
         for att, work in zip(batch, works, strict=True):
-            if _gate_closed(att, grasps, contact_names):
+            if stops_before(att, grasps, contact_names):
                 return
             later.release(index)
             note(f"align {att.score.pose}", 1.0)
@@ -543,10 +530,8 @@ class _PoseRunner:
     (:func:`_cluster_grasp`); the same results as one process."""
 
     def __init__(self, ctx: _PoseContext, n_jobs: int) -> None:
-        import multiprocessing as mp
-
         self.ctx = ctx
-        self.n_jobs = n_jobs if "fork" in mp.get_all_start_methods() else 1
+        self.n_jobs = n_jobs if forkable() else 1
         self._stack: ExitStack | None = None
         self._pool: Any = None
 
@@ -848,11 +833,8 @@ def _grasp_output_work(i: int) -> tuple[str, dict[str, Any]]:
 def _map_outputs(ctx: _OutputContext, n_jobs: int) -> list[tuple[str, dict[str, Any]]]:
     """:func:`_grasp_output` of every ranked grasp, in order, in ``n_jobs`` forked processes (in
     this process when 1, from a daemonic worker, or where fork is unavailable)."""
-    import multiprocessing as mp
-
     items = list(range(1, len(ctx.result.grasps) + 1))
-    forkable = "fork" in mp.get_all_start_methods() and not mp.current_process().daemon
-    if n_jobs <= 1 or len(items) <= 1 or not forkable:
+    if n_jobs <= 1 or len(items) <= 1 or not forkable():
         return [_grasp_output(ctx, i) for i in items]
     global _OUT
     if ctx.obj is not None:  # the distance tree, the grid and the skin's groups once, before forking

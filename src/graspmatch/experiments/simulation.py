@@ -86,13 +86,11 @@ def _simulate_row(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             obj = load_object(data / f, units="m", up=up, name=Path(f).stem)
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
+            try:
                 res = synthesize(obj, mode=mode, seed=seed, simulate=True, jobs=jobs)
-        except GraspmatchError as e:
-            row.update(error=str(e), ranked=0)
-            return row
+            except GraspmatchError as e:
+                row.update(error=str(e), ranked=0)
+                return row
     gs = res.grasps
     sims = [grasp_field(g, "simulation") or {} for g in gs]
 
@@ -166,9 +164,7 @@ def run_simulation(
         "top_sim": {...}, "seconds": {...}}, ...], "summary": {mode: {...}}, "human": {...}
         (:func:`run_human_reference`), "missing": [...]}``.
     """
-    import multiprocessing as mp
-
-    from graspmatch._parallel import forked_pool
+    from graspmatch._parallel import forkable, forked_pool
     from graspmatch.pipeline import resolve_jobs
     from graspmatch.simulate import protocol
 
@@ -179,9 +175,7 @@ def run_simulation(
     chosen = [(f, up) for f, up in objects if f not in missing]
     done = synthesized or {}
     items = [(f, up, mode, done.get((f, mode))) for f, up in chosen for mode in modes]
-    n_jobs = min(resolve_jobs(jobs), len(items))
-    if "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
-        n_jobs = 1
+    n_jobs = min(resolve_jobs(jobs), len(items)) if forkable() else 1
     rows: list[dict[str, Any]] = []
     if n_jobs <= 1:
         for i, (f, up, mode, res) in enumerate(items):
