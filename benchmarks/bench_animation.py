@@ -81,11 +81,11 @@ def _phase(frame: int, n: int, close_moving: bool) -> str:
 def table(names: list[str]) -> None:
     """Per grasp: the clip's penetration, start clearance and planning time (module docstring)."""
     import graspmatch.export.animation as animation
+    from graspmatch.errors import NoGraspError
     from graspmatch.export.animation import MAX_PENETRATION_M, reach_and_grasp
     from graspmatch.export.distance_grid import distance_grid
     from graspmatch.export.skinned import skinned_hand
     from graspmatch.objects import object_from_mesh
-    from graspmatch.errors import NoGraspError
     from graspmatch.pipeline import synthesize
 
     print(f"load average at start: {os.getloadavg()}")

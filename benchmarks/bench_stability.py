@@ -15,6 +15,12 @@ issue names:
   modal placement is the medoid of the best-grasp placements of the seeds with the modal pose.
 
     python benchmarks/bench_stability.py [--seeds 10] [--mode fast] [--jobs 2] [--scans a,b,...]
+    python benchmarks/bench_stability.py --jitter 1e-7 [--seed 0] ...
+
+``--jitter M`` asks the issue's other question, whether the answer survives last-bit differences
+(another CPU, another BLAS build): every run uses the one seed ``--seed``, and run ``k`` moves each
+vertex of the scan by ``M`` metres in a random direction (drawn with ``k``; run 0 leaves the scan as
+it is).  The same three figures are printed over the runs.
 
 Scans run in parallel worker processes (``--jobs``); the figures do not depend on it.
 """
@@ -50,22 +56,40 @@ PLACE_M = 0.01
 PLACE_RAD = math.radians(15.0)
 
 
-def run_one(scan: str, seed: int, mode: str, poses: int, jobs: int = 1) -> dict[str, Any]:
+def jittered(scan: str, metres: float, draw: int) -> Any:
+    """The scan as a GraspObject with every vertex moved by ``metres`` in a random direction
+    (``draw`` 0: unmoved), read, repaired and framed as ``synthesize`` reads the file."""
+    from graspmatch.objects import load_object, object_from_mesh
+
+    obj = load_object(DATA / "ycb" / f"{scan}.ply", units="m")
+    if draw == 0 or metres == 0.0:
+        return obj
+    mesh = obj.mesh.copy()
+    u = np.random.default_rng([int(draw), 0x5EED]).normal(size=mesh.vertices.shape)
+    mesh.vertices = mesh.vertices + metres * u / np.linalg.norm(u, axis=1, keepdims=True)
+    return object_from_mesh(mesh, name=obj.name, units="m", up=obj.up)
+
+
+def run_one(
+    scan: str, seed: int, mode: str, poses: int, jobs: int = 1, jitter: float = 0.0, draw: int = 0
+) -> dict[str, Any]:
     """One synthesis (``jobs`` worker processes of its own); the figures the table needs (best Q 0
-    and pose None when nothing holds)."""
+    and pose None when nothing holds).  ``jitter > 0``: of the scan moved by
+    :func:`jittered` (``draw``), reported under ``seed`` = ``draw``."""
     from graspmatch.errors import NoGraspError
     from graspmatch.pipeline import synthesize
 
     warnings.simplefilter("ignore")
     t0 = time.perf_counter()
     c0 = time.process_time()
+    src: Any = str(DATA / "ycb" / f"{scan}.ply") if jitter <= 0.0 else jittered(scan, jitter, draw)
     try:
-        r = synthesize(str(DATA / "ycb" / f"{scan}.ply"), units="m", mode=mode, seed=seed, poses=poses, jobs=jobs)
+        r = synthesize(src, units="m", mode=mode, seed=seed, poses=poses, jobs=jobs)
     except NoGraspError as e:
         cands = e.candidates
         return {
             "scan": scan,
-            "seed": seed,
+            "seed": draw if jitter > 0.0 else seed,
             "Q": 0.0,
             "Q_top": 0.0,
             "pose": None,
@@ -78,7 +102,7 @@ def run_one(scan: str, seed: int, mode: str, poses: int, jobs: int = 1) -> dict[
     best = _plain(r.grasps[0]) if r.grasps else None
     return {
         "scan": scan,
-        "seed": seed,
+        "seed": draw if jitter > 0.0 else seed,
         "Q": float(best["quality"]["Q"]) if best else 0.0,
         "Q_top": max((float(_plain(g)["quality"]["Q"]) for g in r.grasps), default=0.0),
         "pose": best["pose"] if best else None,
@@ -152,7 +176,12 @@ def main() -> None:
     ap.add_argument("--poses", type=int, default=5)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--scans", default=",".join(SCANS), help="comma-separated YCB scan names")
+    ap.add_argument("--jitter", type=float, default=0.0, help="runs differ by a vertex jitter of this many metres")
+    ap.add_argument("--seed", type=int, default=0, help="the one seed of every --jitter run")
     args = ap.parse_args()
+    if args.jitter < 0.0:
+        raise SystemExit(f"--jitter must be at least 0, got {args.jitter}")
+    label = "draw" if args.jitter > 0.0 else "seed"
     scans = [s for s in args.scans.split(",") if s]
     missing = [s for s in scans if not (DATA / "ycb" / f"{s}.ply").exists()]
     if missing:
@@ -162,14 +191,22 @@ def main() -> None:
     results = []
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as ex:
         inner = 1 if args.jobs > 1 else 0  # one synthesis per core (the figures do not depend on it)
-        futs = [ex.submit(run_one, s, k, args.mode, args.poses, inner) for s, k in jobs]
+        if args.jitter > 0.0:
+            futs = [ex.submit(run_one, s, args.seed, args.mode, args.poses, inner, args.jitter, k) for s, k in jobs]
+        else:
+            futs = [ex.submit(run_one, s, k, args.mode, args.poses, inner) for s, k in jobs]
         for f in futs:  # one line per run as it completes (in order), for long runs
             r = f.result()
             results.append(r)
-            print(f"{r['scan']} seed {r['seed']}: best Q {r['Q']:.2f} {r['pose']}, {r['wall']:.1f} s", flush=True)
+            print(f"{r['scan']} {label} {r['seed']}: best Q {r['Q']:.2f} {r['pose']}, {r['wall']:.1f} s", flush=True)
     wall = time.perf_counter() - t0
+    runs_are = (
+        f"seed {args.seed}, vertices jittered by {args.jitter:g} m, draws 0..{args.seeds - 1} (0: unmoved)"
+        if args.jitter > 0.0
+        else f"seeds 0..{args.seeds - 1}"
+    )
     print(
-        f"mode {args.mode}, seeds 0..{args.seeds - 1}, {len(scans)} scans, {wall:.0f} s wall "
+        f"mode {args.mode}, {runs_are}, {len(scans)} scans, {wall:.0f} s wall "
         f"({args.jobs} jobs), median per run {np.median([r['wall'] for r in results]):.2f} s wall, "
         f"{np.median([r['cpu'] for r in results]):.2f} s CPU"
     )
@@ -177,7 +214,7 @@ def main() -> None:
     for s in scans:
         runs = sorted((r for r in results if r["scan"] == s), key=lambda r: r["seed"])
         print(f"\n## {s}")
-        print(f"{'seed':>4}  {'best Q':>8}  {'best pose':14s} candidate poses (valid alignments)")
+        print(f"{label:>4}  {'best Q':>8}  {'best pose':14s} candidate poses (valid alignments)")
         for r in runs:
             al = ", ".join(f"{p} {r['alignments'].get(p, 0)}" for p in r["candidates"])
             print(f"{r['seed']:>4}  {r['Q']:8.2f}  {r['pose']!s:14s} {al}")

@@ -21,9 +21,7 @@ def _noisy(R_centre: np.ndarray, n: int, sigma: float, rng: np.random.Generator)
     return np.array([exp_so3(rng.normal(0.0, sigma, 3)) @ R_centre for _ in range(n)])
 
 
-def _planted(
-    k: int, n_each: int | list[int], sigma: float, seed: int
-) -> tuple[np.ndarray, np.ndarray]:
+def _planted(k: int, n_each: int | list[int], sigma: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     while True:  # centres well apart (> 1 rad) so the planted answer is unambiguous
         C = random_rotations(k, rng)
@@ -198,3 +196,70 @@ def test_a_thousand_alignments_same_answer_for_every_seed() -> None:
     R, _ = _planted(3, [400, 350, 250], 0.1, seed=12)
     ks = {cluster_rotations(R, seed=s).k for s in range(3)}
     assert ks == {3}
+
+
+# --------------------------------------------------------------------------- keyed draws (fast mode)
+def _keys(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distinct (i, j, k) triangle keys, as the matched object triangles give."""
+    rng = np.random.default_rng(seed)
+    T = rng.choice(100_000, size=(n, 3), replace=False) if n * 3 <= 100_000 else None
+    assert T is not None
+    return T[:, 0], T[:, 1], T[:, 2]
+
+
+def test_keyed_draw_follows_the_kmeanspp_law() -> None:
+    """The exponential race picks item i with probability w_i / sum(w): over 4,000 seeds the
+    frequencies of 4 items weighted 1:2:3:4 are within 0.03 of 0.1, 0.2, 0.3, 0.4 (about 4 sigma)."""
+    from graspmatch.cluster import KeyedDraw
+
+    keys = (np.array([11, 22, 33, 44, 55]),)
+    w = np.array([1.0, 2.0, 3.0, 4.0, 0.0])  # the last is a chosen centre already: never picked
+    counts = np.bincount([KeyedDraw(s, keys).pick(3, 0, 1, w) for s in range(4000)], minlength=5)
+    assert counts[4] == 0
+    np.testing.assert_allclose(counts[:4] / 4000, [0.1, 0.2, 0.3, 0.4], atol=0.03)
+    first = np.bincount([KeyedDraw(s, keys).pick(3, 0, 0, None) for s in range(4000)], minlength=5)
+    np.testing.assert_allclose(first / 4000, 0.2, atol=0.03)  # the first centre: uniform
+
+
+def test_keyed_draw_does_not_depend_on_positions_or_on_other_items() -> None:
+    """An item's number depends on its key, not its position: shuffling the items or removing
+    one that was not chosen keeps the choice, for every seed and choice tried."""
+    from graspmatch.cluster import KeyedDraw
+
+    n = 40
+    keys = _keys(n)
+    w = np.random.default_rng(1).random(n)
+    perm = np.random.default_rng(2).permutation(n)
+    for seed in range(30):
+        for j in range(3):
+            i = KeyedDraw(seed, keys).pick(5, 1, j, w)
+            i_perm = KeyedDraw(seed, tuple(k[perm] for k in keys)).pick(5, 1, j, w[perm])
+            assert perm[i_perm] == i
+            drop = (i + 7) % n
+            rest = np.delete(np.arange(n), drop)
+            i_rest = KeyedDraw(seed, tuple(k[rest] for k in keys)).pick(5, 1, j, w[rest])
+            assert rest[i_rest] == i
+
+
+def test_keyed_clustering_same_partition_in_any_order_and_one_alignment_less() -> None:
+    """With keys, the clustering of three planted clusters is the same partition whatever the
+    order of the alignments, and with one alignment removed (the issue-11 flip: an alignment more
+    or less on another CPU); the representatives stay the same alignments."""
+    R, truth = _planted(3, 30, 0.08, seed=4)
+    keys = _keys(len(R), seed=5)
+    a = cluster_rotations(R, seed=0, keys=keys)
+    assert a.k == 3 and _same_partition(a.labels, truth)
+    perm = np.random.default_rng(6).permutation(len(R))
+    b = cluster_rotations(R[perm], seed=0, keys=tuple(k[perm] for k in keys))
+    assert _same_partition(a.labels[perm], b.labels)
+    assert sorted(perm[b.representatives].tolist()) == sorted(a.representatives.tolist())
+    rest = np.delete(np.arange(len(R)), 17)
+    c = cluster_rotations(R[rest], seed=0, keys=tuple(k[rest] for k in keys))
+    assert _same_partition(a.labels[rest], c.labels)
+    assert set(rest[c.representatives].tolist()) == set(a.representatives.tolist())
+
+
+def test_keys_must_match_the_alignments() -> None:
+    R = random_rotations(12, seed=3)
+    with pytest.raises(ValueError, match="keys must be integer arrays of shape"):
+        cluster_rotations(R, keys=(np.arange(11),))

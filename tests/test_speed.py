@@ -106,6 +106,44 @@ def test_quality_representatives_pick_the_best_predicted_members():
     assert sorted(calls) == [0, 20, 40]
 
 
+def test_keyed_extra_members_do_not_depend_on_the_other_alignments():
+    """With keys (fast mode), the extra members a cluster pre-scores are its members with the
+    smallest keyed numbers: an alignment of another cluster removed, or the list shuffled, leaves
+    every cluster's scored set and choice the same alignments (positional draws change them)."""
+    from graspmatch.prescreen import quality_representatives
+
+    n = 60
+    labels = np.repeat([0, 1, 2], 20)
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, 0, 3] = np.arange(n)  # the alignment's own index, read back by the prediction
+    keys = (np.arange(n) * 7919 + 13, np.arange(n) % 5)
+    centroid = np.array([0, 20, 40])
+
+    def run(idx: np.ndarray) -> tuple[list[list[int]], set[int]]:
+        calls: set[int] = set()
+
+        def predict(Ta):
+            calls.add(int(Ta[0, 3]))
+            return float(Ta[0, 3] % 7)
+
+        pos = {int(a): i for i, a in enumerate(idx)}
+        reps = np.array([pos[int(c)] for c in centroid])
+        lists = quality_representatives(
+            T[idx], labels[idx], reps, predict, budget=15, seed=3, refine=2, keys=tuple(k[idx] for k in keys)
+        )
+        return [[int(idx[a]) for a in c] for c in lists], calls
+
+    base, scored = run(np.arange(n))
+    assert len(scored) == 15
+    shuffled, scored_s = run(np.random.default_rng(0).permutation(n))
+    assert shuffled == base and scored_s == scored
+    # one alignment of cluster 2 less (not one of its scored members): clusters 0 and 1 unchanged
+    gone = next(a for a in range(41, 60) if a not in scored)
+    fewer, scored_f = run(np.delete(np.arange(n), gone))
+    assert fewer[:2] == base[:2]
+    assert {a for a in scored_f if a < 40} == {a for a in scored if a < 40}
+
+
 def test_fast_mode_predicts_paper_mode_does_not():
     from graspmatch.params import Params
 

@@ -471,5 +471,8 @@ def test_grasps_left_out_of_the_ranking_are_listed(result_dir: Path, tmp_path: P
         text = s.unranked_md.content
         assert deep["pose"] in text and "12.3" in text  # pose and depth [mm]
         assert set(s.buttons) == {g["rank"] for g in data["grasps"]}  # not among the ranked buttons
-    with ViewerServer(result_dir) as s:
+    # an empty list shows no panel (whatever the fixture's own synthesis left out)
+    data["unranked"] = []
+    (d / "grasps.json").write_text(json.dumps(data))
+    with ViewerServer(d) as s:
         assert s.unranked_md is None

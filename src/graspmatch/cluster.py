@@ -40,7 +40,9 @@ nothing is merged: every alignment is its own group and its own representative, 
 on to refinement.
 
 k-means: k-means++ seeding and Lloyd iterations, ``n_init`` restarts, the lowest ``W_k`` kept, all
-drawn from ``np.random.default_rng(seed)``.  Clusters are numbered by decreasing size (ties by the
+drawn from ``np.random.default_rng(seed)``; with ``Params.keyed_draws`` from numbers keyed to the alignments
+(:class:`KeyedDraw`), so that an alignment more or less does not reseed the
+rest.  Clusters are numbered by decreasing size (ties by the
 smallest member index) so the labels do not depend on the seeding order.  About 20 ms for 1000
 alignments on one core.
 
@@ -107,21 +109,71 @@ class Clustering:
 
 
 # --------------------------------------------------------------------------- k-means
-def _kmeanspp(X: FloatArray, x2: FloatArray, k: int, rng: np.random.Generator) -> FloatArray:
-    """k-means++ seeding (Arthur & Vassilvitskii 2007): centres (k, d)."""
+def _kmeanspp(
+    X: FloatArray, x2: FloatArray, k: int, rng: np.random.Generator, draw: KeyedDraw | None = None, restart: int = 0
+) -> FloatArray:
+    """k-means++ seeding (Arthur & Vassilvitskii 2007): centres (k, d); each choice from ``rng``,
+    or with ``draw`` from its keyed numbers (:class:`KeyedDraw`)."""
     n = len(X)
     C = np.empty((k, X.shape[1]))
-    C[0] = X[rng.integers(n)]
+    C[0] = X[draw.pick(k, restart, 0, None) if draw is not None else rng.integers(n)]
     d = np.maximum(x2 - 2.0 * (X @ C[0]) + C[0] @ C[0], 0.0)
     for j in range(1, k):
-        cum = np.cumsum(d)
-        if cum[-1] > 0:
-            i = min(int(np.searchsorted(cum, rng.random() * cum[-1], side="right")), n - 1)
-        else:  # every point coincides with a chosen centre: any point will do
-            i = int(rng.integers(n))
+        if draw is not None:
+            i = draw.pick(k, restart, j, d)
+        else:
+            cum = np.cumsum(d)
+            if cum[-1] > 0:
+                i = min(int(np.searchsorted(cum, rng.random() * cum[-1], side="right")), n - 1)
+            else:  # every point coincides with a chosen centre: any point will do
+                i = int(rng.integers(n))
         C[j] = X[i]
         d = np.minimum(d, np.maximum(x2 - 2.0 * (X @ C[j]) + C[j] @ C[j], 0.0))
     return C
+
+
+class KeyedDraw:
+    """k-means++ choices that depend on the items, not on their positions (ours,
+    ``Params.keyed_draws``).
+
+    The positional draw (``rng.integers(n)``, then a point at ``u`` of the cumulative ``D^2``
+    weights) makes every choice depend on how many alignments came before: one alignment more or
+    less (a triangle match that flips on the last bit on another CPU, or a vertex moved by
+    1e-7 m) moves every later choice onto another alignment, and with it the clusters and their
+    representatives.  Here each alignment has its own number per choice,
+    :func:`graspmatch.align.keyed.keyed_uniform` of the seed, the choice (k, restart, centre) and
+    the alignment's key (its matched object triangle), and a choice is an exponential race: the
+    item minimising ``-log(1 - u) / w`` wins with probability ``w / sum(w)``, the k-means++ law
+    (the first centre: the smallest ``u``, uniform).  An alignment that appears or disappears
+    changes a choice only when it is the one chosen.
+
+    Args:
+        seed: the query's seed.
+        keys: integer arrays (n,) each, together one key per alignment.
+    """
+
+    def __init__(self, seed: int, keys: tuple[NDArray[np.integer], ...]) -> None:
+        self.seed = int(seed)
+        self.keys = tuple(np.asarray(k, dtype=np.int64).reshape(-1) for k in keys)
+
+    def pick(self, k: int, restart: int, j: int, weights: FloatArray | None) -> int:
+        """The item chosen as centre ``j`` of restart ``restart`` of k-means with ``k`` clusters,
+        uniformly (``weights`` None or all 0) or with probability proportional to ``weights``."""
+        from graspmatch.align.keyed import keyed_uniform
+
+        stream = KEYED_STREAM + (int(k) << 16) + (int(restart) << 8) + int(j)
+        u = keyed_uniform(self.seed, stream, *self.keys)
+        if weights is None or not np.any(weights > 0.0):
+            return int(np.argmin(u))
+        w = np.asarray(weights, dtype=np.float64)
+        pos = w > 0.0
+        race = np.full(len(w), np.inf)
+        race[pos] = -np.log1p(-u[pos]) / w[pos]
+        return int(np.argmin(race))
+
+
+#: Stream ids of :class:`KeyedDraw` start here (apart from the fast search's streams).
+KEYED_STREAM = 0x6B6D000000
 
 
 def _means(X: FloatArray, labels: IntArray, k: int) -> tuple[FloatArray, FloatArray]:
@@ -169,16 +221,18 @@ def kmeans(
     n_init: int = 3,
     max_iter: int = 100,
     tol: float = 1e-3,
+    draw: KeyedDraw | None = None,
 ) -> tuple[FloatArray, IntArray, float]:
     """Best of ``n_init`` k-means++ / Lloyd runs.
 
     Args:
         X: (n, d) data.
         k: number of clusters, 1 <= k <= n.
-        rng: random generator (consumed).
+        rng: random generator (consumed; unused with ``draw``).
         n_init: restarts; the run with the lowest within-cluster sum of squares is kept.
         max_iter: Lloyd iterations per run.
         tol: a run stops when W improves by less than this fraction in one iteration.
+        draw: seeding from keyed numbers instead of ``rng`` (:class:`KeyedDraw`).
 
     Returns:
         centres (k, d), labels (n,), within-cluster sum of squares W_k.
@@ -193,8 +247,8 @@ def kmeans(
         return c, np.zeros(n, dtype=np.int64), float(np.einsum("ij,ij->", diff, diff))
     x2 = np.einsum("ij,ij->i", X, X)
     best: tuple[FloatArray, IntArray, float] | None = None
-    for _ in range(max(1, n_init)):
-        run = _lloyd(X, x2, _kmeanspp(X, x2, k, rng), max_iter, tol)
+    for restart in range(max(1, n_init)):
+        run = _lloyd(X, x2, _kmeanspp(X, x2, k, rng, draw, restart), max_iter, tol)
         if best is None or run[2] < best[2]:
             best = run
     assert best is not None
@@ -311,6 +365,7 @@ def cluster_rotations(
     *,
     n_init: int = 3,
     one_cluster_margin: float = 0.7,
+    keys: tuple[NDArray[np.integer], ...] | None = None,
 ) -> Clustering:
     """Cluster alignment rotations and pick one representative per cluster.
 
@@ -321,6 +376,10 @@ def cluster_rotations(
         min_to_cluster: below this many alignments nothing is clustered (paper: 8 or fewer).
         n_init: k-means++ restarts per k.
         one_cluster_margin: acceptance margin of the one-cluster test (module docstring).
+        keys: one key per alignment (integer arrays (n,), e.g. the matched object triangle's
+            point indices): k-means++ then draws from keyed numbers (:class:`KeyedDraw`), so an
+            alignment more or less changes a choice only when it is the one chosen.  None: from
+            ``np.random.default_rng(seed)`` (the paper's mode).
 
     Returns:
         The :class:`Clustering`.
@@ -340,9 +399,12 @@ def cluster_rotations(
             within_ss=np.zeros(0),
             clustered=False,
         )
+    if keys is not None and any(np.shape(k) != (n,) for k in keys):
+        raise ValueError(f"keys must be integer arrays of shape ({n},), got {[np.shape(k) for k in keys]}")
     rng = np.random.default_rng(seed)
     kmax = min(max_k, n - 1)
-    runs = [kmeans(X, k, rng, n_init=n_init) for k in range(1, kmax + 2)]
+    draw = KeyedDraw(seed, keys) if keys is not None else None
+    runs = [kmeans(X, k, rng, n_init=n_init, draw=draw) for k in range(1, kmax + 2)]
     W = np.minimum.accumulate(np.array([r[2] for r in runs]))
     kl = krzanowski_lau(W)
     k = choose_k(W, P_DIM, n, one_cluster_margin=one_cluster_margin)

@@ -249,6 +249,14 @@ class Params:
     prescreen_budget: int = 24
     #: (ours) ... and the best predicted members refined per cluster (its grasp: the better one).
     prescreen_refine: int = 2
+    #: (ours) The clustering's k-means++ seeding and the prescreen's extra members drawn from
+    #: numbers keyed to each alignment's matched object triangle (:class:`graspmatch.cluster.
+    #: KeyedDraw`), not from positions in the list, so that an alignment more or less (a vertex
+    #: moved by 1e-7 m, another CPU) changes a draw only by itself.  Off in both modes as yet
+    #: (positional draws, as before): measured on, it steadies fast mode's answer under a
+    #: 1e-7 m vertex jitter (README, seed stability), but it changes fast mode's results
+    #: everywhere and the benchmarks built on them are not re-measured yet.
+    keyed_draws: bool = False
 
     # --- Sec. III-C.4: refinement ----------------------------------------------------------------------
     #: (ours) A contact farther than this outside the surface at the start is not moved.

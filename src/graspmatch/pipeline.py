@@ -305,9 +305,11 @@ def synthesize(
             from graspmatch.ranking import more_ranked
 
             for batch in more_ranked(scores, db, params, candidates, grasps, hand.contact_names):
+                before, t_par = dict(stage_s), time.perf_counter()
                 for work in runner.run(batch):
                     note(f"align {work[0]['pose']}", 1.0)
                     collect(work)
+                _as_wall_shares(stage_s, before, t_par, min(n_jobs, len(batch)))
     seconds.update(stage_s)
     seconds["total"] = time.perf_counter() - t0
     note("done", 1.0)
@@ -618,11 +620,14 @@ def _plan_pose(ctx: _PoseContext, att: Any) -> _PosePlan:
     if al.n_valid == 0:
         return _PosePlan(att, entry, seconds, [], [])
     t = time.perf_counter()
+    # Params.keyed_draws: draws keyed to each alignment's matched object triangle
+    keys = tuple(np.asarray(al.object_triangles, dtype=np.int64).T) if params.keyed_draws else None
     cl = cluster_rotations(
         al.T_object_hand[:, :3, :3],
         seed=seed,
         max_k=params.max_clusters,
         min_to_cluster=params.min_alignments_to_cluster,
+        keys=keys,
     )
     seconds["cluster"] = time.perf_counter() - t
     entry["clusters"] = int(cl.k) if cl.clustered else 0
@@ -643,7 +648,7 @@ def _plan_pose(ctx: _PoseContext, att: Any) -> _PosePlan:
 
         rep_lists = quality_representatives(
             al.T_object_hand, cl.labels, cl.representatives, predict, budget=params.prescreen_budget, seed=seed,
-            refine=params.prescreen_refine,
+            refine=params.prescreen_refine, keys=keys,
         )  # fmt: skip
         seconds["quality"] += time.perf_counter() - t
     starts = [np.asarray(al.T_object_hand[np.asarray(c, dtype=np.int64)]) for c in rep_lists]

@@ -44,6 +44,10 @@ IntArray = NDArray[np.int64]
 FloatArray = NDArray[np.float64]
 
 
+#: Stream id of the keyed draw of extra members (apart from the fast search's and k-means').
+PRESCREEN_STREAM = 0x7073000000
+
+
 def predicted_quality(
     hand: Any,
     q: FloatArray,
@@ -95,6 +99,7 @@ def quality_representatives(
     seed: int,
     refine: int = 1,
     second_fraction: float = 0.5,
+    keys: tuple[NDArray[np.integer], ...] | None = None,
 ) -> list[list[int]]:
     """Each cluster's members with the best predicted Q (module docstring), to refine.
 
@@ -107,6 +112,11 @@ def quality_representatives(
         seed: seed of the draw of the extra members.
         refine: at most this many members per cluster, best predicted first; the ones after the
             first only when predicted at least ``second_fraction`` of the first's Q.
+        keys: one key per alignment (integer arrays (n,)): the extra members are then each
+            cluster's members with the smallest keyed numbers
+            (:func:`graspmatch.align.keyed.keyed_uniform`), so an alignment more or less changes
+            the draw only by itself (``Params.keyed_draws``).  None: drawn with
+            ``np.random.default_rng`` (positional).
 
     Returns:
         For each cluster, the alignments to refine (the best predicted first; the paper's
@@ -129,12 +139,21 @@ def quality_representatives(
             take[j] += 1
             left -= 1
     rng = np.random.default_rng([int(seed), 0x9E3779B9])
+    if keys is not None:
+        from graspmatch.align.keyed import keyed_uniform
+
+        u = keyed_uniform(seed, PRESCREEN_STREAM, *(np.asarray(c, dtype=np.int64) for c in keys))
     chosen: list[list[int]] = []
     for j in range(k):
         members = np.flatnonzero(labels == j)
         others = members[members != reps0[j]]
-        pick = rng.choice(others, size=int(take[j]), replace=False) if take[j] > 0 else others[:0]
-        cand = np.concatenate([[reps0[j]], np.sort(pick)])
+        if take[j] <= 0:
+            pick = others[:0]
+        elif keys is not None:
+            pick = others[np.argsort(u[others], kind="stable")[: int(take[j])]]  # in keyed order
+        else:
+            pick = np.sort(rng.choice(others, size=int(take[j]), replace=False))
+        cand = np.concatenate([[reps0[j]], pick])
         scores = np.array([predict(T_object_hand[a]) for a in cand])
         top = float(scores.max())
         if top <= 0.0:
