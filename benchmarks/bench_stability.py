@@ -83,13 +83,14 @@ def run_one(
     t0 = time.perf_counter()
     c0 = time.process_time()
     src: Any = str(DATA / "ycb" / f"{scan}.ply") if jitter <= 0.0 else jittered(scan, jitter, draw)
+    run_id = draw if jitter > 0.0 else seed  # the table's row: the seed, or the jitter's draw
     try:
         r = synthesize(src, units="m", mode=mode, seed=seed, poses=poses, jobs=jobs)
     except NoGraspError as e:
         cands = e.candidates
         return {
             "scan": scan,
-            "seed": draw if jitter > 0.0 else seed,
+            "seed": run_id,
             "Q": 0.0,
             "Q_top": 0.0,
             "pose": None,
@@ -102,7 +103,7 @@ def run_one(
     best = _plain(r.grasps[0]) if r.grasps else None
     return {
         "scan": scan,
-        "seed": draw if jitter > 0.0 else seed,
+        "seed": run_id,
         "Q": float(best["quality"]["Q"]) if best else 0.0,
         "Q_top": max((float(_plain(g)["quality"]["Q"]) for g in r.grasps), default=0.0),
         "pose": best["pose"] if best else None,

@@ -198,12 +198,10 @@ def test_a_thousand_alignments_same_answer_for_every_seed() -> None:
     assert ks == {3}
 
 
-# --------------------------------------------------------------------------- keyed draws (fast mode)
+# --------------------------------------------------------------------------- keyed draws (Params.keyed_draws)
 def _keys(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Distinct (i, j, k) triangle keys, as the matched object triangles give."""
-    rng = np.random.default_rng(seed)
-    T = rng.choice(100_000, size=(n, 3), replace=False) if n * 3 <= 100_000 else None
-    assert T is not None
+    T = np.random.default_rng(seed).choice(100_000, size=(n, 3), replace=False)
     return T[:, 0], T[:, 1], T[:, 2]
 
 

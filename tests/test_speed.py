@@ -107,7 +107,7 @@ def test_quality_representatives_pick_the_best_predicted_members():
 
 
 def test_keyed_extra_members_do_not_depend_on_the_other_alignments():
-    """With keys (fast mode), the extra members a cluster pre-scores are its members with the
+    """With keys (``Params.keyed_draws``), the extra members a cluster pre-scores are its members with the
     smallest keyed numbers: an alignment of another cluster removed, or the list shuffled, leaves
     every cluster's scored set and choice the same alignments (positional draws change them)."""
     from graspmatch.prescreen import quality_representatives

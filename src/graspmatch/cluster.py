@@ -40,10 +40,10 @@ nothing is merged: every alignment is its own group and its own representative, 
 on to refinement.
 
 k-means: k-means++ seeding and Lloyd iterations, ``n_init`` restarts, the lowest ``W_k`` kept, all
-drawn from ``np.random.default_rng(seed)``; with ``Params.keyed_draws`` from numbers keyed to the alignments
-(:class:`KeyedDraw`), so that an alignment more or less does not reseed the
-rest.  Clusters are numbered by decreasing size (ties by the
-smallest member index) so the labels do not depend on the seeding order.  About 20 ms for 1000
+drawn from ``np.random.default_rng(seed)``, or with ``Params.keyed_draws`` from numbers keyed to
+the alignments (:class:`KeyedDraw`), so that an alignment more or less does not reseed the rest.
+Clusters are numbered by decreasing size (ties by the smallest member index) so the labels do not
+depend on the seeding order.  About 20 ms for 1000
 alignments on one core.
 
 Known limit: with very few alignments (9-12) a single blob is still split in about a third of
@@ -379,7 +379,7 @@ def cluster_rotations(
         keys: one key per alignment (integer arrays (n,), e.g. the matched object triangle's
             point indices): k-means++ then draws from keyed numbers (:class:`KeyedDraw`), so an
             alignment more or less changes a choice only when it is the one chosen.  None: from
-            ``np.random.default_rng(seed)`` (the paper's mode).
+            ``np.random.default_rng(seed)`` (both modes' default).
 
     Returns:
         The :class:`Clustering`.
