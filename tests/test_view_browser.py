@@ -21,6 +21,7 @@ import copy
 import io
 import json
 import shutil
+import tempfile
 import time
 from pathlib import Path
 
@@ -192,8 +193,28 @@ def _until(page: Page, check, what: str, timeout: float = 60.0) -> np.ndarray:
         img = _canvas(page)
         if check(img):
             return img
-        assert time.perf_counter() - t < timeout, what
+        if time.perf_counter() - t >= timeout:
+            failed = Path(tempfile.gettempdir()) / "graspmatch_view_failed.png"
+            failed.write_bytes(_LAST_PNG["png"])
+            raise AssertionError(f"{what} (last screenshot: {failed})")
         time.sleep(0.3)
+
+
+def _hand_shown(page: Page, what: str, shown: np.ndarray | None = None, wait: float = 10.0) -> np.ndarray:
+    """The canvas once it shows the hand (``shown``: a screenshot already taken).  The ranked list
+    may cover the hand, wherever a grasp puts it: then the list is folded away to look, and opened
+    again; the canvas with the list open."""
+    skin = lambda im: _stats(im)["skin"] > 0.01  # noqa: E731
+    if shown is not None and skin(shown):
+        return shown
+    try:
+        return _until(page, skin, what, timeout=wait)
+    except AssertionError:
+        summary = page.locator("#graspmatch-panel summary")
+        summary.click()
+        _until(page, skin, what)
+        summary.click()
+        return _canvas(page)
 
 
 def test_served_page_renders_switches_grasps_and_toggles(browser, region_dir: Path, shots: Path) -> None:
@@ -266,7 +287,7 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
         time.sleep(0.1)
     assert page.evaluate(f"{gm}.time()") == pytest.approx(tl[0]["final"] + SEEK_MARGIN_S, abs=0.06)
     print(f"[{time.perf_counter() - t_start:5.1f} s] g1")
-    g1 = _until(page, lambda im: _stats(im)["skin"] > 0.01, "grasp 1 not on screen after its row's click")
+    g1 = _hand_shown(page, "grasp 1 not on screen after its row's click")
     rows.nth(1).click()
     print(f"[{time.perf_counter() - t_start:5.1f} s] second")
     second = _until_changed(page, g1, "clicking the second row")
@@ -277,12 +298,8 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
     while page.locator("#graspmatch-panel tr.current").get_attribute("data-rank") != "2":
         assert time.perf_counter() - t < 30, "the second row was not marked current"
         time.sleep(0.1)
-    if _stats(second)["skin"] <= 0.01:  # the list may cover the hand: fold it away to look
-        summary = page.locator("#graspmatch-panel summary")
-        summary.click()
-        _until(page, lambda im: _stats(im)["skin"] > 0.01, "grasp 2 not on screen after its row's click")
-        summary.click()
-        assert rows.nth(0).is_visible()
+    _hand_shown(page, "grasp 2 not on screen after its row's click", shown=second)
+    assert rows.nth(0).is_visible()
     rows.nth(0).click()
     print(f"[{time.perf_counter() - t_start:5.1f} s] back")
     _until_changed(page, second, "clicking the first row")

@@ -63,6 +63,10 @@ field                  ``paper``                ``fast``
                                                 (:func:`graspmatch.ranking.split_ranked`)
 (``ranked_max_         None: no bound           2 mm: so do sound grasps deeper than this,
 penetration_m``)                                while shallower sound ones exist
+``keyed_draws``        False: k-means++ seeds   True: drawn from numbers keyed to each
+                       and prescreen members    alignment's matched object triangle, so an
+                       drawn in list order      alignment more or less changes a draw only
+                                                by itself (:class:`graspmatch.cluster.KeyedDraw`)
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -143,6 +147,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "settle_rounds": 0,
         "rank_unsound": True,
         "ranked_max_penetration_m": None,
+        "keyed_draws": False,
     },
     "fast": {
         "search": "indexed",
@@ -165,6 +170,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "settle_rounds": 2,
         "rank_unsound": False,
         "ranked_max_penetration_m": 2e-3,
+        "keyed_draws": True,
     },
 }
 
@@ -252,11 +258,9 @@ class Params:
     #: (ours) The clustering's k-means++ seeding and the prescreen's extra members drawn from
     #: numbers keyed to each alignment's matched object triangle (:class:`graspmatch.cluster.
     #: KeyedDraw`), not from positions in the list, so that an alignment more or less (a vertex
-    #: moved by 1e-7 m, another CPU) changes a draw only by itself.  Off in both modes as yet
-    #: (positional draws, as before): measured on, it steadies fast mode's answer under a
-    #: 1e-7 m vertex jitter (README, seed stability), but it changes fast mode's results
-    #: everywhere and the benchmarks built on them are not re-measured yet.
-    keyed_draws: bool = False
+    #: moved by 1e-7 m, another CPU) changes a draw only by itself.  Paper mode: positional
+    #: draws (``np.random.default_rng(seed)`` in list order); fast mode: keyed.
+    keyed_draws: bool | None = None
 
     # --- Sec. III-C.4: refinement ----------------------------------------------------------------------
     #: (ours) A contact farther than this outside the surface at the start is not moved.
