@@ -11,12 +11,14 @@ import trimesh
 
 from graspmatch.errors import GraspmatchError, InputFileError, MeshError, OptionError
 from graspmatch.objects import (
+    GRADIENT_MIN_M,
     UP_AXES,
     UnitsWarning,
     _unique_oriented_faces,
     guess_units,
     load_object,
     object_from_mesh,
+    outward_directions,
     rotation_world_object,
 )
 from helpers import DATA
@@ -392,3 +394,26 @@ def test_grab_objects(name: str, closed: bool) -> None:
     if not closed:
         with pytest.raises(MeshError, match="boundary edges"):
             load_object(obj.path, units="m", require_closed=True)
+
+
+# --------------------------------------------------------------------------- outward directions
+def test_outward_direction_is_continuous_across_an_edge_where_the_closest_face_is_a_tie() -> None:
+    """Beside a box's edge the closest face is a tie: its normal is one of the two faces', 45 deg
+    off the way out, whichever way the tie goes for points 1e-9 m apart; the distance field's
+    gradient is the edge's bisector for both.  Inside it points out; on a face it is the face's
+    normal; within GRADIENT_MIN_M of the surface it stays the face's."""
+    obj = object_from_mesh(trimesh.creation.box(extents=(0.1, 0.1, 0.1)), name="box", units="m")
+    # the edge x = y = 0.05 (along z); points off it along the bisector, nudged either way
+    a = 0.05 + 0.004 / np.sqrt(2.0)
+    P = np.array([[a + 1e-9, a, 0.01], [a, a + 1e-9, 0.01], [0.03, 0.02, 0.07], [0.03, 0.02, 0.045]])
+    sd = obj.signed_distance(P)
+    n = outward_directions(P, sd.distance, sd.closest, sd.normal)
+    diag = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    assert np.allclose(np.abs(sd.normal[:2] @ diag), np.cos(np.pi / 4))  # a face's normal, either one
+    assert np.allclose(n[:2], diag, atol=1e-6)  # both sides of the tie: the edge's bisector
+    assert np.allclose(n[2], [0.0, 0.0, 1.0], atol=1e-9)  # a face's interior: its normal
+    assert sd.distance[3] == pytest.approx(-0.005) and np.allclose(n[3], [0.0, 0.0, 1.0], atol=1e-9)  # inside
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0)
+    on = np.array([[0.05, 0.05, 0.0]]) + GRADIENT_MIN_M / 10  # on the edge: the closest face's normal
+    s_on = obj.signed_distance(on)
+    assert np.allclose(outward_directions(on, s_on.distance, s_on.closest, s_on.normal), s_on.normal)

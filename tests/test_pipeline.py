@@ -70,6 +70,21 @@ def test_default_query_gives_ranked_grasps(spray):
     assert len(spray.grasps[0].touching()) >= 3
 
 
+def test_contact_normals_are_the_way_out_from_the_surface(spray):
+    """Each contact's normal is the signed distance's gradient there (objects.outward_directions):
+    from the closest surface point toward the contact, outward, not the closest face's normal,
+    which is a tie wherever the closest point lies on an edge."""
+    obj = spray.graspable
+    for g in spray.grasps:
+        P = np.array([c.position for c in g.contacts])
+        sd = obj.signed_distance(P)
+        way = (P - sd.closest) / sd.distance[:, None]
+        way /= np.linalg.norm(way, axis=1, keepdims=True)
+        N = np.array([c.normal for c in g.contacts])
+        assert np.allclose(np.linalg.norm(N, axis=1), 1.0)
+        assert np.einsum("ij,ij->i", N, way).min() > 1.0 - 1e-9
+
+
 def test_seconds_per_stage_and_candidates(spray):
     for k in ("load", "features", "match", "align", "cluster", "refine", "quality", "total"):
         assert spray.seconds[k] >= 0

@@ -309,6 +309,39 @@ class SignedDistance:
     face: IntArray
 
 
+#: Below this distance from the surface [m] a point's outward direction is its closest face's
+#: normal (:func:`outward_directions`); above it, the distance field's gradient.
+GRADIENT_MIN_M = 1e-7
+
+
+def outward_directions(
+    P: FloatArray, distance: FloatArray, closest: FloatArray, normal: FloatArray, min_distance_m: float = GRADIENT_MIN_M
+) -> FloatArray:
+    """The signed distance's gradient at points (n, 3) [m]: the unit direction from the closest
+    surface point toward the point when outside, away from it when inside (outward both ways).
+
+    In a face's interior it is that face's normal.  Where the closest point lies on an edge or a
+    vertex (often, on a fine scan: the regions of space nearest an edge or a corner), which face
+    ``normal`` names is a tie, and the normals of the faces meeting there can differ by tens of
+    degrees: a vertex moved by 1e-7 m (another CPU's last bits) changes it, and with it a
+    contact's friction pyramid and the grasp's Q (measured: 47 deg, Q 109 against 173 on the
+    YCB mug).  The gradient is continuous there.  Points within ``min_distance_m`` of the
+    surface keep ``normal``.
+
+    Args:
+        P: (n, 3) query points; distance (n,), closest (n, 3), normal (n, 3): their signed
+            distance query (:meth:`GraspObject.distance_arrays`).
+    """
+    P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
+    d = np.asarray(distance, dtype=np.float64).reshape(-1)
+    out = np.array(normal, dtype=np.float64).reshape(-1, 3)
+    off = np.abs(d) > min_distance_m
+    if off.any():
+        g = (P[off] - np.asarray(closest, dtype=np.float64).reshape(-1, 3)[off]) / d[off, None]
+        out[off] = g / np.linalg.norm(g, axis=1, keepdims=True)
+    return out
+
+
 class _DistanceField:
     """AABB tree and pseudonormals of one mesh, built once (see :class:`GraspObject`)."""
 

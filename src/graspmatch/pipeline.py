@@ -29,7 +29,7 @@ from graspmatch.grasp import GRASPS_FORMAT, VERSION, Contact, Grasp, HandRef, Ma
 from graspmatch.hand.geometry import surface_samples
 from graspmatch.hand.model import HandModel
 from graspmatch.match import match_scores, query_features
-from graspmatch.objects import GraspObject, load_object, object_from_mesh
+from graspmatch.objects import GraspObject, load_object, object_from_mesh, outward_directions
 from graspmatch.params import MODE_PRESETS, Params
 from graspmatch.query import BUILTIN_PREFIX, builtin_object
 from graspmatch.transforms import apply_T
@@ -693,7 +693,8 @@ def _cluster_grasp(ctx: _PoseContext, plan: _PosePlan, ci: int) -> tuple[Grasp, 
         a 6-D hull each)."""
         q, T = ref.q, ref.T_object_hand
         P = apply_T(T, hand.contact_positions(q, rec.contact_ids))
-        d, _closest, normal = sdf(P)
+        d, closest, normal = sdf(P)
+        normal = outward_directions(P, d, closest, normal)  # not the closest face's: a tie at edges
         ok = np.abs(d) <= params.contact_achieved_m
         g = Grasp(
             object=ctx.obj_ref,

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from graspmatch.objects import outward_directions
 from graspmatch.transforms import apply_T
 
 IntArray = NDArray[np.int64]
@@ -74,6 +75,7 @@ def predicted_quality(
     ok = np.abs(d) <= distance_tol_m
     if not ok.any():
         return 0.0
+    normal = outward_directions(P, d, closest, normal)  # as the refined grasp's contacts
     res = grasp_quality(
         hand,
         q,
