@@ -67,6 +67,29 @@ def test_krzanowski_lau_zero_denominator() -> None:
     assert choose_k(np.zeros(5)) == 1
 
 
+def test_among_partitions_follows_the_spreads_not_the_noisy_argmax() -> None:
+    """W_k / W_1 of the YCB soup can's 93 coke_bottle alignments (measured): KL's argmax is k = 4,
+    just above the one-cluster bound there (0.28 > 0.264), so KL-then-test keeps one cluster; the
+    test passes at k = 5 .. 8, and KL among those chooses 7.  Four alignments more (a 1e-7 m
+    vertex jitter) moved KL's own argmax to 7: among partitions both give 7."""
+    W = 100.0 * np.array([1.0, 0.655, 0.455, 0.28, 0.216, 0.177, 0.132, 0.109, 0.083])
+    assert choose_k(W, n=93) == 1
+    assert choose_k(W, n=93, among_partitions=True) == 7
+    W4 = 100.0 * np.array([1.0, 0.656, 0.456, 0.288, 0.218, 0.177, 0.129, 0.115, 0.092])
+    assert choose_k(W4, n=97) == 7 == choose_k(W4, n=97, among_partitions=True)
+    # no k passes the test: one cluster either way
+    blob = 100.0 * np.arange(1, 10, dtype=float) ** (-2.0 / 3.0)
+    assert choose_k(blob, n=200) == 1 == choose_k(blob, n=200, among_partitions=True)
+
+
+def test_among_partitions_keeps_a_blob_whole_and_cuts_a_ring() -> None:
+    assert cluster_rotations(random_rotations(500, seed=5), seed=0, among_partitions=True).k == 1
+    rng = np.random.default_rng(6)
+    angles = rng.uniform(0, 2 * np.pi, 400)
+    ring = np.array([exp_so3([0.0, 0.0, a]) @ exp_so3(rng.normal(0, 0.03, 3)) for a in angles])
+    assert 2 <= cluster_rotations(ring, seed=0, among_partitions=True).k <= Params().max_clusters
+
+
 # --------------------------------------------------------------------------- k-means
 def test_kmeans_finds_separated_groups_and_exact_W() -> None:
     rng = np.random.default_rng(0)

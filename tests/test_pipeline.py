@@ -47,7 +47,9 @@ def test_default_query_gives_ranked_grasps(spray):
     db = load_database()
     sound = lambda g: is_sound(g, names)  # noqa: E731
     assert spray.parameters["rank_record_up"] and not spray.parameters["keep_record_approach"]
-    order, group = record_up_order(list(reversed(spray.grasps)), sound, lambda g: db.record(g.pose), "+z")
+    tol = spray.parameters["record_up_tolerance_rad"]
+    assert tol == pytest.approx(np.radians(10.0))
+    order, group = record_up_order(list(reversed(spray.grasps)), sound, lambda g: db.record(g.pose), "+z", tol)
     assert [id(g) for g in spray.grasps] == [id(g) for g in distinct_first(order, group)]
     groups = [group(g) for g in spray.grasps]
     assert groups == sorted(groups, reverse=True)

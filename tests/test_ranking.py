@@ -18,6 +18,7 @@ from graspmatch.ranking import (
     BATCH,
     SAME_ROTATION_RAD,
     SAME_WRIST_M,
+    angle_tiers,
     distinct,
     distinct_first,
     more_ranked,
@@ -170,7 +171,8 @@ def test_synthesis_ranks_distinct_placements_first(mug):
     sound = [is_sound(g, mug.hand.contact_names) for g in mug.grasps]
     assert sound == sorted(sound, reverse=True)
     # the sound grasps that hold the task lead (graspmatch.ranking, rank_record_up); within each
-    # group the distinct placements lead, ordered by the record's turn against gravity
+    # group the distinct placements lead, ordered by the record's turn against gravity in tiers
+    # of record_up_tolerance_rad, by Q within a tier
     holds = [s and g.quality.Q >= 1.0 for g, s in zip(mug.grasps, sound, strict=True)]
     assert holds == sorted(holds, reverse=True)
     db = load_database()
@@ -178,8 +180,10 @@ def test_synthesis_ranks_distinct_placements_first(mug):
                     [g for g, s, h in zip(mug.grasps, sound, holds, strict=True) if s and not h]):  # fmt: skip
         d = distinct(members)
         assert members[: len(d)] == d
-        ang = [record_up_angle(g.T_object_hand, "+z", db.record(g.pose)) for g in d]
-        assert ang == sorted(ang)
+        ang = [record_up_angle(g.T_object_hand, "+z", db.record(g.pose)) for g in members]
+        tier = dict(zip(map(id, members), angle_tiers(ang, mug.parameters["record_up_tolerance_rad"]), strict=True))
+        keys = [(tier[id(g)], -g.quality.Q) for g in d]
+        assert keys == sorted(keys)
     top = [g for g, s in zip(mug.grasps, sound, strict=True) if s]
     d = distinct(top)
     more = [c for c in mug.candidates if (c.get("fallback") or {}).get("step") == "more-ranked"]
@@ -190,6 +194,30 @@ def test_synthesis_ranks_distinct_placements_first(mug):
     for g in mug.grasps:
         if g.fallback and g.fallback.get("step") == "more-ranked":
             assert g.fallback["rank"] >= 2  # past the one candidate pose
+
+
+def test_angle_tiers_and_the_order_within_them() -> None:
+    deg = np.radians
+    a = [deg(x) for x in (12.0, 3.0, 1.0, 25.0, 9.5, 14.0, 26.0)]
+    # 1, 3, 9.5 from 1 deg; 12, 14 from 12 deg; 25, 26 from 25 deg
+    assert angle_tiers(a, deg(10.0)) == [1, 0, 0, 2, 0, 1, 2]
+    assert angle_tiers(a, 0.0) == [3, 1, 0, 5, 2, 4, 6]  # no tolerance: the angles' own order
+    assert angle_tiers([0.2, 0.2, 0.1], 0.0) == [1, 1, 0]  # equal angles share a tier
+    assert angle_tiers([], deg(10.0)) == []
+    # record_up_order: within a tier by Q, tiers by angle; groups (sound and holding, ...) first
+    up = np.eye(4)
+
+    def grasp(angle_deg: float, Q: float, sound: bool = True) -> SimpleNamespace:
+        T = np.eye(4)
+        T[:3, :3] = exp_so3([deg(angle_deg), 0.0, 0.0]).T  # the object's up, seen from the hand, turned by it
+        return SimpleNamespace(T_object_hand=T, quality=SimpleNamespace(Q=Q), sound=sound)
+
+    rec = SimpleNamespace(T_object_hand=up, object=SimpleNamespace(up="+z"))
+    gs = [grasp(2.0, 5.0), grasp(6.0, 50.0), grasp(30.0, 500.0), grasp(1.0, 80.0, sound=False), grasp(0.0, 0.5)]
+    order, _ = record_up_order(gs, lambda g: g.sound, lambda g: rec, "+z", deg(10.0))
+    assert [g.quality.Q for g in order] == [50.0, 5.0, 500.0, 0.5, 80.0]
+    order0, _ = record_up_order(gs, lambda g: g.sound, lambda g: rec, "+z", 0.0)
+    assert [g.quality.Q for g in order0] == [5.0, 50.0, 500.0, 0.5, 80.0]
 
 
 def test_further_poses_do_not_depend_on_jobs(mug):

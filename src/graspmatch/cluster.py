@@ -32,7 +32,9 @@ Table II does; a tight blob of near-identical alignments stays one cluster.
 
 Also (ours): ``W_k`` is made non-increasing (a worse local optimum of k-means never counts as the
 optimum), and only k whose step ``DIFF(k)`` is at least 10 % of the largest step are eligible
-(see :func:`choose_k`).
+(see :func:`choose_k`).  Paper mode tests KL's choice against the one-cluster bound; fast mode
+(``Params.kl_among_partitions``) lets KL choose only among the k that pass it, so that whether
+the alignments form one cluster follows the stable ``W_k``, not KL's noisy argmax.
 
 Few alignments (paper, Table II: "hand poses with 8 or fewer alignments were not clustered").
 With fewer than ``min_to_cluster`` alignments (default ``Params().min_alignments_to_cluster`` = 9)
@@ -40,11 +42,10 @@ nothing is merged: every alignment is its own group and its own representative, 
 on to refinement.
 
 k-means: k-means++ seeding and Lloyd iterations, ``n_init`` restarts, the lowest ``W_k`` kept, all
-drawn from ``np.random.default_rng(seed)``, or with ``Params.keyed_draws`` from numbers keyed to
-the alignments (:class:`KeyedDraw`), so that an alignment more or less does not reseed the rest.
-Clusters are numbered by decreasing size (ties by the smallest member index) so the labels do not
-depend on the seeding order.  About 20 ms for 1000
-alignments on one core.
+drawn from ``np.random.default_rng(seed)``, or with ``Params.keyed_draws`` (fast mode) from
+numbers keyed to the alignments (:class:`KeyedDraw`), so that an alignment more or less does not
+reseed the rest.  Clusters are numbered by decreasing size (ties by the smallest member index) so
+the labels do not depend on the seeding order.  About 20 ms for 1000 alignments on one core.
 
 Known limit: with very few alignments (9-12) a single blob is still split in about a third of
 random cases; the split only sends a few extra representatives to refinement.
@@ -294,6 +295,7 @@ def choose_k(
     *,
     one_cluster_margin: float = 0.7,
     min_diff_fraction: float = 0.1,
+    among_partitions: bool = False,
 ) -> int:
     """Number of clusters from ``within_ss`` = (W_1, ..., W_(K+1)) by Krzanowski-Lau.
 
@@ -306,11 +308,20 @@ def choose_k(
     * the one-cluster test of the module docstring: the chosen k is kept only if
       ``W_k / W_1 < one_cluster_margin * k^(-2/3) * ((n - k) / (n - 1))^(3/2)``.
 
+    With ``among_partitions`` (``Params.kl_among_partitions``, fast mode) the one-cluster test
+    comes first: KL chooses among the eligible k that pass it, and 1 only when none does.  Without
+    it, whether the alignments stay one cluster hangs on KL's own argmax, which is noisy where it
+    matters (KL is a ratio of two small differences): measured on the YCB soup can, four
+    alignments more out of 97 (a 1e-7 m vertex jitter) kept ``W_k / W_1`` within 0.01 at every k
+    and moved KL's argmax from 4, which fails the test (1 cluster), to 7, which passes (7
+    clusters).  ``W_k`` is the stable quantity; both draws pass the test at k = 5 .. 8.
+
     Args:
         within_ss: (K + 1,) W_k for k = 1 .. K + 1 (non-increasing).
         p: dimension of the data (9 for rotation matrices).
         n: number of data points (``None``: no finite-sample factor).
         one_cluster_margin, min_diff_fraction: the two thresholds above.
+        among_partitions: the one-cluster test before KL's argmax (above).
     """
     W = np.asarray(within_ss, dtype=np.float64)
     K = len(W) - 1
@@ -322,14 +333,16 @@ def choose_k(
     diff = (a[:-1] - a[1:])[: K - 1]  # DIFF(k), k = 2 .. K
     eligible = diff >= min_diff_fraction * max(float(diff.max()), 0.0)
     eligible &= diff > 0
+    kk = np.arange(2, K + 1, dtype=np.float64)
+    finite = 1.0 if n is None else ((n - kk) / (n - 1)) ** 1.5
+    partition = W[1:K] / W[0] < one_cluster_margin * kk ** (-2.0 / ROTATION_DIM) * finite
+    if among_partitions:
+        eligible &= partition
     if not eligible.any():
         return 1
     score = np.where(eligible & ~np.isnan(kl), kl, -np.inf)
     k = int(np.argmax(score)) + 2
-    finite = 1.0 if n is None else ((n - k) / (n - 1)) ** 1.5
-    if W[k - 1] / W[0] < one_cluster_margin * k ** (-2.0 / ROTATION_DIM) * finite:
-        return k
-    return 1
+    return k if partition[k - 2] else 1
 
 
 # --------------------------------------------------------------------------- the stage
@@ -366,6 +379,7 @@ def cluster_rotations(
     n_init: int = 3,
     one_cluster_margin: float = 0.7,
     keys: tuple[NDArray[np.integer], ...] | None = None,
+    among_partitions: bool = False,
 ) -> Clustering:
     """Cluster alignment rotations and pick one representative per cluster.
 
@@ -379,7 +393,9 @@ def cluster_rotations(
         keys: one key per alignment (integer arrays (n,), e.g. the matched object triangle's
             point indices): k-means++ then draws from keyed numbers (:class:`KeyedDraw`), so an
             alignment more or less changes a choice only when it is the one chosen.  None: from
-            ``np.random.default_rng(seed)`` (both modes' default).
+            ``np.random.default_rng(seed)`` (paper mode).
+        among_partitions: Krzanowski-Lau chooses among the k that pass the one-cluster test
+            (:func:`choose_k`; ``Params.kl_among_partitions``, fast mode).
 
     Returns:
         The :class:`Clustering`.
@@ -407,7 +423,7 @@ def cluster_rotations(
     runs = [kmeans(X, k, rng, n_init=n_init, draw=draw) for k in range(1, kmax + 2)]
     W = np.minimum.accumulate(np.array([r[2] for r in runs]))
     kl = krzanowski_lau(W)
-    k = choose_k(W, P_DIM, n, one_cluster_margin=one_cluster_margin)
+    k = choose_k(W, P_DIM, n, one_cluster_margin=one_cluster_margin, among_partitions=among_partitions)
     labels = runs[k - 1][1]
     labels = _canonical(labels, k)
     centers, reps = _finish(X, labels, k)

@@ -54,6 +54,8 @@ field                  ``paper``                ``fast``
                                                 each group by how closely it keeps its
                                                 record's turn against gravity
                                                 (:mod:`graspmatch.ranking`)
+(``record_up_          0 (unused)               10 deg: in tiers of this angle, each by Q
+tolerance_rad``)
 ``settle_rounds``      0: one refinement, as    2: a cluster's grasp still deeper than
                        the paper                ``settle_above_m`` (1 mm) is refined again
                                                 from where it ended, up to 2 more rounds
@@ -67,6 +69,9 @@ penetration_m``)                                while shallower sound ones exist
                        and prescreen members    alignment's matched object triangle, so an
                        drawn in list order      alignment more or less changes a draw only
                                                 by itself (:class:`graspmatch.cluster.KeyedDraw`)
+``kl_among_            False: Krzanowski-Lau's  True: KL chooses among the k that pass the
+partitions``           argmax k, then the one-  one-cluster test, 1 only when none does
+                       cluster test             (:func:`graspmatch.cluster.choose_k`)
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -123,6 +128,10 @@ FAST_RELAX_STEPS: tuple[RelaxStep, ...] = (
 FAST_SCALED_POSES: tuple[float, ...] = (0.75, 0.55, 1.3)
 
 
+#: Fast mode's tiers of the record's turn against gravity (``Params.record_up_tolerance_rad``):
+#: 10 deg.
+RECORD_UP_TOLERANCE_RAD = 0.17453292519943295
+
 #: Every difference between the modes (module docstring).  A preset field left at None in
 #: :class:`Params` takes its mode's value here.
 MODE_PRESETS: dict[str, dict[str, Any]] = {
@@ -148,6 +157,8 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "rank_unsound": True,
         "ranked_max_penetration_m": None,
         "keyed_draws": False,
+        "kl_among_partitions": False,
+        "record_up_tolerance_rad": 0.0,
     },
     "fast": {
         "search": "indexed",
@@ -171,6 +182,8 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "rank_unsound": False,
         "ranked_max_penetration_m": 2e-3,
         "keyed_draws": True,
+        "kl_among_partitions": True,
+        "record_up_tolerance_rad": RECORD_UP_TOLERANCE_RAD,
     },
 }
 
@@ -247,6 +260,11 @@ class Params:
     min_alignments_to_cluster: int = 9
     #: Largest k tried by the Krzanowski-Lau criterion (ours).
     max_clusters: int = 8
+    #: (ours) Krzanowski-Lau chooses k only among the k whose clustering passes the one-cluster
+    #: test (:func:`graspmatch.cluster.choose_k`), so that one cluster or several follows the
+    #: stable within-cluster spreads, not KL's noisy argmax.  Paper mode: KL's argmax, then the
+    #: test; fast mode: the test first.
+    kl_among_partitions: bool | None = None
     #: Which alignment of a cluster is refined: ``"centroid"`` (the paper: closest to the cluster
     #: mean) or ``"quality"`` (the best predicted Q, :mod:`graspmatch.prescreen`).  None: the
     #: mode's (paper: centroid, fast: quality).
@@ -336,6 +354,10 @@ class Params:
     #: and its record's (:func:`graspmatch.ranking.record_up_angle`), instead of by Q.  None: the
     #: mode's (paper: False, by Q; fast: True).
     rank_record_up: bool | None = None
+    #: ... in tiers of this angle [rad] (:func:`graspmatch.ranking.angle_tiers`), by Q within a
+    #: tier: grasps whose turn against gravity differs by less than this from the tier's best are
+    #: held alike, and the stronger goes first.  None: the mode's (paper: 0, unused; fast: 10 deg).
+    record_up_tolerance_rad: float | None = None
     #: Rank a grasp whose palm faces up under the object (more than 30 deg above the horizontal)
     #: and more than 30 deg above its record's palm behind the others of its group
     #: (:func:`graspmatch.ranking.turned_under`).  Off in both modes: on the whole

@@ -330,8 +330,9 @@ def synthesize(
         sound_group = (lambda g: is_sound(g, hand.contact_names)) if params.rank_sound_first else None
         if params.rank_record_up:  # sound and holding first, each group by the record's turn against gravity
             ranked, sound_group = record_up_order(
-                ranked, lambda g: is_sound(g, hand.contact_names), lambda g: db.record(g.pose), obj.up
-            )
+                ranked, lambda g: is_sound(g, hand.contact_names), lambda g: db.record(g.pose), obj.up,
+                float(params.record_up_tolerance_rad or 0.0),
+            )  # fmt: skip
         if params.keep_record_approach:  # palm turned up under the object against the record's: behind
             ranked = record_approach_first(ranked, lambda g: turned_under(g, db.record(g.pose), obj.up), sound_group)
         if params.distinct_ranked:  # repeated placements behind the distinct ones
@@ -628,6 +629,7 @@ def _plan_pose(ctx: _PoseContext, att: Any) -> _PosePlan:
         max_k=params.max_clusters,
         min_to_cluster=params.min_alignments_to_cluster,
         keys=keys,
+        among_partitions=bool(params.kl_among_partitions),
     )
     seconds["cluster"] = time.perf_counter() - t
     entry["clusters"] = int(cl.k) if cl.clustered else 0

@@ -49,7 +49,11 @@ A user asks synthesis for a few grasps to choose from.  Two things, each a field
    hand and the same for the record on its own object (0 when the transfer kept the hand's turn
    against gravity; the turn about the vertical is free, since objects have no common front).
    Measured on the leave-one-object-out run against the people's own grasps (README): with the
-   human database the top 3 reach the people's reference on more objects than by Q.
+   human database the top 3 reach the people's reference on more objects than by Q.  The angles
+   go in tiers of ``Params.record_up_tolerance_rad`` (fast mode 10 deg; :func:`angle_tiers`), by
+   Q within a tier: a few degrees more or less of turn is no other way of holding the object, and
+   ordering such grasps by those degrees let a 1e-7 m vertex jitter swap the first grasp between
+   poses whose angles differ by 1-5 deg (the YCB soup can), whatever their Q.
 5. **Only grasps that can be shown** (``Params.rank_unsound``, fast mode False, and
    ``Params.ranked_max_penetration_m``, fast mode 2 mm; :func:`split_ranked`).  Ranking every
    grasp with Q > 0 put, behind the sound ones, grasps with the hand 9-16 mm inside the object
@@ -219,9 +223,25 @@ def record_up_angle(T_object_hand: Any, up: str, record: Any) -> float:
 HOLDS_Q = 1.0
 
 
-def record_up_order(ranked: list[Any], sound: Any, record: Any, up: str) -> tuple[list[Any], Any]:
+def angle_tiers(angles: list[float], tolerance_rad: float) -> list[int]:
+    """Tier of each angle: in increasing order, a tier takes every angle within
+    ``tolerance_rad`` of its first (smallest) one; the next angle starts the next tier.  0: every
+    distinct angle its own tier (ties shared)."""
+    tiers = [0] * len(angles)
+    tier, start = -1, -np.inf
+    for i in sorted(range(len(angles)), key=lambda i: angles[i]):
+        if angles[i] > start + tolerance_rad:
+            tier, start = tier + 1, angles[i]
+        tiers[i] = tier
+    return tiers
+
+
+def record_up_order(
+    ranked: list[Any], sound: Any, record: Any, up: str, tolerance_rad: float = 0.0
+) -> tuple[list[Any], Any]:
     """``ranked`` reordered by module docstring 4: (sound and holding the task, sound, the rest),
-    each by :func:`record_up_angle` (Q breaking exact ties); and the group function."""
+    each by :func:`record_up_angle` in tiers of ``tolerance_rad`` (:func:`angle_tiers`;
+    ``Params.record_up_tolerance_rad``), by Q within a tier; and the group function."""
 
     def q(g: Any) -> float:
         return g.quality.Q if g.quality is not None else 0.0
@@ -229,11 +249,18 @@ def record_up_order(ranked: list[Any], sound: Any, record: Any, up: str) -> tupl
     def group(g: Any) -> tuple[bool, bool]:
         return (bool(sound(g)), q(g) >= HOLDS_Q)
 
-    def key(g: Any) -> tuple[bool, bool, float, float]:
-        s, h = group(g)
-        return (not s, not h, record_up_angle(g.T_object_hand, up, record(g)), -q(g))
+    angle = {id(g): record_up_angle(g.T_object_hand, up, record(g)) for g in ranked}
+    tier: dict[int, int] = {}
+    for key in {group(g) for g in ranked}:
+        members = [g for g in ranked if group(g) == key]
+        tiers = angle_tiers([angle[id(g)] for g in members], tolerance_rad)
+        tier.update(zip([id(g) for g in members], tiers, strict=True))
 
-    return sorted(ranked, key=key), group
+    def order(g: Any) -> tuple[bool, bool, int, float, float]:
+        s, h = group(g)
+        return (not s, not h, tier[id(g)], -q(g), angle[id(g)])
+
+    return sorted(ranked, key=order), group
 
 
 def record_approach_first(ranked: list[Any], under: Any, group: Any = None) -> list[Any]:
