@@ -16,6 +16,7 @@ from graspmatch.params import Params
 from graspmatch.pipeline import synthesize
 from graspmatch.ranking import (
     BATCH,
+    Q_TIE_RELATIVE,
     SAME_ROTATION_RAD,
     SAME_WRIST_M,
     angle_tiers,
@@ -180,10 +181,11 @@ def test_synthesis_ranks_distinct_placements_first(mug):
                     [g for g, s, h in zip(mug.grasps, sound, holds, strict=True) if s and not h]):  # fmt: skip
         d = distinct(members)
         assert members[: len(d)] == d
-        ang = [record_up_angle(g.T_object_hand, "+z", db.record(g.pose)) for g in members]
-        tier = dict(zip(map(id, members), angle_tiers(ang, mug.parameters["record_up_tolerance_rad"]), strict=True))
-        keys = [(tier[id(g)], -g.quality.Q) for g in d]
-        assert keys == sorted(keys)
+        order, _ = record_up_order(
+            members, lambda g: is_sound(g, mug.hand.contact_names), lambda g: db.record(g.pose), "+z",
+            mug.parameters["record_up_tolerance_rad"],
+        )  # fmt: skip
+        assert [id(g) for g in distinct(order)] == [id(g) for g in d]
     top = [g for g, s in zip(mug.grasps, sound, strict=True) if s]
     d = distinct(top)
     more = [c for c in mug.candidates if (c.get("fallback") or {}).get("step") == "more-ranked"]
@@ -218,6 +220,10 @@ def test_angle_tiers_and_the_order_within_them() -> None:
     assert [g.quality.Q for g in order] == [50.0, 5.0, 500.0, 0.5, 80.0]
     order0, _ = record_up_order(gs, lambda g: g.sound, lambda g: rec, "+z", 0.0)
     assert [g.quality.Q for g in order0] == [5.0, 50.0, 500.0, 0.5, 80.0]
+    # Q within Q_TIE_RELATIVE (1 %) of the tier's strongest: a tie, by the angle; 1.5 % is not
+    near = [grasp(6.0, 50.0), grasp(4.0, 50.0 * (1.0 + 0.5 * Q_TIE_RELATIVE)), grasp(3.0, 50.0 / 1.015)]
+    order, _ = record_up_order(near, lambda g: g.sound, lambda g: rec, "+z", deg(10.0))
+    assert [round(g.quality.Q, 2) for g in order] == [50.25, 50.0, 49.26]
 
 
 def test_further_poses_do_not_depend_on_jobs(mug):

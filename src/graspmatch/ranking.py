@@ -221,6 +221,11 @@ def record_up_angle(T_object_hand: Any, up: str, record: Any) -> float:
 
 #: Q at or above this: the grasp holds the task at the object's mass (the task's wrenches scaled by Q).
 HOLDS_Q = 1.0
+#: Within a tier of the record's turn (``Params.record_up_tolerance_rad`` > 0), grasps whose Q lie
+#: within this relative margin of the tier's strongest are a tie, broken by the angle: two grasps
+#: whose Q the same limit sets (measured: 75.58 and 75.59 on the YCB soup can, placements 12 cm
+#: apart) would otherwise swap on a last-bit difference.
+Q_TIE_RELATIVE = 0.01
 
 
 def angle_tiers(angles: list[float], tolerance_rad: float) -> list[int]:
@@ -241,7 +246,9 @@ def record_up_order(
 ) -> tuple[list[Any], Any]:
     """``ranked`` reordered by module docstring 4: (sound and holding the task, sound, the rest),
     each by :func:`record_up_angle` in tiers of ``tolerance_rad`` (:func:`angle_tiers`;
-    ``Params.record_up_tolerance_rad``), by Q within a tier; and the group function."""
+    ``Params.record_up_tolerance_rad``), by Q within a tier (Q within :data:`Q_TIE_RELATIVE` of
+    each other by the angle); and the group function.  ``tolerance_rad`` 0: by the angle, Q
+    breaking exact ties."""
 
     def q(g: Any) -> float:
         return g.quality.Q if g.quality is not None else 0.0
@@ -250,15 +257,19 @@ def record_up_order(
         return (bool(sound(g)), q(g) >= HOLDS_Q)
 
     angle = {id(g): record_up_angle(g.T_object_hand, up, record(g)) for g in ranked}
-    tier: dict[int, int] = {}
+    tier: dict[int, tuple[int, int]] = {}
     for key in {group(g) for g in ranked}:
         members = [g for g in ranked if group(g) == key]
         tiers = angle_tiers([angle[id(g)] for g in members], tolerance_rad)
-        tier.update(zip([id(g) for g in members], tiers, strict=True))
+        for t in set(tiers):  # within a tier, Q within Q_TIE_RELATIVE of each other is a tie
+            same = [g for g, u in zip(members, tiers, strict=True) if u == t]
+            strength = [-np.log(max(q(g), 1e-300)) for g in same]
+            qt = angle_tiers(strength, np.log1p(Q_TIE_RELATIVE) if tolerance_rad > 0 else 0.0)
+            tier.update({id(g): (t, v) for g, v in zip(same, qt, strict=True)})
 
-    def order(g: Any) -> tuple[bool, bool, int, float, float]:
+    def order(g: Any) -> tuple[bool, bool, tuple[int, int], float, float]:
         s, h = group(g)
-        return (not s, not h, tier[id(g)], -q(g), angle[id(g)])
+        return (not s, not h, tier[id(g)], angle[id(g)], -q(g))
 
     return sorted(ranked, key=order), group
 

@@ -17,7 +17,8 @@ What the paper fixes, and how it is done here
   collisions").**  A set of skin sample points, each fixed to a segment
   (:func:`graspmatch.hand.geometry.surface_samples`, about 1500 points 6 mm apart), is checked
   every iteration; each sample inside the object (negative signed distance) adds a one-sided row
-  that pushes it out along the current surface normal to ``skin_margin_m`` outside.  These rows
+  that pushes it out along the signed distance's gradient there (the surface normal in a face's
+  interior; :func:`graspmatch.objects.outward_directions`) to ``skin_margin_m`` outside.  These rows
   weigh ``skin_weight`` = 3 times a contact row (ours): when a fixed target and the finger's own
   skin disagree, staying out of the object wins (on a test cylinder about 3 mm of penetration was
   left with weight 1, about 1.4 mm with weight 3, contacts ending 1-3 mm from their targets).
@@ -259,6 +260,8 @@ def refine_grasp(
     Returns:
         The :class:`Refinement`.
     """
+    from graspmatch.objects import outward_directions
+
     P = params if params is not None else Params()
     q = np.asarray(q0, dtype=np.float64)
     if q.shape != (N_DOF,):
@@ -337,6 +340,9 @@ def refine_grasp(
         reach = ref_d - np.linalg.norm(ps_o - ref_p, axis=1)
         cand = np.flatnonzero(reach < skin_margin_m)
         d, cl, nrm = _query(signed_distance, ps_o[cand])
+        # rows along the distance's gradient, not the closest face's normal (a tie at edges and
+        # vertices): a start 1e-6 m away then ends 1e-4 rad away, not 0.1 rad (YCB mustard)
+        nrm = outward_directions(ps_o[cand], d, cl, nrm)
         ref_p[cand], ref_d[cand] = ps_o[cand], d - rad_s[cand]
         d = _sphere_d(signed_distance, ps_o[cand], rad_s[cand], d, cl, far, distance_bounds)
         inside = d < 0.0
