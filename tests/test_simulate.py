@@ -202,16 +202,20 @@ def test_result_fields_and_units() -> None:
 
 
 # ------------------------------------------------------------------ decomposition and bad input
+def _l_shape() -> trimesh.Trimesh:
+    a = trimesh.creation.box(extents=(0.08, 0.02, 0.02))
+    b = trimesh.creation.box(extents=(0.02, 0.08, 0.02))
+    b.apply_translation((0.03, 0.03, 0.0))
+    return trimesh.boolean.union([a, b])
+
+
 def test_convex_mesh_is_not_decomposed_and_concave_one_is_cached(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path))
     p = convex_pieces(_cube(0.05))
     assert not p.decomposed and len(p.pieces) == 1
-    a = trimesh.creation.box(extents=(0.08, 0.02, 0.02))
-    b = trimesh.creation.box(extents=(0.02, 0.08, 0.02))
-    b.apply_translation((0.03, 0.03, 0.0))
-    L = trimesh.boolean.union([a, b])
+    L = _l_shape()
     first = convex_pieces(L)
     assert first.decomposed and not first.cached and len(first.pieces) >= 2
     assert list((tmp_path / "coacd").glob(f"{first.key}.npz"))
@@ -219,6 +223,32 @@ def test_convex_mesh_is_not_decomposed_and_concave_one_is_cached(
     assert again.cached and len(again.pieces) == len(first.pieces)
     vol = sum(trimesh.Trimesh(v, f).volume for v, f in first.pieces)
     assert vol == pytest.approx(L.volume, rel=0.15)  # the pieces cover the L, not its hull
+
+
+def _pieces_in_worker(mesh: trimesh.Trimesh) -> int:
+    return len(convex_pieces(mesh, use_cache=False).pieces)
+
+
+def test_decomposition_in_a_forked_worker_after_one_here_finishes() -> None:
+    # CoACD's OpenMP threads do not survive a fork: once this process had run CoACD, a forked
+    # worker's CoACD call waited forever (the test suite hung in the experiments' simulation
+    # section); CoACD now runs in a process of its own
+    import multiprocessing as mp
+
+    L = _l_shape()
+    here = convex_pieces(L, use_cache=False)
+    assert here.decomposed and len(here.pieces) >= 2
+    with mp.get_context("fork").Pool(1) as pool:
+        n = pool.apply_async(_pieces_in_worker, (L,)).get(timeout=120)
+    assert n == len(here.pieces)  # CoACD is seeded: the same pieces in any process
+
+
+def test_decomposition_failure_names_the_mesh(monkeypatch: pytest.MonkeyPatch) -> None:
+    from graspmatch.simulate import decompose
+
+    monkeypatch.setitem(decompose.COACD_OPTIONS, "threshold", "not a number")
+    with pytest.raises(SimulationError, match=r"^L-shape: the mesh cannot be decomposed into convex pieces \(.+\)"):
+        convex_pieces(_l_shape(), name="L-shape", use_cache=False)
 
 
 def test_flat_mesh_and_bad_mass_are_clear_errors() -> None:

@@ -112,32 +112,30 @@ def _hull_pieces(parts: list[tuple[FloatArray, IntArray]]) -> list[tuple[FloatAr
     return out
 
 
-def _decimate(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    if len(mesh.faces) <= DECIMATE_FACES:
-        return mesh
-    try:
-        import fast_simplification  # noqa: F401  (trimesh's decimation backend)
-    except ImportError:
-        return mesh
-    try:
-        small = mesh.simplify_quadric_decimation(face_count=DECIMATE_FACES)
-    except Exception:
-        return mesh
-    return small if len(small.faces) >= 4 and abs(small.volume) > 0 else mesh
-
-
 def _run_coacd(mesh: trimesh.Trimesh, where: str) -> list[tuple[FloatArray, IntArray]]:
-    try:
-        import coacd
-    except ImportError as e:  # a core dependency, but say what to install if it is missing
-        raise SimulationError(f"{where}: convex decomposition needs the 'coacd' package (pip install coacd)") from e
-    coacd.set_log_level("error")
-    m = _decimate(mesh)
-    try:
-        parts = coacd.run_coacd(coacd.Mesh(np.asarray(m.vertices), np.asarray(m.faces)), **COACD_OPTIONS)
-    except Exception as e:  # CoACD raises RuntimeError (and others) on broken input
-        raise SimulationError(f"{where}: the mesh cannot be decomposed into convex pieces ({e})") from e
-    return [(np.asarray(v), np.asarray(f)) for v, f in parts]
+    """CoACD's pieces of ``mesh`` (first decimated to :data:`DECIMATE_FACES`), computed in a fresh
+    process (:mod:`graspmatch.simulate._coacd_child`: the OpenMP threads of CoACD and of the
+    decimation do not survive a fork, so this process never starts them)."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    if importlib.util.find_spec("coacd") is None:  # a core dependency, but say what to install
+        raise SimulationError(f"{where}: convex decomposition needs the 'coacd' package (pip install coacd)")
+    with tempfile.TemporaryDirectory(prefix="graspmatch-coacd-") as tmp:
+        src, dst = Path(tmp) / "mesh.npz", Path(tmp) / "pieces.npz"
+        np.savez(
+            src, vertices=np.asarray(mesh.vertices, dtype=np.float64), faces=np.asarray(mesh.faces, dtype=np.int64)
+        )
+        child = Path(__file__).with_name("_coacd_child.py")  # run as a script: no graspmatch import
+        cmd = [sys.executable, str(child), str(src), str(dst), json.dumps(COACD_OPTIONS), str(DECIMATE_FACES)]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0 or not dst.is_file():
+            lines = [ln for ln in res.stderr.strip().splitlines() if ln.strip()]
+            why = lines[-1] if lines else f"CoACD's process ended with status {res.returncode}"
+            raise SimulationError(f"{where}: the mesh cannot be decomposed into convex pieces ({why})")
+        with np.load(dst) as z:
+            return [(np.asarray(z[f"v{i}"]), np.asarray(z[f"f{i}"])) for i in range(int(z["n"]))]
 
 
 def convex_pieces(mesh: trimesh.Trimesh, *, name: str = "object", use_cache: bool = True) -> ConvexPieces:
