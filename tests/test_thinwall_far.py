@@ -158,3 +158,51 @@ def test_distance_grid_bounds_spare_cap_queries_and_change_nothing(mesh):
     np.testing.assert_array_equal(bounded, plain)
     assert n_plain >= 50 * 19  # the caps of at least 50 spheres were queried: a real comparison
     assert sum(asked) < n_plain
+
+
+@pytest.mark.parametrize(
+    "mesh",
+    [trimesh.creation.box((0.06, 0.04, 0.1)), trimesh.creation.cylinder(radius=0.03, height=0.12, sections=64)],
+    ids=["box", "cylinder"],
+)
+def test_cap_memo_spares_queries_of_spheres_that_moved_little_and_changes_nothing(mesh):
+    """Over the steps of a refinement (spheres moving 0 to 2 mm a step, some rows leaving and
+    coming back), the cap points' last exact distances bound the new ones: fewer cap queries,
+    and every sphere's value the same as with every cap point queried, grid bounds or not."""
+    from graspmatch.export.distance_grid import DistanceGrid
+    from graspmatch.thinwall import CapMemo
+
+    obj = object_from_mesh(mesh, "solid")
+    grid = DistanceGrid(obj)
+    rng = np.random.default_rng(5)
+    S, _ = trimesh.sample.sample_surface(obj.mesh, 200, seed=6)
+    corners = obj.mesh.vertices[rng.integers(0, len(obj.mesh.vertices), 100)]  # where caps go deepest
+    S = np.vstack([S, corners])
+    r = rng.uniform(0.004, 0.012, len(S))
+    c = S + rng.normal(0.0, 0.006, S.shape)
+    drift = rng.normal(size=S.shape)
+    drift /= np.linalg.norm(drift, axis=1, keepdims=True)
+    speed = rng.choice([0.0, 1e-5, 3e-4, 2e-3], len(S))  # metres a step: still, creeping, moving
+    counts = {"plain": 0, "memo": 0}
+
+    def query_for(key):
+        def query(X):
+            counts[key] += len(X)
+            q = obj.signed_distance(X)
+            return q.distance, q.closest, q.normal
+
+        return query
+
+    for bounds in (None, grid.bounds):
+        memo = CapMemo.empty(len(S))
+        for step in range(6):
+            rows = np.flatnonzero(rng.random(len(S)) < 0.8)  # the rows a call carries
+            cs = c[rows] + step * speed[rows, None] * drift[rows]
+            sd = obj.signed_distance(cs)
+            plain = sphere_signed_distance(cs, r[rows], sd.distance, sd.closest, query_for("plain"), bounds=bounds)
+            kept = sphere_signed_distance(
+                cs, r[rows], sd.distance, sd.closest, query_for("memo"), bounds=bounds, memo=memo, ids=rows
+            )
+            np.testing.assert_array_equal(kept, plain)
+    assert counts["plain"] >= 2 * 6 * 50 * 19  # the caps of at least 50 spheres a call were queried
+    assert counts["memo"] < 0.9 * counts["plain"]

@@ -206,13 +206,38 @@ def sphere_depth(d_centre: FloatArray, radius: FloatArray) -> FloatArray:
     return np.maximum(np.asarray(radius) - np.asarray(d_centre), 0.0)
 
 
+@dataclass
+class CapMemo:
+    """The cap points' last exact distances over the calls of one refinement
+    (:func:`sphere_signed_distance`): per sphere row, ``X`` (n, k, 3) where each cap point was
+    last queried, ``d`` (n, k) its distance there, ``have`` (n, k) whether it has been."""
+
+    X: FloatArray
+    d: FloatArray
+    have: NDArray[np.bool_]
+
+    @classmethod
+    def empty(cls, n: int) -> CapMemo:
+        k = CAP_POINTS * len(CAP_ANGLES_RAD)
+        return cls(np.zeros((n, k, 3)), np.zeros((n, k)), np.zeros((n, k), dtype=bool))
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Row-wise cross product of (n, 3) arrays: ``np.cross``'s arithmetic, without its overhead."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 def _cap_directions(u: FloatArray, angles: tuple[float, ...], k: int) -> FloatArray:
     """(n, 1 + k len(angles), 3) unit directions: each ``u`` (n, 3), then ``k`` around it at each
     polar angle (staggered from ring to ring)."""
     a = np.where(np.abs(u[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    e1 = np.cross(u, a)
+    e1 = _cross(u, a)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(u, e1)
+    e2 = _cross(u, e1)
     out = [u[:, None, :]]
     for j, angle in enumerate(angles):
         phi = 2.0 * np.pi * (np.arange(k) + 0.5 * j) / k
@@ -228,6 +253,8 @@ def sphere_signed_distance(
     closest: FloatArray,
     query: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]],
     bounds: Bounds | None = None,
+    memo: CapMemo | None = None,
+    ids: IntArray | None = None,
 ) -> FloatArray:
     """How far each sphere is outside the object, negative: how deep it reaches in [m]
     (``Params.link_sphere_depth == "far"``, fast mode, ours).
@@ -255,6 +282,11 @@ def sphere_signed_distance(
         bounds: sound bounds of the signed distance (a closed mesh's distance grid): a cap point
             whose lower bound is not below its far point's distance cannot be the deepest and is
             not queried (the result is the same).
+        memo, ids: a :class:`CapMemo` kept over the calls of one refinement, and each sphere's
+            row in it (n,): a cap point's last exact distance, less or plus how far the point has
+            moved since, bounds its distance now (1-Lipschitz); only the cap points that can be
+            the deepest are queried, one of them the one with the lowest upper bound (the result
+            is the same, to :data:`BOUND_SLACK_M`).
     """
     c = np.asarray(centre, dtype=np.float64).reshape(-1, 3)
     r = np.asarray(radius, dtype=np.float64).reshape(-1)
@@ -275,12 +307,36 @@ def sphere_signed_distance(
     tight = np.flatnonzero((d0 < 0.0) & back)
     if len(tight) == 0:
         return out
-    Y = X[tight, 1:].reshape(-1, 3)
-    dx = np.repeat(d0[tight], X.shape[1] - 1)  # a cap point that cannot go deeper: the far point's
-    ask = np.arange(len(Y)) if bounds is None else np.flatnonzero(bounds(Y)[0] < dx - BOUND_SLACK_M)
-    if len(ask):
+    k = X.shape[1] - 1
+    Y = X[tight, 1:]  # (t, k, 3)
+    dx = np.repeat(d0[tight], k).reshape(len(tight), k)  # a cap point that cannot go deeper: the far point's
+    top = d0[tight].copy()  # an upper bound of the deepest point's distance
+    force = np.zeros(dx.shape, dtype=bool)
+    ask = np.ones(dx.shape, dtype=bool)
+    rows = None
+    if memo is not None and ids is not None:
+        rows = np.asarray(ids, dtype=np.int64)[todo[tight]]
+        have = memo.have[rows]
+        if have.any():
+            step = np.linalg.norm(Y - memo.X[rows], axis=2)
+            ub = np.where(have, memo.d[rows] + step, np.inf)
+            j = np.argmin(ub, axis=1)
+            ubj = ub[np.arange(len(tight)), j]
+            low = ubj < top
+            force[np.flatnonzero(low), j[low]] = True  # its exact value is at most the new bound
+            top = np.minimum(top, ubj)
+            ask = force | ~(have & (memo.d[rows] - step >= top[:, None] - BOUND_SLACK_M))
+    if bounds is not None:  # the grid's lower bounds, where the memo has not already decided
+        grid = ask & ~force
+        if grid.any():
+            ask[grid] = bounds(Y[grid])[0] < top[np.nonzero(grid)[0]] - BOUND_SLACK_M
+    if ask.any():
         dx[ask] = np.asarray(query(Y[ask])[0], dtype=np.float64).reshape(-1)
-    dx = dx.reshape(len(tight), -1)
+        if rows is not None and memo is not None:
+            r_ask, c_ask = np.nonzero(ask)
+            memo.X[rows[r_ask], c_ask] = Y[ask]
+            memo.d[rows[r_ask], c_ask] = dx[ask]
+            memo.have[rows[r_ask], c_ask] = True
     depth = np.maximum(-np.minimum(dx.min(axis=1), d0[tight]), 0.0)
     out[todo[tight]] = np.maximum(-depth, out[todo[tight]])
     return out
