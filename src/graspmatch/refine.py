@@ -51,9 +51,10 @@ others start from that bound); later calls carry only the tens to a few hundred 
 surface.  With the link spheres' far-point test (fast mode), each cap point's last exact
 distance, less how far it has moved since, is kept the same way (:class:`graspmatch.thinwall.
 CapMemo`): a cap point that cannot be its sphere's deepest is not queried again (on four YCB scans
-13-19 % fewer distance queries per synthesis; the grasps bit for bit the same).  The callable
-should hold a prebuilt spatial index (e.g. an ``igl.AABB``), as it is called once per iteration.
-About 0.6 ms per iteration and 5-10 ms per grasp with an analytic distance (10-20 iterations).
+10-17 % fewer distance queries per synthesis, the sphere test 22 % faster on the soup can; the
+grasps bit for bit the same).  The callable should hold a prebuilt spatial index (e.g. an
+``igl.AABB``), as it is called once per iteration.  About 0.6 ms per iteration and 5-10 ms per
+grasp with an analytic distance (10-20 iterations).
 """
 
 from __future__ import annotations
@@ -142,7 +143,10 @@ def _sphere_d(
         return d - rad
     from graspmatch.thinwall import sphere_signed_distance
 
-    return sphere_signed_distance(p, rad, d, closest, lambda X: _query(sdf, X), bounds=bounds, memo=memo, ids=ids)
+    # with the memo, the grid's bounds cost more than the few cap queries they still spare (the
+    # soup can: the sphere test 1.55 s with them, 1.20 s without, the same values)
+    grid = bounds if memo is None else None
+    return sphere_signed_distance(p, rad, d, closest, lambda X: _query(sdf, X), bounds=grid, memo=memo, ids=ids)
 
 
 def _pierce_depth(hand: HandModel, q: FloatArray, T: FloatArray, sdf: SignedDistance) -> float:
