@@ -368,6 +368,16 @@ class _DistanceField:
         en = np.zeros((len(mesh.edges_unique), 3))
         np.add.at(en, self.FE.ravel(), np.repeat(fn, 3, axis=0))
         self.EN = en
+        # per face, for the barycentric coordinates of closest points (_pseudonormal_sign): the
+        # first corner, the two edges from it, their Gram matrix and its determinant
+        a = self.V[self.F[:, 0]]
+        e1 = self.V[self.F[:, 1]] - a
+        e2 = self.V[self.F[:, 2]] - a
+        d11 = np.einsum("ij,ij->i", e1, e1)
+        d12 = np.einsum("ij,ij->i", e1, e2)
+        d22 = np.einsum("ij,ij->i", e2, e2)
+        den = d11 * d22 - d12 * d12
+        self._bary = (a, e1, e2, d11, d12, d22, np.where(den > 0.0, den, 1.0))
 
     def winding_number(self, P: FloatArray) -> FloatArray:
         """igl's fast winding number of points (n, 3), its hierarchy built on first use and kept
@@ -396,25 +406,20 @@ class _DistanceField:
         return SignedDistance(distance=s * dist, closest=closest, normal=self.FN[face], face=face)
 
     def _pseudonormal_sign(self, P: FloatArray, C: FloatArray, face: IntArray) -> FloatArray:
-        fv = self.F[face]
-        a = self.V[fv[:, 0]]
-        e1 = self.V[fv[:, 1]] - a
-        e2 = self.V[fv[:, 2]] - a
+        a, e1, e2, d11, d12, d22, den = (x[face] for x in self._bary)
         q = C - a
-        d11 = np.einsum("ij,ij->i", e1, e1)
-        d12 = np.einsum("ij,ij->i", e1, e2)
-        d22 = np.einsum("ij,ij->i", e2, e2)
         q1 = np.einsum("ij,ij->i", q, e1)
         q2 = np.einsum("ij,ij->i", q, e2)
-        den = d11 * d22 - d12 * d12
-        den = np.where(den > 0.0, den, 1.0)
         b1 = (d22 * q1 - d12 * q2) / den
         b2 = (d11 * q2 - d12 * q1) / den
-        bary = np.stack([1.0 - b1 - b2, b1, b2], axis=1)  # barycentric coordinates of C
+        b0 = 1.0 - b1 - b2  # barycentric coordinates of C: (b0, b1, b2)
         tol = 1e-7
-        zero = bary <= tol
+        z0, z1, z2 = b0 <= tol, b1 <= tol, b2 <= tol
+        n = self.FN[face]  # a gathered copy
+        if not (z0 | z1 | z2).any():  # every closest point inside its face: the usual case
+            return np.where(np.einsum("ij,ij->i", P - C, n) < 0.0, -1.0, 1.0)
+        zero = np.stack([z0, z1, z2], axis=1)
         nz = zero.sum(axis=1)
-        n = self.FN[face].copy()
         on_edge = nz == 1
         if on_edge.any():
             k = np.argmax(zero[on_edge], axis=1)  # the corner the point is opposite to
@@ -422,7 +427,8 @@ class _DistanceField:
             n[on_edge] = self.EN[edge]
         on_vertex = nz >= 2
         if on_vertex.any():
-            k = np.argmax(bary[on_vertex], axis=1)
+            bary = np.stack([b0, b1, b2], axis=1)[on_vertex]
+            k = np.argmax(bary, axis=1)
             n[on_vertex] = self.VN[self.F[face[on_vertex], k]]
         dot = np.einsum("ij,ij->i", P - C, n)
         return np.where(dot < 0.0, -1.0, 1.0)
