@@ -38,7 +38,9 @@ Jacobians from :meth:`HandModel.point_jacobian` rotated into the object frame.  
 so no joint turns more than ``max_step_rad``.  Iterations stop at ``Params().ik_iterations``, when
 every moved contact is within ``contact_tol_m`` of its target and nothing penetrates deeper than
 ``penetration_tol_m``, or when progress stalls; the pose with the lowest least-squares cost seen
-is returned.
+is returned.  With ``fixed_iterations`` (fast mode's synthesis, ``Params.refine_fixed_iterations``)
+there is no stall rule: a refinement whose skin samples enter and leave the rows has a cost that
+swings, and ending at the first swing made the result depend on last-bit differences.
 
 Speed: the signed distance is evaluated only for skin samples that could be near the surface.
 A 1-Lipschitz signed distance changes by at most the distance a point has moved, so a sample last
@@ -235,6 +237,7 @@ def refine_grasp(
     stall_fraction: float = 0.02,
     link_collision: bool = False,
     distance_bounds: Any = None,
+    fixed_iterations: int = 0,
 ) -> Refinement:
     """Refine one grasp by damped least-squares IK (see the module docstring).
 
@@ -267,6 +270,10 @@ def refine_grasp(
         distance_bounds: sound (lower, upper) bounds of the signed distance at points (a closed
             object's :meth:`graspmatch.export.distance_grid.DistanceGrid.bounds`), or None; they
             spare exact queries and change no result.
+        fixed_iterations: > 0: run this many iterations (fewer only when converged or the step
+            vanishes) with no stall rule, and return the best pose seen (``Params.
+            refine_fixed_iterations``, fast mode); 0: up to ``params.ik_iterations`` with the
+            stall rule.
 
     Returns:
         The :class:`Refinement`.
@@ -349,7 +356,9 @@ def refine_grasp(
     converged = False
     costs: list[float] = []
     best: tuple[float, FloatArray, FloatArray] = (np.inf, q.copy(), T.copy())
-    for it in range(P.ik_iterations + 1):
+    n_iter = int(fixed_iterations) if fixed_iterations > 0 else P.ik_iterations
+    stall = fixed_iterations <= 0
+    for it in range(n_iter + 1):
         R = T[:3, :3]
         e_c = targets[mv] - pc_o[mv]  # (k, 3)
         # skin samples that could be inside (Lipschitz bound), then exact distances for those
@@ -372,8 +381,8 @@ def refine_grasp(
         costs.append(cost)
         if cost < best[0]:
             best = (cost, q.copy(), T.copy())
-        if it == P.ik_iterations or (
-            len(costs) > stall_window and cost > (1.0 - stall_fraction) * costs[-1 - stall_window]
+        if it == n_iter or (
+            stall and len(costs) > stall_window and cost > (1.0 - stall_fraction) * costs[-1 - stall_window]
         ):
             break
         iterations += 1
