@@ -214,6 +214,33 @@ def test_deterministic() -> None:
     assert 0 < a.iterations <= Params().ik_iterations
 
 
+def _cost(res: Refinement, sdf) -> float:
+    """The refinement's least-squares cost at its returned pose (contacts and penetrating skin,
+    default weight 3 and margin 0.5 mm)."""
+    kin = HAND.forward(res.q)
+    pts = np.array([HAND.contact_points[i].local for i in PADS])
+    seg = np.array([HAND.contact_points[i].segment for i in PADS])
+    p = apply_T(res.T_object_hand, HAND.points_on_segments(kin, seg, pts))
+    e = (res.targets - p)[res.moved]
+    d = skin_distance(res.q, sdf, res.T_object_hand)
+    pen = d[d < 0.0]
+    return float(np.sum(e * e) + 9.0 * np.sum((5e-4 - pen) ** 2))
+
+
+@pytest.mark.parametrize(("q0", "radius"), [(curl(1.0, 1.2, 0.6), 0.024), (curl(1.2, 1.4, 0.8), 0.030)])
+def test_fixed_iterations_run_past_the_stall_and_end_on_the_best_pose(q0, radius) -> None:
+    # fast mode's synthesis (Params.refine_fixed_iterations): no stall rule, the best pose seen
+    sdf = cylinder_sdf(radius)
+    stalled = refine_grasp(HAND, q0, T_OH, PADS, sdf)
+    fixed = refine_grasp(HAND, q0, T_OH, PADS, sdf, fixed_iterations=30)
+    assert not stalled.converged and stalled.iterations < 30  # the stall rule ended it
+    assert fixed.iterations == 30 and not fixed.converged and in_limits(fixed.q)
+    # the same iterates up to the stall, then more: its best pose is at least as good
+    assert _cost(fixed, sdf) <= _cost(stalled, sdf) + 1e-15
+    again = refine_grasp(HAND, q0, T_OH, PADS, sdf, fixed_iterations=30)
+    assert np.array_equal(again.q, fixed.q)
+
+
 def test_queries_only_samples_near_the_surface() -> None:
     # the Lipschitz bound skips samples that cannot have reached the surface
     base = cylinder_sdf(0.024)

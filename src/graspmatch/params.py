@@ -72,9 +72,6 @@ penetration_m``)                                while shallower sound ones exist
 ``kl_among_            False: Krzanowski-Lau's  True: KL chooses among the k that pass the
 partitions``           argmax k, then the one-  one-cluster test, 1 only when none does
                        cluster test             (:func:`graspmatch.cluster.choose_k`)
-``refine_fixed_        0: up to 60, ending    30: every refinement runs 30 iterations
-iterations``           when the cost stalls     (unless it converges), ending on the best pose
-                                                seen (:func:`graspmatch.refine.refine_grasp`)
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -162,7 +159,6 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "keyed_draws": False,
         "kl_among_partitions": False,
         "record_up_tolerance_rad": 0.0,
-        "refine_fixed_iterations": 0,
     },
     "fast": {
         "search": "indexed",
@@ -188,7 +184,6 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "keyed_draws": True,
         "kl_among_partitions": True,
         "record_up_tolerance_rad": RECORD_UP_TOLERANCE_RAD,
-        "refine_fixed_iterations": 30,
     },
 }
 
@@ -291,16 +286,18 @@ class Params:
     #: (ours) Damped least-squares damping (m) and iteration cap.
     ik_damping: float = 5e-3
     ik_iterations: int = 60
-    #: (ours) The synthesis's refinements run this many iterations (unless they converge), with
-    #: no stall rule, and end on the best pose seen; 0: up to ``ik_iterations``, stopping when
-    #: the cost has not fallen 2 % in 5 iterations.  A refinement whose skin samples enter and
-    #: leave the rows has a cost that goes up and down, and the stall rule ends it at the first
-    #: swing, where a start 1e-6 m away ends elsewhere (another CPU's last bits: a 1e-7 m vertex
-    #: jitter moved the YCB mustard bottle's best Q between 1.74 and 2.50); after 30 iterations
-    #: the best pose seen no longer depends on it (the jitter's Q ratio >= 0.76 on 8 YCB scans,
-    #: 0.69 before).  Only the synthesis pipeline reads it (the database tools' refinements keep
-    #: the stall rule).  None: the mode's (paper: 0; fast: 30).
-    refine_fixed_iterations: int | None = None
+    #: (ours, off by default) > 0: the synthesis's refinements run this many iterations (unless
+    #: they converge), with no stall rule, and end on the best pose seen; 0: up to
+    #: ``ik_iterations``, stopping when the cost has not fallen 2 % in 5 iterations.  A refinement
+    #: whose skin samples enter and leave the rows has a cost that goes up and down, and the stall
+    #: rule ends it at the first swing, where a start 1e-6 m away ends elsewhere.  Measured with
+    #: 30 in fast mode (README): under a 1e-7 m vertex jitter (a stand-in for another CPU's last
+    #: bits) all 8 YCB scans of the stability benchmark meet the three targets (6 with the stall
+    #: rule; the mustard bottle's Q ratio 0.70 -> 0.93), but on the leave-one-object-out run the
+    #: human database reached the people's reference on 19 objects instead of 21 and took 1.39x
+    #: the time (6.97 s against 5.02 s a synthesis), so it stays off.  Only the synthesis pipeline
+    #: reads it (the database tools' refinements keep the stall rule).
+    refine_fixed_iterations: int = 0
     #: (ours) After refinement a contact counts as achieved (and enters the quality LPs) within
     #: this distance of the surface: 5 mm.
     contact_achieved_m: float = 0.5 * CM

@@ -38,7 +38,7 @@ Jacobians from :meth:`HandModel.point_jacobian` rotated into the object frame.  
 so no joint turns more than ``max_step_rad``.  Iterations stop at ``Params().ik_iterations``, when
 every moved contact is within ``contact_tol_m`` of its target and nothing penetrates deeper than
 ``penetration_tol_m``, or when progress stalls; the pose with the lowest least-squares cost seen
-is returned.  With ``fixed_iterations`` (fast mode's synthesis, ``Params.refine_fixed_iterations``)
+is returned.  With ``fixed_iterations`` (``Params.refine_fixed_iterations``, off by default)
 there is no stall rule: a refinement whose skin samples enter and leave the rows has a cost that
 swings, and ending at the first swing made the result depend on last-bit differences.
 
@@ -272,8 +272,8 @@ def refine_grasp(
             spare exact queries and change no result.
         fixed_iterations: > 0: run this many iterations (fewer only when converged or the step
             vanishes) with no stall rule, and return the best pose seen (``Params.
-            refine_fixed_iterations``, fast mode); 0: up to ``params.ik_iterations`` with the
-            stall rule.
+            refine_fixed_iterations``, off by default); 0: up to ``params.ik_iterations`` with
+            the stall rule.
 
     Returns:
         The :class:`Refinement`.
