@@ -229,7 +229,7 @@ def _cost(res: Refinement, sdf) -> float:
 
 @pytest.mark.parametrize(("q0", "radius"), [(curl(1.0, 1.2, 0.6), 0.024), (curl(1.2, 1.4, 0.8), 0.030)])
 def test_fixed_iterations_run_past_the_stall_and_end_on_the_best_pose(q0, radius) -> None:
-    # fast mode's synthesis (Params.refine_fixed_iterations): no stall rule, the best pose seen
+    # Params.refine_fixed_iterations (off by default): no stall rule, the best pose seen
     sdf = cylinder_sdf(radius)
     stalled = refine_grasp(HAND, q0, T_OH, PADS, sdf)
     fixed = refine_grasp(HAND, q0, T_OH, PADS, sdf, fixed_iterations=30)

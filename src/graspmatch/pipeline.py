@@ -688,7 +688,7 @@ def _cluster_grasp(ctx: _PoseContext, plan: _PosePlan, ci: int) -> tuple[Grasp, 
             optimise_wrist=bool(params.refine_wrist),
             link_collision=bool(params.link_collision),
             distance_bounds=bounds,
-            fixed_iterations=int(params.refine_fixed_iterations or 0),
+            fixed_iterations=params.refine_fixed_iterations,
         )
 
     def grasp_of(ref: Any) -> Grasp:

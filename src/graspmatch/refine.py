@@ -53,8 +53,8 @@ others start from that bound); later calls carry only the tens to a few hundred 
 surface.  With the link spheres' far-point test (fast mode), each cap point's last exact
 distance, less how far it has moved since, is kept the same way (:class:`graspmatch.thinwall.
 CapMemo`): a cap point that cannot be its sphere's deepest is not queried again (on four YCB scans
-10-17 % fewer distance queries per synthesis, the sphere test 22 % faster on the soup can; the
-grasps bit for bit the same).  The callable should hold a prebuilt spatial index (e.g. an
+10-17 % fewer distance queries per synthesis, the sphere test 1.62 s -> 1.20 s on the soup can;
+the grasps bit for bit the same).  The callable should hold a prebuilt spatial index (e.g. an
 ``igl.AABB``), as it is called once per iteration.  About 0.6 ms per iteration and 5-10 ms per
 grasp with an analytic distance (10-20 iterations).
 """

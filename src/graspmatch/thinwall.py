@@ -332,7 +332,7 @@ def sphere_signed_distance(
             ask[grid] = bounds(Y[grid])[0] < top[np.nonzero(grid)[0]] - BOUND_SLACK_M
     if ask.any():
         dx[ask] = np.asarray(query(Y[ask])[0], dtype=np.float64).reshape(-1)
-        if rows is not None and memo is not None:
+        if rows is not None:  # a memo was given
             r_ask, c_ask = np.nonzero(ask)
             memo.X[rows[r_ask], c_ask] = Y[ask]
             memo.d[rows[r_ask], c_ask] = dx[ask]
