@@ -241,6 +241,32 @@ def test_fixed_iterations_run_past_the_stall_and_end_on_the_best_pose(q0, radius
     assert np.array_equal(again.q, fixed.q)
 
 
+def test_skin_hinge_keeps_a_finger_resting_outside_instead_of_swinging_through() -> None:
+    # Params.refine_skin_hinge (fast mode): a skin sample closer than the margin (0.5 mm) gets a
+    # row, not only one inside.  The cylinder is set so the nearest sample starts 0.25 mm outside
+    # while the pads are pulled in: without the hinge it dips inside (its row appears only
+    # then, and its cost term jumps), with it the sample stays outside at every iterate.
+    q0 = curl(1.0, 1.2, 0.6)
+    radius = 0.024 + skin_distance(q0, cylinder_sdf(0.024)).min() - 2.5e-4
+    sdf = cylinder_sdf(radius)
+    assert skin_distance(q0, sdf).min() == pytest.approx(2.5e-4, abs=1e-12)
+    plain, hinged = [], []
+    for n in (1, 2, 3):
+        plain.append(skin_distance(refine_grasp(HAND, q0, T_OH, PADS, sdf, fixed_iterations=n).q, sdf).min())
+        res = refine_grasp(HAND, q0, T_OH, PADS, sdf, fixed_iterations=n, skin_hinge=True)
+        assert res.iterations == n and in_limits(res.q)
+        hinged.append(skin_distance(res.q, sdf).min())
+    assert min(plain) < -3e-4  # through the surface by more than the margin
+    assert min(hinged) > 1e-4  # never inside, never at the surface
+    # the pads still close in
+    res = refine_grasp(HAND, q0, T_OH, PADS, sdf, skin_hinge=True)
+    before = refine_grasp(HAND, q0, T_OH, PADS, sdf, fixed_iterations=1, skin_hinge=True)
+    assert np.abs(res.contact_distance_after[res.moved]).max() < np.abs(before.contact_distance_before[res.moved]).max()
+    fast, paper = Params(mode="fast"), Params(mode="paper")
+    assert fast.refine_skin_hinge is True and paper.refine_skin_hinge is False
+    assert fast.refine_skin_margin_m == 2e-4 and paper.refine_skin_margin_m == 5e-4  # paper: the default
+
+
 def test_queries_only_samples_near_the_surface() -> None:
     # the Lipschitz bound skips samples that cannot have reached the surface
     base = cylinder_sdf(0.024)

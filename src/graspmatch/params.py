@@ -72,6 +72,13 @@ penetration_m``)                                while shallower sound ones exist
 ``kl_among_            False: Krzanowski-Lau's  True: KL chooses among the k that pass the
 partitions``           argmax k, then the one-  one-cluster test, 1 only when none does
                        cluster test             (:func:`graspmatch.cluster.choose_k`)
+``refine_skin_         False: a skin sample     True: every sample closer than the margin
+hinge``                gets a row while inside  gets one, pushing it out to the margin: a
+                       the object               cost without jumps
+``refine_skin_         0.5 mm: the skin is      0.2 mm (less than the contacts' 0.5 mm
+margin_m``             pushed this far out      tolerance: the rows of skin beside a contact
+                                                must not hold it off the surface)
+                                                (both: :func:`graspmatch.refine.refine_grasp`)
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -159,6 +166,8 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "keyed_draws": False,
         "kl_among_partitions": False,
         "record_up_tolerance_rad": 0.0,
+        "refine_skin_hinge": False,
+        "refine_skin_margin_m": 5e-4,
     },
     "fast": {
         "search": "indexed",
@@ -184,6 +193,8 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "keyed_draws": True,
         "kl_among_partitions": True,
         "record_up_tolerance_rad": RECORD_UP_TOLERANCE_RAD,
+        "refine_skin_hinge": True,
+        "refine_skin_margin_m": 2e-4,
     },
 }
 
@@ -298,6 +309,24 @@ class Params:
     #: the time (6.97 s against 5.02 s a synthesis), so it stays off.  Only the synthesis pipeline
     #: reads it (the database tools' refinements keep the stall rule).
     refine_fixed_iterations: int = 0
+    #: (ours) The refinement's rows for the skin (:func:`graspmatch.refine.refine_grasp`'s
+    #: ``skin_hinge``).  Paper mode (False): a sample gets a row while it is inside the object,
+    #: asking it out to ``refine_skin_margin_m``, so its term in the cost jumps from
+    #: (3 x margin)^2 to 0 as it crosses the surface, and a finger resting on the surface swings
+    #: through it from one iteration to the next until the stall rule ends the refinement
+    #: wherever the swing is.  Fast mode (True): every sample closer than the margin gets one,
+    #: and its term falls to 0 at the margin (a squared hinge, no jump).  Measured (README, with
+    #: fast mode's 0.2 mm margin): under a 1e-7 m vertex jitter (a stand-in for another CPU's
+    #: last bits) all 8 YCB scans of the stability benchmark meet the three targets (6 without).
+    #: Only the synthesis pipeline reads it and the margin (the database tools' refinements do not).
+    refine_skin_hinge: bool | None = None
+    #: (ours) The refinement pushes skin samples out to this distance outside [m]: paper mode
+    #: 0.5 mm (:func:`graspmatch.refine.refine_grasp`'s default), fast mode 0.2 mm.  With the
+    #: hinge a sample beside a contact is pushed while within the margin; a margin as wide as the
+    #: contacts' own tolerance (0.5 mm) held pads off flat faces (measured on the GRAB large cube:
+    #: no sound grasp at all with 0.5 mm, one at the first relaxation step with 0.2 mm, as without
+    #: the hinge).
+    refine_skin_margin_m: float | None = None
     #: (ours) After refinement a contact counts as achieved (and enters the quality LPs) within
     #: this distance of the surface: 5 mm.
     contact_achieved_m: float = 0.5 * CM

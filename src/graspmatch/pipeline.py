@@ -689,6 +689,8 @@ def _cluster_grasp(ctx: _PoseContext, plan: _PosePlan, ci: int) -> tuple[Grasp, 
             link_collision=bool(params.link_collision),
             distance_bounds=bounds,
             fixed_iterations=params.refine_fixed_iterations,
+            skin_hinge=bool(params.refine_skin_hinge),
+            skin_margin_m=5e-4 if params.refine_skin_margin_m is None else float(params.refine_skin_margin_m),
         )
 
     def grasp_of(ref: Any) -> Grasp:

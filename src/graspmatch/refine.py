@@ -22,6 +22,11 @@ What the paper fixes, and how it is done here
   weigh ``skin_weight`` = 3 times a contact row (ours): when a fixed target and the finger's own
   skin disagree, staying out of the object wins (on a test cylinder about 3 mm of penetration was
   left with weight 1, about 1.4 mm with weight 3, contacts ending 1-3 mm from their targets).
+  With ``skin_hinge=True`` (fast mode, ``Params.refine_skin_hinge``) every sample closer than the
+  margin gets the row, not only those inside: a sample's term, ``(margin - d)^2`` while ``d <
+  margin``, then falls to 0 at the margin instead of jumping from ``margin^2`` to 0 at the
+  surface, and a finger resting on the surface no longer swings through it from one iteration
+  to the next (fast mode's margin is 0.2 mm, ``Params.refine_skin_margin_m``).
 * **Joints only.**  As in the paper the wrist pose ``T_object_hand`` is kept as aligned.  With
   ``optimise_wrist=True`` (ours, off by default) a small rigid correction of the wrist (3
   translations, 3 rotations about the wrist origin, both heavily damped so that the fingers do the
@@ -238,6 +243,7 @@ def refine_grasp(
     link_collision: bool = False,
     distance_bounds: Any = None,
     fixed_iterations: int = 0,
+    skin_hinge: bool = False,
 ) -> Refinement:
     """Refine one grasp by damped least-squares IK (see the module docstring).
 
@@ -274,6 +280,13 @@ def refine_grasp(
             vanishes) with no stall rule, and return the best pose seen (``Params.
             refine_fixed_iterations``, off by default); 0: up to ``params.ik_iterations`` with
             the stall rule.
+        skin_hinge: False (the paper mode's rows): a skin sample gets a row while inside the
+            object (its signed distance below 0), asking it out to ``skin_margin_m``; its term
+            in the cost then jumps by ``(skin_weight * skin_margin_m)^2`` as it crosses the
+            surface.  True (``Params.refine_skin_hinge``, fast mode): every sample closer than
+            ``skin_margin_m`` gets one, and its term falls to 0 at the margin (a squared hinge:
+            no jump, a continuous gradient).  The convergence test and the reported depth are
+            the same either way.
 
     Returns:
         The :class:`Refinement`.
@@ -370,8 +383,8 @@ def refine_grasp(
         nrm = outward_directions(ps_o[cand], d, cl, nrm)
         ref_p[cand], ref_d[cand] = ps_o[cand], d - rad_s[cand]
         d = _sphere_d(signed_distance, ps_o[cand], rad_s[cand], d, cl, far, distance_bounds, caps, cand)
-        inside = d < 0.0
-        pen_idx, pen_d, pen_n = cand[inside], d[inside], nrm[inside]
+        rows_of = d < skin_margin_m if skin_hinge else d < 0.0
+        pen_idx, pen_d, pen_n = cand[rows_of], d[rows_of], nrm[rows_of]
         err_c = float(np.sqrt(np.einsum("ij,ij->i", e_c, e_c)).max(initial=0.0))
         depth = float(-pen_d.min(initial=0.0))
         if err_c <= contact_tol_m and depth <= penetration_tol_m:
