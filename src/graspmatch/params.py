@@ -302,7 +302,8 @@ class Params:
     #: ``ik_iterations``, stopping when the cost has not fallen 2 % in 5 iterations.  A refinement
     #: whose skin samples enter and leave the rows has a cost that goes up and down, and the stall
     #: rule ends it at the first swing, where a start 1e-6 m away ends elsewhere.  Measured with
-    #: 30 in fast mode (README): under a 1e-7 m vertex jitter (a stand-in for another CPU's last
+    #: 30 in fast mode (README; session 13, before ``refine_skin_hinge``, which now gives the
+    #: same 8/8 without it): under a 1e-7 m vertex jitter (a stand-in for another CPU's last
     #: bits) all 8 YCB scans of the stability benchmark meet the three targets (6 with the stall
     #: rule; the mustard bottle's Q ratio 0.70 -> 0.93), but on the leave-one-object-out run the
     #: human database reached the people's reference on 19 objects instead of 21 and took 1.39x
