@@ -25,8 +25,9 @@ What the paper fixes, and how it is done here
   With ``skin_hinge=True`` (fast mode, ``Params.refine_skin_hinge``) every sample closer than the
   margin gets the row, not only those inside: a sample's term, ``w^2 (margin - d)^2`` while ``d <
   margin`` (``w`` = ``skin_weight``), then falls to 0 at the margin instead of jumping from
-  ``(w margin)^2`` to 0 at the surface, and a finger resting on the surface no longer swings through it from one iteration
-  to the next (fast mode's margin is 0.2 mm, ``Params.refine_skin_margin_m``).
+  ``(w margin)^2`` to 0 at the surface, and a finger resting on the surface no longer swings
+  through it from one iteration to the next (fast mode's margin is 0.2 mm,
+  ``Params.refine_skin_margin_m``).
 * **Joints only.**  As in the paper the wrist pose ``T_object_hand`` is kept as aligned.  With
   ``optimise_wrist=True`` (ours, off by default) a small rigid correction of the wrist (3
   translations, 3 rotations about the wrist origin, both heavily damped so that the fingers do the
