@@ -690,7 +690,7 @@ def _cluster_grasp(ctx: _PoseContext, plan: _PosePlan, ci: int) -> tuple[Grasp, 
             distance_bounds=bounds,
             fixed_iterations=params.refine_fixed_iterations,
             skin_hinge=bool(params.refine_skin_hinge),
-            skin_margin_m=5e-4 if params.refine_skin_margin_m is None else float(params.refine_skin_margin_m),
+            skin_margin_m=float(cast(float, params.refine_skin_margin_m)),  # set by the mode's preset
         )
 
     def grasp_of(ref: Any) -> Grasp:
