@@ -182,6 +182,20 @@ def _until_changed(page: Page, before: np.ndarray, what: str, min_changed: float
         time.sleep(0.3)
 
 
+def _settled(page: Page, timeout: float = 60.0) -> np.ndarray:
+    """Screenshots until two in a row show the same picture (a paused page has drawn its frame);
+    the last one."""
+    t = time.perf_counter()
+    img = _canvas(page)
+    while True:
+        time.sleep(0.3)
+        nxt = _canvas(page)
+        if _changed(img, nxt) < 1e-4:
+            return nxt
+        assert time.perf_counter() - t < timeout, "the picture did not settle"
+        img = nxt
+
+
 def _green(img: np.ndarray) -> float:
     return float(((img[..., 1] - img[..., 0] > 40) & (img[..., 1] - img[..., 2] > 20)).mean())
 
@@ -304,7 +318,7 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
     print(f"[{time.perf_counter() - t_start:5.1f} s] back")
     _until_changed(page, second, "clicking the first row")
     # grasp 1 again (the panel's row marks may change the picture before the 3-D view does)
-    back = _until(page, lambda im: _changed(g1, im) < 0.5 * _changed(g1, second), "grasp 1 not back on screen")
+    _until(page, lambda im: _changed(g1, im) < 0.5 * _changed(g1, second), "grasp 1 not back on screen")
     assert page.evaluate(f"{gm}.time()") == pytest.approx(tl[0]["final"] + SEEK_MARGIN_S, abs=0.06)  # stays
     # the clip button of grasp 2 plays its clip from the start: the hand comes in from outside
     rows.nth(1).locator("button.clip").click()
@@ -315,10 +329,22 @@ def test_exported_file_opens_from_disk_and_its_rows_seek(
     now = page.evaluate(f"{gm}.time()")
     assert tl[1]["start"] - 0.05 <= now < tl[1]["start"] + SECONDS_PER_GRASP + 2, now
     print(f"[{time.perf_counter() - t_start:5.1f} s] mid")
-    mid = _until_changed(page, back, "the clip playing")
+    # a frame inside the clip against the grasp's final pose, each paused there by a seek and
+    # settled, with the list folded away (it may cover the hand wherever a grasp puts it; a frame
+    # caught while the clip played was once, on a loaded machine, the final pose at a clip time)
+    summary = page.locator("#graspmatch-panel summary")
+    summary.click()
+    page.evaluate(f"{gm}.seek({tl[1]['final'] + SEEK_MARGIN_S})")
+    final2 = _settled(page)
+    assert _stats(final2)["skin"] > 0.01, "grasp 2 not on screen with the list folded"
+    mid_t = tl[1]["start"] + 0.5 * (tl[1]["final"] - tl[1]["start"])
+    page.evaluate(f"{gm}.seek({mid_t})")
+    assert page.evaluate(f"{gm}.time()") == pytest.approx(mid_t, abs=0.06)
+    assert not page.evaluate(f"{gm}.playing()")
+    mid = _settled(page)
     _keep(shots / "export_clip.png")
-    if page.evaluate(f"{gm}.time()") < tl[1]["final"] - 0.1:  # caught inside the clip: not the final pose
-        assert _changed(second, mid) > 0.005
+    assert _changed(final2, mid) > 0.005  # inside the clip: not the final pose
+    summary.click()
     assert not errors, f"page errors: {errors}"
     requested = page.evaluate("performance.getEntriesByType('resource').map(e => e.name)")
     assert all(u.startswith(("data:", "file:", "blob:")) for u in requested), requested
