@@ -16,6 +16,12 @@ issue names:
 
     python benchmarks/bench_stability.py [--seeds 10] [--mode fast] [--jobs 2] [--scans a,b,...]
     python benchmarks/bench_stability.py --jitter 1e-7 [--seed 0] ...
+    python benchmarks/bench_stability.py --simulate ...
+
+``--simulate`` also runs each run's rank-1 grasp (the one grasps.json lists first) and its
+largest-Q grasp through the MuJoCo protocol of :mod:`graspmatch.simulate` and prints, per scan, in
+how many runs each is held under gravity and its mean held directions (of 6): whether another seed
+gives a grasp that holds as well, in physics rather than in Q.
 
 ``--jitter M`` asks the issue's other question, whether the answer survives last-bit differences
 (another CPU, another BLAS build): every run uses the one seed ``--seed``, and run ``k`` moves each
@@ -70,8 +76,37 @@ def jittered(scan: str, metres: float, draw: int) -> Any:
     return object_from_mesh(mesh, name=obj.name, units="m", up=obj.up)
 
 
+def simulated(r: Any) -> dict[str, Any]:
+    """MuJoCo's verdict (:func:`graspmatch.simulate.simulate_result`) on a result's rank-1 grasp and
+    its largest-Q grasp (one simulation when they are the same grasp)."""
+    import copy
+
+    from graspmatch.simulate import simulate_result
+
+    first = r.grasps[0]
+    top = max(r.grasps, key=lambda g: float(_plain(g)["quality"]["Q"]))
+    sub = copy.copy(r)
+    sub.grasps = [first] if top is first else [first, top]
+    sub.parameters = dict(r.parameters)
+    simulate_result(sub)
+    s1, sq = (_plain(g)["simulation"] for g in (first, top))
+    return {
+        "held": bool(s1["held"]),
+        "dirs": int(s1["held_directions"]),
+        "held_q": bool(sq["held"]),
+        "dirs_q": int(sq["held_directions"]),
+    }
+
+
 def run_one(
-    scan: str, seed: int, mode: str, poses: int, jobs: int = 1, jitter: float = 0.0, draw: int = 0
+    scan: str,
+    seed: int,
+    mode: str,
+    poses: int,
+    jobs: int = 1,
+    jitter: float = 0.0,
+    draw: int = 0,
+    simulate: bool = False,
 ) -> dict[str, Any]:
     """One synthesis (``jobs`` worker processes of its own); the figures the table needs (best Q 0
     and pose None when nothing holds).  ``jitter > 0``: of the scan moved by
@@ -99,8 +134,11 @@ def run_one(
             "alignments": {c["pose"]: c["alignments"] for c in cands},
             "wall": time.perf_counter() - t0,
             "cpu": time.process_time() - c0,
+            **({"held": False, "dirs": 0, "held_q": False, "dirs_q": 0} if simulate else {}),
         }
     best = _plain(r.grasps[0]) if r.grasps else None
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0  # synthesis only
+    physics = simulated(r) if simulate and r.grasps else {}
     return {
         "scan": scan,
         "seed": run_id,
@@ -110,8 +148,9 @@ def run_one(
         "T": np.asarray(best["T_object_hand"]) if best else None,
         "candidates": [c["pose"] for c in r.candidates if not c["extra"]],
         "alignments": {c["pose"]: c["alignments"] for c in r.candidates},
-        "wall": time.perf_counter() - t0,
-        "cpu": time.process_time() - c0,
+        "wall": wall,
+        "cpu": cpu,
+        **physics,
     }
 
 
@@ -179,6 +218,7 @@ def main() -> None:
     ap.add_argument("--scans", default=",".join(SCANS), help="comma-separated YCB scan names")
     ap.add_argument("--jitter", type=float, default=0.0, help="runs differ by a vertex jitter of this many metres")
     ap.add_argument("--seed", type=int, default=0, help="the one seed of every --jitter run")
+    ap.add_argument("--simulate", action="store_true", help="also simulate each run's rank-1 and largest-Q grasps")
     args = ap.parse_args()
     if args.jitter < 0.0:
         raise SystemExit(f"--jitter must be at least 0, got {args.jitter}")
@@ -193,9 +233,12 @@ def main() -> None:
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as ex:
         inner = 1 if args.jobs > 1 else 0  # one synthesis per core (the figures do not depend on it)
         if args.jitter > 0.0:
-            futs = [ex.submit(run_one, s, args.seed, args.mode, args.poses, inner, args.jitter, k) for s, k in jobs]
+            futs = [
+                ex.submit(run_one, s, args.seed, args.mode, args.poses, inner, args.jitter, k, args.simulate)
+                for s, k in jobs
+            ]
         else:
-            futs = [ex.submit(run_one, s, k, args.mode, args.poses, inner) for s, k in jobs]
+            futs = [ex.submit(run_one, s, k, args.mode, args.poses, inner, 0.0, 0, args.simulate) for s, k in jobs]
         for f in futs:  # one line per run as it completes (in order), for long runs
             r = f.result()
             results.append(r)
@@ -240,6 +283,24 @@ def main() -> None:
         )
     ok = [f["q_ratio"] >= 0.7 and f["same_set"] >= 0.9 * n and f["same_pose"] >= 0.8 * n for _, f in summary]
     print(f"\nscans meeting all three: {sum(ok)}/{len(ok)}")
+    if args.simulate:
+        print(
+            f"\nMuJoCo (`graspmatch.simulate`'s protocol), per scan over the {n} runs: rank 1 (grasps.json's "
+            "first) and the largest-Q grasp, held under gravity (-z) and mean held directions (of 6)\n"
+        )
+        print("| scan | rank 1 held | rank 1: mean dirs | largest Q held | largest Q: mean dirs |")
+        print("|---|---|---|---|---|")
+        for s in scans:
+            runs = [r for r in results if r["scan"] == s]
+            print(
+                f"| {s} | {sum(r['held'] for r in runs)}/{len(runs)} | {np.mean([r['dirs'] for r in runs]):.2f} | "
+                f"{sum(r['held_q'] for r in runs)}/{len(runs)} | {np.mean([r['dirs_q'] for r in runs]):.2f} |"
+            )
+        print(
+            f"| all | {sum(r['held'] for r in results)}/{len(results)} | "
+            f"{np.mean([r['dirs'] for r in results]):.2f} | {sum(r['held_q'] for r in results)}/{len(results)} | "
+            f"{np.mean([r['dirs_q'] for r in results]):.2f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -411,6 +411,7 @@ def test_experiments_section_reports_the_fractions() -> None:
             "error": None,
             "ranked": 2,
             "held_all": 0.5,
+            "top_rank": {**t, "pose": "drill", "held": True, "held_directions": 5},
             "top_q": t,
             "top_sim": {**t, "held": sim_held, "held_directions": 6 if sim_held else dirs},
         }
@@ -424,6 +425,8 @@ def test_experiments_section_reports_the_fractions() -> None:
             "fast": {
                 "objects": 3,
                 "with_grasps": 3,
+                "top_rank_held": 3,
+                "top_rank_mean_held_directions": 5.0,
                 "top_q_held": 1,
                 "top_q_mean_held_directions": 8 / 3,
                 "all_ranked_held": 0.5,
@@ -437,6 +440,16 @@ def test_experiments_section_reports_the_fractions() -> None:
     text = doc.markdown()
     assert "Physical validation in MuJoCo" in text and "1/3 (33 %)" in text and "2/3 (67 %)" in text
     assert "2.67" in text and "not available" in text
+    # rank 1 (the grasp grasps.json lists first) beside the top grasp by Q, in both tables
+    assert "| fast | 3 | 3 | 3/3 (100 %) | 5.00 | 1/3 (33 %) | 2.67 |" in text
+    assert "| b.ply | fast | 2 | drill: held 5/6 | mug: not held 2/6 |" in text
+    # a result made before rank 1 was measured still prints, with dashes
+    del sim["summary"]["fast"]["top_rank_held"], sim["summary"]["fast"]["top_rank_mean_held_directions"]
+    for r in rows:
+        del r["top_rank"]
+    doc = Document("t")
+    write_section(doc, sim)
+    assert "| fast | 3 | 3 | - | - | 1/3 (33 %) |" in doc.markdown()
 
 
 def test_experiments_section_skips_without_data(tmp_path: Path) -> None:
@@ -509,6 +522,7 @@ def test_experiments_section_has_the_human_reference_table() -> None:
                 "error": None,
                 "ranked": 4,
                 "held_all": 0.5,
+                "top_rank": {**top, "held": False, "held_directions": 2},
                 "top_q": top,
                 "top_sim": top,
             },
@@ -554,8 +568,9 @@ def test_experiments_section_has_the_human_reference_table() -> None:
     rows = human_rows(sim)
     assert rows[0] == ("human (YCB-Affordance)", "1", "4", "3/4 (75 %)", "4.50", "1/1 (100 %)", "6.00")
     # the built-in rows cover the objects that have human grasps only (a, not b)
-    assert rows[1][:4] == ("built-in, fast: top by Q", "1", "1", "1/1 (100 %)")
-    assert rows[2][:4] == ("built-in, fast: all ranked", "1", "4", "2/4 (50 %)")
+    assert rows[1][:5] == ("built-in, fast: rank 1", "1", "1", "0/1 (0 %)", "2.00")
+    assert rows[2][:4] == ("built-in, fast: top by Q", "1", "1", "1/1 (100 %)")
+    assert rows[3][:4] == ("built-in, fast: all ranked", "1", "4", "2/4 (50 %)")
     sim["summary"] = {
         "fast": {
             "objects": 2,

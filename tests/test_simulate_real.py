@@ -88,3 +88,8 @@ def test_simulation_rows_do_not_depend_on_the_number_of_processes() -> None:
         ("ycb/057_racquetball.ply", "paper"),
     ]
     assert two == one
+    # rank 1 is the grasp the synthesis ranks first (as grasps.json lists it), whatever its Q
+    fast, first = one["objects"][0], made.grasps[0]
+    assert fast["top_rank"]["pose"] == first.pose and fast["top_rank"]["Q"] == pytest.approx(first.quality.Q)
+    assert fast["top_q"]["Q"] == pytest.approx(max(g.quality.Q for g in made.grasps))
+    assert one["summary"]["fast"]["top_rank_held"] == int(fast["top_rank"]["held"])

@@ -4,8 +4,11 @@ For each mesh (YCB scans and GRAB objects from ``../shared/data``, whole object,
 built-in database) and each mode (fast, paper), one synthesis with ``simulate=True``: every ranked
 grasp is simulated once with the fixed protocol of :mod:`graspmatch.simulate`.  From that one run:
 
-* **by Q** (the paper's order): the top grasp held under gravity (world -z) and its held
-  directions (of 6); also the fraction of all ranked grasps held;
+* **rank 1**: the grasp grasps.json ranks first, as a user gets it (fast mode orders its sound
+  grasps by the record's turn against gravity, :mod:`graspmatch.ranking`; paper mode by Q): held
+  under gravity (world -z) and its held directions (of 6);
+* **by Q** (the paper's order): the same for the grasp with the largest Q; also the fraction of
+  all ranked grasps held;
 * **by simulation** (``--rank sim``: held directions, then held, then Q): the same for the top
   grasp of that order (the same simulations, re-ordered: no second run).
 
@@ -114,6 +117,7 @@ def _simulate_row(
         mass_kg=res.object["mass_kg"],
         held_all=float(np.mean([bool(s.get("held")) for s in sims])) if sims else None,
         errors=sum(1 for s in sims if s.get("error")),
+        top_rank=brief(gs[0] if gs else None),
         top_q=brief(_top(gs, lambda g: -grasp_Q(g))),
         top_sim=brief(_top(gs, sim_sort_key)),
         seconds={
@@ -196,6 +200,10 @@ def run_simulation(
         summary[mode] = {
             "objects": len([r for r in rows if r["mode"] == mode]),
             "with_grasps": len(ok),
+            "top_rank_held": sum(r["top_rank"]["held"] for r in ok),
+            "top_rank_mean_held_directions": (
+                float(np.mean([r["top_rank"]["held_directions"] for r in ok])) if ok else None
+            ),
             "top_q_held": sum(r["top_q"]["held"] for r in ok),
             "top_q_mean_held_directions": float(np.mean([r["top_q"]["held_directions"] for r in ok])) if ok else None,
             "all_ranked_held": float(np.mean([r["held_all"] for r in ok])) if ok else None,
@@ -373,15 +381,18 @@ def _frac(k: int, n: int) -> str:
 
 
 def summary_rows(sim: dict[str, Any]) -> list[tuple[str, ...]]:
-    """The headline table: per mode, top grasp by Q and by simulation."""
+    """The headline table: per mode, the rank-1 grasp, the top grasp by Q and by simulation."""
     rows = []
     for mode, s in sim["summary"].items():
         n = s["objects"]
+        rank1 = s.get("top_rank_mean_held_directions")  # absent from results made before it was measured
         rows.append(
             (
                 mode,
                 str(n),
                 str(s["with_grasps"]),
+                "-" if s.get("top_rank_held") is None else _frac(s["top_rank_held"], n),
+                "-" if rank1 is None else f"{rank1:.2f}",
                 _frac(s["top_q_held"], n),
                 "-" if s["top_q_mean_held_directions"] is None else f"{s['top_q_mean_held_directions']:.2f}",
                 "-" if s["all_ranked_held"] is None else f"{100 * s['all_ranked_held']:.0f} %",
@@ -396,6 +407,8 @@ SUMMARY_HEADER = (
     "mode",
     "objects",
     "with a ranked grasp",
+    "rank 1 held (-z)",
+    "rank 1: mean held dirs",
     "top by Q held (-z)",
     "top by Q: mean held dirs",
     "all ranked grasps held",
@@ -409,11 +422,13 @@ def object_rows(sim: dict[str, Any]) -> list[tuple[str, ...]]:
     out = []
     for r in sim["objects"]:
         if r.get("error") or not r.get("top_q"):
-            out.append((r["file"], r["mode"], "0", "-", "-", "-", "-", r.get("error") or "no ranked grasp"))
+            out.append((r["file"], r["mode"], "0", "-", "-", "-", "-", "-", r.get("error") or "no ranked grasp"))
             continue
-        tq, ts = r["top_q"], r["top_sim"]
+        tq, ts, t1 = r["top_q"], r["top_sim"], r.get("top_rank")
 
-        def cell(t: dict[str, Any]) -> str:
+        def cell(t: dict[str, Any] | None) -> str:
+            if t is None:
+                return "-"
             return f"{t['pose']}: {'held' if t['held'] else 'not held'} {t['held_directions']}/6"
 
         dz = tq["displacement_m"]
@@ -422,6 +437,7 @@ def object_rows(sim: dict[str, Any]) -> list[tuple[str, ...]]:
                 r["file"],
                 r["mode"],
                 str(r["ranked"]),
+                cell(t1),
                 cell(tq),
                 "-" if dz is None else f"{1000 * dz:.0f}",
                 cell(ts),
@@ -436,6 +452,7 @@ OBJECT_HEADER = (
     "mesh",
     "mode",
     "ranked",
+    "rank 1",
     "top by Q",
     "top by Q: -z displacement (mm)",
     "top by sim",
@@ -488,6 +505,19 @@ def human_rows(sim: dict[str, Any]) -> list[tuple[str, ...]]:
             continue
         n_ranked = sum(r["ranked"] for r in rows)
         held = sum(round(r["held_all"] * r["ranked"]) for r in rows)
+        firsts = [r["top_rank"] for r in rows if r.get("top_rank")]
+        if firsts:
+            out.append(
+                (
+                    f"built-in, {mode}: rank 1",
+                    str(len(rows)),
+                    str(len(firsts)),
+                    _frac(sum(t["held"] for t in firsts), len(firsts)),
+                    f"{np.mean([t['held_directions'] for t in firsts]):.2f}",
+                    "-",
+                    "-",
+                )
+            )
         out.append(
             (
                 f"built-in, {mode}: top by Q",
@@ -519,9 +549,12 @@ def write_section(doc: Any, sim: dict[str, Any] | None) -> None:
         f"extra flexion, settle {p['settle_s']:g} s with the object welded, then gravity along each of "
         f"{', '.join(p['directions'])} for 1 s from the same start; held when the centre moves < "
         f"{100 * p['held_displacement_m']:g} cm and the object turns < {p['held_rotation_deg']:g} deg. "
-        "Built-in database, whole objects, default options, mu = 0.5, mass volume x 500 kg/m^3."
+        "Built-in database, whole objects, default options, mu = 0.5, mass volume x 500 kg/m^3. "
+        "Rank 1 is the grasp grasps.json ranks first, as a user gets it (fast mode ranks its sound grasps "
+        "by the record's turn against gravity, paper mode by Q); top by Q is the ranked grasp with the "
+        "largest Q."
     )
-    doc.table(SUMMARY_HEADER, summary_rows(sim), "Top grasp held under gravity (world -z) per mesh.")
+    doc.table(SUMMARY_HEADER, summary_rows(sim), "Rank-1 and top grasp held under gravity (world -z) per mesh.")
     doc.table(OBJECT_HEADER, object_rows(sim))
     human = sim.get("human")
     if isinstance(human, dict) and human.get("summary"):
