@@ -309,6 +309,26 @@ def test_simulate_result_ranks_by_simulation(tmp_path: Path) -> None:
     json.dumps(res.grasps)  # the simulation fields are plain JSON
 
 
+def test_rank_one_note_only_when_rank_1_drops_what_another_holds() -> None:
+    from graspmatch.simulate import rank_one_note
+
+    def g(rank: int, pose: str, held: bool, dirs: int, error: str | None = None) -> dict:
+        sim = {"held": held, "held_directions": dirs, **({"error": error} if error else {})}
+        return {"rank": rank, "pose": pose, "quality": {"Q": 10.0 / rank}, "simulation": sim}
+
+    note = rank_one_note([g(1, "phone", False, 0), g(2, "drill", True, 4), g(3, "mouse", True, 6)])
+    assert note is not None
+    assert note.startswith("rank 1 (phone) drops the object in simulation (it holds in none of the 6 directions)")
+    assert "rank 3 (mouse) holds it in 6 of 6" in note and "--rank sim" in note  # the most directions, not rank 2
+    some = rank_one_note([g(1, "a", False, 2), g(2, "b", True, 6)]) or ""
+    assert "2 of the 6 directions, but not under gravity" in some
+    assert "diverged" in (rank_one_note([g(1, "a", False, 0, "non-finite state"), g(2, "b", True, 1)]) or "")
+    assert rank_one_note([g(1, "a", True, 6), g(2, "b", True, 6)]) is None  # rank 1 holds
+    assert rank_one_note([g(1, "a", False, 3), g(2, "b", False, 5)]) is None  # none holds under gravity
+    assert rank_one_note([g(1, "a", False, 0)]) is None and rank_one_note([]) is None
+    assert rank_one_note([{"rank": 1, "pose": "a"}, g(2, "b", True, 6)]) is None  # not simulated
+
+
 def test_simulate_result_rejects_unknown_rank(tmp_path: Path) -> None:
     from graspmatch.errors import OptionError
 
@@ -343,6 +363,10 @@ def test_simulate_command_writes_simulation_json(tmp_path: Path) -> None:
     out = json.loads((d / "simulation.json").read_text())
     assert out["format"] == "graspmatch.simulation" and out["protocol"]["mu"] == 0.5
     assert [g["simulation"]["held"] for g in out["grasps"]] == [False, True]
+    text = " ".join(r.output.split())  # rank 1 drops the cube, rank 2 holds it: the user is told
+    assert "rank 1 (pinch) drops the object in simulation" in text and "rank 2 (pinch) holds it" in text
+    code, r = invoke([simulate], "simulate", d, "--duration", "0.5", "--index", "0", "--quiet")
+    assert code == 0 and "drops the object" not in r.output  # one grasp: nothing to compare
     code, r = invoke(
         [simulate], "simulate", d / "grasps.json", "--index", "1", "--mu", "0.01", "--json", "--duration", "0.5"
     )
@@ -586,3 +610,31 @@ def test_experiments_section_has_the_human_reference_table() -> None:
     write_section(doc, sim)
     text = doc.markdown()
     assert "human (YCB-Affordance)" in text and "3/4 (75 %)" in text and "not available" not in text
+
+
+def test_synthesize_command_says_when_rank_1_drops_what_another_holds(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``synthesize --simulate`` keeps the ranking by Q, and tells the user when its rank 1 falls
+    in simulation while a lower-ranked grasp holds (the physics faked: rank 1 dropped, the others
+    held), and which; ``--rank sim`` puts the holding grasp first, so there is nothing to say."""
+    import graspmatch.simulate as sim_mod
+    from graspmatch.commands import synthesize
+
+    def fake(result, *, rank="q", **_):
+        for i, g in enumerate(result.grasps):
+            g.simulation = {"held": i > 0, "held_directions": 6 if i > 0 else 1}
+        if rank == "sim":
+            result.grasps.sort(key=sim_sort_key)
+            for r, g in enumerate(result.grasps, 1):
+                g.rank = r
+        return result
+
+    monkeypatch.setattr(sim_mod, "simulate_result", fake)
+    code, r = invoke([synthesize], "synthesize", "--simulate", "--top", "3", "--quiet")
+    assert code == 0, r.output
+    text = " ".join(r.output.split())
+    assert "drops the object in simulation (it holds in 1 of the 6 directions, but not under gravity)" in text
+    assert "rank 2 (" in text and "holds it in 6 of 6" in text and "--rank sim" in text
+    code, r = invoke([synthesize], "synthesize", "--rank", "sim", "--top", "3", "--quiet")
+    assert code == 0 and "drops the object" not in r.output

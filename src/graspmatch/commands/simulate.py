@@ -50,7 +50,7 @@ def simulate_cmd(
     from graspmatch.hand.tendons import load_tendon_model
     from graspmatch.objects import load_object
     from graspmatch.quality.task import mass_from_volume
-    from graspmatch.simulate import protocol
+    from graspmatch.simulate import protocol, rank_one_note
     from graspmatch.simulate.files import read_grasps, write_simulation
     from graspmatch.simulate.run import DEFAULT_MU, prepare_object, scene_for, simulate_grasps
 
@@ -163,6 +163,9 @@ def simulate_cmd(
             s.get("error", ""),
         )
     con.print(table)
+    ranked = sorted((g for g in payload["grasps"] if g["rank"] is not None), key=lambda g: g["rank"])
+    if ranked and ranked[0]["rank"] == 1 and (hint := rank_one_note(ranked)) is not None:
+        con.print(hint)
     con.print(f"wrote {out}")
 
 

@@ -153,6 +153,11 @@ def synthesize_cmd(
             *sim_cells,
         )
     con.print(table)
+    if simulated and rank == "q":  # rank 1 dropped in MuJoCo while another grasp holds: say so
+        from graspmatch.simulate import rank_one_note
+
+        if (hint := rank_one_note(res.grasps)) is not None:
+            con.print(hint)
     if res.rejected:
         by_pose: dict[str, int] = {}
         for g in res.rejected:

@@ -83,6 +83,41 @@ def sim_sort_key(g: Any) -> tuple[float, float, float]:
     return (-float(s.get("held_directions", 0)), -float(bool(s.get("held"))), -grasp_Q(g))
 
 
+def rank_one_note(grasps: Any) -> str | None:
+    """A note for the user when the first of ``grasps`` (in ranked order, each with its
+    ``simulation``) drops the object under gravity while another holds it: which one holds in
+    the most directions (:func:`sim_sort_key`), and how to rank by the simulation.  None when the
+    first holds, was not simulated, or no grasp holds."""
+    grasps = list(grasps)
+    if not grasps:
+        return None
+    first = grasp_field(grasps[0], "simulation")
+    if not first or first.get("held"):
+        return None
+    best = min(grasps[1:], key=sim_sort_key, default=None)
+    s = grasp_field(best, "simulation") if best is not None else None
+    if not s or not s.get("held") or s.get("error"):
+        return None
+
+    def name(g: Any, k: int) -> str:
+        r = grasp_field(g, "rank")
+        return f"rank {r if r is not None else k} ({grasp_field(g, 'pose')})"
+
+    held = int(first.get("held_directions", 0))
+    why = (
+        "its simulation diverged"
+        if first.get("error")
+        else "it holds in none of the 6 directions"
+        if held == 0
+        else f"it holds in {held} of the 6 directions, but not under gravity"
+    )
+    return (
+        f"{name(grasps[0], 1)} drops the object in simulation ({why}); {name(best, grasps.index(best) + 1)} holds "
+        f"it in {s.get('held_directions', 0)} of 6: `graspmatch synthesize --rank sim` ranks the grasps by the "
+        "simulation"
+    )
+
+
 def simulate_result(
     result: Any,
     *,
@@ -160,6 +195,7 @@ __all__ = [
     "grasp_field",
     "prepare_object",
     "protocol",
+    "rank_one_note",
     "set_grasp_field",
     "sim_sort_key",
     "simulate_grasp",
