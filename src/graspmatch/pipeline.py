@@ -158,8 +158,9 @@ def synthesize(
         progress: callback(stage, fraction) for progress display.
         simulate: also simulate every ranked grasp in MuJoCo (:mod:`graspmatch.simulate`); each
             grasp gets a ``simulation`` object (held, held_directions, per direction results).
-        rank: ``"q"`` (the paper's order, by Q) or ``"sim"`` (implies ``simulate``: by held
-            directions, then held under gravity, then Q).
+        rank: ``"q"`` (the synthesis's order: by Q in paper mode, :mod:`graspmatch.ranking` in
+            fast mode) or ``"sim"`` (implies ``simulate``: by held directions, then held under
+            gravity, then Q).
 
     Raises:
         NoGraspError: when a stage removes every candidate (the message says which).

@@ -51,8 +51,9 @@ def synthesize_cmd(
         str,
         typer.Option(
             "--rank",
-            help="'q' (by task quality, the paper's order) or 'sim' (by held directions "
-            "in simulation, then held, then Q; implies --simulate).",
+            help="'q' (the synthesis's order: by task quality Q in paper mode; in fast mode the sound "
+            "grasps that hold the task first, by the record's turn against gravity) or 'sim' (by held "
+            "directions in simulation, then held, then Q; implies --simulate).",
         ),
     ] = "q",
     out: Annotated[Path | None, typer.Option(help="Write grasps.json and grasp_NN.glb into this folder.")] = None,

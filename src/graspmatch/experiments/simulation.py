@@ -7,7 +7,7 @@ grasp is simulated once with the fixed protocol of :mod:`graspmatch.simulate`.  
 * **rank 1**: the grasp grasps.json ranks first, as a user gets it (fast mode orders its sound
   grasps by the record's turn against gravity, :mod:`graspmatch.ranking`; paper mode by Q): held
   under gravity (world -z) and its held directions (of 6);
-* **by Q** (the paper's order): the same for the grasp with the largest Q; also the fraction of
+* **by Q** (the paper's order, paper mode's rank 1): the same for the grasp with the largest Q; also the fraction of
   all ranked grasps held;
 * **by simulation** (``--rank sim``: held directions, then held, then Q): the same for the top
   grasp of that order (the same simulations, re-ordered: no second run).

@@ -132,7 +132,8 @@ def simulate_result(
     Adds ``simulation`` (see :func:`~graspmatch.simulate.run.simulate_grasp`) to each entry of
     ``result.grasps``, and ``parameters["simulation"]`` (the protocol, mu, mass, rank).  With
     ``rank="sim"`` the grasps are re-ordered by :func:`sim_sort_key` and ``rank`` renumbered;
-    ``rank="q"`` keeps the paper's order.
+    ``rank="q"`` keeps the synthesis's order (by Q in paper mode; fast mode's ranking,
+    :mod:`graspmatch.ranking`).
 
     Args:
         result: a :class:`~graspmatch.pipeline.SynthesisResult`.
