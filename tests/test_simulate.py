@@ -622,8 +622,8 @@ def test_synthesize_command_says_when_rank_1_drops_what_another_holds(
     from graspmatch.commands import synthesize
 
     def fake(result, *, rank="q", **_):
-        for i, g in enumerate(result.grasps):
-            g.simulation = {"held": i > 0, "held_directions": 6 if i > 0 else 1}
+        for i, g in enumerate(result.grasps):  # rank 2 holds in the most directions, whatever the Qs
+            g.simulation = {"held": i > 0, "held_directions": {0: 1, 1: 6}.get(i, 5)}
         if rank == "sim":
             result.grasps.sort(key=sim_sort_key)
             for r, g in enumerate(result.grasps, 1):
