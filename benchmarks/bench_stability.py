@@ -17,11 +17,17 @@ issue names:
     python benchmarks/bench_stability.py [--seeds 10] [--mode fast] [--jobs 2] [--scans a,b,...]
     python benchmarks/bench_stability.py --jitter 1e-7 [--seed 0] ...
     python benchmarks/bench_stability.py --simulate ...
+    python benchmarks/bench_stability.py --database ycb-affordance --leave-out --simulate ...
 
 ``--simulate`` also runs each run's rank-1 grasp (the one grasps.json lists first) and its
 largest-Q grasp through the MuJoCo protocol of :mod:`graspmatch.simulate` and prints, per scan, in
 how many runs each is held under gravity and its mean held directions (of 6): whether another seed
 gives a grasp that holds as well, in physics rather than in Q.
+
+``--database DIR`` synthesises with another database (a folder or a named one, e.g. the imported
+``ycb-affordance``) instead of the built-in one; with ``--leave-out`` each scan's own records are
+left out of it first, as the leave-one-object-out evaluation does
+(:class:`graspmatch.experiments.human.LeaveOutDatabase`, E^w weights recomputed without them).
 
 ``--jitter M`` asks the issue's other question, whether the answer survives last-bit differences
 (another CPU, another BLAS build): every run uses the one seed ``--seed``, and run ``k`` moves each
@@ -35,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import multiprocessing
 import time
 import warnings
 from collections import Counter
@@ -74,6 +81,42 @@ def jittered(scan: str, metres: float, draw: int) -> Any:
     u = np.random.default_rng([int(draw), 0x5EED]).normal(size=mesh.vertices.shape)
     mesh.vertices = mesh.vertices + metres * u / np.linalg.norm(u, axis=1, keepdims=True)
     return object_from_mesh(mesh, name=obj.name, units="m", up=obj.up)
+
+
+#: The database of the runs (``--database``, ``--leave-out``), made in the main process before the
+#: worker processes are forked (they inherit it): (database or "builtin", {seed: leave-out weights}).
+_DATABASE: tuple[Any, dict[int, Any]] = ("builtin", {})
+
+
+def prepare_database(database: str, leave_out: bool, seeds: list[int]) -> None:
+    """Load ``database`` once and, with ``leave_out``, its leave-one-object-out weights for each
+    seed (they depend on the seed: the poses' features are sampled with it)."""
+    global _DATABASE
+    if database == "builtin" and not leave_out:
+        _DATABASE = ("builtin", {})
+        return
+    from graspmatch.database.store import load_database
+
+    db = load_database(database)
+    weights: dict[int, Any] = {}
+    if leave_out:
+        from graspmatch.experiments.human import LeaveOutWeights
+        from graspmatch.params import Params
+
+        for seed in seeds:
+            weights[seed] = LeaveOutWeights(db, Params(seed=seed))
+    _DATABASE = (db, weights)
+
+
+def database_for(scan: str, seed: int) -> Any:
+    """What a run synthesises with: the database, without the scan's own records with
+    ``--leave-out``."""
+    db, weights = _DATABASE
+    if not weights:
+        return db
+    from graspmatch.experiments.human import LeaveOutDatabase
+
+    return LeaveOutDatabase(db, weights[seed], {scan})
 
 
 def simulated(r: Any) -> dict[str, Any]:
@@ -120,7 +163,7 @@ def run_one(
     src: Any = str(DATA / "ycb" / f"{scan}.ply") if jitter <= 0.0 else jittered(scan, jitter, draw)
     run_id = draw if jitter > 0.0 else seed  # the table's row: the seed, or the jitter's draw
     try:
-        r = synthesize(src, units="m", mode=mode, seed=seed, poses=poses, jobs=jobs)
+        r = synthesize(src, units="m", mode=mode, seed=seed, poses=poses, jobs=jobs, database=database_for(scan, seed))
     except NoGraspError as e:
         cands = e.candidates
         return {
@@ -219,6 +262,8 @@ def main() -> None:
     ap.add_argument("--jitter", type=float, default=0.0, help="runs differ by a vertex jitter of this many metres")
     ap.add_argument("--seed", type=int, default=0, help="the one seed of every --jitter run")
     ap.add_argument("--simulate", action="store_true", help="also simulate each run's rank-1 and largest-Q grasps")
+    ap.add_argument("--database", default="builtin", help="the database: builtin, a folder or a named one")
+    ap.add_argument("--leave-out", action="store_true", help="leave each scan's own records out of --database")
     args = ap.parse_args()
     if args.jitter < 0.0:
         raise SystemExit(f"--jitter must be at least 0, got {args.jitter}")
@@ -229,8 +274,22 @@ def main() -> None:
         raise SystemExit(f"scans not found under {DATA / 'ycb'}: {', '.join(missing)}")
     jobs = [(s, k) for s in scans for k in range(args.seeds)]
     t0 = time.perf_counter()
+    prepare_database(args.database, args.leave_out, [args.seed] if args.jitter > 0.0 else list(range(args.seeds)))
+    if not isinstance(_DATABASE[0], str):
+        db = _DATABASE[0]
+        out = {s: len(database_for(s, args.seed if args.jitter > 0.0 else 0).records) for s in scans}
+        print(
+            f"database {db.name}: {len(db.records)} records"
+            + (
+                f"; left out per scan: {', '.join(f'{s} {len(db.records) - n}' for s, n in out.items())}"
+                if args.leave_out
+                else ""
+            ),
+            flush=True,
+        )
     results = []
-    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as ex:
+    # forked workers inherit the database (prepare_database)
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=multiprocessing.get_context("fork")) as ex:
         inner = 1 if args.jobs > 1 else 0  # one synthesis per core (the figures do not depend on it)
         if args.jitter > 0.0:
             futs = [
