@@ -83,40 +83,39 @@ def jittered(scan: str, metres: float, draw: int) -> Any:
     return object_from_mesh(mesh, name=obj.name, units="m", up=obj.up)
 
 
-#: The database of the runs (``--database``, ``--leave-out``), made in the main process before the
-#: worker processes are forked (they inherit it): (database or "builtin", {seed: leave-out weights}).
-_DATABASE: tuple[Any, dict[int, Any]] = ("builtin", {})
+#: The database of the runs (``--database``, ``--leave-out``), loaded in the main process before
+#: the worker processes are forked (they inherit it): (database or "builtin", leave out?).
+_DATABASE: tuple[Any, bool] = ("builtin", False)
+#: The leave-one-object-out weights of one seed, per process (:func:`database_for`): they depend
+#: on the seed (the poses' features are sampled with it) and take 10-15 s and a few GB for the
+#: imported human database, so one seed's are kept at a time and the runs go seed by seed.
+_WEIGHTS: dict[int, Any] = {}
 
 
-def prepare_database(database: str, leave_out: bool, seeds: list[int]) -> None:
-    """Load ``database`` once and, with ``leave_out``, its leave-one-object-out weights for each
-    seed (they depend on the seed: the poses' features are sampled with it)."""
+def prepare_database(database: str, leave_out: bool) -> None:
+    """Load ``database`` once (before forking)."""
     global _DATABASE
     if database == "builtin" and not leave_out:
-        _DATABASE = ("builtin", {})
+        _DATABASE = ("builtin", False)
         return
     from graspmatch.database.store import load_database
 
-    db = load_database(database)
-    weights: dict[int, Any] = {}
-    if leave_out:
-        from graspmatch.experiments.human import LeaveOutWeights
-        from graspmatch.params import Params
-
-        for seed in seeds:
-            weights[seed] = LeaveOutWeights(db, Params(seed=seed))
-    _DATABASE = (db, weights)
+    _DATABASE = (load_database(database), leave_out)
 
 
 def database_for(scan: str, seed: int) -> Any:
     """What a run synthesises with: the database, without the scan's own records with
     ``--leave-out``."""
-    db, weights = _DATABASE
-    if not weights:
+    db, leave_out = _DATABASE
+    if not leave_out:
         return db
-    from graspmatch.experiments.human import LeaveOutDatabase
+    from graspmatch.experiments.human import LeaveOutDatabase, LeaveOutWeights
+    from graspmatch.params import Params
 
-    return LeaveOutDatabase(db, weights[seed], {scan})
+    if seed not in _WEIGHTS:
+        _WEIGHTS.clear()
+        _WEIGHTS[seed] = LeaveOutWeights(db, Params(seed=seed))
+    return LeaveOutDatabase(db, _WEIGHTS[seed], {scan})
 
 
 def simulated(r: Any) -> dict[str, Any]:
@@ -274,19 +273,16 @@ def main() -> None:
         raise SystemExit(f"scans not found under {DATA / 'ycb'}: {', '.join(missing)}")
     jobs = [(s, k) for s in scans for k in range(args.seeds)]
     t0 = time.perf_counter()
-    prepare_database(args.database, args.leave_out, [args.seed] if args.jitter > 0.0 else list(range(args.seeds)))
+    prepare_database(args.database, args.leave_out)
     if not isinstance(_DATABASE[0], str):
+        from graspmatch.experiments.human import object_of
+
         db = _DATABASE[0]
-        out = {s: len(database_for(s, args.seed if args.jitter > 0.0 else 0).records) for s in scans}
-        print(
-            f"database {db.name}: {len(db.records)} records"
-            + (
-                f"; left out per scan: {', '.join(f'{s} {len(db.records) - n}' for s, n in out.items())}"
-                if args.leave_out
-                else ""
-            ),
-            flush=True,
-        )
+        own = {s: sum(object_of(r) == s for r in db.records) for s in scans}
+        left = f"; left out per scan: {', '.join(f'{s} {n}' for s, n in own.items())}" if args.leave_out else ""
+        print(f"database {db.name}: {len(db.records)} records{left}", flush=True)
+        if args.leave_out:  # seed by seed: each worker keeps one seed's weights (database_for)
+            jobs = [(s, k) for k in range(args.seeds) for s in scans]
     results = []
     # forked workers inherit the database (prepare_database)
     with ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=multiprocessing.get_context("fork")) as ex:
