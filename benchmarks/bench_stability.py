@@ -123,15 +123,15 @@ def simulated(r: Any) -> dict[str, Any]:
     its largest-Q grasp (one simulation when they are the same grasp)."""
     import copy
 
-    from graspmatch.simulate import simulate_result
+    from graspmatch.simulate import grasp_field, grasp_Q, simulate_result
 
     first = r.grasps[0]
-    top = max(r.grasps, key=lambda g: float(_plain(g)["quality"]["Q"]))
+    top = max(r.grasps, key=grasp_Q)
     sub = copy.copy(r)
     sub.grasps = [first] if top is first else [first, top]
     sub.parameters = dict(r.parameters)
     simulate_result(sub)
-    s1, sq = (_plain(g)["simulation"] for g in (first, top))
+    s1, sq = (grasp_field(g, "simulation") for g in (first, top))
     return {
         "held": bool(s1["held"]),
         "dirs": int(s1["held_directions"]),

@@ -325,6 +325,10 @@ def test_rank_one_note_only_when_rank_1_drops_what_another_holds() -> None:
     assert "diverged" in (rank_one_note([g(1, "a", False, 0, "non-finite state"), g(2, "b", True, 1)]) or "")
     assert rank_one_note([g(1, "a", True, 6), g(2, "b", True, 6)]) is None  # rank 1 holds
     assert rank_one_note([g(1, "a", False, 3), g(2, "b", False, 5)]) is None  # none holds under gravity
+    # the one named holds under gravity, even when one that does not holds in more directions
+    assert "rank 3 (c) holds it in 4 of 6" in (
+        rank_one_note([g(1, "a", False, 0), g(2, "b", False, 5), g(3, "c", True, 4)]) or ""
+    )
     assert rank_one_note([g(1, "a", False, 0)]) is None and rank_one_note([]) is None
     assert rank_one_note([{"rank": 1, "pose": "a"}, g(2, "b", True, 6)]) is None  # not simulated
 

@@ -86,18 +86,19 @@ def sim_sort_key(g: Any) -> tuple[float, float, float]:
 def rank_one_note(grasps: Any) -> str | None:
     """A note for the user when the first of ``grasps`` (in ranked order, each with its
     ``simulation``) drops the object under gravity while another holds it: which one holds in
-    the most directions (:func:`sim_sort_key`), and how to rank by the simulation.  None when the
-    first holds, was not simulated, or no grasp holds."""
+    the most directions among those held under gravity (:func:`sim_sort_key`), and how to rank by
+    the simulation.  None when the first holds, was not simulated, or no other grasp holds."""
     grasps = list(grasps)
     if not grasps:
         return None
     first = grasp_field(grasps[0], "simulation")
     if not first or first.get("held"):
         return None
-    best = min(grasps[1:], key=sim_sort_key, default=None)
-    s = grasp_field(best, "simulation") if best is not None else None
-    if not s or not s.get("held") or s.get("error"):
+    holding = [g for g in grasps[1:] if (grasp_field(g, "simulation") or {}).get("held")]
+    best = min(holding, key=sim_sort_key, default=None)
+    if best is None:
         return None
+    s = grasp_field(best, "simulation")
 
     def name(g: Any, k: int) -> str:
         r = grasp_field(g, "rank")
