@@ -218,6 +218,25 @@ def test_mass_and_centre_of_mass_from_the_mesh(tmp_path, example_dict) -> None:
     assert evaluate(g, mass_kg=0.2).object.mass_source == "option"
 
 
+def test_a_sheet_weighs_a_1mm_sheet_not_its_volume(tmp_path, example_dict) -> None:
+    """A flat card encloses next to no volume: its default mass is a 0.5 mm sheet's (half its two
+    faces' area x 0.5 mm x density), not ~0 kg (a task force of ~0 N, Q in the billions)."""
+    card = trimesh.creation.box(extents=[0.08, 0.05, 1e-7])
+    card.export(tmp_path / "card.stl")
+    d = copy.deepcopy(example_dict)
+    d["object"] = {"path": "card.stl", "units": "m", "up_axis": "+z"}
+    ev = evaluate(load_grasp(_write(tmp_path, d)))
+    assert ev.object.mass_source == "mesh area x 0.5 mm sheet x density"
+    area = 2 * 0.08 * 0.05  # the sides add 2.6e-8 m^2
+    assert ev.object.mass_kg == pytest.approx(0.5 * area * 5e-4 * DEFAULT_DENSITY_KG_M3, rel=1e-4)
+    # a thick-walled object keeps its volume's mass
+    d["object"] = {"path": "box.stl", "units": "m", "up_axis": "+z"}
+    trimesh.creation.box(extents=[0.08, 0.05, 0.004]).export(tmp_path / "box.stl")
+    ev = evaluate(load_grasp(_write(tmp_path, d, "g2.json")))
+    assert ev.object.mass_source == "mesh volume x density"
+    assert ev.object.mass_kg == pytest.approx(0.08 * 0.05 * 0.004 * DEFAULT_DENSITY_KG_M3)
+
+
 # --------------------------------------------------------------------------- the command line
 def _run_cli(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
     monkeypatch.setattr(sys, "argv", ["graspmatch", *args])

@@ -176,6 +176,22 @@ def test_nothing_survives_names_the_stage():
     assert len(msg) < 2500
 
 
+def test_a_flat_card_gets_a_sheets_mass_and_says_so():
+    """A card encloses next to no volume: the gravity task uses a 0.5 mm sheet's mass (0.5 x area x
+    0.5 mm x 500 kg/m^3 = 2.5 g for 10 x 10 cm), and the result says so, instead of a task force of
+    ~1e-8 N and Q in the billions."""
+    import trimesh
+
+    card = trimesh.creation.box((0.1, 0.1, 1e-9))
+    r = synthesize(card, units="m", poses=2, seed=0)
+    assert r.object["mass_kg"] == pytest.approx(0.5 * 0.02 * 5e-4 * 500.0, rel=1e-6)
+    assert any("0.5 mm sheet's, 2.5 g: pass --mass KG" in w for w in r.warnings)
+    assert all(g.quality.Q < 1e5 for g in r.grasps)  # a 2.5 g task, not a 1e-9 kg one
+    # a given mass is used as given, with no such warning
+    r = synthesize(card, units="m", poses=2, seed=0, mass_kg=0.01)
+    assert r.object["mass_kg"] == 0.01 and not any("sheet" in w for w in r.warnings)
+
+
 def test_fast_mode_finds_at_least_as_many_alignments_as_paper():
     fast = synthesize("builtin:mouthwash_bottle", poses=3, mode="fast")
     paper = synthesize("builtin:mouthwash_bottle", poses=3, mode="paper", top=None)

@@ -23,6 +23,7 @@ from graspmatch.quality import (
     Task,
     WristModel,
     alpha_upper_bound,
+    estimated_mass,
     ferrari_canny_epsilon,
     grasp_quality,
     gravity_task,
@@ -297,6 +298,16 @@ def test_gravity_task_angles_and_magnitudes() -> None:
     with pytest.raises(OptionError):
         gravity_task(0.0)
     assert mass_from_volume(1e-3) == pytest.approx(0.5)
+    # the default mass: the volume's, no less than a 0.5 mm sheet over half the surface
+    assert estimated_mass(1e-3, 0.06) == (pytest.approx(0.5), "mesh volume x density")
+    assert estimated_mass(-1e-3, 0.06)[0] == pytest.approx(0.5)  # an open scan's signed volume
+    assert estimated_mass(0.0, 0.02) == (
+        pytest.approx(0.5 * 0.02 * 5e-4 * 500.0),
+        "mesh area x 0.5 mm sheet x density",
+    )
+    assert estimated_mass(float("nan"), 0.02)[0] == pytest.approx(0.0025)
+    with pytest.raises(OptionError, match="surface area must be positive"):
+        estimated_mass(1e-3, 0.0)
     with pytest.raises(OptionError):
         resolve_task("gravity", None)
 

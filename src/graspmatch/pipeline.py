@@ -171,7 +171,7 @@ def synthesize(
     from graspmatch.objects import UNIT_SCALES, UP_AXES
     from graspmatch.quality import ObjectProperties, grasp_epsilon
     from graspmatch.quality.epsilon import torque_scale_from_vertices
-    from graspmatch.quality.task import mass_from_volume, resolve_task
+    from graspmatch.quality.task import MASS_FROM_SHEET, object_mass, resolve_task, sheet_mass_warning
     from graspmatch.region import Region, load_region
 
     if units != "auto" and units not in UNIT_SCALES:
@@ -218,7 +218,7 @@ def synthesize(
         else load_database(None if database in (None, "builtin") else database)
     )
     hand = HandModel(db.hand_params())  # the records' own hand (issue 9: retargeted databases)
-    mass = float(mass_kg) if mass_kg is not None else mass_from_volume(obj.volume_m3)
+    mass, mass_source = (float(mass_kg), "option") if mass_kg is not None else object_mass(obj)
     task_obj = resolve_task(task, mass)
     task_name = str(task) if str(task) == "gravity" else str(Path(task).resolve())
     seconds["load"] = time.perf_counter() - t0
@@ -242,9 +242,7 @@ def synthesize(
     seconds["index"] = time.perf_counter() - t
     com = obj.center_mass
     rho = torque_scale_from_vertices(np.asarray(obj.mesh.vertices), com)
-    props = ObjectProperties(
-        mass, "option" if mass_kg is not None else "mesh volume x density", com, "mesh", rho, "mesh"
-    )
+    props = ObjectProperties(mass, mass_source, com, "mesh", rho, "mesh")
     obj_ref = ObjectRef(
         path=obj.path,
         name=obj.name,
@@ -361,6 +359,8 @@ def synthesize(
     parameters = params.as_dict()
     parameters.update(poses=poses, task=task_name, database=str(db.root))
     notes = synthesis_warnings(task_obj.wrenches, params.mu, [_Q(g) for g in ranked])
+    if mass_source == MASS_FROM_SHEET:
+        notes.insert(0, sheet_mass_warning(obj, mass))
     result = SynthesisResult(
         obj_ref.model_dump(mode="json"), ranked, rejected, candidates, parameters, seconds, obj.mesh, hand, notes,
         unranked=unranked, graspable=obj,

@@ -21,7 +21,10 @@ def simulate_cmd(
     target: Annotated[Path, typer.Argument(help="A `synthesize --out` folder, a grasps.json or one grasp file.")],
     mass: Annotated[
         float | None,
-        typer.Option("--mass", help="Object mass in kg (default: the file's mass_kg, else volume x 500 kg/m^3)."),
+        typer.Option(
+            "--mass",
+            help="Object mass in kg (default: the file's mass_kg, else volume x 500 kg/m^3, at least a 0.5 mm sheet's)",
+        ),
     ] = None,
     mu: Annotated[
         float | None, typer.Option("--mu", help="Friction coefficient (default: the run's, else 0.5).")
@@ -49,7 +52,7 @@ def simulate_cmd(
     from graspmatch.hand.model import HandModel
     from graspmatch.hand.tendons import load_tendon_model
     from graspmatch.objects import load_object
-    from graspmatch.quality.task import mass_from_volume
+    from graspmatch.quality.task import object_mass
     from graspmatch.simulate import protocol, rank_one_note
     from graspmatch.simulate.files import read_grasps, write_simulation
     from graspmatch.simulate.run import DEFAULT_MU, prepare_object, scene_for, simulate_grasps
@@ -77,7 +80,7 @@ def simulate_cmd(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         obj = load_object(inp.mesh_path, units=units, up=up)
-    m_kg = mass if mass is not None else inp.object.get("mass_kg") or mass_from_volume(obj.volume_m3)
+    m_kg = mass if mass is not None else inp.object.get("mass_kg") or object_mass(obj)[0]
     mu_v = mu if mu is not None else float(inp.parameters.get("mu", DEFAULT_MU))
     tendons = load_tendon_model(inp.parameters.get("tendons", "anatomical"))
     name = str(inp.object.get("name") or obj.name)

@@ -22,7 +22,10 @@ def synthesize_cmd(
     region: Annotated[str | None, typer.Option(help="Region JSON file or string selecting the part to grasp.")] = None,
     task: Annotated[str, typer.Option(help="'gravity' (the paper's Fig. 10 task) or a task JSON file.")] = "gravity",
     mass: Annotated[
-        float | None, typer.Option("--mass", help="Object mass in kg (default: volume x 500 kg/m^3).")
+        float | None,
+        typer.Option(
+            "--mass", help="Object mass in kg (default: volume x 500 kg/m^3, at least a 0.5 mm sheet's of its surface)."
+        ),
     ] = None,
     database: Annotated[str, typer.Option(help="'builtin' or a database folder.")] = "builtin",
     poses: Annotated[int, typer.Option(min=1, help="Candidate poses to align (paper Table II: 5).")] = 5,

@@ -251,7 +251,7 @@ def run_human_reference(
     from graspmatch.database.store import load_database
     from graspmatch.errors import GraspmatchError, SimulationError
     from graspmatch.hand.model import HandModel
-    from graspmatch.quality.task import mass_from_volume
+    from graspmatch.quality.task import object_mass
     from graspmatch.simulate import DEFAULT_MU, prepare_object, simulate_grasps
 
     note = progress or (lambda stage, frac: None)
@@ -281,7 +281,7 @@ def run_human_reference(
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 obj = db.object(recs[0])
-            sim_obj = prepare_object(obj.mesh, mass_from_volume(obj.volume_m3), obj.R_world_object, name=oid)
+            sim_obj = prepare_object(obj.mesh, object_mass(obj)[0], obj.R_world_object, name=oid)
         except (GraspmatchError, SimulationError) as e:
             row.update(error=str(e), held=0, held_fraction=0.0)
             rows.append(row)

@@ -42,9 +42,11 @@ from graspmatch.quality.epsilon import (
 from graspmatch.quality.task import (
     BUILTIN_TASKS,
     Task,
+    estimated_mass,
     gravity_task,
     load_task,
     mass_from_volume,
+    object_mass,
     resolve_task,
 )
 
@@ -64,6 +66,7 @@ __all__ = [
     "Task",
     "WristModel",
     "alpha_upper_bound",
+    "estimated_mass",
     "evaluate",
     "ferrari_canny_epsilon",
     "grasp_epsilon",
@@ -72,6 +75,7 @@ __all__ = [
     "load_task",
     "mass_from_volume",
     "max_fingertip_force",
+    "object_mass",
     "object_properties",
     "primitive_wrenches",
     "pyramid_edges",
@@ -87,7 +91,8 @@ class ObjectProperties:
     Attributes:
         mass_kg: mass [kg] (None if it could not be found; the gravity task then fails).
         mass_source: ``"option"``, ``"file"``, ``"file volume x density"``,
-            ``"mesh volume x density"`` or ``"unknown"``.
+            ``"mesh volume x density"``, ``"mesh area x 0.5 mm sheet x density"``
+            (:func:`graspmatch.quality.task.estimated_mass`) or ``"unknown"``.
         center_of_mass: (3,) object frame [m].
         com_source: ``"file"`` or ``"mesh"``.
         torque_scale_m: Ferrari-Canny torque scaling length [m].
@@ -138,11 +143,12 @@ def object_properties(
     Each comes from the grasp's ``object`` section when it holds it, else from the object: ``obj``
     when given, else the mesh at ``object.path`` loaded by :func:`graspmatch.objects.load_object`
     with the grasp's ``units`` and ``up``.  Mass: ``mass_kg`` if given, else ``object.mass_kg``,
-    else ``object.volume_m3`` x density, else the object's volume x
-    :data:`~graspmatch.params.DEFAULT_DENSITY_KG_M3`.  Centre of mass: ``object.center_of_mass``,
-    else the object's (:attr:`GraspObject.center_mass`).  Torque scale: ``object.torque_scale_m``,
-    else the largest distance from the centre of mass to a mesh vertex (GraspIt!), else to a
-    contact.
+    else ``object.volume_m3`` x density, else the object's
+    :func:`~graspmatch.quality.task.object_mass` (its volume x
+    :data:`~graspmatch.params.DEFAULT_DENSITY_KG_M3`, at least a 0.5 mm sheet's).  Centre of mass:
+    ``object.center_of_mass``, else the object's (:attr:`GraspObject.center_mass`).  Torque
+    scale: ``object.torque_scale_m``, else the largest distance from the centre of mass to a mesh
+    vertex (GraspIt!), else to a contact.
 
     Raises:
         GraspFileError: mass (when ``need_mass``) or centre of mass cannot be found; the message
@@ -167,7 +173,7 @@ def object_properties(
     elif ref.volume_m3 is not None:
         mass, msrc = mass_from_volume(ref.volume_m3), "file volume x density"
     elif (o := get_obj()) is not None:
-        mass, msrc = mass_from_volume(o.volume_m3), "mesh volume x density"
+        mass, msrc = object_mass(o)
     else:
         if need_mass:
             raise GraspFileError(

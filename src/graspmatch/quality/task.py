@@ -14,8 +14,9 @@ Task file (JSON), schema::
                    ...]
     }
 
-Mass for the built-in task: given by the user, or :func:`mass_from_volume` (volume x
-:data:`~graspmatch.params.DEFAULT_DENSITY_KG_M3`).
+Mass for the built-in task: given by the user, or :func:`estimated_mass` (volume x
+:data:`~graspmatch.params.DEFAULT_DENSITY_KG_M3`, and no less than a 0.5 mm sheet's of the
+same surface).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +33,9 @@ from graspmatch import params
 from graspmatch._checks import MAX_WRENCH, MIN_WRENCH, wrench_size
 from graspmatch._io import read_json_file
 from graspmatch.errors import OptionError, TaskError
+
+if TYPE_CHECKING:
+    from graspmatch.objects import GraspObject
 
 FloatArray = NDArray[np.float64]
 Frame = Literal["world", "object"]
@@ -125,6 +129,51 @@ def mass_from_volume(volume_m3: float, density_kg_m3: float = params.DEFAULT_DEN
     if not (volume_m3 > 0 and math.isfinite(volume_m3)):
         raise OptionError(f"object volume must be positive to estimate its mass, got {volume_m3} m^3")
     return float(volume_m3 * density_kg_m3)
+
+
+#: Thickness of the thinnest solid :func:`estimated_mass` assumes [m] (ours): a sheet this thick
+#: has a volume of half its surface area (both faces) times it.  Every object of
+#: ``../shared/data`` (58 YCB scans, 64 GRAB meshes) encloses at least twice that volume (the
+#: closest: the YCB plate, 1.96 times; the cups, 3.8 or more), so none of them is changed; a card, a leaf
+#: or a one-sided open scan encloses next to none, and its task force would be next to nothing
+#: (Q in the billions).
+MIN_SHEET_THICKNESS_M = 5e-4
+
+MASS_FROM_VOLUME = "mesh volume x density"
+MASS_FROM_SHEET = "mesh area x 0.5 mm sheet x density"
+
+
+def estimated_mass(
+    volume_m3: float, area_m2: float, density_kg_m3: float = params.DEFAULT_DENSITY_KG_M3
+) -> tuple[float, str]:
+    """Default mass [kg] of an object of ``volume_m3`` [m^3] and surface ``area_m2`` [m^2], and
+    where it came from (:data:`MASS_FROM_VOLUME` or :data:`MASS_FROM_SHEET`).
+
+    The volume (its size, for the signed volume of an open scan) x the density, but no less than
+    a sheet :data:`MIN_SHEET_THICKNESS_M` thick covering half the surface: a flat or one-sided
+    mesh encloses little or no volume, not little mass.
+    """
+    if not (area_m2 > 0 and math.isfinite(area_m2)):
+        raise OptionError(f"object surface area must be positive to estimate its mass, got {area_m2} m^2")
+    volume = abs(volume_m3) if math.isfinite(volume_m3) else 0.0
+    sheet = 0.5 * area_m2 * MIN_SHEET_THICKNESS_M
+    if volume >= sheet:
+        return float(volume * density_kg_m3), MASS_FROM_VOLUME
+    return float(sheet * density_kg_m3), MASS_FROM_SHEET
+
+
+def sheet_mass_warning(obj: GraspObject, mass_kg: float) -> str:
+    """The warning for a mass :func:`object_mass` took from the sheet floor."""
+    return (
+        f"{obj.path or obj.name}: the mesh encloses {abs(obj.volume_m3) * 1e6:.3g} cm^3 for "
+        f"{obj.area_m2 * 1e4:.3g} cm^2 of surface (a sheet or an open scan); its mass is taken as a "
+        f"{MIN_SHEET_THICKNESS_M * 1e3:g} mm sheet's, {mass_kg * 1e3:.3g} g: pass --mass KG to set it"
+    )
+
+
+def object_mass(obj: GraspObject) -> tuple[float, str]:
+    """:func:`estimated_mass` of an object (its ``volume_m3`` and ``area_m2``)."""
+    return estimated_mass(obj.volume_m3, obj.area_m2)
 
 
 def load_task(path: str | Path) -> Task:
