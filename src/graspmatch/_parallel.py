@@ -31,3 +31,19 @@ def forked_pool(n_jobs: int) -> Iterator[Any]:
 
     with threadpool_limits(limits=1, user_api="blas"), mp.get_context("fork").Pool(n_jobs) as pool:
         yield pool
+
+
+def resolve_jobs(jobs: int | None) -> int:
+    """Worker processes for ``jobs`` (None or 0: every core this process may run on)."""
+    import os
+
+    from graspmatch.errors import OptionError
+
+    if jobs is None or jobs == 0:
+        try:
+            return max(1, len(os.sched_getaffinity(0)))
+        except AttributeError:  # not on Linux
+            return max(1, os.cpu_count() or 1)
+    if jobs < 0:
+        raise OptionError(f"--jobs must be 0 (all cores) or a positive number, got {jobs}")
+    return int(jobs)

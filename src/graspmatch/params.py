@@ -79,6 +79,10 @@ hinge``                gets a row while inside  gets one, pushing it out to the 
 margin_m``             pushed this far out      tolerance: the rows of skin beside a contact
                                                 must not hold it off the surface)
                                                 (both: :func:`graspmatch.refine.refine_grasp`)
+``skip_dropped_        False: every record      True: records that drop their own object in
+records``              is a candidate pose      simulation (the database's ``held.json``,
+                                                :mod:`graspmatch.database.held`) are not
+                                                candidate poses
 =====================  =======================  ==============================================
 
 A field given explicitly (``Params(mode="paper", tendons="anatomical")``) overrides the preset.
@@ -168,6 +172,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "record_up_tolerance_rad": 0.0,
         "refine_skin_hinge": False,
         "refine_skin_margin_m": 5e-4,
+        "skip_dropped_records": False,
     },
     "fast": {
         "search": "indexed",
@@ -195,6 +200,7 @@ MODE_PRESETS: dict[str, dict[str, Any]] = {
         "record_up_tolerance_rad": RECORD_UP_TOLERANCE_RAD,
         "refine_skin_hinge": True,
         "refine_skin_margin_m": 2e-4,
+        "skip_dropped_records": True,
     },
 }
 
@@ -328,6 +334,13 @@ class Params:
     #: no sound grasp at all with 0.5 mm, one at the first relaxation step with 0.2 mm, as without
     #: the hinge).
     refine_skin_margin_m: float | None = None
+    #: (ours) Leave out of the candidate poses the records that drop their own object in
+    #: simulation (the database's ``held.json``, written by ``graspmatch db simulate`` and ``db
+    #: import``; :mod:`graspmatch.database.held`): a grasp that does not hold the object it was
+    #: made on transfers badly (87 % against 31 % of the synthesised grasps held, measured on the
+    #: imported human database).  Databases without the file (the built-in one) are unchanged.
+    #: None: the mode's (paper: False, fast: True).
+    skip_dropped_records: bool | None = None
     #: (ours) After refinement a contact counts as achieved (and enters the quality LPs) within
     #: this distance of the surface: 5 mm.
     contact_achieved_m: float = 0.5 * CM

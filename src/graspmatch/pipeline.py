@@ -21,7 +21,7 @@ from typing import Any, cast
 import numpy as np
 import trimesh
 
-from graspmatch._parallel import forkable, forked_pool
+from graspmatch._parallel import forkable, forked_pool, resolve_jobs
 from graspmatch._version import __version__
 from graspmatch.database.store import Database, load_database
 from graspmatch.errors import NoGraspError, OptionError
@@ -230,6 +230,7 @@ def synthesize(
     seconds["features"] = time.perf_counter() - t
     t = time.perf_counter()
     scores = match_scores(db, query, params)
+    scores, n_dropped = _without_dropped_records(db, scores, params)
     seconds["match"] = time.perf_counter() - t
     from graspmatch.fallback import attempts, warn
 
@@ -357,7 +358,7 @@ def synthesize(
     for r, g in enumerate(ranked, 1):
         g.rank = r
     parameters = params.as_dict()
-    parameters.update(poses=poses, task=task_name, database=str(db.root))
+    parameters.update(poses=poses, task=task_name, database=str(db.root), dropped_records_skipped=n_dropped)
     notes = synthesis_warnings(task_obj.wrenches, params.mu, [_Q(g) for g in ranked])
     if mass_source == MASS_FROM_SHEET:
         notes.insert(0, sheet_mass_warning(obj, mass))
@@ -395,20 +396,6 @@ def _stage_summary(candidates: list[dict[str, Any]], most: int = 10) -> str:
     if len(best) > most:
         parts.append(f"and {len(best) - most} more poses")
     return "; ".join(parts)
-
-
-def resolve_jobs(jobs: int | None) -> int:
-    """Worker processes for ``jobs`` (None or 0: every core this process may run on)."""
-    import os
-
-    if jobs is None or jobs == 0:
-        try:
-            return max(1, len(os.sched_getaffinity(0)))
-        except AttributeError:  # not on Linux
-            return max(1, os.cpu_count() or 1)
-    if jobs < 0:
-        raise OptionError(f"--jobs must be 0 (all cores) or a positive number, got {jobs}")
-    return int(jobs)
 
 
 class _Later:
@@ -476,6 +463,21 @@ def _as_wall_shares(stage_s: dict[str, float], before: dict[str, float], t0: flo
     wall, busy = time.perf_counter() - t0, sum(added.values())
     for k in stage_s:
         stage_s[k] = before.get(k, 0.0) + (added[k] * wall / busy if busy > 0 else 0.0)
+
+
+def _without_dropped_records(db: Database, scores: list[Any], params: Params) -> tuple[list[Any], int]:
+    """The E^w ranking without the records that drop their own object in simulation
+    (``Params.skip_dropped_records``, :mod:`graspmatch.database.held`), and how many were left out;
+    unchanged when the database has no verdicts, or when every record drops its object."""
+    if not params.skip_dropped_records:
+        return scores, 0
+    from graspmatch.database.held import load_held
+
+    dropped = load_held(db).dropped()
+    kept = [s for s in scores if s.pose not in dropped]
+    if not dropped or not kept:
+        return scores, 0
+    return kept, len(scores) - len(kept)
 
 
 @dataclass(eq=False)

@@ -12,6 +12,9 @@
   code 1 and a list of the problems when any is found.
 * ``db add --mesh FILE --pose POSE.json --database DIR [...]``: the animator's workflow
   (:func:`graspmatch.database.add.add_grasp`).
+* ``db simulate --database DIR [--jobs N] [--force]``: every record on its own object in MuJoCo,
+  the verdicts in ``DIR/held.json`` (:mod:`graspmatch.database.held`; fast mode skips the records
+  that drop their object).
 * ``db import FORMAT ...``: build a database from another dataset's grasps
   (:mod:`graspmatch.commands.db_import`; ``ycb-affordance``).
 
@@ -269,6 +272,32 @@ def validate_cmd(database: DatabaseOpt = "builtin") -> None:
         err=True,
     )
     raise typer.Exit(1)
+
+
+@db_app.command("simulate")
+def simulate_cmd(
+    database: Annotated[
+        str, typer.Option("--database", "-d", help="'ycb-affordance' (once imported) or a database folder")
+    ],
+    jobs: Annotated[int, typer.Option("--jobs", min=0, help="worker processes (0: every core)")] = 0,
+    force: Annotated[bool, typer.Option("--force", help="simulate every record again")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", help="no progress bar")] = False,
+) -> None:
+    """Simulate every record on its own object (MuJoCo) and write held.json: fast mode then skips
+    the records that drop it as candidate poses."""
+    from graspmatch.database.store import builtin_database_path, load_database
+    from graspmatch.errors import OptionError
+
+    root = database_root(database)
+    if root.resolve() == builtin_database_path().resolve():
+        raise OptionError(
+            "--database builtin: the built-in database is part of the package; copy it first "
+            "('graspmatch db build DIR --builtin') and simulate the copy"
+        )
+    db = load_database(root)
+    from graspmatch.commands._ui import simulate_with_progress
+
+    typer.echo(simulate_with_progress(db, force=force, jobs=jobs, quiet=quiet))
 
 
 @db_app.command("add")

@@ -1,12 +1,14 @@
 """``graspmatch db import FORMAT``: build a database from another dataset's grasps.
 
 ``db import ycb-affordance --grasps DIR --models DIR --hand DIR [--out DB] [--processes 2]
-[--no-iou] [--quiet]`` retargets YCB-Affordance's human grasps (GraspIt!'s ManoHand) to our hand
+[--no-iou] [--no-simulate] [--quiet]`` retargets YCB-Affordance's human grasps (GraspIt!'s ManoHand) to our hand
 (:mod:`graspmatch.retarget.importer`).  ``--out`` defaults to the user's data folder
 (``graspmatch/databases/ycb-affordance`` under platformdirs' user data dir), which
 ``--database ycb-affordance`` then finds.  Progress goes to stderr; a summary table (imported,
 skipped and why, median figures) to stdout.  The database may not be redistributed
-(YCB-Affordance: research use only), which is why users build it locally.
+(YCB-Affordance: research use only), which is why users build it locally.  Then every imported
+grasp is simulated on its object (``graspmatch db simulate``, :mod:`graspmatch.database.held`)
+unless ``--no-simulate``.
 """
 
 from __future__ import annotations
@@ -35,6 +37,14 @@ def ycb_affordance_cmd(
     ] = None,
     processes: Annotated[int, typer.Option("--processes", min=1, help="worker processes")] = 2,
     no_iou: Annotated[bool, typer.Option("--no-iou", help="skip the retarget IoU figure (faster)")] = False,
+    simulate: Annotated[
+        bool,
+        typer.Option(
+            "--simulate/--no-simulate",
+            help="then simulate every imported grasp on its object (MuJoCo, held.json; "
+            "fast mode skips the ones that drop it; 'graspmatch db simulate' does it later)",
+        ),
+    ] = True,
     quiet: Annotated[bool, typer.Option("--quiet", help="no progress bar and no table")] = False,
 ) -> None:
     """Retarget YCB-Affordance's human ManoHand grasps to our hand and write them as a database."""
@@ -68,6 +78,11 @@ def ycb_affordance_cmd(
         f"({processes} process{'es' if processes > 1 else ''}; retargeting took "
         f"{summary.cpu_seconds:.0f} CPU-seconds)"
     )
+    if simulate and summary.imported:
+        from graspmatch.commands._ui import simulate_with_progress
+        from graspmatch.database.store import load_database
+
+        typer.echo(simulate_with_progress(load_database(summary.out), force=False, jobs=processes, quiet=quiet))
     if quiet:
         return
     out_c = Console() if Console().is_terminal else Console(width=160)

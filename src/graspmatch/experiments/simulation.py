@@ -248,11 +248,11 @@ def run_human_reference(
         "objects_any_held"}, "hand": {...}}``, or ``{"unavailable": reason}`` when the database
         cannot be loaded or holds none of the objects.
     """
+    from graspmatch.database.held import hand_key, simulate_on
     from graspmatch.database.store import load_database
     from graspmatch.errors import GraspmatchError, SimulationError
-    from graspmatch.hand.model import HandModel
     from graspmatch.quality.task import object_mass
-    from graspmatch.simulate import DEFAULT_MU, prepare_object, simulate_grasps
+    from graspmatch.simulate import DEFAULT_MU, prepare_object
 
     note = progress or (lambda stage, frac: None)
     try:
@@ -286,19 +286,8 @@ def run_human_reference(
             row.update(error=str(e), held=0, held_fraction=0.0)
             rows.append(row)
             continue
-        sims: list[dict[str, Any]] = []
-        by_hand: dict[tuple[float, float, str], list[tuple[int, Any]]] = {}
-        for i, r in enumerate(recs):
-            key = (float(r.hand.length_m), float(r.hand.breadth_m), str(r.hand.side))
-            by_hand.setdefault(key, []).append((i, r))
-        placed: dict[int, dict[str, Any]] = {}
-        for key, items in by_hand.items():
-            hands.add(key)
-            hand = HandModel(items[0][1].hand.params())
-            pairs = [(hand.angles_from_dict(r.joint_angles), np.asarray(r.T_object_hand, float)) for _, r in items]
-            for (i, r), s in zip(items, simulate_grasps(sim_obj, hand, pairs, mu=mu_v), strict=True):
-                placed[i] = {"record": r.name, **s}
-        sims = [placed[i] for i in range(len(recs))]
+        sims = [{"record": r.name, **res} for r, res in zip(recs, simulate_on(sim_obj, recs, mu_v), strict=True)]
+        hands.update(hand_key(r) for r in recs)
         all_sims += sims
         dirs = [int(s.get("held_directions", 0)) for s in sims]
         row.update(
