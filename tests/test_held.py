@@ -136,6 +136,10 @@ def test_cli_db_simulate(tmp_path) -> None:
     assert code == 0, res.output
     assert "records hold their own object in simulation (1 simulated now)" in res.output
     assert (root / HELD_FILE).is_file()
+    verdict = load_held(load_database(root)).records["softball"]
+    code, res = invoke([db_cmd], "db", "list", "--database", root)
+    assert code == 0 and "holds its object" in res.output
+    assert f"{'yes' if verdict['held'] else 'no'} ({verdict['held_directions']})" in res.output
     # the built-in database is part of the package: refused, with what to do instead
     code, res = invoke([db_cmd], "db", "simulate", "--database", "builtin", "--quiet")
     assert code == 2

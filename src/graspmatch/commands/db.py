@@ -134,21 +134,31 @@ def build_cache(
 
 
 def records_table(db: Database) -> Table:
-    """Rich table of a database's records."""
+    """Rich table of a database's records (with ``held.json``, whether each record holds its own
+    object in simulation: held directions of 6, "-" for a record without a current verdict)."""
     from rich.table import Table
 
+    from graspmatch.database.held import load_held
+
+    held = load_held(db)
     t = Table(title=f"{db.name} ({len(db)} grasps) - {db.root}")
-    columns: tuple[tuple[str, dict[str, Any]], ...] = (
+    columns: list[tuple[str, dict[str, Any]]] = [
         ("name", {}),
         ("object", {}),
         ("grasp type", {}),
         ("contacts", {"justify": "right"}),
         ("region", {}),
-    )
+    ]
+    if held.path is not None:
+        columns.append(("holds its object (dirs)", {"justify": "right"}))
     for col, kw in columns:
         t.add_column(col, **kw)
     for r in db.records:
-        t.add_row(r.name, r.object.mesh, r.grasp_type, str(len(r.contacts)), "yes" if r.region is not None else "no")
+        row = [r.name, r.object.mesh, r.grasp_type, str(len(r.contacts)), "yes" if r.region is not None else "no"]
+        if held.path is not None:
+            v = held.records.get(r.name)
+            row.append("-" if v is None else f"{'yes' if v['held'] else 'no'} ({v['held_directions']})")
+        t.add_row(*row)
     return t
 
 
