@@ -86,6 +86,14 @@ def test_leave_one_object_out_rows_and_jobs(tmp_path):
     summ = runs[0]["summary"]
     assert summ["objects"] == 2 and summ["poses_in_database"] <= 4
     assert runs[1]["timing"]["jobs"] == 2
+    # imported by the Python API: no held.json, so no count of records that drop their object
+    assert summ["records_dropping_own_object"] is None
+    from graspmatch.database.held import simulate_database
+    from graspmatch.database.store import load_database
+    from graspmatch.experiments.human import _dropped_count
+
+    verdicts, _ = simulate_database(load_database(out), jobs=1)
+    assert _dropped_count(load_database(out)) == len(verdicts.dropped()) <= summ["poses_in_database"]
 
 
 def test_palm_elevation_of_known_poses():

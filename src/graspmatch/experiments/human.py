@@ -231,6 +231,8 @@ def evaluate_human_database(
     summary: dict[str, Any] = {
         "database": str(human.root),
         "poses_in_database": len(human),
+        # records that drop their own object in simulation (held.json; fast mode skips them)
+        "records_dropping_own_object": _dropped_count(human),
         "objects": len(rows),
         "objects_with_reference": len(with_ref),
         "human_reference_median": float(np.median(all_refs)) if all_refs else None,
@@ -361,14 +363,28 @@ def _source_surface(hand):
     return _SURFACES[key]
 
 
+def _dropped_count(db: Database) -> int | None:
+    """How many of ``db``'s records drop their own object in simulation (None: no held.json)."""
+    from graspmatch.database.held import load_held
+
+    held = load_held(db)
+    return None if held.path is None else len(held.dropped())
+
+
 def markdown_section(doc: Any, res: dict[str, Any]) -> None:
     """Add the section to a :class:`graspmatch.experiments.report.Document`."""
     s = res["summary"]
     doc.h(2, "Human grasps: leave-one-object-out against YCB-Affordance")
+    n_drop = s.get("records_dropping_own_object")
+    dropped = (
+        ""
+        if n_drop is None
+        else f"; {n_drop} of them drop their own object in simulation and are not fast mode's candidate poses"
+    )
     doc.p(
-        f"Database {s['database']} ({s['poses_in_database']} retargeted human grasps). For each object, synthesis "
-        "uses the database without that object's grasps (E^w weights recomputed without them), and the built-in "
-        "database beside it in the same run. Contact maps: 20,000 surface samples (seed 0), a sample is in a "
+        f"Database {s['database']} ({s['poses_in_database']} retargeted human grasps{dropped}). For each object, "
+        "synthesis uses the database without that object's grasps (E^w weights recomputed without them), and the "
+        "built-in database beside it in the same run. Contact maps: 20,000 surface samples (seed 0), a sample is in a "
         "grasp's map within 5 mm of the posed hand; a grasp's score is its best IoU with the object's human "
         "(source ManoHand) grasps, an object's score the best of its top 3. Reference: each human grasp's IoU "
         "with the nearest other human grasp of the object (per object: the median)."
