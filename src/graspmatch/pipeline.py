@@ -524,6 +524,10 @@ def _pose_work(att: Any) -> _PosePlan:
     return _plan_pose(_CTX, att)
 
 
+def _indexed_pose_work(item: tuple[int, Any]) -> tuple[int, _PosePlan]:
+    return item[0], _pose_work(item[1])
+
+
 def _cluster_work(task: tuple[_PosePlan, int]) -> tuple[Grasp, float, float]:
     assert _CTX is not None
     return _cluster_grasp(_CTX, *task)
@@ -573,10 +577,14 @@ class _PoseRunner:
         if self.n_jobs <= 1 or len(items) <= 1:
             return [_pose_grasps(self.ctx, it) for it in items]
         pool = self._forked()
-        plans = pool.map(_pose_work, items, chunksize=1)
-        tasks = [(plan, ci) for plan in plans for ci in range(len(plan.starts))]
-        done = iter(pool.map(_cluster_work, tasks, chunksize=1))
-        return [_assemble(plan, [next(done) for _ in plan.starts]) for plan in plans]
+        # each attempt's clusters are queued as soon as its plan is back, so a worker that
+        # finishes the last plans early refines clusters meanwhile (the results are put in order)
+        plans: list[Any] = [None] * len(items)
+        clusters: list[list[Any]] = [[] for _ in items]
+        for k, plan in pool.imap_unordered(_indexed_pose_work, list(enumerate(items)), chunksize=1):
+            plans[k] = plan
+            clusters[k] = [pool.apply_async(_cluster_work, ((plan, ci),)) for ci in range(len(plan.starts))]
+        return [_assemble(plan, [c.get() for c in cs]) for plan, cs in zip(plans, clusters, strict=True)]
 
 
 def _assemble(
