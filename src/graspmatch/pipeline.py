@@ -536,8 +536,8 @@ def _cluster_work(task: tuple[_PosePlan, int]) -> tuple[Grasp, float, float]:
 class _PoseRunner:
     """Runs attempts (:func:`_pose_grasps`) in order, in ``n_jobs`` forked processes kept for
     the whole synthesis (in this process when 1, or where fork is unavailable): for a batch,
-    first every attempt's plan (:func:`_plan_pose`), then every cluster of every attempt
-    (:func:`_cluster_grasp`); the same results as one process."""
+    every attempt's plan (:func:`_plan_pose`), and each attempt's clusters
+    (:func:`_cluster_grasp`) as soon as its plan is back; the same results as one process."""
 
     def __init__(self, ctx: _PoseContext, n_jobs: int) -> None:
         self.ctx = ctx
