@@ -481,9 +481,12 @@ def test_cli_add_build_match(tmp_path, cylinder_case):
     assert "added cylinder" in res.output
     rec = load_database(root).record("cylinder")
     assert rec.region == {"units": "m", "box": {"min": [-1.0, -1.0, -0.05], "max": [1.0, 1.0, 0.05]}}
+    assert "db simulate" not in res.output  # no verdicts in this database: nothing to say
+    (root / "held.json").write_text('{"format": "graspmatch.held", "version": 1, "records": {}}')
     code, res = run_cli("db", "add", "--mesh", mesh, "--pose", pose, "--database", root, "--units", "m",
                         "--name", "tight", "--contact-distance", "0.5")
     assert code == 0, res.output
+    assert f"but none for tight: 'graspmatch db simulate --database {root}' tests it" in res.output.replace("\n", " ")
     assert len(load_database(root).record("tight").contacts) < len(rec.contacts)
     code, res = run_cli("db", "add", "--mesh", mesh, "--pose", pose, "--database", root, "--units", "m")
     assert code == 2 and "already exists" in str(res.exception)

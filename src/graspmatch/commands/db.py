@@ -366,6 +366,11 @@ def add_cmd(
             "the object; check the pose"
         )
     typer.echo("the feature cache is rebuilt on the next 'graspmatch db build' or 'graspmatch match'")
+    if (Path(database) / "held.json").is_file():
+        typer.echo(
+            f"the database has simulation verdicts (held.json) but none for {rec.name}: "
+            f"'graspmatch db simulate --database {database}' tests it"
+        )
 
 
 def register(app: typer.Typer) -> None:
