@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from graspmatch.commands import db as db_cmd
+from graspmatch.commands import match as match_cmd
 from graspmatch.database.held import HELD_FILE, HELD_FORMAT, load_held, record_hash, simulate_database
 from graspmatch.database.record import load_record, save_record
 from graspmatch.database.store import builtin_database_path, load_database, write_database_meta
@@ -86,6 +87,13 @@ def test_fast_mode_skips_dropped_records_and_paper_mode_does_not(tmp_path) -> No
     assert before.parameters["dropped_records_skipped"] == 0
     first = order[0]
     _write_verdicts(root, {first})
+    # `graspmatch match` says which poses fast mode skips (and says nothing without held.json)
+    code, res = invoke([match_cmd], "match", "--database", root, "--json")
+    assert code == 0, res.output
+    rows = json.loads(res.stdout)
+    assert {r["pose"] for r in rows if r["drops_own_object"]} == {first}
+    code, res = invoke([match_cmd], "match", "--json")
+    assert code == 0 and all("drops_own_object" not in r for r in json.loads(res.stdout))
     after = synthesize(mesh, database=root, poses=3, seed=0)
     assert first not in {c["pose"] for c in after.candidates}
     assert all(g.pose != first for g in [*after.grasps, *after.rejected, *after.unranked])

@@ -62,7 +62,13 @@ def register(app: typer.Typer) -> None:
             typer.Option("--region", help="REGION.json, a JSON string, or 'builtin' (a built-in object's part)"),
         ] = None,
         database: Annotated[str, typer.Option("--database", "-d", help="'builtin' or a database folder")] = "builtin",
-        as_json: Annotated[bool, typer.Option("--json", help="print a JSON list of {pose, E, Ew} (metres)")] = False,
+        as_json: Annotated[
+            bool,
+            typer.Option(
+                "--json",
+                help="print a JSON list of {pose, E, Ew} (metres; with held.json also drops_own_object)",
+            ),
+        ] = False,
         top: Annotated[int | None, typer.Option("--top", min=1, help="show only the best N poses")] = None,
     ) -> None:
         """Which database grasps fit this object? Every pose with E and E^w, best first."""
@@ -80,8 +86,15 @@ def register(app: typer.Typer) -> None:
         scores = match_query(query, database)
         if top is not None:
             scores = scores[:top]
+        from graspmatch.commands.db import database_root
+        from graspmatch.database.held import load_held
+        from graspmatch.database.store import load_database
+
+        held = load_held(load_database(database_root(database)))
+        dropped = held.dropped()
         if as_json:
-            typer.echo(json.dumps([s.as_dict() for s in scores]))
+            extra = (lambda s: {"drops_own_object": s.pose in dropped}) if held.path is not None else (lambda s: {})
+            typer.echo(json.dumps([{**s.as_dict(), **extra(s)} for s in scores]))
             return
         obj = query.object
         t = Table(
@@ -93,7 +106,12 @@ def register(app: typer.Typer) -> None:
         t.add_column("pose")
         t.add_column("E^w (mm)", justify="right")
         t.add_column("E (mm)", justify="right")
+        if held.path is not None:  # graspmatch.database.held: fast mode skips records that drop their object
+            t.add_column("fast mode")
         for k, s in enumerate(scores, 1):
-            t.add_row(str(k), s.pose, f"{s.Ew * 1000:.4f}", f"{s.E * 1000:.4f}")
+            row = [str(k), s.pose, f"{s.Ew * 1000:.4f}", f"{s.E * 1000:.4f}"]
+            if held.path is not None:
+                row.append("skipped: drops its own object" if s.pose in dropped else "")
+            t.add_row(*row)
         out = Console()
         (out if out.is_terminal else Console(width=160)).print(t)
