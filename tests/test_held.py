@@ -67,6 +67,9 @@ def test_verdicts_of_changed_records_are_ignored(tmp_path) -> None:
     save_record(rec.model_copy(update={"grasp_type": "edited"}), root / "records" / "mouse.json")
     v = load_held(load_database(root))
     assert "mouse" not in v.records and v.dropped() == {"phone"}
+    code, res = invoke([db_cmd], "db", "validate", "--database", root)
+    assert code == 0 and "no problems" in res.stdout
+    assert "1 record(s) have no current simulation verdict" in res.stderr and "(mouse)" in res.stderr
     # ... nor a verdict whose mesh changed
     mesh = root / db.record("phone").object.mesh
     mesh.write_bytes(mesh.read_bytes() + b"\n")

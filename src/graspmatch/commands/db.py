@@ -272,6 +272,7 @@ def validate_cmd(database: DatabaseOpt = "builtin") -> None:
     report = validate_database(database_root(database))
     if report.ok:
         typer.echo(f"{report.root}: {report.records_checked} records, no problems")
+        _note_unsimulated(report.root)
         return
     typer.echo(f"{report.root}: {len(report.problems)} problem(s) in {report.records_checked} records:")
     for p in report.problems:
@@ -282,6 +283,24 @@ def validate_cmd(database: DatabaseOpt = "builtin") -> None:
         err=True,
     )
     raise typer.Exit(1)
+
+
+def _note_unsimulated(root: Path) -> None:
+    """With held.json, a line on stderr naming the records without a current verdict."""
+    from graspmatch.database.held import load_held
+    from graspmatch.database.store import load_database
+
+    db = load_database(root)
+    held = load_held(db)
+    missing = [n for n in db.names if n not in held.records]
+    if held.path is not None and missing:
+        shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+        typer.secho(
+            f"note: {len(missing)} record(s) have no current simulation verdict in {held.path} ({shown}): "
+            f"'graspmatch db simulate --database {root}' tests them",
+            fg=typer.colors.YELLOW,
+            err=True,
+        )
 
 
 @db_app.command("simulate")
