@@ -22,25 +22,27 @@ import typer
 if TYPE_CHECKING:
     from rich.console import Console
 
+    from graspmatch.database.store import Database
     from graspmatch.match import PoseScore
     from graspmatch.params import Params
     from graspmatch.query import Query
 
 
 def match_query(
-    query: Query, database: str = "builtin", params: Params | None = None, console: Console | None = None
+    query: Query, database: str | Database = "builtin", params: Params | None = None, console: Console | None = None
 ) -> list[PoseScore]:
-    """E and E^w of every pose of ``database`` against ``query``, best first (progress on stderr)."""
+    """E and E^w of every pose of ``database`` (a name, a folder or a loaded database) against
+    ``query``, best first (progress on stderr)."""
     from rich.console import Console
 
     from graspmatch.commands.db import build_cache, database_root
-    from graspmatch.database.store import load_database
+    from graspmatch.database.store import Database, load_database
     from graspmatch.match import match_scores, query_features
     from graspmatch.params import Params
 
     params = params if params is not None else Params()
     err = console or Console(stderr=True)
-    db = load_database(database_root(database))
+    db = database if isinstance(database, Database) else load_database(database_root(database))
     build_cache(db, params, console=err)
     with err.status(f"features of {query.label}"):
         qf = query_features(query.object, query.region, params)
@@ -83,14 +85,15 @@ def register(app: typer.Typer) -> None:
         check_units_up(units, up)
         with warnings_to_stderr():
             query = load_query(mesh, units, up, region)
-        scores = match_query(query, database)
-        if top is not None:
-            scores = scores[:top]
         from graspmatch.commands.db import database_root
         from graspmatch.database.held import load_held
         from graspmatch.database.store import load_database
 
-        held = load_held(load_database(database_root(database)))
+        db = load_database(database_root(database))
+        scores = match_query(query, db)
+        if top is not None:
+            scores = scores[:top]
+        held = load_held(db)
         dropped = held.dropped()
         if as_json:
             extra = (lambda s: {"drops_own_object": s.pose in dropped}) if held.path is not None else (lambda s: {})

@@ -121,19 +121,31 @@ def simulate_on(sim_obj: Any, recs: list[GraspRecord], mu: float) -> list[dict[s
     return [out[i] for i in range(len(recs))]
 
 
+def prepare_records_object(db: Database, recs: list[GraspRecord], name: str | None = None) -> Any:
+    """The object of ``recs`` (records of one object) as the simulation needs it
+    (:func:`graspmatch.simulate.prepare_object`): mass the record's ``object.mass_kg``, else
+    :func:`graspmatch.quality.task.object_mass`.
+
+    Raises:
+        GraspmatchError: the mesh cannot be loaded; SimulationError: it cannot be simulated.
+    """
+    from graspmatch.quality.task import object_mass
+    from graspmatch.simulate import prepare_object
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        obj = db.object(recs[0])
+    mass = recs[0].object.mass_kg or object_mass(obj)[0]
+    return prepare_object(obj.mesh, mass, obj.R_world_object, name=name or obj.name)
+
+
 def _simulate_object(db: Database, recs: list[GraspRecord], mu: float) -> list[dict[str, Any]]:
     """:func:`simulate_on` for records of one object, the object prepared here (an object that
     cannot be simulated gives each record an ``error``)."""
     from graspmatch.errors import GraspmatchError, SimulationError
-    from graspmatch.quality.task import object_mass
-    from graspmatch.simulate import prepare_object
 
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            obj = db.object(recs[0])
-        mass = recs[0].object.mass_kg or object_mass(obj)[0]
-        sim_obj = prepare_object(obj.mesh, mass, obj.R_world_object, name=obj.name)
+        sim_obj = prepare_records_object(db, recs)
     except (GraspmatchError, SimulationError) as e:
         return [{"held": False, "held_directions": 0, "error": str(e)} for _ in recs]
     return simulate_on(sim_obj, recs, mu)

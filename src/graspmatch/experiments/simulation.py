@@ -238,8 +238,10 @@ def run_human_reference(
 
     Every record of ``database`` whose object is one of ``objects`` (by the mesh's file stem) is
     simulated once: the record's joint angles and ``T_object_hand`` on our hand at the record's
-    size and side, the record's mesh (the same YCB file as the synthesis runs), mass volume x the
-    default density, mu 0.5 (the protocol of :mod:`graspmatch.simulate`).
+    size and side, the record's mesh (the same YCB file as the synthesis runs), mass the record's
+    (imported records have none), else volume x the default density (at least a 0.5 mm sheet's:
+    :func:`graspmatch.database.held.prepare_records_object`), mu 0.5 (the protocol of
+    :mod:`graspmatch.simulate`).
 
     Returns:
         ``{"database", "objects": [{"object", "grasps", "held", "held_fraction",
@@ -248,11 +250,10 @@ def run_human_reference(
         "objects_any_held"}, "hand": {...}}``, or ``{"unavailable": reason}`` when the database
         cannot be loaded or holds none of the objects.
     """
-    from graspmatch.database.held import hand_key, simulate_on
+    from graspmatch.database.held import hand_key, prepare_records_object, simulate_on
     from graspmatch.database.store import load_database
     from graspmatch.errors import GraspmatchError, SimulationError
-    from graspmatch.quality.task import object_mass
-    from graspmatch.simulate import DEFAULT_MU, prepare_object
+    from graspmatch.simulate import DEFAULT_MU
 
     note = progress or (lambda stage, frac: None)
     try:
@@ -278,10 +279,7 @@ def run_human_reference(
         t0 = time.perf_counter()
         row: dict[str, Any] = {"object": oid, "grasps": len(recs), "error": None}
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                obj = db.object(recs[0])
-            sim_obj = prepare_object(obj.mesh, object_mass(obj)[0], obj.R_world_object, name=oid)
+            sim_obj = prepare_records_object(db, recs, name=oid)
         except (GraspmatchError, SimulationError) as e:
             row.update(error=str(e), held=0, held_fraction=0.0)
             rows.append(row)
