@@ -123,6 +123,15 @@ def _gl() -> tuple[Any, Any, Any]:
     return _gl_for_process(os.getpid())
 
 
+def context_made() -> bool:
+    """Whether this process has made its OpenGL context (:func:`_gl`).  A process that holds
+    one must not fork workers that render: Mesa's llvmpipe hangs in them."""
+    return os.getpid() in _CONTEXT_PIDS
+
+
+_CONTEXT_PIDS: set[int] = set()
+
+
 @lru_cache(maxsize=1)
 def _gl_for_process(pid: int) -> tuple[Any, Any, Any]:
     try:
@@ -139,6 +148,7 @@ def _gl_for_process(pid: int) -> tuple[Any, Any, Any]:
             f"cannot create a headless OpenGL 3.3 context through EGL ({e}); install Mesa's "
             f"EGL and software renderer: apt-get install -y {' '.join(DEBIAN_GL_PACKAGES)}"
         ) from e
+    _CONTEXT_PIDS.add(pid)
     shade = ctx.program(vertex_shader=_VERTEX_SHADER, fragment_shader=_SHADE_FRAGMENT)
     ident = ctx.program(vertex_shader=_VERTEX_SHADER, fragment_shader=_ID_FRAGMENT)
     return ctx, shade, ident

@@ -117,6 +117,86 @@ def render_grasp(
     return render_grasp_png(path, result.mesh, posed_meshes(hand, q, T), P, caption, up_world=up, size=size)
 
 
+def render_backend() -> tuple[bool, str]:
+    """:func:`graspmatch.render.backend_available`, asked in a forked child where this process
+    can fork, so that this process makes no OpenGL context: a process holding one cannot fork
+    workers that render (Mesa's llvmpipe hangs in them), and :class:`FigureQueue` draws in forked
+    workers."""
+    from graspmatch._parallel import forkable, forked_pool
+    from graspmatch.render import backend_available
+
+    if not forkable():
+        return backend_available()
+    with forked_pool(1) as pool:
+        ok, why = pool.apply(backend_available)
+    return bool(ok), str(why)
+
+
+_QUEUE: FigureQueue | None = None  # what the forked drawing workers read (inherited, not pickled)
+
+
+def _draw_render(i: int) -> str:
+    assert _QUEUE is not None
+    return str(_QUEUE._draw(i))
+
+
+class FigureQueue:
+    """The grasp renders and montages of a report, drawn together at the end (:meth:`draw`).
+
+    Each render takes 0.5-1 s of one core in a software OpenGL (llvmpipe), most of it choosing
+    the view; the experiments make about 45 of them between their syntheses.  Queued, they are
+    drawn by ``jobs`` forked processes at once, then the montages in this process, in the order
+    asked: the files are the same as drawn one by one.  :meth:`grasp` and :meth:`montage` return
+    the path the file will have.  The queue keeps the results it renders until :meth:`draw`.
+    Where this process already holds an OpenGL context (:func:`graspmatch.render.context_made`)
+    it draws in this process: forked workers could not (:func:`render_backend`).
+    """
+
+    def __init__(self) -> None:
+        self._renders: list[tuple[Any, dict[str, Any], Path, str, tuple[int, int], np.ndarray | None]] = []
+        self._montages: list[tuple[list[Path], Path, int, str]] = []
+
+    def grasp(
+        self, result: Any, g: dict[str, Any], path: str | Path, caption: str, size: tuple[int, int] = (480, 360),
+        R_world_object: np.ndarray | None = None,
+    ) -> Path:
+        """Queue :func:`render_grasp`; returns ``path``."""
+        self._renders.append((result, g, Path(path), caption, size, R_world_object))
+        return Path(path)
+
+    def montage(self, images: Sequence[str | Path], path: str | Path, columns: int = 4, title: str = "") -> Path:
+        """Queue :func:`montage` (drawn after every render); returns ``path``."""
+        if not images:
+            raise ValueError("montage needs at least one image")
+        self._montages.append(([Path(x) for x in images], Path(path), columns, title))
+        return Path(path)
+
+    def _draw(self, i: int) -> Path:
+        result, g, path, caption, size, R = self._renders[i]
+        return render_grasp(result, g, path, caption, size, R_world_object=R)
+
+    def draw(self, jobs: int | None = None) -> list[Path]:
+        """Draw everything queued (renders in ``jobs`` forked processes, default every core;
+        in this process where it cannot fork) and empty the queue; returns the files written."""
+        global _QUEUE
+        from graspmatch._parallel import forkable, forked_pool, resolve_jobs
+        from graspmatch.render import context_made
+
+        n = min(resolve_jobs(jobs), len(self._renders))
+        if n > 1 and forkable() and not context_made():
+            _QUEUE = self
+            try:
+                with forked_pool(n) as pool:
+                    written = [Path(x) for x in pool.map(_draw_render, range(len(self._renders)), chunksize=1)]
+            finally:
+                _QUEUE = None
+        else:
+            written = [self._draw(i) for i in range(len(self._renders))]
+        written += [montage(*m) for m in self._montages]
+        self._renders, self._montages = [], []
+        return written
+
+
 def montage(images: Sequence[str | Path], path: str | Path, columns: int = 4, title: str = "") -> Path:
     """Tile PNGs (same size) into one image, left to right then top to bottom, with a title."""
     ims = [Image.open(p).convert("RGB") for p in images]

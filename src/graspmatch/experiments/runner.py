@@ -162,9 +162,8 @@ def run_experiments(
     (out / "renders").mkdir(parents=True, exist_ok=True)
     R = ExperimentResults(config, out)
     params = Params(seed=config.seed)
-    from graspmatch.render import backend_available
-
-    can_render, why_not = backend_available()
+    figs = figures.FigureQueue()  # the renders, drawn together before the report
+    can_render, why_not = figures.render_backend()
     R.results["render_backend"] = why_not if can_render else None
     if not can_render:
         R.notes.append(f"Renders skipped: {why_not}")
@@ -277,9 +276,9 @@ def run_experiments(
                     what = "cluster" if clustered else "alignment"
                     cap = f"{g['pose']} {what} {g['cluster'] + 1} of {n}  Q={g['quality']['Q']:.3g}"
                     png = out / "renders" / f"fig21_{name}_{int(partial)}_{i}.png"
-                    paths.append(figures.render_grasp(shown.result, g, png, cap, config.render_size))
+                    paths.append(figs.grasp(shown.result, g, png, cap, config.render_size))
                 stem = f"fig21_{name}_{'partial' if partial else 'whole'}.png"
-                figures.montage(paths, out / stem, 4, f"{_query_label(key)}: {shown.candidates[0]['pose']} pose, "
+                figs.montage(paths, out / stem, 4, f"{_query_label(key)}: {shown.candidates[0]['pose']} pose, "
                                 f"{n} {'cluster representative' if clustered else 'alignment'}(s)")
                 entry["figure"] = stem
         fig21.append(entry)
@@ -301,12 +300,12 @@ def run_experiments(
                                   for g in run.grasps[:3]]})
         if can_render:
             run = runs[("fast", key[0], key[1])]
-            paths = [figures.render_grasp(run.result, g, out / "renders" / f"best_{key[0]}_{int(key[1])}_{i}.png",
+            paths = [figs.grasp(run.result, g, out / "renders" / f"best_{key[0]}_{int(key[1])}_{i}.png",
                                           f"#{g['rank']} {g['pose']} Q={g['quality']['Q']:.3g}", config.render_size)
                      for i, g in enumerate(run.grasps[:3])]
             if paths:
                 stem = f"best_{key[0]}_{'partial' if key[1] else 'whole'}.png"
-                figures.montage(paths, out / stem, 3, f"Best grasps, {_query_label(key)} (fast mode)")
+                figs.montage(paths, out / stem, 3, f"Best grasps, {_query_label(key)} (fast mode)")
                 R.figures[f"best|{key[0]}|{int(key[1])}"] = stem
     R.results["best"] = best
 
@@ -337,11 +336,11 @@ def run_experiments(
         key = next(k for k in keys if _query_label(k) == pick["query"])
         run = runs[("fast", key[0], key[1])]
         g = next(x for x in run.grasps if x["rank"] == pick["rank"])
-        paths = [figures.render_grasp(run.result, g, out / "renders" / f"palm_{w}.png",
+        paths = [figs.grasp(run.result, g, out / "renders" / f"palm_{w}.png",
                                       f"palm {w}: {g['pose']} Q={pick['Q_palm_' + w]:.3g}", config.render_size,
                                       R_world_object=R_world_object_for_palm(g, w == "up"))
                  for w in ("up", "down")]
-        figures.montage(paths, out / "fig27_palm.png", 2, f"{pick['query']}, #{pick['rank']} {pick['pose']}: "
+        figs.montage(paths, out / "fig27_palm.png", 2, f"{pick['query']}, #{pick['rank']} {pick['pose']}: "
                         "the same grasp palm up / palm down")
         R.figures["palm"] = "fig27_palm.png"
         R.results["palm"]["figure_example"] = pick
@@ -376,9 +375,9 @@ def run_experiments(
         if example["sibling"] is not None:
             g1 = next(g for g in run.grasps if g["rank"] == example["sibling"]["rank"])
             pics.append((g1, f"{g1['pose']} Q={g1['quality']['Q']:.3g} ({'+'.join(digits_touching(g1))})"))
-        paths = [figures.render_grasp(run.result, g, out / "renders" / f"fig26_screened_{i}.png", cap,
+        paths = [figs.grasp(run.result, g, out / "renders" / f"fig26_screened_{i}.png", cap,
                                       config.render_size) for i, (g, cap) in enumerate(pics)]
-        figures.montage(paths, out / "fig26_screened.png", 2, f"{example['query']} ({example['mode']} mode): "
+        figs.montage(paths, out / "fig26_screened.png", 2, f"{example['query']} ({example['mode']} mode): "
                         "screened out by Q = 0 (left), same pose kept (right)")
         R.figures["screened"] = "fig26_screened.png"
     # the thumb's part (Fig. 26): ranked grasps with a thumb contact, re-evaluated without it
@@ -403,18 +402,18 @@ def run_experiments(
         g = next(x for x in run.grasps if x["rank"] == thumb_pick["rank"])
         g_no = {**g, "contacts": [{**c, "achieved": c["achieved"] and not c["name"].startswith("thumb")}
                                   for c in g["contacts"]]}
-        paths = [figures.render_grasp(run.result, g_no, out / "renders" / "fig26_thumb_0.png",
+        paths = [figs.grasp(run.result, g_no, out / "renders" / "fig26_thumb_0.png",
                                       f"{g['pose']} without thumb contacts Q=0", config.render_size),
-                 figures.render_grasp(run.result, g, out / "renders" / "fig26_thumb_1.png",
+                 figs.grasp(run.result, g, out / "renders" / "fig26_thumb_1.png",
                                       f"{g['pose']} with thumb Q={g['quality']['Q']:.3g}", config.render_size)]
-        figures.montage(paths, out / "fig26_thumb.png", 2,
+        figs.montage(paths, out / "fig26_thumb.png", 2,
                         f"{thumb_pick['query']}, #{thumb_pick['rank']} {thumb_pick['pose']}: "
                         "contacts on one side (left) vs an extra thumb contact (right)")
         R.figures["thumb"] = "fig26_thumb.png"
 
     # ------------------------------------------------------------ real meshes
     note("real meshes", 0.8)
-    real_results = _real_meshes(R, db, cols, params, can_render, note)
+    real_results = _real_meshes(R, db, cols, params, figs if can_render else None, note)
     if config.database is not None:
         from graspmatch.experiments.human import evaluate_human_database
 
@@ -429,6 +428,10 @@ def run_experiments(
         config.data_dir, config.quick, config.seed, jobs=config.jobs, synthesized=real_results
     )
 
+    note("renders", 0.95)
+    t_draw = time.perf_counter()
+    figs.draw(config.jobs)
+    R.timings["renders_s"] = time.perf_counter() - t_draw
     R.timings["total_s"] = time.perf_counter() - t_start
     note("report", 0.97)
     (out / "results.json").write_text(json.dumps(_jsonable(R.results), indent=1) + "\n")
@@ -511,10 +514,11 @@ def _matrix_outputs(R: ExperimentResults, name: str, M: MatchMatrix, stem_E: str
     }
 
 
-def _real_meshes(R: ExperimentResults, db: Database, cols: list[str], params: Params, can_render: bool,
-                 note: Progress) -> dict[tuple[str, str], Any]:
-    """The real-mesh section; returns its fast-mode syntheses by (mesh file, "fast") for the
-    MuJoCo section, when they are the calls it makes (the built-in database, its seed, 5 poses)."""
+def _real_meshes(R: ExperimentResults, db: Database, cols: list[str], params: Params,
+                 figs: figures.FigureQueue | None, note: Progress) -> dict[tuple[str, str], Any]:
+    """The real-mesh section (its renders queued in ``figs``, none when None); returns its
+    fast-mode syntheses by (mesh file, "fast") for the MuJoCo section, when they are the calls it
+    makes (the built-in database, its seed, 5 poses)."""
     cfg = R.config
     data = cfg.data_dir
     if data is None or not Path(data).is_dir():
@@ -546,18 +550,17 @@ def _real_meshes(R: ExperimentResults, db: Database, cols: list[str], params: Pa
                  "best_Q": run.best_Q(), "best_pose": top["pose"] if top else None,
                  "positive": len(run.grasps), "rejected": len(run.rejected), "error": run.error,
                  "best_of_kind_Q": max((g["quality"]["Q"] for g in run.grasps if g["pose"] in kinds), default=None)}
-        if can_render and top is not None:
+        if figs is not None and top is not None:
             stem = f"renders/real_{Path(f).stem}.png"
-            figures.render_grasp(run.result, top, R.out / stem,
-                                 f"{Path(f).stem}: {top['pose']} Q={top['quality']['Q']:.3g}",
-                                 cfg.render_size, R_world_object=o.R_world_object)
+            figs.grasp(run.result, top, R.out / stem, f"{Path(f).stem}: {top['pose']} Q={top['quality']['Q']:.3g}",
+                       cfg.render_size, R_world_object=o.R_world_object)
             entry["figure"] = stem
         grasps.append(entry)
     R.results["real"] = {"data_dir": str(data), "missing": missing, "grasps": grasps}
-    if can_render:
+    if figs is not None:
         paths = [R.out / g["figure"] for g in grasps if "figure" in g]
         if paths:
-            figures.montage(paths, R.out / "real_best.png", 4, "Best grasp per real mesh (fast mode)")
+            figs.montage(paths, R.out / "real_best.png", 4, "Best grasp per real mesh (fast mode)")
             R.figures["real_best"] = "real_best.png"
     if cfg.poses != 5:  # the MuJoCo section synthesises with synthesize's defaults (5 poses)
         return {}
