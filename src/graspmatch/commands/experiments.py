@@ -54,8 +54,8 @@ def experiments_cmd(
         typer.Option(
             "--jobs",
             min=0,
-            help="Worker processes for the independent queries (0: every core; 1: none). "
-            "The results do not depend on it.",
+            help="Worker processes for the independent queries and the grasp renders (0: every core; "
+            "1: none). The results and figures do not depend on it.",
         ),
     ] = 0,
 ) -> None:
