@@ -59,3 +59,35 @@ def curl(mcp: float, pip: float, dip: float):
         q[JOINT_INDEX[f"{f}_dip_flex"]] = dip
     q[JOINT_INDEX["thumb_cmc_abd"]] = -0.8
     return q
+
+
+def queue_three_renders(out: str | Path):  # type: ignore[no-untyped-def]
+    """A :class:`graspmatch.experiments.figures.FigureQueue` holding three renders of a hand
+    beside a cylinder (``out/r0.png`` .. ``r2.png``, the hand moved 1 cm between them) and their
+    montage (``out/montage.png``), not drawn yet.  Importable without making an OpenGL context
+    (the forked-drawing test runs it in a process that must have none)."""
+    import types
+
+    import numpy as np
+    import trimesh
+
+    from graspmatch.experiments.figures import FigureQueue
+    from graspmatch.hand.model import HandModel
+
+    hand = HandModel()
+    T = np.eye(4)
+    T[:3, 3] = [-0.05, 0.06, 0.0]
+    result = types.SimpleNamespace(hand=hand, mesh=trimesh.creation.cylinder(radius=0.035, height=0.12, sections=48))
+    fq = FigureQueue()
+    paths = []
+    for i, dy in enumerate((0.0, 0.01, 0.02)):
+        Ti = T.copy()
+        Ti[1, 3] += dy
+        g = {
+            "joint_angles": hand.angles_to_dict(hand.zero_pose()),
+            "T_object_hand": Ti.tolist(),
+            "contacts": [{"position": [0.035, 0.0, 0.01 * i], "achieved": True}],
+        }
+        paths.append(fq.grasp(result, g, Path(out) / f"r{i}.png", f"render {i}", (160, 120)))
+    fq.montage(paths, Path(out) / "montage.png", 2, "three renders")
+    return fq

@@ -371,30 +371,15 @@ def test_primitive_shape_without_mesh_file(grasps_file, tmp_path):
 
 
 _QUEUE_SCRIPT = r"""
-import sys, types
-import numpy as np, trimesh
-from graspmatch.experiments.figures import FigureQueue, render_backend
-from graspmatch.hand.model import HandModel
+import sys
+sys.path.insert(0, sys.argv[2])
+from helpers import queue_three_renders
+from graspmatch.experiments.figures import render_backend
 from graspmatch import render
 
-out = sys.argv[1]
 ok, why = render_backend()  # asked in a forked child: this process makes no context
 assert ok, why
-hand = HandModel()
-q = hand.zero_pose()
-T = np.eye(4)
-T[:3, 3] = [-0.05, 0.06, 0.0]
-result = types.SimpleNamespace(hand=hand, mesh=trimesh.creation.cylinder(radius=0.035, height=0.12, sections=48))
-fq = FigureQueue()
-paths = []
-for i, dy in enumerate((0.0, 0.01, 0.02)):
-    Ti = T.copy()
-    Ti[1, 3] += dy
-    g = {"joint_angles": hand.angles_to_dict(q), "T_object_hand": Ti.tolist(),
-         "contacts": [{"position": [0.035, 0.0, 0.01 * i], "achieved": True}]}
-    paths.append(fq.grasp(result, g, f"{out}/r{i}.png", f"render {i}", (160, 120)))
-fq.montage(paths, f"{out}/montage.png", 2, "three renders")
-written = fq.draw(jobs=2)
+written = queue_three_renders(sys.argv[1]).draw(jobs=2)
 assert [p.name for p in written] == ["r0.png", "r1.png", "r2.png", "montage.png"], written
 assert not render.context_made(), "the queue drew in this process"
 print("ok")
@@ -409,28 +394,19 @@ def test_figure_queue_draws_in_forked_workers_the_files_drawn_one_by_one(tmp_pat
     process holding a context would hang its forked renderers)."""
     import subprocess
     import sys
-    import types
+    from pathlib import Path
 
-    from graspmatch.experiments.figures import FigureQueue
+    from helpers import queue_three_renders
 
     a, b = tmp_path / "forked", tmp_path / "here"
     a.mkdir()
     b.mkdir()
-    res = subprocess.run([sys.executable, "-c", _QUEUE_SCRIPT, str(a)], capture_output=True, text=True, timeout=240)
+    tests_dir = str(Path(__file__).resolve().parent)
+    res = subprocess.run(
+        [sys.executable, "-c", _QUEUE_SCRIPT, str(a), tests_dir], capture_output=True, text=True, timeout=240
+    )
     assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr[-3000:]
-    hand = HandModel()
-    T = np.eye(4)
-    T[:3, 3] = [-0.05, 0.06, 0.0]
-    result = types.SimpleNamespace(hand=hand, mesh=trimesh.creation.cylinder(radius=0.035, height=0.12, sections=48))
-    fq = FigureQueue()
-    paths = []
-    for i, dy in enumerate((0.0, 0.01, 0.02)):
-        Ti = T.copy()
-        Ti[1, 3] += dy
-        g = {"joint_angles": hand.angles_to_dict(hand.zero_pose()), "T_object_hand": Ti.tolist(),
-             "contacts": [{"position": [0.035, 0.0, 0.01 * i], "achieved": True}]}
-        paths.append(fq.grasp(result, g, b / f"r{i}.png", f"render {i}", (160, 120)))
-    fq.montage(paths, b / "montage.png", 2, "three renders")
+    fq = queue_three_renders(b)
     assert not (b / "r0.png").exists()  # queued, not drawn yet
     fq.draw(jobs=2)
     for name in ("r0.png", "r1.png", "r2.png", "montage.png"):
