@@ -116,3 +116,29 @@ def test_cli_start_up_imports_no_heavy_module() -> None:
     code = f"import sys, graspmatch, graspmatch.cli; print([m for m in {heavy!r} if m in sys.modules])"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_the_command_process_runs_one_blas_thread_unless_told_otherwise() -> None:
+    """``python -m graspmatch`` (and the console script) set ``OPENBLAS_NUM_THREADS=1`` before
+    NumPy loads OpenBLAS, keep a value the user gave, and raise the collector's first threshold
+    (issue 11: the second BLAS thread only spins on the core a worker needs)."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import gc, os, sys; sys.argv = ['graspmatch', '--help']; import graspmatch.cli as c\n"
+        "c._process_settings()\n"
+        "import numpy\n"
+        "from threadpoolctl import threadpool_info\n"
+        "blas = [i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas']\n"
+        "print(os.environ['OPENBLAS_NUM_THREADS'], blas[0] if blas else None, gc.get_threshold()[0])"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True, timeout=300)
+    value, threads, threshold = got.stdout.split()
+    assert value == "1" and threshold == "10000"
+    assert threads in ("1", "None")  # None: a NumPy whose BLAS threadpoolctl does not see
+    env["OPENBLAS_NUM_THREADS"] = "2"
+    got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True, timeout=300)
+    assert got.stdout.split()[0] == "2"

@@ -1,5 +1,5 @@
 """``python -m graspmatch``: the same as the ``graspmatch`` command."""
 
-from graspmatch.cli import main
+from graspmatch.cli import entry
 
-main()
+entry()

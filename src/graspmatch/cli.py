@@ -7,6 +7,7 @@ on stderr with exit code 2; no traceback reaches the user.
 
 from __future__ import annotations
 
+import gc
 import importlib
 import sys
 
@@ -64,10 +65,40 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Run the command line on ``sys.argv`` and exit with its code."""
     import warnings
 
     from graspmatch._checks import run_app
 
     warnings.showwarning = _show_warning
     sys.exit(run_app(app))  # exit codes: graspmatch._checks.EXIT_CODES
+
+
+def entry() -> None:
+    """The ``graspmatch`` console script and ``python -m graspmatch``: :func:`main` in a process of
+    its own, with :func:`_process_settings` (which in-process callers of :func:`main`, such as the
+    tests, do not get)."""
+    _process_settings()
+    try:
+        main()
+    finally:
+        # the interpreter's last collection walks every object the run made (about 100k after
+        # a synthesis) to free what the process's exit frees anyway: 0.15-0.2 s of each run
+        gc.freeze()
+
+
+def _process_settings() -> None:
+    """Settings of a ``graspmatch`` process, made before NumPy is imported (issue 11).
+
+    * One OpenBLAS thread unless ``OPENBLAS_NUM_THREADS`` says otherwise: graspmatch's matrices
+      are small (3x3 to a few hundred rows) and its parallel work runs in forked processes
+      (``--jobs``); OpenBLAS's second thread only spins after each product, on the core a
+      worker needs (the mustard bottle's synthesize: 0.5-1.2 s less CPU, measured with the
+      setting below).
+    * The garbage collector's first generation collected every 10,000 allocations instead of
+      700: the imports alone (about 100k long-lived objects) triggered 230 collections.
+    """
+    import os
+
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    gc.set_threshold(10_000, 10, 10)
