@@ -269,6 +269,18 @@ def test_contact_check_equals_brute_force(coke) -> None:
     assert 5 < sum(want) < 55
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got_bounded, want)
+    # many candidates: the contacts are reordered by a sample's failures and times; any order
+    # and any sample give the same answer
+    import graspmatch.align.pruning as pruning
+
+    bound = DistanceBound.build(pts.points)
+    for sample, at_least in ((16, 10), (pruning.CONTACT_ORDER_SAMPLE, 0)):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(pruning, "CONTACT_ORDER_SAMPLE", sample)
+            mp.setattr(pruning, "CONTACT_ORDER_MIN_CANDIDATES", at_least)
+            for o in (order, np.arange(len(C)), rng.permutation(len(C))):
+                np.testing.assert_array_equal(_contact_check(tree, pts, C, Cn, Ts, FAST, o), want)
+                np.testing.assert_array_equal(_contact_check(tree, pts, C, Cn, Ts, FAST, o, bound), want)
 
 
 def test_distance_bound_is_a_lower_bound(coke) -> None:

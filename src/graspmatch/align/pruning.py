@@ -10,9 +10,10 @@ Pruning (Sec. III-C.2), vectorised over all candidates
     region still counts).  Both modes
     use this paper test (ours: fast mode keeps it too, so that a transform found by both modes is
     judged identically; it is also faster than the exact distance).  A voxel field of lower bounds
-    on that distance (:class:`DistanceBound`, built once per query) first drops, in one lookup
-    for all contacts, the candidates with a contact surely too far (lossless); then contacts are
-    tested one at a time with the tree over the surviving candidates (early rejection).
+    on that distance (:class:`DistanceBound`, built once per query) drops a contact surely too
+    far without a tree query (lossless).  Contacts are tested one at a time over the candidates
+    still alive (early rejection), those that failed most often on a small sample of the
+    candidates first (ours; the answer does not depend on the order).
 (b) *Collisions*: the 38 potential contact points of the posed hand
     (``hand.contact_positions(record.q)`` mapped by the new ``T_object_hand``) must not be deeper
     than ``max_penetration_m`` (1.5 cm) inside the object, by the exact signed distance
@@ -34,6 +35,7 @@ Pruning (Sec. III-C.2), vectorised over all candidates
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,6 +54,12 @@ from graspmatch.thinwall import Bounds, PierceCheck
 #: once it has at least this many axis points to test (ours: about 0.2 s of exact queries, what
 #: the grid of a 16k-face scan costs to build); a grid already built is always used.
 PIERCE_GRID_MIN_POINTS = 40_000
+
+#: The contact check orders the contacts by how often they fail on the first
+#: ``CONTACT_ORDER_SAMPLE`` candidates when it has more than ``CONTACT_ORDER_MIN_CANDIDATES``
+#: (ours; the answer is the same in any order).
+CONTACT_ORDER_SAMPLE = 128
+CONTACT_ORDER_MIN_CANDIDATES = 1024
 
 
 def _contact_check(
@@ -80,15 +88,36 @@ def _contact_check(
         lb = bound(np.swapaxes(Y, 1, 2))  # (n, m)
         alive = np.flatnonzero(np.all(lb <= tol, axis=1))
     cos_tol = math.cos(params.contact_normal_tol_rad)
-    for c in order:
-        if len(alive) == 0:
-            break
-        Ra = R[alive]
-        y = Ra @ C[c] + t[alive]
+
+    def passes(idx: IntArray, c: int) -> NDArray[np.bool_]:
+        """Whether contact ``c`` of the candidates ``idx`` is near the surface with a close normal."""
+        Ra = R[idx]
+        y = Ra @ C[c] + t[idx]
         dist, nn = tree.query(y, distance_upper_bound=tol)
         ok = np.isfinite(dist)
         ok[ok] = np.einsum("ij,ij->i", Ra[ok] @ Cn[c], points.normals[nn[ok]]) >= cos_tol
-        alive = alive[ok]
+        return ok
+
+    if len(alive) > CONTACT_ORDER_MIN_CANDIDATES:
+        # every contact must pass, so the order changes only how soon a candidate is dropped,
+        # never the answer: on a sample, each contact's failure rate p and its time per
+        # candidate c (tree queries differ 8x in cost from one part of the object to another),
+        # then the contacts by c / p, the order that minimises the expected time of independent
+        # tests (a pose whose fits pass all but one contact: 0.79 s -> 0.2 s on the YCB
+        # baseball's light-bulb pose)
+        sample = alive[:CONTACT_ORDER_SAMPLE]
+        rank = []
+        for c in order:
+            t0 = time.perf_counter()
+            ok = passes(sample, int(c))
+            cost = time.perf_counter() - t0
+            p = np.count_nonzero(~ok) / len(sample)
+            rank.append(cost / p if p > 0 else np.inf)
+        order = np.asarray(order)[np.argsort(rank, kind="stable")]
+    for c in order:
+        if len(alive) == 0:
+            break
+        alive = alive[passes(alive, int(c))]
     out = np.zeros(len(T), dtype=bool)
     out[alive] = True
     return out
