@@ -244,8 +244,10 @@ class DistanceGrid:
 
         The trilinear interpolation of :meth:`_bound_nodes` less / plus ``eps`` (the lower
         bound's convexity argument, from either side); +inf above where a cell has an outside
-        node off the band.  Outside the grid: the distance to its box plus ``pad`` from below,
-        +inf above.  Sound only on a closed mesh (:attr:`exact`).
+        node off the band, and where the lower bound exceeds ``eps`` (the point is outside: an
+        upper bound serves only to tell the sign near the surface).  Outside the grid: the
+        distance to its box plus ``pad`` from below, +inf above.  Sound only on a closed mesh
+        (:attr:`exact`).
         """
         P = np.asarray(P, dtype=float).reshape(-1, 3)
         lo_n, hi_n = self._bound_nodes()
@@ -258,26 +260,48 @@ class DistanceGrid:
             box = np.linalg.norm(np.maximum(np.maximum(self.lo - Q, Q - self.hi), 0.0), axis=1)
             lower[~inside] = box + self.pad
         if inside.any():
-            ui = u[inside]
+            rows = np.flatnonzero(inside)
+            ui = u[rows]
             i = np.minimum(ui.astype(np.int64), self.shape - 2)
             t = ui - i
             base = i @ self._strides
-            sx, sy, sz = self._strides
-            tx, ty, tz = t[:, 0:1], t[:, 1:2], t[:, 2:3]
-            offs = (0, sz, sy, sy + sz, sx, sx + sz, sx + sy, sx + sy + sz)
-            w = (
-                (1 - tx) * (1 - ty) * (1 - tz), (1 - tx) * (1 - ty) * tz, (1 - tx) * ty * (1 - tz),
-                (1 - tx) * ty * tz, tx * (1 - ty) * (1 - tz), tx * (1 - ty) * tz, tx * ty * (1 - tz), tx * ty * tz,
-            )  # fmt: skip
-            W = np.concatenate(w, axis=1)  # (m, 8)
-            idx = base[:, None] + np.asarray(offs)[None, :]
-            lower[inside] = np.einsum("ij,ij->i", W, lo_n[idx]) - self.eps
-            H = hi_n[idx]
-            fin = np.isfinite(H).all(axis=1)
-            up = np.full(len(base), np.inf)
-            up[fin] = np.einsum("ij,ij->i", W[fin], H[fin]) + self.eps
-            upper[inside] = up
+            low = self._trilinear(lo_n, base, t) - self.eps
+            lower[rows] = low
+            near = np.flatnonzero(low <= self.eps)
+            if len(near):
+                b, tn = base[near], t[near]
+                H = np.stack([hi_n[b + o] for o in self._corner_offsets], axis=1)  # (k, 8)
+                fin = np.flatnonzero(np.isfinite(H).all(axis=1))
+                upper[rows[near[fin]]] = self._trilinear_corners(H[fin], tn[fin]) + self.eps
         return lower, upper
+
+    @property
+    def _corner_offsets(self) -> tuple[int, ...]:
+        """Flat offsets of a cell's eight corners from its first, in the order (x, y, z) bits."""
+        sx, sy, sz = (int(v) for v in self._strides)
+        return (0, sz, sy, sy + sz, sx, sx + sz, sx + sy, sx + sy + sz)
+
+    def _trilinear(self, values: FloatArray, base: np.ndarray, t: FloatArray) -> FloatArray:
+        """Trilinear interpolation of flat node ``values`` in the cells starting at ``base``
+        (n,), at the cell coordinates ``t`` (n, 3)."""
+        return self._lerp8([values[base + o] for o in self._corner_offsets], t)
+
+    @staticmethod
+    def _trilinear_corners(V: FloatArray, t: FloatArray) -> FloatArray:
+        """Trilinear interpolation of the corner values ``V`` (n, 8) (order of
+        :attr:`_corner_offsets`) at cell coordinates ``t`` (n, 3)."""
+        return DistanceGrid._lerp8([V[:, k] for k in range(8)], t)
+
+    @staticmethod
+    def _lerp8(v: list[FloatArray], t: FloatArray) -> FloatArray:
+        tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
+        c00 = v[0] + (v[1] - v[0]) * tz
+        c01 = v[2] + (v[3] - v[2]) * tz
+        c10 = v[4] + (v[5] - v[4]) * tz
+        c11 = v[6] + (v[7] - v[6]) * tz
+        c0 = c00 + (c01 - c00) * ty
+        c1 = c10 + (c11 - c10) * ty
+        return c0 + (c1 - c0) * tx
 
     def far_lower_bound(self, P: FloatArray, coarse: bool = False) -> FloatArray:
         """A lower bound of the signed distance at points (n, 3) from the object's k-DOP [m]:
