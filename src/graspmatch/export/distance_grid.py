@@ -242,8 +242,9 @@ class DistanceGrid:
     def bounds(self, P: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Lower and upper bounds (n,), (n,) of the signed distance at points (n, 3) [m].
 
-        The trilinear interpolation of :meth:`_bound_nodes` less / plus ``eps`` (the lower
-        bound's convexity argument, from either side); +inf above where a cell has an outside
+        The trilinear interpolation of :meth:`_bound_nodes` less / plus its error bound at the
+        point, ``h sqrt(sum_k t_k (1 - t_k))`` (at most ``eps``; the lower bound's convexity
+        argument, from either side); +inf above where a cell has an outside
         node off the band, and where the lower bound exceeds ``eps`` (the point is outside: an
         upper bound serves only to tell the sign near the surface).  Outside the grid: the
         distance to its box plus ``pad`` from below, +inf above.  Sound only on a closed mesh
@@ -265,14 +266,17 @@ class DistanceGrid:
             i = np.minimum(ui.astype(np.int64), self.shape - 2)
             t = ui - i
             base = i @ self._strides
-            low = self._trilinear(lo_n, base, t) - self.eps
+            # the interpolation's error at p: at most h sqrt(sum_k t_k (1 - t_k)) (module
+            # docstring), eps at a cell's centre and less elsewhere
+            err = self.h * np.sqrt(np.einsum("ij,ij->i", t, 1.0 - t))
+            low = self._trilinear(lo_n, base, t) - err
             lower[rows] = low
             near = np.flatnonzero(low <= self.eps)
             if len(near):
                 b, tn = base[near], t[near]
                 H = np.stack([hi_n[b + o] for o in self._corner_offsets], axis=1)  # (k, 8)
                 fin = np.flatnonzero(np.isfinite(H).all(axis=1))
-                upper[rows[near[fin]]] = self._trilinear_corners(H[fin], tn[fin]) + self.eps
+                upper[rows[near[fin]]] = self._trilinear_corners(H[fin], tn[fin]) + err[near[fin]]
         return lower, upper
 
     @property
