@@ -93,8 +93,8 @@ def _process_settings() -> None:
     * One OpenBLAS thread unless ``OPENBLAS_NUM_THREADS`` says otherwise: graspmatch's matrices
       are small (3x3 to a few hundred rows) and its parallel work runs in forked processes
       (``--jobs``); OpenBLAS's second thread only spins after each product, on the core a
-      worker needs (the mustard bottle's synthesize: 0.5-1.2 s less CPU, measured with the
-      setting below).
+      worker needs (the mustard bottle's synthesize used 0.4 s less CPU with this alone, 0.7-1.2 s
+      with both settings here and the exit's).
     * The garbage collector's first generation collected every 10,000 allocations instead of
       700: the imports alone (about 100k long-lived objects) triggered 230 collections.
     """

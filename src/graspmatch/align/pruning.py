@@ -12,8 +12,8 @@ Pruning (Sec. III-C.2), vectorised over all candidates
     judged identically; it is also faster than the exact distance).  A voxel field of lower bounds
     on that distance (:class:`DistanceBound`, built once per query) drops a contact surely too
     far without a tree query (lossless).  Contacts are tested one at a time over the candidates
-    still alive (early rejection), those that failed most often on a small sample of the
-    candidates first (ours; the answer does not depend on the order).
+    still alive (early rejection), in the order a small sample of the candidates says drops them
+    soonest (failure rate against time; ours: the answer does not depend on the order).
 (b) *Collisions*: the 38 potential contact points of the posed hand
     (``hand.contact_positions(record.q)`` mapped by the new ``T_object_hand``) must not be deeper
     than ``max_penetration_m`` (1.5 cm) inside the object, by the exact signed distance
@@ -55,9 +55,9 @@ from graspmatch.thinwall import Bounds, PierceCheck
 #: the grid of a 16k-face scan costs to build); a grid already built is always used.
 PIERCE_GRID_MIN_POINTS = 40_000
 
-#: The contact check orders the contacts by how often they fail on the first
-#: ``CONTACT_ORDER_SAMPLE`` candidates when it has more than ``CONTACT_ORDER_MIN_CANDIDATES``
-#: (ours; the answer is the same in any order).
+#: The contact check orders the contacts by their failure rate against their time on the first
+#: ``CONTACT_ORDER_SAMPLE`` candidates when more than ``CONTACT_ORDER_MIN_CANDIDATES`` reach the
+#: tree (ours; the answer is the same in any order).
 CONTACT_ORDER_SAMPLE = 128
 CONTACT_ORDER_MIN_CANDIDATES = 1024
 
@@ -76,7 +76,8 @@ def _contact_check(
 
     C, Cn: (m, 3) contacts and normals (database frame); T: (n, 4, 4) fits.  With ``bound``,
     candidates with a contact surely too far are dropped first (one lookup for all contacts);
-    then contacts are tested in ``order`` with the tree over the candidates still alive.
+    then contacts are tested with the tree over the candidates still alive, in ``order`` or, for
+    many candidates, in the order a sample says drops them soonest.
     """
     R, t = T[:, :3, :3], T[:, :3, 3]
     tol = params.contact_distance_tol_m

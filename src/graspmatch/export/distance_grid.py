@@ -19,10 +19,12 @@ The trilinear interpolation ``I(p)`` of a 1-Lipschitz field whose node values ar
 within ``h sqrt(3) / 2`` (:attr:`DistanceGrid.eps`) of the field, from below: the weights are a
 convex combination and the weighted mean distance from ``p`` to the cell's corners is at most
 ``sqrt(sum w_i |p - c_i|^2) = h sqrt(sum_k t_k (1 - t_k)) <= h sqrt(3) / 2``.  So
-``I(p) - eps <= d(p)`` everywhere in the grid (:meth:`DistanceGrid.lower_bound`), and outside the
-grid ``d(p) >= pad``.  :meth:`DistanceGrid.exact_minimum` turns the bounds into the *exact*
-smallest signed distance of a point set, querying the object only at the points whose bound
-could undercut the smallest value found (branch and bound).
+``I(p) - eps <= d(p)`` everywhere in the grid (:meth:`DistanceGrid.lower_bound`; the pruning and
+refinement bounds of :meth:`DistanceGrid.bounds` subtract the point's own
+``h sqrt(sum_k t_k (1 - t_k))``), and outside the grid ``d(p) >= pad``.
+:meth:`DistanceGrid.exact_minimum` turns the bounds into the *exact* smallest signed distance of a
+point set, querying the object only at the points whose bound could undercut the smallest value
+found (branch and bound).
 
 Far from the object the grid says nothing useful; :meth:`DistanceGrid.far_lower_bound` bounds the
 distance from below by the object's k-DOP (:data:`N_KDOP_DIRECTIONS` support planes): the object
@@ -298,6 +300,7 @@ class DistanceGrid:
 
     @staticmethod
     def _lerp8(v: list[FloatArray], t: FloatArray) -> FloatArray:
+        """Trilinear interpolation of eight corner value arrays (n,) each, by lerps along z, y, x."""
         tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
         c00 = v[0] + (v[1] - v[0]) * tz
         c01 = v[2] + (v[3] - v[2]) * tz
