@@ -131,14 +131,14 @@ def test_the_command_process_runs_one_blas_thread_unless_told_otherwise() -> Non
         "c._process_settings()\n"
         "import numpy\n"
         "from threadpoolctl import threadpool_info\n"
-        "blas = [i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas']\n"
+        "blas = [i['num_threads'] for i in threadpool_info() if i.get('internal_api') == 'openblas']\n"
         "print(os.environ['OPENBLAS_NUM_THREADS'], blas[0] if blas else None, gc.get_threshold()[0])"
     )
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
     got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True, timeout=300)
     value, threads, threshold = got.stdout.split()
     assert value == "1" and threshold == "10000"
-    assert threads in ("1", "None")  # None: a NumPy whose BLAS threadpoolctl does not see
+    assert threads in ("1", "None")  # None: a NumPy built on another BLAS (MKL, Accelerate)
     env["OPENBLAS_NUM_THREADS"] = "2"
     got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True, timeout=300)
     assert got.stdout.split()[0] == "2"

@@ -185,23 +185,20 @@ class DistanceGrid:
         """Trilinear interpolation of the node values at points (n, 3), and whether each point
         lies in the grid (points outside get ``pad``)."""
         P = np.asarray(P, dtype=float).reshape(-1, 3)
+        inside, base, t = self._cells(P)
+        out = np.full(len(P), self.pad)
+        if len(base):
+            out[inside] = self._trilinear(self._flat, base, t)
+        return out, inside
+
+    def _cells(self, P: FloatArray) -> tuple[np.ndarray, np.ndarray, FloatArray]:
+        """For points (n, 3): whether each lies in the grid (n,), and for those, the flat index
+        of their cell's first node (k,) and their coordinates in the cell (k, 3)."""
         u = (P - self.lo) * (1.0 / self.h)
         inside = np.all((u >= 0.0) & (u <= self.shape - 1), axis=1)
-        out = np.full(len(P), self.pad)
-        if inside.any():
-            ui = u[inside]
-            i = np.minimum(ui.astype(np.int64), self.shape - 2)
-            t = ui - i
-            base = i @ self._strides
-            sx, sy, sz = self._strides
-            g = self._flat
-            tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
-            c00 = g[base] * (1 - tz) + g[base + sz] * tz
-            c01 = g[base + sy] * (1 - tz) + g[base + sy + sz] * tz
-            c10 = g[base + sx] * (1 - tz) + g[base + sx + sz] * tz
-            c11 = g[base + sx + sy] * (1 - tz) + g[base + sx + sy + sz] * tz
-            out[inside] = (c00 * (1 - ty) + c01 * ty) * (1 - tx) + (c10 * (1 - ty) + c11 * ty) * tx
-        return out, inside
+        ui = u[inside]
+        i = np.minimum(ui.astype(np.int64), self.shape - 2)
+        return inside, i @ self._strides, ui - i
 
     def estimate(self, P: FloatArray) -> FloatArray:
         """The interpolated signed distance at points (n, 3) [m] (``pad`` outside the grid):
@@ -254,20 +251,15 @@ class DistanceGrid:
         """
         P = np.asarray(P, dtype=float).reshape(-1, 3)
         lo_n, hi_n = self._bound_nodes()
-        u = (P - self.lo) * (1.0 / self.h)
-        inside = np.all((u >= 0.0) & (u <= self.shape - 1), axis=1)
+        inside, base, t = self._cells(P)
         lower = np.empty(len(P))
         upper = np.full(len(P), np.inf)
         if not inside.all():
             Q = P[~inside]
             box = np.linalg.norm(np.maximum(np.maximum(self.lo - Q, Q - self.hi), 0.0), axis=1)
             lower[~inside] = box + self.pad
-        if inside.any():
+        if len(base):
             rows = np.flatnonzero(inside)
-            ui = u[rows]
-            i = np.minimum(ui.astype(np.int64), self.shape - 2)
-            t = ui - i
-            base = i @ self._strides
             # the interpolation's error at p: at most h sqrt(sum_k t_k (1 - t_k)) (module
             # docstring), eps at a cell's centre and less elsewhere
             err = self.h * np.sqrt(np.einsum("ij,ij->i", t, 1.0 - t))
@@ -276,9 +268,9 @@ class DistanceGrid:
             near = np.flatnonzero(low <= self.eps)
             if len(near):
                 b, tn = base[near], t[near]
-                H = np.stack([hi_n[b + o] for o in self._corner_offsets], axis=1)  # (k, 8)
-                fin = np.flatnonzero(np.isfinite(H).all(axis=1))
-                upper[rows[near[fin]]] = self._trilinear_corners(H[fin], tn[fin]) + err[near[fin]]
+                H = [hi_n[b + o] for o in self._corner_offsets]
+                fin = np.flatnonzero(np.isfinite(np.stack(H, axis=1)).all(axis=1))
+                upper[rows[near[fin]]] = self._lerp8([h[fin] for h in H], tn[fin]) + err[near[fin]]
         return lower, upper
 
     @property
@@ -293,22 +285,15 @@ class DistanceGrid:
         return self._lerp8([values[base + o] for o in self._corner_offsets], t)
 
     @staticmethod
-    def _trilinear_corners(V: FloatArray, t: FloatArray) -> FloatArray:
-        """Trilinear interpolation of the corner values ``V`` (n, 8) (order of
-        :attr:`_corner_offsets`) at cell coordinates ``t`` (n, 3)."""
-        return DistanceGrid._lerp8([V[:, k] for k in range(8)], t)
-
-    @staticmethod
     def _lerp8(v: list[FloatArray], t: FloatArray) -> FloatArray:
-        """Trilinear interpolation of eight corner value arrays (n,) each, by lerps along z, y, x."""
+        """Trilinear interpolation of eight corner value arrays (n,) each (the order of
+        :attr:`_corner_offsets`) at cell coordinates ``t`` (n, 3): along z, then y, then x."""
         tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
-        c00 = v[0] + (v[1] - v[0]) * tz
-        c01 = v[2] + (v[3] - v[2]) * tz
-        c10 = v[4] + (v[5] - v[4]) * tz
-        c11 = v[6] + (v[7] - v[6]) * tz
-        c0 = c00 + (c01 - c00) * ty
-        c1 = c10 + (c11 - c10) * ty
-        return c0 + (c1 - c0) * tx
+        c00 = v[0] * (1 - tz) + v[1] * tz
+        c01 = v[2] * (1 - tz) + v[3] * tz
+        c10 = v[4] * (1 - tz) + v[5] * tz
+        c11 = v[6] * (1 - tz) + v[7] * tz
+        return (c00 * (1 - ty) + c01 * ty) * (1 - tx) + (c10 * (1 - ty) + c11 * ty) * tx
 
     def far_lower_bound(self, P: FloatArray, coarse: bool = False) -> FloatArray:
         """A lower bound of the signed distance at points (n, 3) from the object's k-DOP [m]:
