@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import os
+import time
+
 import numpy as np
 
+from graspmatch._parallel import IdleCores
 from graspmatch.align.keyed import keyed_order, keyed_uniform
 from graspmatch.pipeline import resolve_jobs, synthesize
 
@@ -35,6 +40,68 @@ def test_jobs_do_not_change_the_result():
     assert [g.model_dump() for g in a.grasps] == [g.model_dump() for g in b.grasps]
     assert [g.model_dump() for g in a.rejected] == [g.model_dump() for g in b.rejected]
     assert resolve_jobs(None) >= 1 and resolve_jobs(3) == 3
+
+
+def test_split_pruning_rounds_do_not_change_the_result(monkeypatch):
+    """Pruning rounds cut into chunks (shared with a helper process while a core is idle) keep
+    the same alignments in the same order: the result equals one process's, unsplit."""
+    import graspmatch.align.pruning as pruning
+
+    a = synthesize("builtin:spray_bottle", poses=3, jobs=1)
+    monkeypatch.setattr(pruning, "SPLIT_MIN_CANDIDATES", 64)  # the forked workers inherit these
+    monkeypatch.setattr(pruning, "SPLIT_CHUNK", 40)
+    b = synthesize("builtin:spray_bottle", poses=3, jobs=2)
+    assert a.candidates == b.candidates
+    assert [g.model_dump() for g in a.grasps] == [g.model_dump() for g in b.grasps]
+
+
+_CORES: IdleCores | None = None  # made before the test's pool forks
+
+
+def _slow_chunk(k: int) -> tuple[int, int]:
+    time.sleep(0.05)
+    return k, os.getpid()
+
+
+def _map_as_a_pool_task(n: int) -> tuple[int, list[tuple[int, int]], int]:
+    assert _CORES is not None
+    with _CORES.working():
+        return os.getpid(), _CORES.map(_slow_chunk, n), _CORES.busy
+
+
+def _map_with_a_failing_helper(n: int) -> tuple[list[int], int]:
+    assert _CORES is not None
+    me = os.getpid()
+
+    def chunk(k: int) -> int:
+        if os.getpid() != me:
+            raise RuntimeError("the helper fails")
+        time.sleep(0.01)
+        return 10 * k
+
+    with _CORES.working():
+        return _CORES.map(chunk, n), _CORES.busy
+
+
+def test_idle_cores_share_chunks_with_a_helper_in_order():
+    """A pool worker with an idle core beside it forks a helper: the chunks come back in order,
+    some computed by the helper, and the busy count is the worker's own again afterwards; with
+    no idle core it computes every chunk itself; a failing helper's chunks are computed by the
+    worker."""
+    global _CORES
+    for n_cores, helped in ((2, True), (1, False)):
+        _CORES = IdleCores(n_cores)
+        with mp.get_context("fork").Pool(1) as pool:
+            worker, out, busy = pool.apply(_map_as_a_pool_task, (10,))
+        assert [k for k, _ in out] == list(range(10))
+        pids = {p for _, p in out}
+        assert worker in pids and (len(pids) == 2) == helped, (n_cores, pids)
+        assert busy == 1 and _CORES.busy == 0
+    _CORES = IdleCores(2)
+    with mp.get_context("fork").Pool(1) as pool:
+        values, busy = pool.apply(_map_with_a_failing_helper, (6,))
+    assert values == [0, 10, 20, 30, 40, 50] and busy == 1
+    _CORES = None
 
 
 # --------------------------------------------------------------------------- lossless collision check

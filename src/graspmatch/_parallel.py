@@ -47,3 +47,107 @@ def resolve_jobs(jobs: int | None) -> int:
     if jobs < 0:
         raise OptionError(f"--jobs must be 0 (all cores) or a positive number, got {jobs}")
     return int(jobs)
+
+
+class IdleCores:
+    """The busy processes of a forked pool, counted in shared memory, so that a worker with a
+    long task that splits into independent chunks can give some of them to a helper process it
+    forks while one of the pool's cores is idle (:meth:`map`).
+
+    Made in the pool's parent before the pool forks (the workers inherit it); each pool task
+    runs inside :meth:`working`.  A synthesis whose first poses include one long alignment (a
+    ball's own pose on a ball: one pruning round of 15k candidates, 3 s) otherwise keeps one
+    core busy while the other waits for it.
+    """
+
+    def __init__(self, n_cores: int) -> None:
+        import multiprocessing as mp
+
+        self.n_cores = int(n_cores)
+        self._busy = mp.get_context("fork").Value("i", 0)
+
+    @property
+    def busy(self) -> int:
+        """Processes counted as working now (pool tasks and helpers)."""
+        return int(self._busy.value)
+
+    def _add(self, k: int) -> None:
+        with self._busy.get_lock():
+            self._busy.value += k
+
+    @contextmanager
+    def working(self) -> Iterator[None]:
+        """Count this process as busy while the block runs (a pool task)."""
+        self._add(1)
+        try:
+            yield
+        finally:
+            self._add(-1)
+
+    def _claim(self) -> bool:
+        """Count one more busy process if a core is idle; whether it was."""
+        with self._busy.get_lock():
+            if self._busy.value >= self.n_cores:
+                return False
+            self._busy.value += 1
+            return True
+
+    def map(self, fn: Any, n: int) -> list[Any]:
+        """``[fn(0), ..., fn(n - 1)]``: this process takes the chunks in turn, and before each
+        one, while a core is idle and at least two chunks are left, forks a helper that takes
+        chunks from the same counter and sends its results back when the counter runs out.
+
+        ``fn(k)`` must depend on ``k`` alone (not on what ran before it in this process), so
+        the list is the same whoever computed each chunk; a chunk whose helper failed is computed
+        here.  Helpers are forked only from a single-threaded process (a pool worker).
+        """
+        import multiprocessing as mp
+        import os
+        import pickle
+        import threading
+
+        nxt = mp.get_context("fork").Value("i", 0)
+
+        def take() -> int:
+            with nxt.get_lock():
+                k = int(nxt.value)
+                nxt.value = k + 1
+            return k
+
+        results: dict[int, Any] = {}
+        helpers: list[tuple[int, int]] = []  # (pid, read end of its pipe)
+        try:
+            while True:
+                if n - int(nxt.value) >= 2 and threading.active_count() == 1 and self._claim():
+                    r, w = os.pipe()
+                    pid = os.fork()
+                    if pid == 0:  # the helper: chunks until none are left, then its results
+                        code = 1
+                        try:
+                            os.close(r)
+                            mine = {}
+                            while (k := take()) < n:
+                                mine[k] = fn(k)
+                            with os.fdopen(w, "wb") as f:
+                                pickle.dump(mine, f, protocol=pickle.HIGHEST_PROTOCOL)
+                            code = 0
+                        finally:
+                            self._add(-1)
+                            os._exit(code)
+                    os.close(w)
+                    helpers.append((pid, r))
+                k = take()
+                if k >= n:
+                    break
+                results[k] = fn(k)
+        finally:
+            for pid, r in helpers:
+                try:
+                    with os.fdopen(r, "rb") as f:
+                        results.update(pickle.load(f))
+                except Exception:  # the helper failed: its chunks are computed below
+                    pass
+                _, status = os.waitpid(pid, 0)
+                if os.WIFSIGNALED(status):  # killed before it could uncount itself
+                    self._add(-1)
+        return [results[k] if k in results else fn(k) for k in range(n)]

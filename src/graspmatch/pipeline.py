@@ -21,7 +21,7 @@ from typing import Any, cast
 import numpy as np
 import trimesh
 
-from graspmatch._parallel import forkable, forked_pool, resolve_jobs
+from graspmatch._parallel import IdleCores, forkable, forked_pool, resolve_jobs
 from graspmatch._version import __version__
 from graspmatch.database.store import Database, load_database
 from graspmatch.errors import NoGraspError, OptionError
@@ -151,7 +151,9 @@ def synthesize(
             alignment, clustering and choice of representatives, then each of its clusters'
             refinement and quality, depend only on the query, the pose and the cluster, so the
             result is the same for any number of jobs; the stage seconds (align, cluster, refine,
-            quality) are then each stage's share of the parallel wall time.
+            quality) are then each stage's share of the parallel wall time.  A worker whose pose
+            has a large pruning round shares it, in chunks, with a helper process while a core is
+            idle (:class:`graspmatch._parallel.IdleCores`; the same alignments in the same order).
         fallback: False turns off the coverage fallback of :mod:`graspmatch.fallback` (smaller
             alignment triangles and relaxation steps when no grasp is sound; fast mode only) and
             the further poses of :mod:`graspmatch.ranking` (``Params.min_ranked``).
@@ -502,6 +504,7 @@ class _PoseContext:
 
 
 _CTX: _PoseContext | None = None  # the context the forked workers inherit
+_CORES: IdleCores | None = None  # and the pool's busy count (a long pruning round shares idle cores)
 
 
 @dataclass(eq=False)
@@ -520,8 +523,9 @@ class _PosePlan:
 
 
 def _pose_work(att: Any) -> _PosePlan:
-    assert _CTX is not None
-    return _plan_pose(_CTX, att)
+    assert _CTX is not None and _CORES is not None
+    with _CORES.working():
+        return _plan_pose(_CTX, att, _CORES)
 
 
 def _indexed_pose_work(item: tuple[int, Any]) -> tuple[int, _PosePlan]:
@@ -529,8 +533,9 @@ def _indexed_pose_work(item: tuple[int, Any]) -> tuple[int, _PosePlan]:
 
 
 def _cluster_work(task: tuple[_PosePlan, int]) -> tuple[Grasp, float, float]:
-    assert _CTX is not None
-    return _cluster_grasp(_CTX, *task)
+    assert _CTX is not None and _CORES is not None
+    with _CORES.working():
+        return _cluster_grasp(_CTX, *task)
 
 
 class _PoseRunner:
@@ -549,16 +554,16 @@ class _PoseRunner:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        global _CTX
+        global _CTX, _CORES
         if self._stack is not None:
             self._stack.close()
             self._stack = None
             self._pool = None
-            _CTX = None
+            _CTX, _CORES = None, None
 
     def _forked(self) -> Any:
         """The pool, forked on first use (after the shared structures are built)."""
-        global _CTX
+        global _CTX, _CORES
         if self._pool is None:
             ctx = self.ctx
             ctx.obj.signed_distance(np.zeros((1, 3)))  # build the distance tree once, before forking
@@ -568,7 +573,7 @@ class _PoseRunner:
                 from graspmatch.export.distance_grid import distance_grid
 
                 distance_grid(ctx.obj)
-            _CTX = ctx
+            _CTX, _CORES = ctx, IdleCores(self.n_jobs)
             self._stack = ExitStack()
             self._pool = self._stack.enter_context(forked_pool(self.n_jobs))
         return self._pool
@@ -605,15 +610,18 @@ def _pose_grasps(ctx: _PoseContext, att: Any) -> tuple[dict[str, Any], list[Gras
     return _assemble(plan, [_cluster_grasp(ctx, plan, ci) for ci in range(len(plan.starts))])
 
 
-def _plan_pose(ctx: _PoseContext, att: Any) -> _PosePlan:
-    """Align, prune and cluster one attempt, and choose each cluster's alignments to refine."""
+def _plan_pose(ctx: _PoseContext, att: Any, cores: IdleCores | None = None) -> _PosePlan:
+    """Align, prune and cluster one attempt, and choose each cluster's alignments to refine
+    (``cores``: in a pool worker, the pool's idle-core count, for a long pruning round)."""
     from graspmatch.align import align_pose
     from graspmatch.cluster import cluster_rotations
 
     obj, query, params, hand, index, seed = ctx.obj, ctx.query, ctx.params, ctx.hand, ctx.index, ctx.seed
     score, rec, p_att = att.score, att.record, att.params  # p_att: this attempt's tolerances
     t = time.perf_counter()
-    al = align_pose(rec, obj, query.points, query.features, p_att, hand=hand, surface=query.surface, index=index)
+    al = align_pose(
+        rec, obj, query.points, query.features, p_att, hand=hand, surface=query.surface, index=index, cores=cores
+    )
     seconds = {"align": time.perf_counter() - t, "cluster": 0.0, "refine": 0.0, "quality": 0.0}
     entry = {
         "pose": score.pose,

@@ -8,6 +8,7 @@ from functools import cached_property
 
 import numpy as np
 
+from graspmatch._parallel import IdleCores
 from graspmatch.align.descriptors import FloatArray, IntArray, pose_triangle
 from graspmatch.align.fast_search import _fast_rounds, _shuffled, _TriangleSearch
 from graspmatch.align.index import PointIndex, index_points
@@ -153,6 +154,7 @@ def align_pose(
     max_hubs: int | None = None,
     surface: OrientedPoints | None = None,
     index: PointIndex | None = None,
+    cores: IdleCores | None = None,
 ) -> AlignmentResult:
     """Align a database pose to a query object and prune the poor alignments (Sec. III-C.1-2).
 
@@ -175,6 +177,8 @@ def align_pose(
             a region (default ``points``); ignored when ``index`` is given (it holds its own).
         index: :func:`index_points` of ``points`` (built here when None; pass it to share
             the KD-tree, the grid and the bounds between the poses of one query).
+        cores: a forked pool's idle-core count, in one of its workers: a large pruning round
+            is then shared with a helper process while a core is idle (the same result).
 
     Returns:
         The valid alignments and the number of candidates after each stage.
@@ -201,7 +205,7 @@ def align_pose(
         n_features = len(features)
 
     # --- Sec. III-C.1: matching triangles, then Sec. III-C.2: pruning
-    prune = _Pruner(record, obj, index, tri, hand, params)
+    prune = _Pruner(record, obj, index, tri, hand, params, cores)
     if params.search == "paper":
         assert features is not None
         matches, n_tested = match_paper(points, features, tri, params)

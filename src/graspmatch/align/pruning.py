@@ -30,6 +30,11 @@ Pruning (Sec. III-C.2), vectorised over all candidates
     ``Params.link_collision`` (fast mode, ours), no link of the hand may pass through a part of
     the object (:class:`graspmatch.thinwall.PierceCheck`): points alone miss a 2 mm wall; with
     ``Params.pierce_thin_only`` (fast mode) only parts thinner than the link's diameter count.
+
+Each candidate is pruned on its own, so a large round can be cut into chunks: in a synthesis's
+pose worker, a round of :data:`SPLIT_MIN_CANDIDATES` or more is shared with a helper process
+while one of the pool's cores is idle (:class:`graspmatch._parallel.IdleCores`; ours).  On the
+YCB baseball, the baseball pose's one round of 9,321 candidates took 1.5-1.8 s alone.
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from graspmatch._parallel import IdleCores
 from graspmatch.align.descriptors import FloatArray, IntArray, PoseTriangle, fit_triangles
 from graspmatch.align.index import DistanceBound, PointIndex
 from graspmatch.database.record import GraspRecord
@@ -60,6 +66,12 @@ PIERCE_GRID_MIN_POINTS = 40_000
 #: tree (ours; the answer is the same in any order).
 CONTACT_ORDER_SAMPLE = 128
 CONTACT_ORDER_MIN_CANDIDATES = 1024
+
+#: With idle cores to use (:class:`graspmatch._parallel.IdleCores`), a pruning round of at least
+#: ``SPLIT_MIN_CANDIDATES`` candidates is cut into chunks of about ``SPLIT_CHUNK`` (ours: each
+#: candidate is pruned on its own, so the kept ones are the same, in the same order).
+SPLIT_MIN_CANDIDATES = 4096
+SPLIT_CHUNK = 1024
 
 
 def _contact_check(
@@ -203,8 +215,10 @@ class _Pruner:
         tri: PoseTriangle,
         hand: HandModel,
         params: Params,
+        cores: IdleCores | None = None,
     ) -> None:
         self.record, self.obj, self.index, self.tri, self.params = record, obj, index, tri, params
+        self.cores = cores
         self.C, self.Cn = record.contact_positions, record.contact_normals
         m = len(self.C)
         # the triangle's own contacts nearly always pass: test the others first
@@ -229,7 +243,18 @@ class _Pruner:
 
     def __call__(self, cand: IntArray) -> _Kept:
         """(T_fit, cand, n after the contact check) of the candidates (k, 3) that pass both
-        checks."""
+        checks; in chunks shared with a helper process while a core is idle (``cores``)."""
+        if self.cores is None or len(cand) < SPLIT_MIN_CANDIDATES:
+            return self._prune(cand)
+        cuts = np.linspace(0, len(cand), len(cand) // SPLIT_CHUNK + 1).round().astype(np.int64)
+        parts = self.cores.map(lambda k: self._prune(cand[cuts[k] : cuts[k + 1]]), len(cuts) - 1)
+        return (
+            np.concatenate([k[0] for k in parts]),
+            np.concatenate([k[1] for k in parts]),
+            sum(k[2] for k in parts),
+        )
+
+    def _prune(self, cand: IntArray) -> _Kept:
         z = np.zeros
         none: _Kept = (z((0, 4, 4)), z((0, 3), dtype=np.int64), 0)
         if len(cand) == 0:
