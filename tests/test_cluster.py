@@ -122,6 +122,28 @@ def test_recovers_three_planted_clusters(sigma: float) -> None:
         assert np.allclose(c.centers[j], X[members].mean(axis=0))
 
 
+def test_keyed_runs_mapped_in_any_order_give_the_same_clustering() -> None:
+    """With keyed draws each k's k-means runs depend on k alone, so a map that computes them in
+    another order (or in other processes) gives the very same clustering; the positional
+    generator's runs are never mapped."""
+    R, _ = _planted(4, [40, 120, 80, 60], 0.1, seed=2)
+    keys = (np.arange(len(R)) * 7 + 3,)
+    calls = []
+
+    def backwards(f, m):
+        calls.append(m)
+        return [r for _, r in sorted(((i, f(i)) for i in reversed(range(m))), key=lambda t: t[0])]
+
+    a = cluster_rotations(R, seed=5, keys=keys)
+    b = cluster_rotations(R, seed=5, keys=keys, map_runs=backwards)
+    assert calls == [Params().max_clusters + 1]
+    assert a.k == b.k == 4
+    for field in ("labels", "centers", "representatives", "kl_scores", "within_ss"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
+    cluster_rotations(R, seed=5, map_runs=backwards)  # positional: computed in order here
+    assert calls == [Params().max_clusters + 1]
+
+
 @pytest.mark.parametrize(("k", "sizes"), [(2, [150, 60]), (4, [40, 120, 80, 60]), (6, 50)])
 def test_krzanowski_lau_picks_the_planted_number(k: int, sizes: int | list[int]) -> None:
     R, truth = _planted(k, sizes, 0.1, seed=k)

@@ -43,13 +43,16 @@ def test_jobs_do_not_change_the_result():
 
 
 def test_split_pruning_rounds_do_not_change_the_result(monkeypatch):
-    """Pruning rounds cut into chunks (shared with a helper process while a core is idle) keep
-    the same alignments in the same order: the result equals one process's, unsplit."""
+    """Pruning rounds cut into chunks and the k-means runs of a pose's clustering (shared with
+    a helper process while a core is idle) keep the same alignments in the same order and the
+    same clusters: the result equals one process's, unsplit."""
     import graspmatch.align.pruning as pruning
+    import graspmatch.pipeline as pipeline
 
     a = synthesize("builtin:spray_bottle", poses=3, jobs=1)
     monkeypatch.setattr(pruning, "SPLIT_MIN_CANDIDATES", 64)  # the forked workers inherit these
     monkeypatch.setattr(pruning, "SPLIT_CHUNK", 40)
+    monkeypatch.setattr(pipeline, "SPLIT_CLUSTERING_MIN", 10)  # and the k-means runs of every k
     b = synthesize("builtin:spray_bottle", poses=3, jobs=2)
     assert a.candidates == b.candidates
     assert [g.model_dump() for g in a.grasps] == [g.model_dump() for g in b.grasps]

@@ -53,7 +53,9 @@ random cases; the split only sends a few extra representatives to refinement.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -380,6 +382,7 @@ def cluster_rotations(
     one_cluster_margin: float = 0.7,
     keys: tuple[NDArray[np.integer], ...] | None = None,
     among_partitions: bool = False,
+    map_runs: Callable[[Callable[[int], Any], int], list[Any]] | None = None,
 ) -> Clustering:
     """Cluster alignment rotations and pick one representative per cluster.
 
@@ -396,6 +399,10 @@ def cluster_rotations(
             ``np.random.default_rng(seed)`` (paper mode).
         among_partitions: Krzanowski-Lau chooses among the k that pass the one-cluster test
             (:func:`choose_k`; ``Params.kl_among_partitions``, fast mode).
+        map_runs: ``map_runs(f, m)`` computes ``[f(0), ..., f(m - 1)]``, e.g. in other processes
+            (:meth:`graspmatch._parallel.IdleCores.map`), for the k-means runs of every k; used
+            only with ``keys``, where each run's draws depend on its own k alone (with the
+            positional generator they follow one another).
 
     Returns:
         The :class:`Clustering`.
@@ -420,7 +427,10 @@ def cluster_rotations(
     rng = np.random.default_rng(seed)
     kmax = min(max_k, n - 1)
     draw = KeyedDraw(seed, keys) if keys is not None else None
-    runs = [kmeans(X, k, rng, n_init=n_init, draw=draw) for k in range(1, kmax + 2)]
+    if draw is not None and map_runs is not None:
+        runs = map_runs(lambda i: kmeans(X, i + 1, rng, n_init=n_init, draw=draw), kmax + 1)
+    else:
+        runs = [kmeans(X, k, rng, n_init=n_init, draw=draw) for k in range(1, kmax + 2)]
     W = np.minimum.accumulate(np.array([r[2] for r in runs]))
     kl = krzanowski_lau(W)
     k = choose_k(W, P_DIM, n, one_cluster_margin=one_cluster_margin, among_partitions=among_partitions)

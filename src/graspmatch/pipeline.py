@@ -503,6 +503,10 @@ class _PoseContext:
     poses: int
 
 
+#: A pose worker shares the k-means runs of a pose with at least this many alignments with a
+#: helper process while a core is idle (ours: 9,000 alignments take 0.2-0.3 s to cluster).
+SPLIT_CLUSTERING_MIN = 2000
+
 _CTX: _PoseContext | None = None  # the context the forked workers inherit
 _CORES: IdleCores | None = None  # and the pool's busy count (a long pruning round shares idle cores)
 
@@ -649,6 +653,7 @@ def _plan_pose(ctx: _PoseContext, att: Any, cores: IdleCores | None = None) -> _
         min_to_cluster=params.min_alignments_to_cluster,
         keys=keys,
         among_partitions=bool(params.kl_among_partitions),
+        map_runs=cores.map if cores is not None and al.n_valid >= SPLIT_CLUSTERING_MIN else None,
     )
     seconds["cluster"] = time.perf_counter() - t
     entry["clusters"] = int(cl.k) if cl.clustered else 0
