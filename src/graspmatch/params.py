@@ -287,9 +287,9 @@ class Params:
     #: mode's (paper: centroid, fast: quality).
     representatives: Literal["centroid", "quality"] | None = None
     #: (ours) ``representatives == "quality"``: alignments pre-scored per pose, in all.
-    prescreen_budget: int = 24
-    #: (ours) ... and the best predicted members refined per cluster (its grasp: the better one).
-    prescreen_refine: int = 2
+    prescreen_budget: int = 72
+    #: (ours) ... and the best predicted members refined per cluster (its grasp: the best one).
+    prescreen_refine: int = 3
     #: (ours) The clustering's k-means++ seeding and the prescreen's extra members drawn from
     #: numbers keyed to each alignment's matched object triangle (:class:`graspmatch.cluster.
     #: KeyedDraw`), not from positions in the list, so that an alignment more or less (a vertex

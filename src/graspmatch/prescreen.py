@@ -20,15 +20,21 @@ sends the best predicted member of each cluster to refinement instead:
   every cluster's centroid-nearest member (the paper's representative, so the choice can only
   improve on it), then the rest of the budget shared among the clusters by size, drawn with the
   query's seed from each cluster's members;
-* each cluster's ``prescreen_refine`` (2) best predicted members are refined (the second only when
-  predicted at least half the first's Q) and the better refined one is the cluster's grasp;
+* each cluster's ``prescreen_refine`` (3) best predicted members are refined (the second and third
+  only when predicted at least half the first's Q) and the best refined one is the cluster's grasp;
   equal predictions keep the centroid-nearest member first, and when every prediction is 0 the
   centroid-nearest member alone is refined.  On the mustard bottle's drill pose (109 alignments)
   the prediction's Spearman correlation with the refined Q is 0.73 and the median refined Q is
   0.1: the 5 best predicted refined to 2.2, 18.1, 16.9, 0 and 3.7, so refining the best two of
   each cluster instead of one makes the outcome much less a matter of the draw.
 
-A cluster costs up to two refinements instead of one, plus the LPs, a few ms each.
+The budget is 72 and three members are refined (session 19; 24 and 2 before): on the YCB
+baseball (one pose, one cluster of 9,000 alignments) the best of 24 predictions refined to Q
+176-286 over seeds 0-9 (worst/best 0.62), the best of 72 to 222-311 (0.71); on the apple a third
+refinement kept seed 9 at Q 164 where two gave 82.5.  Over 8 YCB scans, seeds 0 and 1, it cost
+10 % more CPU (jobs 1).
+
+A cluster costs up to three refinements instead of one, plus the LPs, a few ms each.
 """
 
 from __future__ import annotations
