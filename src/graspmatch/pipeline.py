@@ -153,7 +153,8 @@ def synthesize(
             result is the same for any number of jobs; the stage seconds (align, cluster, refine,
             quality) are then each stage's share of the parallel wall time.  A worker whose pose
             has a large pruning round shares it, in chunks, with a helper process while a core is
-            idle (:class:`graspmatch._parallel.IdleCores`; the same alignments in the same order).
+            idle (:class:`graspmatch._parallel.IdleCores`; the same alignments in the same order),
+            and the k-means runs of a pose with many alignments likewise (the same clusters).
         fallback: False turns off the coverage fallback of :mod:`graspmatch.fallback` (smaller
             alignment triangles and relaxation steps when no grasp is sound; fast mode only) and
             the further poses of :mod:`graspmatch.ranking` (``Params.min_ranked``).
@@ -508,7 +509,7 @@ class _PoseContext:
 SPLIT_CLUSTERING_MIN = 2000
 
 _CTX: _PoseContext | None = None  # the context the forked workers inherit
-_CORES: IdleCores | None = None  # and the pool's busy count (a long pruning round shares idle cores)
+_CORES: IdleCores | None = None  # and the pool's busy count (long rounds and clusterings share idle cores)
 
 
 @dataclass(eq=False)
