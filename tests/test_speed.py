@@ -43,9 +43,10 @@ def test_jobs_do_not_change_the_result():
 
 
 def test_split_pruning_rounds_do_not_change_the_result(monkeypatch):
-    """Pruning rounds cut into chunks and the k-means runs of a pose's clustering (shared with
-    a helper process while a core is idle) keep the same alignments in the same order and the
-    same clusters: the result equals one process's, unsplit."""
+    """Pruning rounds cut into chunks, the k-means runs of a pose's clustering and its
+    prescreen's predictions (shared with a helper process while a core is idle) keep the same
+    alignments in the same order, the same clusters and representatives: the result equals one
+    process's, unsplit."""
     import graspmatch.align.pruning as pruning
     import graspmatch.pipeline as pipeline
 
@@ -53,6 +54,7 @@ def test_split_pruning_rounds_do_not_change_the_result(monkeypatch):
     monkeypatch.setattr(pruning, "SPLIT_MIN_CANDIDATES", 64)  # the forked workers inherit these
     monkeypatch.setattr(pruning, "SPLIT_CHUNK", 40)
     monkeypatch.setattr(pipeline, "SPLIT_CLUSTERING_MIN", 10)  # and the k-means runs of every k
+    monkeypatch.setattr(pipeline, "SPLIT_PRESCREEN_MIN", 10)  # and the prescreen's predictions
     b = synthesize("builtin:spray_bottle", poses=3, jobs=2)
     assert a.candidates == b.candidates
     assert [g.model_dump() for g in a.grasps] == [g.model_dump() for g in b.grasps]
@@ -166,6 +168,13 @@ def test_quality_representatives_pick_the_best_predicted_members():
             assert 2 * (chosen[1] % 7) >= chosen[0] % 7
     # the same seed gives the same choice; equal predictions keep the centroid-nearest member
     assert quality_representatives(T, labels, centroid, predict, budget=12, seed=0, refine=2) == lists
+
+    # predictions mapped in another order (as in other processes) choose the same members
+    def backwards(f, m):
+        return [r for _, r in sorted(((i, f(i)) for i in reversed(range(m))), key=lambda t: t[0])]
+
+    mapped = quality_representatives(T, labels, centroid, predict, budget=12, seed=0, refine=2, map_predict=backwards)
+    assert mapped == lists
     flat = quality_representatives(T, labels, centroid, lambda Ta: 1.0, budget=12, seed=0, refine=1)
     assert flat == [[0], [20], [40]]
     zero = quality_representatives(T, labels, centroid, lambda Ta: 0.0, budget=12, seed=0, refine=2)

@@ -507,6 +507,9 @@ class _PoseContext:
 #: A pose worker shares the k-means runs of a pose with at least this many alignments with a
 #: helper process while a core is idle (ours: 9,000 alignments take 0.2-0.3 s to cluster).
 SPLIT_CLUSTERING_MIN = 2000
+#: ... and its prescreen's predictions when it has at least this many alignments (ours: up to
+#: ``Params.prescreen_budget`` = 72 LPs of about 3 ms each).
+SPLIT_PRESCREEN_MIN = 48
 
 _CTX: _PoseContext | None = None  # the context the forked workers inherit
 _CORES: IdleCores | None = None  # and the pool's busy count (long rounds and clusterings share idle cores)
@@ -676,6 +679,7 @@ def _plan_pose(ctx: _PoseContext, att: Any, cores: IdleCores | None = None) -> _
         rep_lists = quality_representatives(
             al.T_object_hand, cl.labels, cl.representatives, predict, budget=params.prescreen_budget, seed=seed,
             refine=params.prescreen_refine, keys=keys,
+            map_predict=cores.map if cores is not None and al.n_valid >= SPLIT_PRESCREEN_MIN else None,
         )  # fmt: skip
         seconds["quality"] += time.perf_counter() - t
     starts = [np.asarray(al.T_object_hand[np.asarray(c, dtype=np.int64)]) for c in rep_lists]

@@ -108,6 +108,7 @@ def quality_representatives(
     refine: int = 1,
     second_fraction: float = 0.5,
     keys: tuple[NDArray[np.integer], ...] | None = None,
+    map_predict: Any = None,
 ) -> list[list[int]]:
     """Each cluster's members with the best predicted Q (module docstring), to refine.
 
@@ -125,6 +126,9 @@ def quality_representatives(
             (:func:`graspmatch.align.keyed.keyed_uniform`), so an alignment more or less changes
             the draw only by itself (``Params.keyed_draws``).  None: drawn with
             ``np.random.default_rng`` (positional).
+        map_predict: ``map_predict(f, m)`` computes ``[f(0), ..., f(m - 1)]``, e.g. in other
+            processes (:meth:`graspmatch._parallel.IdleCores.map`), for the predictions of every
+            cluster's members at once (each depends on its alignment alone).
 
     Returns:
         For each cluster, the alignments to refine (the best predicted first; the paper's
@@ -151,7 +155,7 @@ def quality_representatives(
         from graspmatch.align.keyed import keyed_uniform
 
         u = keyed_uniform(seed, PRESCREEN_STREAM, *(np.asarray(c, dtype=np.int64) for c in keys))
-    chosen: list[list[int]] = []
+    cands = []
     for j in range(k):
         members = np.flatnonzero(labels == j)
         others = members[members != reps0[j]]
@@ -161,8 +165,16 @@ def quality_representatives(
             pick = others[np.argsort(u[others], kind="stable")[: int(take[j])]]  # in keyed order
         else:
             pick = np.sort(rng.choice(others, size=int(take[j]), replace=False))
-        cand = np.concatenate([[reps0[j]], pick])
-        scores = np.array([predict(T_object_hand[a]) for a in cand])
+        cands.append(np.concatenate([[reps0[j]], pick]).astype(np.int64))
+    flat = np.concatenate(cands)
+    if map_predict is None:
+        predicted = np.array([predict(T_object_hand[a]) for a in flat])
+    else:
+        predicted = np.array(map_predict(lambda i: predict(T_object_hand[flat[i]]), len(flat)), dtype=np.float64)
+    ends = np.cumsum([len(c) for c in cands])
+    chosen: list[list[int]] = []
+    for j, cand in enumerate(cands):
+        scores = predicted[ends[j] - len(cand) : ends[j]]
         top = float(scores.max())
         if top <= 0.0:
             chosen.append([int(reps0[j])])
