@@ -88,11 +88,22 @@ def _map_with_a_failing_helper(n: int) -> tuple[list[int], int]:
         return _CORES.map(chunk, n), _CORES.busy
 
 
+def _map_where_fork_fails(n: int) -> tuple[list[tuple[int, int]], int, int]:
+    assert _CORES is not None
+
+    def no_fork() -> int:
+        raise OSError(11, "Resource temporarily unavailable")
+
+    os.fork = no_fork  # in this pool worker only
+    with _CORES.working():
+        return _CORES.map(_slow_chunk, n), _CORES.busy, os.getpid()
+
+
 def test_idle_cores_share_chunks_with_a_helper_in_order():
     """A pool worker with an idle core beside it forks a helper: the chunks come back in order,
     some computed by the helper, and the busy count is the worker's own again afterwards; with
     no idle core it computes every chunk itself; a failing helper's chunks are computed by the
-    worker."""
+    worker, and so are all chunks when no helper can be forked."""
     global _CORES
     for n_cores, helped in ((2, True), (1, False)):
         _CORES = IdleCores(n_cores)
@@ -106,6 +117,10 @@ def test_idle_cores_share_chunks_with_a_helper_in_order():
     with mp.get_context("fork").Pool(1) as pool:
         values, busy = pool.apply(_map_with_a_failing_helper, (6,))
     assert values == [0, 10, 20, 30, 40, 50] and busy == 1
+    _CORES = IdleCores(2)  # no process to be had: the worker computes every chunk itself
+    with mp.get_context("fork").Pool(1) as pool:
+        out, busy, worker = pool.apply(_map_where_fork_fails, (4,))
+    assert [k for k, _ in out] == [0, 1, 2, 3] and {p for _, p in out} == {worker} and busy == 1
     _CORES = None
 
 

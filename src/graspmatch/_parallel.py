@@ -116,11 +116,21 @@ class IdleCores:
 
         results: dict[int, Any] = {}
         helpers: list[tuple[int, int]] = []  # (pid, read end of its pipe)
+        helpers_possible = True
         try:
             while True:
-                if n - int(nxt.value) >= 2 and threading.active_count() == 1 and self._claim():
-                    r, w = os.pipe()
-                    pid = os.fork()
+                if helpers_possible and n - int(nxt.value) >= 2 and threading.active_count() == 1 and self._claim():
+                    r = w = -1
+                    try:
+                        r, w = os.pipe()
+                        pid = os.fork()
+                    except OSError:  # no process or pipe to be had: this process does it all
+                        self._add(-1)
+                        for fd in (r, w):
+                            if fd >= 0:
+                                os.close(fd)
+                        helpers_possible = False
+                        continue
                     if pid == 0:  # the helper: chunks until none are left, then its results
                         code = 1
                         try:
