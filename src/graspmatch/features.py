@@ -57,7 +57,13 @@ class FeatureSet:
 
 def _angles(n: FloatArray, u: FloatArray) -> FloatArray:
     """Angle [rad] between rows of n (k, 3) and u (k, 3), robust near 0 and pi."""
-    cross = np.cross(n, u)
+    # the cross product column by column: np.cross's own formula, bit for bit, without its
+    # axis moves and temporaries (455k pairs: 26 ms against 36 ms a call)
+    cross = np.empty((len(n), 3))
+    n0, n1, n2, u0, u1, u2 = n[:, 0], n[:, 1], n[:, 2], u[:, 0], u[:, 1], u[:, 2]
+    np.subtract(n1 * u2, n2 * u1, out=cross[:, 0])
+    np.subtract(n2 * u0, n0 * u2, out=cross[:, 1])
+    np.subtract(n0 * u1, n1 * u0, out=cross[:, 2])
     s = np.sqrt(np.einsum("ij,ij->i", cross, cross))
     c = np.einsum("ij,ij->i", n, u)
     return np.arctan2(s, c)
