@@ -7,6 +7,7 @@ import os
 import time
 
 import numpy as np
+import pytest
 
 from graspmatch._parallel import IdleCores
 from graspmatch.align.keyed import keyed_order, keyed_uniform
@@ -122,6 +123,60 @@ def test_idle_cores_share_chunks_with_a_helper_in_order():
         out, busy, worker = pool.apply(_map_where_fork_fails, (4,))
     assert [k for k, _ in out] == [0, 1, 2, 3] and {p for _, p in out} == {worker} and busy == 1
     _CORES = None
+
+
+def _own_pid() -> int:
+    return os.getpid()
+
+
+def test_forked_computes_in_a_child_or_here_and_reaps_its_child():
+    """A Forked value is computed in a child process; where the child fails it is computed in
+    this one; a discarded or forgotten child is reaped (no process left behind)."""
+    from graspmatch._parallel import Forked
+
+    me = os.getpid()
+    assert Forked(_own_pid).result() != me  # computed in the child
+
+    def fails_in_a_child() -> int:
+        if os.getpid() != me:
+            raise RuntimeError("the child fails")
+        return me
+
+    assert Forked(fails_in_a_child).result() == me  # computed here instead
+    job = Forked(lambda: time.sleep(0.2) or 1)
+    pid = job._pid
+    job.discard()
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pid, os.WNOHANG)  # already reaped
+    job = Forked(_own_pid)
+    pid = job._pid
+    del job
+    import gc
+
+    gc.collect()
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pid, os.WNOHANG)
+
+
+def test_a_distance_grid_built_in_another_process_is_the_same_grid():
+    """The pose workers' distance grid, built in a child process during the features stage and
+    installed here, gives the same bounds and interpolation as one built here."""
+    import trimesh
+
+    from graspmatch._parallel import Forked
+    from graspmatch.export.distance_grid import DistanceGrid, cached_distance_grid, grid_arrays, install_grid
+    from graspmatch.objects import object_from_mesh
+
+    mesh = trimesh.creation.capsule(height=0.08, radius=0.025, count=[24, 24])
+    here, there = (object_from_mesh(mesh.copy(), name="capsule") for _ in range(2))
+    g = install_grid(there, Forked(lambda: grid_arrays(there)).result())
+    assert cached_distance_grid(there) is g and g.obj is there
+    ref = DistanceGrid(here)
+    P = np.random.default_rng(3).normal(scale=0.04, size=(5000, 3))
+    for a, b in zip(g.bounds(P), ref.bounds(P), strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(g.interpolate(P)[0], ref.interpolate(P)[0])
+    assert g.values.shape == tuple(ref.shape) and np.shares_memory(g.values, g._flat)
 
 
 # --------------------------------------------------------------------------- lossless collision check

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import weakref
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -161,3 +163,85 @@ class IdleCores:
                 if os.WIFSIGNALED(status):  # killed before it could uncount itself
                     self._add(-1)
         return [results[k] if k in results else fn(k) for k in range(n)]
+
+
+class Forked:
+    """``fn()`` computed in a forked child process while this one goes on; :meth:`result` waits
+    for it and returns it.
+
+    Where no child can be forked (no fork on the platform, no process to be had) or the child
+    fails, :meth:`result` computes ``fn()`` here instead, so the value is the same either way.
+    ``fn`` must return something picklable, and should not write to the terminal: the child
+    may be forked while another thread of this process (a progress bar's) holds the stream.
+    """
+
+    def __init__(self, fn: Any) -> None:
+        import os
+        import pickle
+
+        self.fn = fn
+        self._pid = -1
+        self._r = -1
+        if not forkable():
+            return
+        r = w = -1
+        try:
+            r, w = os.pipe()
+            pid = os.fork()
+        except OSError:
+            for fd in (r, w):
+                if fd >= 0:
+                    os.close(fd)
+            return
+        if pid == 0:  # the child: the value, pickled into the pipe
+            code = 1
+            try:
+                import warnings
+
+                warnings.simplefilter("ignore")
+                os.close(r)
+                value = fn()
+                with os.fdopen(w, "wb") as f:
+                    pickle.dump(value, f, protocol=pickle.HIGHEST_PROTOCOL)
+                code = 0
+            finally:
+                os._exit(code)
+        os.close(w)
+        self._pid, self._r = pid, r
+        # a child never asked for (an error on the way) is reaped when this object goes
+        self._reaper = weakref.finalize(self, _reap, pid, r)
+
+    def result(self) -> Any:
+        """The child's value (waiting for it), or ``fn()`` computed here."""
+        import os
+        import pickle
+
+        if self._pid < 0:
+            return self.fn()
+        pid, self._pid = self._pid, -1
+        self._reaper.detach()
+        try:
+            with os.fdopen(self._r, "rb") as f:
+                value = pickle.load(f)
+            ok = True
+        except Exception:  # the child failed: compute it here
+            ok = False
+        _, status = os.waitpid(pid, 0)
+        return value if ok and status == 0 else self.fn()
+
+    def discard(self) -> None:
+        """Stop waiting for the child (its value is not needed): it ends at its next write."""
+
+        if self._pid >= 0:
+            self._pid = -1
+            self._reaper()
+
+
+def _reap(pid: int, r: int) -> None:
+    """Close the read end of a :class:`Forked` child's pipe and wait for the child."""
+    import os
+
+    with contextlib.suppress(OSError):
+        os.close(r)
+    with contextlib.suppress(ChildProcessError):
+        os.waitpid(pid, 0)

@@ -212,6 +212,8 @@ def synthesize(
     t0 = time.perf_counter()
 
     obj = resolve_object(mesh_or_path, units, up)
+    n_jobs = resolve_jobs(jobs)
+    grid_job = _grid_in_background(obj, params, n_jobs)
     reg = None
     if region is not None:
         reg = region if isinstance(region, Region) else load_region(region)
@@ -273,6 +275,7 @@ def synthesize(
         tendon_model=tendon_model,
         props=props,
         poses=poses,
+        grid_job=grid_job,
     )
     candidates: list[dict[str, Any]] = []
     grasps: list[Grasp] = []
@@ -289,7 +292,6 @@ def synthesize(
     # `poses` are independent: in parallel (results in E^w order, the same for any number of
     # jobs); the rest `n_jobs` at a time, speculatively (_speculate: an attempt that one at a
     # time would not have been made is dropped, so the result is the same).
-    n_jobs = resolve_jobs(jobs)
     later = _Later(warn)
     plan = later.counted(
         attempts(scores, db, params, poses, int(params.extra_poses or 0), grasps, hand.contact_names, later.say)
@@ -502,6 +504,38 @@ class _PoseContext:
     tendon_model: Any
     props: Any
     poses: int
+    #: the distance grid being built in a child process (:func:`_grid_in_background`), or None
+    grid_job: Any = None
+
+
+def _grid_in_background(obj: GraspObject, params: Params, n_jobs: int) -> Any:
+    """The distance grid the pose workers will share, built in a forked child while this process
+    computes the features (ours; about 0.09 s for a 16k-face scan): a
+    :class:`graspmatch._parallel.Forked`, or None where the grid is not needed or already built
+    (only with workers, fast mode's link collisions and a closed mesh, as :class:`_PoseRunner`
+    builds it)."""
+    from graspmatch.export.distance_grid import cached_distance_grid, grid_arrays
+
+    if n_jobs <= 1 or not forkable() or not params.link_collision or not getattr(obj, "watertight", False):
+        return None
+    if cached_distance_grid(obj) is not None:
+        return None
+    from graspmatch._parallel import Forked
+
+    return Forked(lambda: grid_arrays(obj))
+
+
+def _take_grid(ctx: _PoseContext) -> None:
+    """The background grid (if any) kept as the object's grid, unless one was built meanwhile."""
+    from graspmatch.export.distance_grid import cached_distance_grid, install_grid
+
+    job, ctx.grid_job = ctx.grid_job, None
+    if job is None:
+        return
+    if cached_distance_grid(ctx.obj) is None:
+        install_grid(ctx.obj, job.result())
+    else:
+        job.discard()
 
 
 #: A pose worker shares the k-means runs of a pose with at least this many alignments with a
@@ -563,6 +597,12 @@ class _PoseRunner:
 
     def __exit__(self, *exc: object) -> None:
         global _CTX, _CORES
+        if self.ctx.grid_job is not None:  # never forked: the grid still serves the GLB writer
+            if exc[0] is None:
+                _take_grid(self.ctx)
+            else:
+                self.ctx.grid_job.discard()
+                self.ctx.grid_job = None
         if self._stack is not None:
             self._stack.close()
             self._stack = None
@@ -580,6 +620,7 @@ class _PoseRunner:
             if ctx.params.link_collision and getattr(ctx.obj, "watertight", False):  # and the grid
                 from graspmatch.export.distance_grid import distance_grid
 
+                _take_grid(ctx)  # built meanwhile in a child process, when it was
                 distance_grid(ctx.obj)
             _CTX, _CORES = ctx, IdleCores(self.n_jobs)
             self._stack = ExitStack()

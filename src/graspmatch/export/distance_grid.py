@@ -372,6 +372,25 @@ class DistanceGrid:
 _GRIDS: weakref.WeakKeyDictionary[Any, DistanceGrid] = weakref.WeakKeyDictionary()
 
 
+def grid_arrays(obj: Any, spacing: float = GRID_SPACING_M) -> dict[str, Any]:
+    """The object's grid built anew, with its bound nodes, as a picklable state (no object: its
+    distance tree cannot be pickled), for :func:`install_grid` in another process."""
+    g = DistanceGrid(obj, spacing)
+    g._bound_nodes()
+    return {k: v for k, v in g.__dict__.items() if k not in ("obj", "values")}
+
+
+def install_grid(obj: Any, state: dict[str, Any]) -> DistanceGrid:
+    """The grid of :func:`grid_arrays` (built elsewhere for this object), kept as the object's
+    grid (:func:`distance_grid` returns it from now on)."""
+    g = DistanceGrid.__new__(DistanceGrid)
+    g.__dict__.update(state)
+    g.obj = obj
+    g.values = g._flat.reshape(tuple(g.shape))
+    _GRIDS[obj] = g
+    return g
+
+
 def cached_distance_grid(obj: Any, spacing: float = GRID_SPACING_M) -> DistanceGrid | None:
     """The object's grid if it is built already, else None."""
     g = _GRIDS.get(obj)
