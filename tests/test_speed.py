@@ -65,7 +65,7 @@ _CORES: IdleCores | None = None  # made before the test's pool forks
 
 
 def _slow_chunk(k: int) -> tuple[int, int]:
-    time.sleep(0.05)
+    time.sleep(0.1)  # 16 chunks: 1.6 s for both processes to take some, even on a loaded machine
     return k, os.getpid()
 
 
@@ -109,8 +109,8 @@ def test_idle_cores_share_chunks_with_a_helper_in_order():
     for n_cores, helped in ((2, True), (1, False)):
         _CORES = IdleCores(n_cores)
         with mp.get_context("fork").Pool(1) as pool:
-            worker, out, busy = pool.apply(_map_as_a_pool_task, (10,))
-        assert [k for k, _ in out] == list(range(10))
+            worker, out, busy = pool.apply(_map_as_a_pool_task, (16,))
+        assert [k for k, _ in out] == list(range(16))
         pids = {p for _, p in out}
         assert worker in pids and (len(pids) == 2) == helped, (n_cores, pids)
         assert busy == 1 and _CORES.busy == 0
@@ -144,12 +144,15 @@ def test_forked_computes_in_a_child_or_here_and_reaps_its_child():
 
     assert Forked(fails_in_a_child).result() == me  # computed here instead
     job = Forked(lambda: time.sleep(0.2) or 1)
-    pid = job._pid
+    pid = job.pid
+    assert pid is not None
     job.discard()
+    assert job.pid is None
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, os.WNOHANG)  # already reaped
     job = Forked(_own_pid)
-    pid = job._pid
+    pid = job.pid
+    assert pid is not None
     del job
     import gc
 

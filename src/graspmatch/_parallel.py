@@ -51,6 +51,58 @@ def resolve_jobs(jobs: int | None) -> int:
     return int(jobs)
 
 
+def in_order(fn: Any, n: int) -> list[Any]:
+    """``[fn(0), ..., fn(n - 1)]`` in this process, in order (what :meth:`IdleCores.map` gives)."""
+    return [fn(k) for k in range(n)]
+
+
+def _fork_with_pipe(work: Any, at_exit: Any = None) -> tuple[int, int] | None:
+    """Fork a child that runs ``work()``, pickles its value into a pipe, runs ``at_exit()`` (if
+    given, whatever happened) and ends: (its pid, the pipe's read end) here, or None when no
+    child or pipe could be had (the child never returns from this call)."""
+    import os
+    import pickle
+
+    r = w = -1
+    try:
+        r, w = os.pipe()
+        pid = os.fork()
+    except OSError:
+        for fd in (r, w):
+            if fd >= 0:
+                os.close(fd)
+        return None
+    if pid == 0:
+        code = 1
+        try:
+            os.close(r)
+            value = work()
+            with os.fdopen(w, "wb") as f:
+                pickle.dump(value, f, protocol=pickle.HIGHEST_PROTOCOL)
+            code = 0
+        finally:
+            if at_exit is not None:
+                at_exit()
+            os._exit(code)
+    os.close(w)
+    return pid, r
+
+
+def _collect(pid: int, r: int) -> tuple[bool, Any, int]:
+    """A :func:`_fork_with_pipe` child's (whether its value came, the value, its exit status),
+    waiting for it; the read end is closed."""
+    import os
+    import pickle
+
+    try:
+        with os.fdopen(r, "rb") as f:
+            value, ok = pickle.load(f), True
+    except Exception:  # the child failed before its value was whole
+        value, ok = None, False
+    _, status = os.waitpid(pid, 0)
+    return ok and status == 0, value, status
+
+
 class IdleCores:
     """The busy processes of a forked pool, counted in shared memory, so that a worker with a
     long task that splits into independent chunks can give some of them to a helper process it
@@ -105,7 +157,6 @@ class IdleCores:
         """
         import multiprocessing as mp
         import os
-        import pickle
         import threading
 
         nxt = mp.get_context("fork").Value("i", 0)
@@ -116,50 +167,33 @@ class IdleCores:
                 nxt.value = k + 1
             return k
 
+        def helper() -> dict[int, Any]:  # chunks until none are left
+            mine = {}
+            while (k := take()) < n:
+                mine[k] = fn(k)
+            return mine
+
         results: dict[int, Any] = {}
         helpers: list[tuple[int, int]] = []  # (pid, read end of its pipe)
         helpers_possible = True
         try:
             while True:
                 if helpers_possible and n - int(nxt.value) >= 2 and threading.active_count() == 1 and self._claim():
-                    r = w = -1
-                    try:
-                        r, w = os.pipe()
-                        pid = os.fork()
-                    except OSError:  # no process or pipe to be had: this process does it all
+                    child = _fork_with_pipe(helper, at_exit=lambda: self._add(-1))
+                    if child is None:  # no process or pipe to be had: this process does it all
                         self._add(-1)
-                        for fd in (r, w):
-                            if fd >= 0:
-                                os.close(fd)
                         helpers_possible = False
                         continue
-                    if pid == 0:  # the helper: chunks until none are left, then its results
-                        code = 1
-                        try:
-                            os.close(r)
-                            mine = {}
-                            while (k := take()) < n:
-                                mine[k] = fn(k)
-                            with os.fdopen(w, "wb") as f:
-                                pickle.dump(mine, f, protocol=pickle.HIGHEST_PROTOCOL)
-                            code = 0
-                        finally:
-                            self._add(-1)
-                            os._exit(code)
-                    os.close(w)
-                    helpers.append((pid, r))
+                    helpers.append(child)
                 k = take()
                 if k >= n:
                     break
                 results[k] = fn(k)
         finally:
             for pid, r in helpers:
-                try:
-                    with os.fdopen(r, "rb") as f:
-                        results.update(pickle.load(f))
-                except Exception:  # the helper failed: its chunks are computed below
-                    pass
-                _, status = os.waitpid(pid, 0)
+                ok, mine, status = _collect(pid, r)
+                if ok:
+                    results.update(mine)
                 if os.WIFSIGNALED(status):  # killed before it could uncount itself
                     self._add(-1)
         return [results[k] if k in results else fn(k) for k in range(n)]
@@ -176,64 +210,40 @@ class Forked:
     """
 
     def __init__(self, fn: Any) -> None:
-        import os
-        import pickle
-
         self.fn = fn
-        self._pid = -1
-        self._r = -1
+        self._child: tuple[int, int] | None = None
         if not forkable():
             return
-        r = w = -1
-        try:
-            r, w = os.pipe()
-            pid = os.fork()
-        except OSError:
-            for fd in (r, w):
-                if fd >= 0:
-                    os.close(fd)
-            return
-        if pid == 0:  # the child: the value, pickled into the pipe
-            code = 1
-            try:
-                import warnings
 
-                warnings.simplefilter("ignore")
-                os.close(r)
-                value = fn()
-                with os.fdopen(w, "wb") as f:
-                    pickle.dump(value, f, protocol=pickle.HIGHEST_PROTOCOL)
-                code = 0
-            finally:
-                os._exit(code)
-        os.close(w)
-        self._pid, self._r = pid, r
-        # a child never asked for (an error on the way) is reaped when this object goes
-        self._reaper = weakref.finalize(self, _reap, pid, r)
+        def quiet() -> Any:
+            import warnings
+
+            warnings.simplefilter("ignore")
+            return fn()
+
+        self._child = _fork_with_pipe(quiet)
+        if self._child is not None:
+            # a child never asked for (an error on the way) is reaped when this object goes
+            self._reaper = weakref.finalize(self, _reap, *self._child)
+
+    @property
+    def pid(self) -> int | None:
+        """The child's process id while it is pending, else None."""
+        return None if self._child is None else self._child[0]
 
     def result(self) -> Any:
         """The child's value (waiting for it), or ``fn()`` computed here."""
-        import os
-        import pickle
-
-        if self._pid < 0:
+        if self._child is None:
             return self.fn()
-        pid, self._pid = self._pid, -1
+        child, self._child = self._child, None
         self._reaper.detach()
-        try:
-            with os.fdopen(self._r, "rb") as f:
-                value = pickle.load(f)
-            ok = True
-        except Exception:  # the child failed: compute it here
-            ok = False
-        _, status = os.waitpid(pid, 0)
-        return value if ok and status == 0 else self.fn()
+        ok, value, _ = _collect(*child)
+        return value if ok else self.fn()
 
     def discard(self) -> None:
         """Stop waiting for the child (its value is not needed): it ends at its next write."""
-
-        if self._pid >= 0:
-            self._pid = -1
+        if self._child is not None:
+            self._child = None
             self._reaper()
 
 

@@ -60,6 +60,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from graspmatch._parallel import in_order
 from graspmatch.params import Params
 
 FloatArray = NDArray[np.float64]
@@ -427,10 +428,9 @@ def cluster_rotations(
     rng = np.random.default_rng(seed)
     kmax = min(max_k, n - 1)
     draw = KeyedDraw(seed, keys) if keys is not None else None
-    if draw is not None and map_runs is not None:
-        runs = map_runs(lambda i: kmeans(X, i + 1, rng, n_init=n_init, draw=draw), kmax + 1)
-    else:
-        runs = [kmeans(X, k, rng, n_init=n_init, draw=draw) for k in range(1, kmax + 2)]
+    # k = i + 1 for i in 0..kmax; the positional generator's runs only in order, in this process
+    spread = map_runs if draw is not None and map_runs is not None else in_order
+    runs = spread(lambda i: kmeans(X, i + 1, rng, n_init=n_init, draw=draw), kmax + 1)
     W = np.minimum.accumulate(np.array([r[2] for r in runs]))
     kl = krzanowski_lau(W)
     k = choose_k(W, P_DIM, n, one_cluster_margin=one_cluster_margin, among_partitions=among_partitions)

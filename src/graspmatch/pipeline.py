@@ -21,7 +21,7 @@ from typing import Any, cast
 import numpy as np
 import trimesh
 
-from graspmatch._parallel import IdleCores, forkable, forked_pool, resolve_jobs
+from graspmatch._parallel import Forked, IdleCores, forkable, forked_pool, resolve_jobs
 from graspmatch._version import __version__
 from graspmatch.database.store import Database, load_database
 from graspmatch.errors import NoGraspError, OptionError
@@ -516,13 +516,15 @@ def _grid_in_background(obj: GraspObject, params: Params, n_jobs: int) -> Any:
     builds it)."""
     from graspmatch.export.distance_grid import cached_distance_grid, grid_arrays
 
-    if n_jobs <= 1 or not forkable() or not params.link_collision or not getattr(obj, "watertight", False):
+    if n_jobs <= 1 or not forkable() or not _workers_share_grid(params, obj) or cached_distance_grid(obj) is not None:
         return None
-    if cached_distance_grid(obj) is not None:
-        return None
-    from graspmatch._parallel import Forked
-
     return Forked(lambda: grid_arrays(obj))
+
+
+def _workers_share_grid(params: Params, obj: GraspObject) -> bool:
+    """Whether the pose workers read the object's distance grid (fast mode's link collisions on a
+    closed mesh), so that it is built once before they fork."""
+    return bool(params.link_collision) and bool(getattr(obj, "watertight", False))
 
 
 def _take_grid(ctx: _PoseContext) -> None:
@@ -617,7 +619,7 @@ class _PoseRunner:
             ctx.obj.signed_distance(np.zeros((1, 3)))  # build the distance tree once, before forking
             if ctx.params.search == "indexed":  # and the fast search's sorted hub rows
                 ctx.index.hub_rows(ctx.params.seed, ctx.params.align_max_hubs)
-            if ctx.params.link_collision and getattr(ctx.obj, "watertight", False):  # and the grid
+            if _workers_share_grid(ctx.params, ctx.obj):  # and the grid
                 from graspmatch.export.distance_grid import distance_grid
 
                 _take_grid(ctx)  # built meanwhile in a child process, when it was

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from graspmatch._parallel import in_order
 from graspmatch.objects import outward_directions
 from graspmatch.transforms import apply_T
 
@@ -167,14 +168,11 @@ def quality_representatives(
             pick = np.sort(rng.choice(others, size=int(take[j]), replace=False))
         cands.append(np.concatenate([[reps0[j]], pick]).astype(np.int64))
     flat = np.concatenate(cands)
-    if map_predict is None:
-        predicted = np.array([predict(T_object_hand[a]) for a in flat])
-    else:
-        predicted = np.array(map_predict(lambda i: predict(T_object_hand[flat[i]]), len(flat)), dtype=np.float64)
-    ends = np.cumsum([len(c) for c in cands])
+    spread = in_order if map_predict is None else map_predict
+    predicted = np.array(spread(lambda i: predict(T_object_hand[flat[i]]), len(flat)), dtype=np.float64)
     chosen: list[list[int]] = []
-    for j, cand in enumerate(cands):
-        scores = predicted[ends[j] - len(cand) : ends[j]]
+    per_cluster = np.split(predicted, np.cumsum([len(c) for c in cands])[:-1])
+    for j, (cand, scores) in enumerate(zip(cands, per_cluster, strict=True)):
         top = float(scores.max())
         if top <= 0.0:
             chosen.append([int(reps0[j])])
