@@ -9,9 +9,12 @@ import numpy as np
 import pytest
 import trimesh
 
+import graspmatch.objects as objects_module
 from graspmatch.errors import GraspmatchError, InputFileError, MeshError, OptionError
 from graspmatch.objects import (
     GRADIENT_MIN_M,
+    SIMPLIFY_ABOVE_FACES,
+    SIMPLIFY_TOLERANCE_M,
     UP_AXES,
     UnitsWarning,
     _unique_oriented_faces,
@@ -20,6 +23,7 @@ from graspmatch.objects import (
     object_from_mesh,
     outward_directions,
     rotation_world_object,
+    simplify_mesh,
 )
 from helpers import DATA
 
@@ -356,6 +360,62 @@ def test_signed_distance_empty_and_bad_query() -> None:
         obj.signed_distance([[np.nan, 0, 0]])
     with pytest.raises(OptionError):
         obj.signed_distance([[0, 0, 0]], sign="guess")
+
+
+# --------------------------------------------------------------------------- high-resolution scans
+def _surface_distance(a: trimesh.Trimesh, P: np.ndarray) -> np.ndarray:
+    """Unsigned distances of points (n, 3) to the surface of ``a`` (exact, libigl)."""
+    return np.abs(object_from_mesh(a, name="ref").signed_distance(P).distance)
+
+
+def test_a_closed_mesh_above_the_face_limit_is_simplified_within_the_tolerance(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path / "cache"))
+    # the rule at a smaller limit (the default, 100k faces, takes seconds to build a mesh over)
+    monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 10_000)
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.04)  # 20,480 faces
+    path = tmp_path / "ball.ply"
+    sphere.export(path)
+    obj = load_object(path, units="m")
+    n = len(obj.mesh.faces)
+    assert n < len(sphere.faces) // 4
+    assert obj.watertight and obj.mesh.is_winding_consistent and obj.mesh.volume > 0
+    assert obj.repairs[-1].startswith(f"simplified {len(sphere.faces):,} faces to {n:,} within 0.1 mm")
+    # both ways within the tolerance: the result's vertices and face centres on the original,
+    # and points of the original on the result (a sample; 1e-9 m of rounding)
+    tol = SIMPLIFY_TOLERANCE_M + 1e-9
+    assert _surface_distance(sphere, obj.mesh.vertices).max() <= tol
+    assert _surface_distance(sphere, obj.mesh.triangles_center).max() <= tol
+    pts, _ = trimesh.sample.sample_surface(sphere, 5000, seed=0)
+    assert _surface_distance(obj.mesh, pts).max() <= tol
+    assert obj.volume_m3 == pytest.approx(sphere.volume, rel=0.01)
+    # the same object again, from the cache and built anew
+    again = load_object(path, units="m")
+    assert np.array_equal(again.mesh.vertices, obj.mesh.vertices) and np.array_equal(again.mesh.faces, obj.mesh.faces)
+    monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path / "other-cache"))
+    fresh = load_object(path, units="m")
+    assert np.array_equal(fresh.mesh.vertices, obj.mesh.vertices) and np.array_equal(fresh.mesh.faces, obj.mesh.faces)
+
+
+def test_meshes_within_the_face_limit_and_open_meshes_are_not_simplified(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path / "cache"))
+    assert SIMPLIFY_ABOVE_FACES == 100_000
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.04)
+    obj = object_from_mesh(sphere)  # 20,480 faces: below the default limit
+    assert len(obj.mesh.faces) == len(sphere.faces)
+    assert not any("simplified" in r for r in obj.repairs)
+    monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 10_000)
+    cap = sphere.copy()
+    cap.update_faces(cap.triangles_center[:, 2] < 0.03)  # an open mesh: left as it is
+    open_obj = object_from_mesh(cap)
+    assert not open_obj.watertight and len(open_obj.mesh.faces) == len(cap.faces)
+    # nothing to remove: the mesh itself, and no note
+    tet = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
+    same, note = simplify_mesh(tet)
+    assert same is tet and note is None
 
 
 # ---------------------------------------------------------------------------------------------

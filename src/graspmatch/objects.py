@@ -24,7 +24,17 @@ is concatenated into one mesh with its node transforms applied) and runs these s
    16 of the YCB scans), so closed scans stay closed.  Holes are never filled;
 4. checks: largest extent within hand scale (else a ``MeshError`` suggesting ``--units``), and,
    with ``require_closed=True``, a closed (watertight) surface (else a ``MeshError`` giving the
-   number of boundary and non-manifold edges).
+   number of boundary and non-manifold edges);
+5. a closed mesh of more than :data:`SIMPLIFY_ABOVE_FACES` faces (a high-resolution scan) is
+   simplified within :data:`SIMPLIFY_TOLERANCE_M` of its surface (:func:`simplify_mesh`;
+   manifold3d's edge collapses, which keep the mesh closed and every point of the result within
+   the tolerance of the original), reported in ``repairs`` (ours).  Every per-object structure
+   (the distance tree, the winding-number hierarchy, the distance grid, mass properties) costs
+   time in proportion to the faces, and libigl's closest-point query slows down 3-9x per point
+   from 16k to 262k faces (its tree no longer fits the caches); a 1M-face mug took 15.9 s for
+   ``graspmatch synthesize`` against 4.4 s for the same shape at 16k faces.  The rule depends
+   on the mesh alone, so loading the same file again (``graspmatch evaluate``) gives the same
+   object.  Meshes of at most that many faces (every scan of ``../shared/data``) are unchanged.
 
 Signed distance (:meth:`GraspObject.signed_distance`) is exact: the closest point comes from a
 libigl AABB tree built once per object; the sign comes from the angle-weighted pseudonormal test
@@ -65,6 +75,11 @@ UNIT_SCALES: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 HAND_SCALE_M = (0.01, 0.60)
 #: Size of a typical hand-held object, m; ``units="auto"`` picks the unit nearest to it in ratio.
 TYPICAL_SIZE_M = 0.10
+#: A closed mesh with more faces is simplified at load (module docstring, step 5; ours) ...
+SIMPLIFY_ABOVE_FACES = 100_000
+#: ... within this distance of its surface [m] (0.1 mm: a tenth of a YCB scan's accuracy, a
+#: hundredth of the contact tolerance).
+SIMPLIFY_TOLERANCE_M = 1.0e-4
 
 Units = Literal["auto", "m", "cm", "mm"]
 
@@ -208,6 +223,55 @@ def repair_mesh(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, tuple[str, ...]
     out = diskcache.cached("mesh-repair", key, build, names=("vertices", "faces", "repairs"))
     m = trimesh.Trimesh(vertices=out["vertices"], faces=out["faces"], process=False)
     return m, tuple(str(x) for x in out["repairs"])
+
+
+def simplify_mesh(
+    mesh: trimesh.Trimesh, tolerance_m: float = SIMPLIFY_TOLERANCE_M
+) -> tuple[trimesh.Trimesh, str | None]:
+    """A closed mesh with fewer faces whose surface stays within ``tolerance_m`` of the original,
+    and a description of the change; ``(mesh, None)`` when nothing was removed or the result would
+    not be a closed mesh of positive volume (module docstring, step 5).
+
+    manifold3d's ``Manifold.simplify`` collapses edges while every point stays within the
+    tolerance, in double precision where the installed version has ``Mesh64``.  Deterministic
+    (the same arrays for the same input), and cached by the mesh's arrays
+    (:mod:`graspmatch.diskcache`).
+    """
+    from graspmatch import diskcache
+
+    V = np.asarray(mesh.vertices, dtype=np.float64)
+    F = np.asarray(mesh.faces, dtype=np.int64)
+    key = diskcache.key_of(V, F, float(tolerance_m), diskcache.source_key("graspmatch.objects"))
+
+    def build() -> dict[str, np.ndarray]:
+        import manifold3d
+
+        if hasattr(manifold3d, "Mesh64"):
+            src = manifold3d.Mesh64(vert_properties=V, tri_verts=F.astype(np.uint64))
+        else:  # older manifold3d: single precision
+            src = manifold3d.Mesh(vert_properties=V.astype(np.float32), tri_verts=F.astype(np.uint32))
+        M = manifold3d.Manifold(src)
+        if M.status() != manifold3d.Error.NoError:
+            return {"vertices": np.zeros((0, 3)), "faces": np.zeros((0, 3), dtype=np.int64)}
+        S = M.simplify(float(tolerance_m))
+        out = S.to_mesh64() if hasattr(S, "to_mesh64") else S.to_mesh()
+        # copies: a view would keep the mesh object alive until exit (nanobind reports it leaked)
+        arrays = {
+            "vertices": np.array(out.vert_properties, dtype=np.float64)[:, :3].copy(),
+            "faces": np.array(out.tri_verts, dtype=np.int64),
+        }
+        del src, M, S, out
+        return arrays
+
+    out = diskcache.cached("mesh-simplify", key, build, names=("vertices", "faces"))
+    if not 0 < len(out["faces"]) < len(F):
+        return mesh, None
+    small = trimesh.Trimesh(vertices=out["vertices"], faces=out["faces"], process=False)
+    if not (small.is_watertight and small.volume > 0.0):
+        return mesh, None
+    note = (f"simplified {len(F):,} faces to {len(small.faces):,} within {tolerance_m * 1e3:.2g} mm "
+            "of the surface (a high-resolution scan)")
+    return small, note
 
 
 def _repair(V: FloatArray, F: IntArray) -> tuple[trimesh.Trimesh, tuple[str, ...]]:
@@ -564,6 +628,10 @@ def _build(
         raise MeshError(where, f"largest extent {extent * 100:.3g} cm (read as {_UNIT_NAMES[u]}) "
                         f"is outside hand scale (1 cm to 60 cm){hint}")
     watertight = bool(repaired.is_watertight)
+    if watertight and len(repaired.faces) > SIMPLIFY_ABOVE_FACES:
+        repaired, simplified = simplify_mesh(repaired)
+        if simplified is not None:
+            repairs = (*repairs, simplified)
     if require_closed and not watertight:
         b, nm = _open_edge_counts(repaired)
         raise MeshError(where, f"mesh is not closed: {b} boundary edges, {nm} non-manifold "
