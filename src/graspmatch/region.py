@@ -8,7 +8,9 @@ Lengths are in **metres in the object frame** (the mesh file's frame after unit 
 never recentred) unless the optional ``"units"`` field says ``"cm"`` or ``"mm"``; it applies to
 every number in the spec (box corners, centre, radius, half-space point, mesh distance).
 Face indices refer to the faces of the *loaded and repaired* object (``obj.mesh.faces``), which
-differ from the file's when :attr:`GraspObject.repairs` dropped faces.
+differ from the file's when :attr:`GraspObject.repairs` dropped faces or simplified a closed mesh
+of more than 100,000 faces (:data:`graspmatch.objects.SIMPLIFY_ABOVE_FACES`); the other selectors
+are geometric and mean the same on either.
 
 .. code-block:: json
 
