@@ -11,7 +11,8 @@ process on each, as a user runs it:
 * **as given**: the same command with that rule off (``SIMPLIFY_ABOVE_FACES`` set above the face
   count in the child process before the command runs);
 * **first run**: an empty ``GRASPMATCH_CACHE`` (the repair and the simplification are built and
-  stored), then ``--repeats`` runs with the cache filled (medians), alternating the two ways.
+  stored), then a run with the cache filled; ``--repeats`` times, alternating the two ways
+  (medians).
 
 It prints wall time, peak memory, the stage seconds of grasps.json, the face count the synthesis
 worked on and the ranked grasps' Q of each, and the simplified/as-given ratios.
@@ -85,16 +86,15 @@ def main() -> None:
             mesh = tmpd / f"{args.scan}_loop{level}.ply"
             base.subdivide_loop(level).export(mesh)
             rows: dict[str, dict[str, list]] = {w: {"first": [], "cached": []} for w in ("on", "off")}
-            for way in ("on", "off"):
-                cache = tmpd / f"cache-{level}-{way}"
-                rows[way]["first"].append(run(way, mesh, tmpd / f"out-{level}-{way}", cache, args.mode))
-            for _ in range(args.repeats):
+            for k in range(args.repeats):  # alternating; each repeat: a fresh cache, then it filled
                 for way in ("on", "off"):
-                    cache = tmpd / f"cache-{level}-{way}"
-                    rows[way]["cached"].append(run(way, mesh, tmpd / f"out-{level}-{way}", cache, args.mode))
+                    cache = tmpd / f"cache-{level}-{way}-{k}"
+                    out = tmpd / f"out-{level}-{way}"
+                    rows[way]["first"].append(run(way, mesh, out, cache, args.mode))
+                    rows[way]["cached"].append(run(way, mesh, out, cache, args.mode))
             n_in = len(trimesh.load(mesh, process=False).faces)
             print(f"\n{args.scan}, Loop subdivision x{level}: {n_in:,} faces; {args.mode} mode; "
-                  f"first run once, then median of {args.repeats} with the cache filled")
+                  f"medians of {args.repeats}: the first run (an empty cache), then one with it filled")
             print(f"{'':26s} {'simplified':>12s} {'as given':>12s} {'ratio':>7s}")
             for when in ("first", "cached"):
                 for k, what in ((0, "wall s"), (1, "peak MB")):

@@ -16,6 +16,7 @@ from graspmatch.objects import (
     SIMPLIFY_ABOVE_FACES,
     SIMPLIFY_TOLERANCE_M,
     UP_AXES,
+    SimplifiedWarning,
     UnitsWarning,
     _unique_oriented_faces,
     guess_units,
@@ -377,7 +378,8 @@ def test_a_closed_mesh_above_the_face_limit_is_simplified_within_the_tolerance(
     sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.04)  # 20,480 faces
     path = tmp_path / "ball.ply"
     sphere.export(path)
-    obj = load_object(path, units="m")
+    with pytest.warns(SimplifiedWarning, match=r"ball\.ply: simplified 20,480 faces to .* use the simplified mesh"):
+        obj = load_object(path, units="m")
     n = len(obj.mesh.faces)
     assert n < len(sphere.faces) // 4
     assert obj.watertight and obj.mesh.is_winding_consistent and obj.mesh.volume > 0
@@ -391,11 +393,27 @@ def test_a_closed_mesh_above_the_face_limit_is_simplified_within_the_tolerance(
     assert _surface_distance(obj.mesh, pts).max() <= tol
     assert obj.volume_m3 == pytest.approx(sphere.volume, rel=0.01)
     # the same object again, from the cache and built anew
-    again = load_object(path, units="m")
+    with pytest.warns(SimplifiedWarning):  # every load says so
+        again = load_object(path, units="m")
     assert np.array_equal(again.mesh.vertices, obj.mesh.vertices) and np.array_equal(again.mesh.faces, obj.mesh.faces)
     monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path / "other-cache"))
-    fresh = load_object(path, units="m")
+    with pytest.warns(SimplifiedWarning):
+        fresh = load_object(path, units="m")
     assert np.array_equal(fresh.mesh.vertices, obj.mesh.vertices) and np.array_equal(fresh.mesh.faces, obj.mesh.faces)
+    # the winding and the orientation are repaired before (an inconsistent winding: manifold3d
+    # refuses the mesh) or after the simplification (inside out), and the result is the same shape
+    inverted = sphere.copy()
+    inverted.invert()
+    F = np.asarray(sphere.faces).copy()
+    F[::7] = F[::7, ::-1]
+    mixed = trimesh.Trimesh(sphere.vertices, F, process=False)
+    for mesh, first in ((inverted, "simplified"), (mixed, "made the winding consistent")):
+        with pytest.warns(SimplifiedWarning):
+            o = object_from_mesh(mesh)
+        assert o.watertight and len(o.mesh.faces) < len(sphere.faces) // 4
+        assert o.repairs[0].startswith(first) and any(r.startswith("simplified 20,480 faces") for r in o.repairs)
+        assert o.mesh.volume == pytest.approx(sphere.volume, rel=0.01)  # outward
+        assert _surface_distance(sphere, o.mesh.triangles_center).max() <= tol
 
 
 def test_meshes_within_the_face_limit_and_open_meshes_are_not_simplified(

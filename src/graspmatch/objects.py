@@ -28,7 +28,8 @@ is concatenated into one mesh with its node transforms applied) and runs these s
 5. a closed mesh of more than :data:`SIMPLIFY_ABOVE_FACES` faces (a high-resolution scan) is
    simplified within :data:`SIMPLIFY_TOLERANCE_M` of its surface (:func:`simplify_mesh`;
    manifold3d's edge collapses, which keep the mesh closed and every point of the result within
-   the tolerance of the original), reported in ``repairs`` (ours).  Every per-object structure
+   the tolerance of the original), reported in ``repairs`` and by a :class:`SimplifiedWarning`
+   (ours).  Every per-object structure
    (the distance tree, the winding-number hierarchy, the distance grid, mass properties) costs
    time in proportion to the faces, and libigl's closest-point query slows down 3-9x per point
    from 16k to 262k faces (its tree no longer fits the caches); a 1M-face mug took 15.9 s for
@@ -86,6 +87,10 @@ Units = Literal["auto", "m", "cm", "mm"]
 
 class UnitsWarning(UserWarning):
     """Emitted when ``units="auto"`` had to assume the units of a mesh file."""
+
+
+class SimplifiedWarning(UserWarning):
+    """Emitted when a high-resolution mesh was simplified at load (module docstring, step 5)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -203,21 +208,26 @@ def _check_finite(mesh: trimesh.Trimesh, where: object) -> None:
 # --------------------------------------------------------------------------------------------
 
 
-def repair_mesh(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, tuple[str, ...]]:
+def repair_mesh(mesh: trimesh.Trimesh, simplify: bool = False) -> tuple[trimesh.Trimesh, tuple[str, ...]]:
     """Safe repairs of a copy of ``mesh``; returns it and a description of each change.
 
     Merges duplicate vertices, drops degenerate and duplicate faces and unreferenced vertices,
-    makes the winding consistent and the normals outward.  Holes are left open.  The result is
-    cached by the mesh's arrays (:mod:`graspmatch.diskcache`).
+    makes the winding consistent and the normals outward.  Holes are left open.  With
+    ``simplify`` (a mesh of more than :data:`SIMPLIFY_ABOVE_FACES` faces, module docstring step
+    5), a closed result is also simplified (:func:`simplify_mesh`'s rule); the winding and the
+    orientation are then checked on the simplified mesh (on a 1M-face scan they took 4.6 s of a
+    14 s first load), unless the cleaned mesh is not yet a consistently wound closed surface.  The
+    result is cached by the mesh's arrays (:mod:`graspmatch.diskcache`).
     """
     from graspmatch import diskcache
 
     V = np.asarray(mesh.vertices, dtype=np.float64)
     F = np.asarray(mesh.faces, dtype=np.int64)
-    key = diskcache.key_of(V, F, trimesh.__version__, diskcache.source_key("graspmatch.objects"))
+    tol = float(SIMPLIFY_TOLERANCE_M) if simplify else None
+    key = diskcache.key_of(V, F, trimesh.__version__, tol, diskcache.source_key("graspmatch.objects"))
 
     def build() -> dict[str, np.ndarray]:
-        m, done = _repair(V, F)
+        m, done = _repair(V, F, tol)
         return {"vertices": np.asarray(m.vertices), "faces": np.asarray(m.faces), "repairs": np.array(done, dtype=str)}
 
     out = diskcache.cached("mesh-repair", key, build, names=("vertices", "faces", "repairs"))
@@ -230,55 +240,79 @@ def simplify_mesh(
 ) -> tuple[trimesh.Trimesh, str | None]:
     """A closed mesh with fewer faces whose surface stays within ``tolerance_m`` of the original,
     and a description of the change; ``(mesh, None)`` when nothing was removed or the result would
-    not be a closed mesh of positive volume (module docstring, step 5).
+    not be a closed mesh of positive volume (module docstring, step 5; :func:`repair_mesh` with
+    ``simplify`` does this on loading).
 
     manifold3d's ``Manifold.simplify`` collapses edges while every point stays within the
-    tolerance, in double precision where the installed version has ``Mesh64``.  Deterministic
-    (the same arrays for the same input), and cached by the mesh's arrays
-    (:mod:`graspmatch.diskcache`).
+    tolerance, in double precision where the installed version has ``Mesh64``.  Deterministic:
+    the same arrays for the same input.
     """
-    from graspmatch import diskcache
+    small = _simplified(np.asarray(mesh.vertices), np.asarray(mesh.faces), float(tolerance_m))
+    if small is None or not (small.is_watertight and small.volume > 0.0):
+        return mesh, None
+    return small, _simplified_note(len(mesh.faces), len(small.faces), float(tolerance_m))
 
-    V = np.asarray(mesh.vertices, dtype=np.float64)
-    F = np.asarray(mesh.faces, dtype=np.int64)
-    key = diskcache.key_of(V, F, float(tolerance_m), diskcache.source_key("graspmatch.objects"))
 
-    def build() -> dict[str, np.ndarray]:
-        import manifold3d
+def _simplified(V: FloatArray, F: IntArray, tolerance_m: float) -> trimesh.Trimesh | None:
+    """manifold3d's simplification of (V, F) within ``tolerance_m``; None when (V, F) is not a
+    closed, consistently wound manifold or nothing could be removed."""
+    import manifold3d
 
-        if hasattr(manifold3d, "Mesh64"):
-            src = manifold3d.Mesh64(vert_properties=V, tri_verts=F.astype(np.uint64))
-        else:  # older manifold3d: single precision
-            src = manifold3d.Mesh(vert_properties=V.astype(np.float32), tri_verts=F.astype(np.uint32))
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    if hasattr(manifold3d, "Mesh64"):
+        src = manifold3d.Mesh64(vert_properties=V, tri_verts=F.astype(np.uint64))
+    else:  # older manifold3d: single precision
+        src = manifold3d.Mesh(vert_properties=V.astype(np.float32), tri_verts=F.astype(np.uint32))
+    try:
         M = manifold3d.Manifold(src)
-        if M.status() != manifold3d.Error.NoError:
-            return {"vertices": np.zeros((0, 3)), "faces": np.zeros((0, 3), dtype=np.int64)}
-        S = M.simplify(float(tolerance_m))
-        out = S.to_mesh64() if hasattr(S, "to_mesh64") else S.to_mesh()
-        # copies: a view would keep the mesh object alive until exit (nanobind reports it leaked)
-        arrays = {
-            "vertices": np.array(out.vert_properties, dtype=np.float64)[:, :3].copy(),
-            "faces": np.array(out.tri_verts, dtype=np.int64),
-        }
-        del src, M, S, out
-        return arrays
+    except manifold3d.ManifoldError:  # open, inconsistently wound or pinched: "Not manifold"
+        return None
+    if M.status() != manifold3d.Error.NoError:
+        return None
+    S = M.simplify(tolerance_m)
+    out = S.to_mesh64() if hasattr(S, "to_mesh64") else S.to_mesh()
+    # copies: a view would keep the mesh object alive until exit (nanobind reports it leaked)
+    V2 = np.array(out.vert_properties, dtype=np.float64)[:, :3].copy()
+    F2 = np.array(out.tri_verts, dtype=np.int64)
+    del src, M, S, out
+    if not 0 < len(F2) < len(F):
+        return None
+    return trimesh.Trimesh(vertices=V2, faces=F2, process=False)
 
-    out = diskcache.cached("mesh-simplify", key, build, names=("vertices", "faces"))
-    if not 0 < len(out["faces"]) < len(F):
-        return mesh, None
-    small = trimesh.Trimesh(vertices=out["vertices"], faces=out["faces"], process=False)
-    if not (small.is_watertight and small.volume > 0.0):
-        return mesh, None
-    note = (f"simplified {len(F):,} faces to {len(small.faces):,} within {tolerance_m * 1e3:.2g} mm "
+
+def _simplified_note(n_before: int, n_after: int, tolerance_m: float) -> str:
+    return (f"simplified {n_before:,} faces to {n_after:,} within {tolerance_m * 1e3:.2g} mm "
             "of the surface (a high-resolution scan)")
-    return small, note
 
 
-def _repair(V: FloatArray, F: IntArray) -> tuple[trimesh.Trimesh, tuple[str, ...]]:
-    """:func:`repair_mesh`, uncached."""
+def _repair(V: FloatArray, F: IntArray, simplify_m: float | None = None) -> tuple[trimesh.Trimesh, tuple[str, ...]]:
+    """:func:`repair_mesh`, uncached (``simplify_m``: the simplification's tolerance, or None)."""
     m = trimesh.Trimesh(vertices=V, faces=F, process=False)
-    done: list[str] = []
+    done = _clean(m)
+    if len(m.faces) == 0:
+        return m, tuple(done)
+    oriented = False
+    if simplify_m is not None:
+        small = _simplified(np.asarray(m.vertices), np.asarray(m.faces), simplify_m)
+        if small is None:  # not yet a consistently wound closed surface, perhaps after the repair
+            done += _orient(m)
+            oriented = True
+            if m.is_watertight:
+                small = _simplified(np.asarray(m.vertices), np.asarray(m.faces), simplify_m)
+        if small is not None:
+            small_done = _orient(small)
+            if small.is_watertight and small.volume > 0.0:
+                return small, (*done, _simplified_note(len(m.faces), len(small.faces), simplify_m), *small_done)
+    if not oriented:
+        done += _orient(m)
+    return m, tuple(done)
 
+
+def _clean(m: trimesh.Trimesh) -> list[str]:
+    """Merge duplicate vertices, drop degenerate and duplicate faces and unreferenced vertices
+    (in place); what was done."""
+    done: list[str] = []
     n = len(m.vertices)
     m.merge_vertices(merge_tex=True, merge_norm=True)
     if len(m.vertices) < n:
@@ -296,9 +330,12 @@ def _repair(V: FloatArray, F: IntArray) -> tuple[trimesh.Trimesh, tuple[str, ...
     m.remove_unreferenced_vertices()
     if len(m.vertices) < n:
         done.append(f"removed {n - len(m.vertices)} unreferenced vertices")
-    if len(m.faces) == 0:
-        return m, tuple(done)
+    return done
 
+
+def _orient(m: trimesh.Trimesh) -> list[str]:
+    """Make the winding consistent and the normals outward (in place); what was done."""
+    done: list[str] = []
     before = m.faces.copy()
     trimesh.repair.fix_winding(m)
     changed = int((m.faces != before).any(axis=1).sum())
@@ -314,7 +351,7 @@ def _repair(V: FloatArray, F: IntArray) -> tuple[trimesh.Trimesh, tuple[str, ...
         m.invert()
         done.append("inverted all faces so normals point outward (open mesh, judged from its "
                     "negative signed volume)")
-    return m, tuple(done)
+    return done
 
 
 def _unique_oriented_faces(F: IntArray) -> NDArray[np.bool_]:
@@ -613,7 +650,7 @@ def _build(
     scale = UNIT_SCALES[u]
     scaled = trimesh.Trimesh(vertices=np.asarray(mesh.vertices, dtype=np.float64) * scale,
                              faces=np.asarray(mesh.faces, dtype=np.int64), process=False)
-    repaired, repairs = repair_mesh(scaled)
+    repaired, repairs = repair_mesh(scaled, simplify=len(scaled.faces) > SIMPLIFY_ABOVE_FACES)
     if len(repaired.faces) == 0:
         raise MeshError(where, "has no non-degenerate triangles")
     extent = float(repaired.extents.max())
@@ -628,10 +665,10 @@ def _build(
         raise MeshError(where, f"largest extent {extent * 100:.3g} cm (read as {_UNIT_NAMES[u]}) "
                         f"is outside hand scale (1 cm to 60 cm){hint}")
     watertight = bool(repaired.is_watertight)
-    if watertight and len(repaired.faces) > SIMPLIFY_ABOVE_FACES:
-        repaired, simplified = simplify_mesh(repaired)
-        if simplified is not None:
-            repairs = (*repairs, simplified)
+    for note in repairs:
+        if note.startswith("simplified "):  # the user's mesh is not the one the outputs show
+            warnings.warn(f"{where}: {note}; the synthesis and its outputs use the simplified mesh",
+                          SimplifiedWarning, stacklevel=3)
     if require_closed and not watertight:
         b, nm = _open_edge_counts(repaired)
         raise MeshError(where, f"mesh is not closed: {b} boundary edges, {nm} non-manifold "
