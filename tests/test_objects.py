@@ -277,6 +277,8 @@ def test_unique_oriented_faces_cancels_fins() -> None:
     # fin (0,1,2)/(0,2,1) cancels; (3,4,5) twice (same orientation) keeps one; group 6-8 has net
     # orientation -1 (one +, two -), so one face of the majority orientation stays
     assert keep.tolist() == [False, False, True, False, False, True, False, True]
+    # vertex indices past 2**21 take the row-wise path (no packed key): the same answer
+    assert _unique_oriented_faces(F + (1 << 21)).tolist() == keep.tolist()
 
 
 def test_clean_mesh_has_no_repairs() -> None:
