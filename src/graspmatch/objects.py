@@ -29,13 +29,13 @@ is concatenated into one mesh with its node transforms applied) and runs these s
    simplified within :data:`SIMPLIFY_TOLERANCE_M` of its surface (:func:`simplify_mesh`;
    manifold3d's edge collapses, which keep the mesh closed and every point of the result within
    the tolerance of the original), reported in ``repairs`` and by a :class:`SimplifiedWarning`
-   (ours).  Every per-object structure
-   (the distance tree, the winding-number hierarchy, the distance grid, mass properties) costs
-   time in proportion to the faces, and libigl's closest-point query slows down 3-9x per point
-   from 16k to 262k faces (its tree no longer fits the caches); a 1M-face mug took 15.9 s for
-   ``graspmatch synthesize`` against 4.4 s for the same shape at 16k faces.  The rule depends
-   on the mesh alone, so loading the same file again (``graspmatch evaluate``) gives the same
-   object.  Meshes of at most that many faces (every scan of ``../shared/data``) are unchanged.
+   (ours).  Every per-object structure (the distance tree, the winding-number hierarchy, the
+   distance grid, mass properties) costs time in proportion to the faces, and libigl's
+   closest-point query slows down 3-9x per point from 16k to 262k faces (its tree no longer fits
+   the caches); a 1M-face mug took 15.9 s for ``graspmatch synthesize`` against 4.4 s for the
+   same shape at 16k faces.  The rule depends on the mesh alone, so loading the same file again
+   (``graspmatch quality``, ``batch``) gives the same object.  Meshes of at most that many faces
+   (every scan of ``../shared/data``) and open meshes are unchanged.
 
 Signed distance (:meth:`GraspObject.signed_distance`) is exact: the closest point comes from a
 libigl AABB tree built once per object; the sign comes from the angle-weighted pseudonormal test
