@@ -17,7 +17,11 @@ process on each, as a user runs it:
 It prints wall time, peak memory, the stage seconds of grasps.json, the face count the synthesis
 worked on and the ranked grasps' Q of each, and the simplified/as-given ratios.
 
-    python benchmarks/bench_highres.py [--scan 025_mug] [--levels 2,3] [--repeats 3] [--mode fast]
+With ``--open`` the faces within 4 mm of the scan's lowest point are removed first (a scan open at
+its base, as turntable scans often are); such a mesh is simplified with its holes capped, and the
+caps dropped again.
+
+    python benchmarks/bench_highres.py [--scan 025_mug] [--levels 2,3] [--repeats 3] [--mode fast] [--open]
 """
 
 from __future__ import annotations
@@ -73,6 +77,7 @@ def main() -> None:
     ap.add_argument("--levels", default="2,3", help="Loop subdivision levels (4**k times the faces)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--mode", default="fast", choices=("fast", "paper"))
+    ap.add_argument("--open", action="store_true", help="cut the base open (faces within 4 mm of the lowest point)")
     args = ap.parse_args()
     src = DATA / "ycb" / f"{args.scan}.ply"
     if not src.exists():
@@ -84,7 +89,12 @@ def main() -> None:
         tmpd = Path(tmp)
         for level in (int(x) for x in args.levels.split(",")):
             mesh = tmpd / f"{args.scan}_loop{level}.ply"
-            base.subdivide_loop(level).export(mesh)
+            fine = base.subdivide_loop(level)
+            if args.open:
+                z = fine.triangles_center[:, 2]
+                fine.update_faces(z > z.min() + 0.004)
+                fine.remove_unreferenced_vertices()
+            fine.export(mesh)
             rows: dict[str, dict[str, list]] = {w: {"first": [], "cached": []} for w in ("on", "off")}
             for k in range(args.repeats):  # alternating; each repeat: a fresh cache, then it filled
                 for way in ("on", "off"):
@@ -93,7 +103,8 @@ def main() -> None:
                     rows[way]["first"].append(run(way, mesh, out, cache, args.mode))
                     rows[way]["cached"].append(run(way, mesh, out, cache, args.mode))
             n_in = len(trimesh.load(mesh, process=False).faces)
-            print(f"\n{args.scan}, Loop subdivision x{level}: {n_in:,} faces; {args.mode} mode; "
+            kind = "open at its base, " if args.open else ""
+            print(f"\n{args.scan}, Loop subdivision x{level}, {kind}{n_in:,} faces; {args.mode} mode; "
                   f"medians of {args.repeats}: the first run (an empty cache), then one with it filled")
             print(f"{'':26s} {'simplified':>12s} {'as given':>12s} {'ratio':>7s}")
             for when in ("first", "cached"):

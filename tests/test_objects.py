@@ -367,8 +367,16 @@ def test_signed_distance_empty_and_bad_query() -> None:
 
 # --------------------------------------------------------------------------- high-resolution scans
 def _surface_distance(a: trimesh.Trimesh, P: np.ndarray) -> np.ndarray:
-    """Unsigned distances of points (n, 3) to the surface of ``a`` (exact, libigl)."""
-    return np.abs(object_from_mesh(a, name="ref").signed_distance(P).distance)
+    """Unsigned distances of points (n, 3) to the surface of ``a`` as given (exact, libigl; not
+    through a GraspObject, which would simplify ``a`` under the tests' lowered limit)."""
+    import igl
+
+    V = np.ascontiguousarray(a.vertices, dtype=np.float64)
+    F = np.ascontiguousarray(a.faces, dtype=np.int64)
+    tree = igl.AABB()
+    tree.init(V, F)
+    d2, _, _ = tree.squared_distance(V, F, np.ascontiguousarray(P, dtype=np.float64))
+    return np.sqrt(np.asarray(d2))
 
 
 def test_a_closed_mesh_above_the_face_limit_is_simplified_within_the_tolerance(
@@ -418,7 +426,7 @@ def test_a_closed_mesh_above_the_face_limit_is_simplified_within_the_tolerance(
         assert _surface_distance(sphere, o.mesh.triangles_center).max() <= tol
 
 
-def test_meshes_within_the_face_limit_and_open_meshes_are_not_simplified(
+def test_an_open_mesh_above_the_limit_keeps_its_holes_and_meshes_within_it_are_unchanged(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path / "cache"))
@@ -428,14 +436,34 @@ def test_meshes_within_the_face_limit_and_open_meshes_are_not_simplified(
     assert len(obj.mesh.faces) == len(sphere.faces)
     assert not any("simplified" in r for r in obj.repairs)
     monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 10_000)
-    cap = sphere.copy()
-    cap.update_faces(cap.triangles_center[:, 2] < 0.03)  # an open mesh: left as it is
-    open_obj = object_from_mesh(cap)
-    assert not open_obj.watertight and len(open_obj.mesh.faces) == len(cap.faces)
+    # an open scan (two holes): its holes are capped for the simplification, the caps dropped
+    # after it, so the result is open with the same two rims
+    bowl = sphere.copy()
+    c = bowl.triangles_center
+    bowl.update_faces((c[:, 2] < 0.03) & (np.hypot(c[:, 0] - 0.04, c[:, 2]) > 0.012))
+    bowl.remove_unreferenced_vertices()
+    with pytest.warns(SimplifiedWarning):
+        o = object_from_mesh(bowl)
+    assert not o.watertight and len(o.mesh.faces) < len(bowl.faces) // 3
+    assert o.mesh.is_winding_consistent
+    assert o.mesh.area == pytest.approx(bowl.area, rel=0.01)
+    rims = trimesh.Trimesh(o.mesh.vertices, o.mesh.faces, process=False).outline().entities
+    assert len(rims) == len(bowl.outline().entities) == 2
+    tol = SIMPLIFY_TOLERANCE_M + 1e-9
+    assert _surface_distance(bowl, o.mesh.triangles_center).max() <= tol
+    pts, _ = trimesh.sample.sample_surface(bowl, 5000, seed=0)
+    assert _surface_distance(o.mesh, pts).max() <= tol
+    # two holes meeting at a vertex (no simple rim to cap): left as it is
+    F = np.asarray(sphere.faces)
+    v = int(F[0, 0])
+    around = np.flatnonzero((F == v).any(axis=1))  # the fan of faces around vertex v
+    pinched = trimesh.Trimesh(sphere.vertices, np.delete(F, around[[0, 2]], axis=0), process=False)
+    p_obj = object_from_mesh(pinched)
+    assert not p_obj.watertight and len(p_obj.mesh.faces) == len(pinched.faces)
     # nothing to remove: the mesh itself, and no note
-    tet = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
-    same, note = simplify_mesh(tet)
-    assert same is tet and note is None
+    box = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
+    same, note = simplify_mesh(box)
+    assert same is box and note is None
 
 
 # ---------------------------------------------------------------------------------------------

@@ -253,17 +253,26 @@ def simplify_mesh(
     return small, _simplified_note(len(mesh.faces), len(small.faces), float(tolerance_m))
 
 
-def _simplified(V: FloatArray, F: IntArray, tolerance_m: float) -> trimesh.Trimesh | None:
+def _simplified(
+    V: FloatArray, F: IntArray, tolerance_m: float, surface_faces: int | None = None
+) -> trimesh.Trimesh | None:
     """manifold3d's simplification of (V, F) within ``tolerance_m``; None when (V, F) is not a
-    closed, consistently wound manifold or nothing could be removed."""
+    closed, consistently wound manifold or nothing could be removed.  ``surface_faces``: only the
+    first that many faces are the mesh, the others caps closing its holes (:func:`_hole_caps`),
+    given their own face id so that no collapse merges a cap with the surface (the holes' rims
+    are kept, simplified along themselves within the tolerance); the caps are dropped from the
+    result."""
     import manifold3d
 
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
+    n_surface = len(F) if surface_faces is None else int(surface_faces)
+    face_id = (np.arange(len(F)) >= n_surface).astype(np.uint64)
     if hasattr(manifold3d, "Mesh64"):
-        src = manifold3d.Mesh64(vert_properties=V, tri_verts=F.astype(np.uint64))
+        src = manifold3d.Mesh64(vert_properties=V, tri_verts=F.astype(np.uint64), face_id=face_id)
     else:  # older manifold3d: single precision
-        src = manifold3d.Mesh(vert_properties=V.astype(np.float32), tri_verts=F.astype(np.uint32))
+        src = manifold3d.Mesh(vert_properties=V.astype(np.float32), tri_verts=F.astype(np.uint32),
+                              face_id=face_id.astype(np.uint32))
     try:
         M = manifold3d.Manifold(src)
     except manifold3d.ManifoldError:  # open, inconsistently wound or pinched: "Not manifold"
@@ -275,10 +284,67 @@ def _simplified(V: FloatArray, F: IntArray, tolerance_m: float) -> trimesh.Trime
     # copies: a view would keep the mesh object alive until exit (nanobind reports it leaked)
     V2 = np.array(out.vert_properties, dtype=np.float64)[:, :3].copy()
     F2 = np.array(out.tri_verts, dtype=np.int64)
+    ids = np.array(out.face_id, dtype=np.int64)
     del src, M, S, out
-    if not 0 < len(F2) < len(F):
+    if len(ids) == len(F2):
+        F2 = F2[ids == 0]
+    elif surface_faces is not None:  # no face ids back: the caps cannot be told apart
         return None
-    return trimesh.Trimesh(vertices=V2, faces=F2, process=False)
+    if not 0 < len(F2) < n_surface:
+        return None
+    small = trimesh.Trimesh(vertices=V2, faces=F2, process=False)
+    small.remove_unreferenced_vertices()
+    return small
+
+
+def _hole_caps(V: FloatArray, F: IntArray) -> tuple[FloatArray, IntArray] | None:
+    """(V, F) with each hole closed by a fan of triangles from its rim to the rim's centroid
+    (the rim's vertices and the fans appended); None when the mesh has no hole, an edge of more
+    than two faces, or a rim that is not a simple loop (two holes meeting at a vertex)."""
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    n = int(F.max()) + 1
+    es = np.sort(E, axis=1)
+    _, inv, cnt = np.unique(es[:, 0] * n + es[:, 1], return_inverse=True, return_counts=True)
+    if (cnt > 2).any():
+        return None
+    rim = E[cnt[inv.ravel()] == 1]  # directed as in their faces
+    if len(rim) == 0 or len(np.unique(rim[:, 0])) != len(rim):
+        return None
+    nxt = dict(zip(rim[:, 0].tolist(), rim[:, 1].tolist(), strict=True))
+    seen: set[int] = set()
+    Vc, Fc = [np.asarray(V, dtype=np.float64)], [np.asarray(F, dtype=np.int64)]
+    top = len(V)
+    for a0 in rim[:, 0].tolist():
+        if a0 in seen:
+            continue
+        loop = [a0]
+        seen.add(a0)
+        a = nxt[a0]
+        while a != a0:
+            if a in seen or a not in nxt:
+                return None
+            loop.append(a)
+            seen.add(a)
+            a = nxt[a]
+        L = np.asarray(loop, dtype=np.int64)
+        Vc.append(np.asarray(V)[L].mean(axis=0, keepdims=True))
+        # a rim edge a -> b of a face gets the cap face (b, a, centroid): the same winding
+        Fc.append(np.column_stack([np.roll(L, -1), L, np.full(len(L), top)]))
+        top += 1
+    return np.concatenate(Vc), np.concatenate(Fc)
+
+
+def _simplified_either(m: trimesh.Trimesh, tolerance_m: float) -> trimesh.Trimesh | None:
+    """:func:`_simplified` of a closed mesh, or of an open one with its holes capped (then the
+    result is open with the same holes)."""
+    V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
+    small = _simplified(V, F, tolerance_m)
+    if small is not None:
+        return small
+    capped = _hole_caps(V, F)
+    if capped is None:
+        return None
+    return _simplified(capped[0], capped[1], tolerance_m, surface_faces=len(F))
 
 
 def _simplified_note(n_before: int, n_after: int, tolerance_m: float) -> str:
@@ -294,15 +360,17 @@ def _repair(V: FloatArray, F: IntArray, simplify_m: float | None = None) -> tupl
         return m, tuple(done)
     oriented = False
     if simplify_m is not None:
-        small = _simplified(np.asarray(m.vertices), np.asarray(m.faces), simplify_m)
-        if small is None:  # not yet a consistently wound closed surface, perhaps after the repair
+        small = _simplified_either(m, simplify_m)
+        if small is None:  # not yet consistently wound, perhaps after the repair
             done += _orient(m)
             oriented = True
-            if m.is_watertight:
-                small = _simplified(np.asarray(m.vertices), np.asarray(m.faces), simplify_m)
+            small = _simplified_either(m, simplify_m)
         if small is not None:
             small_done = _orient(small)
-            if small.is_watertight and small.volume > 0.0:
+            closed = bool(m.is_watertight)
+            same = bool(small.is_watertight) == closed and (small.volume > 0.0 or not closed)
+            # the same area to 1 % (a cap that took surface with it would show)
+            if same and abs(small.area - m.area) <= 0.01 * m.area:
                 return small, (*done, _simplified_note(len(m.faces), len(small.faces), simplify_m), *small_done)
     if not oriented:
         done += _orient(m)
