@@ -25,17 +25,20 @@ is concatenated into one mesh with its node transforms applied) and runs these s
 4. checks: largest extent within hand scale (else a ``MeshError`` suggesting ``--units``), and,
    with ``require_closed=True``, a closed (watertight) surface (else a ``MeshError`` giving the
    number of boundary and non-manifold edges);
-5. a closed mesh of more than :data:`SIMPLIFY_ABOVE_FACES` faces (a high-resolution scan) is
+5. a mesh of more than :data:`SIMPLIFY_ABOVE_FACES` faces (a high-resolution scan) is
    simplified within :data:`SIMPLIFY_TOLERANCE_M` of its surface (:func:`simplify_mesh`;
    manifold3d's edge collapses, which keep the mesh closed and every point of the result within
-   the tolerance of the original), reported in ``repairs`` and by a :class:`SimplifiedWarning`
-   (ours).  Every per-object structure (the distance tree, the winding-number hierarchy, the
-   distance grid, mass properties) costs time in proportion to the faces, and libigl's
-   closest-point query slows down 3-9x per point from 16k to 262k faces (its tree no longer fits
-   the caches); a 1M-face mug took 15.9 s for ``graspmatch synthesize`` against 4.4 s for the
-   same shape at 16k faces.  The rule depends on the mesh alone, so loading the same file again
-   (``graspmatch quality``, ``batch``) gives the same object.  Meshes of at most that many faces
-   (every scan of ``../shared/data``) and open meshes are unchanged.
+   the tolerance of the original; an open mesh has its holes capped for it, the caps kept apart
+   by their face id and dropped after it, so it stays open with the same rims), reported in
+   ``repairs`` and by a :class:`SimplifiedWarning` (ours).  Every per-object structure (the
+   distance tree, the winding-number hierarchy, the distance grid, mass properties) costs time
+   in proportion to the faces, and libigl's closest-point query slows down 3-9x per point from
+   16k to 262k faces (its tree no longer fits the caches); a 1M-face mug took 15.9 s for
+   ``graspmatch synthesize`` against 4.4 s for the same shape at 16k faces.  The rule depends on
+   the mesh alone, so loading the same file again (``graspmatch quality``, ``batch``) gives the
+   same object.  Meshes of at most that many faces (every scan of ``../shared/data``) are
+   unchanged, and so are larger ones manifold3d cannot take (an edge of three faces, two holes
+   meeting at a vertex).
 
 Signed distance (:meth:`GraspObject.signed_distance`) is exact: the closest point comes from a
 libigl AABB tree built once per object; the sign comes from the angle-weighted pseudonormal test
@@ -214,10 +217,10 @@ def repair_mesh(mesh: trimesh.Trimesh, simplify: bool = False) -> tuple[trimesh.
     Merges duplicate vertices, drops degenerate and duplicate faces and unreferenced vertices,
     makes the winding consistent and the normals outward.  Holes are left open.  With
     ``simplify`` (a mesh of more than :data:`SIMPLIFY_ABOVE_FACES` faces, module docstring step
-    5), a closed result is also simplified (:func:`simplify_mesh`'s rule); the winding and the
-    orientation are then checked on the simplified mesh (on a 1M-face scan they took 4.6 s of a
-    14 s first load), unless the cleaned mesh is not yet a consistently wound closed surface.  The
-    result is cached by the mesh's arrays (:mod:`graspmatch.diskcache`).
+    5), the result is also simplified (:func:`simplify_mesh`'s rule, an open mesh with its holes
+    capped); the winding and the orientation are then checked on the simplified mesh (on a
+    1M-face scan they took 4.6 s of a 14 s first load), unless the cleaned mesh is not yet
+    consistently wound.  The result is cached by the mesh's arrays (:mod:`graspmatch.diskcache`).
     """
     from graspmatch import diskcache
 
