@@ -273,9 +273,14 @@ def _simplified(
     face_id = (np.arange(len(F)) >= n_surface).astype(np.uint64)
     if hasattr(manifold3d, "Mesh64"):
         src = manifold3d.Mesh64(vert_properties=V, tri_verts=F.astype(np.uint64), face_id=face_id)
-    else:  # older manifold3d: single precision
-        src = manifold3d.Mesh(vert_properties=V.astype(np.float32), tri_verts=F.astype(np.uint32),
-                              face_id=face_id.astype(np.uint32))
+    else:  # older manifold3d: single precision, perhaps without face ids
+        P32, F32 = V.astype(np.float32), F.astype(np.uint32)
+        try:
+            src = manifold3d.Mesh(vert_properties=P32, tri_verts=F32, face_id=face_id.astype(np.uint32))
+        except TypeError:
+            if surface_faces is not None:  # the caps could not be told apart afterwards
+                return None
+            src = manifold3d.Mesh(vert_properties=P32, tri_verts=F32)
     try:
         M = manifold3d.Manifold(src)
     except manifold3d.ManifoldError:  # open, inconsistently wound or pinched: "Not manifold"
@@ -287,7 +292,7 @@ def _simplified(
     # copies: a view would keep the mesh object alive until exit (nanobind reports it leaked)
     V2 = np.array(out.vert_properties, dtype=np.float64)[:, :3].copy()
     F2 = np.array(out.tri_verts, dtype=np.int64)
-    ids = np.array(out.face_id, dtype=np.int64)
+    ids = np.array(getattr(out, "face_id", ()), dtype=np.int64)
     del src, M, S, out
     if len(ids) == len(F2):
         F2 = F2[ids == 0]
