@@ -453,17 +453,47 @@ def test_an_open_mesh_above_the_limit_keeps_its_holes_and_meshes_within_it_are_u
     assert _surface_distance(bowl, o.mesh.triangles_center).max() <= tol
     pts, _ = trimesh.sample.sample_surface(bowl, 5000, seed=0)
     assert _surface_distance(o.mesh, pts).max() <= tol
-    # two holes meeting at a vertex (no simple rim to cap): left as it is
+    # two holes meeting at a vertex: the vertex is split into one copy per fan of faces first
     F = np.asarray(sphere.faces)
     v = int(F[0, 0])
     around = np.flatnonzero((F == v).any(axis=1))  # the fan of faces around vertex v
     pinched = trimesh.Trimesh(sphere.vertices, np.delete(F, around[[0, 2]], axis=0), process=False)
-    p_obj = object_from_mesh(pinched)
-    assert not p_obj.watertight and len(p_obj.mesh.faces) == len(pinched.faces)
+    with pytest.warns(SimplifiedWarning):
+        p_obj = object_from_mesh(pinched)
+    assert not p_obj.watertight and len(p_obj.mesh.faces) < len(pinched.faces) // 3
+    assert _surface_distance(pinched, p_obj.mesh.triangles_center).max() <= tol
+    assert p_obj.mesh.area == pytest.approx(pinched.area, rel=0.01)
+    # an edge of three faces (a fin on the sphere): manifold3d cannot take it, left as it is
+    a, b = (int(x) for x in F[0, :2])
+    tip = np.asarray(sphere.vertices)[[a, b]].mean(axis=0) * 1.2
+    finned = trimesh.Trimesh(np.vstack([sphere.vertices, tip]), np.vstack([F, [[a, b, len(sphere.vertices)]]]),
+                             process=False)
+    f_obj = object_from_mesh(finned)
+    assert len(f_obj.mesh.faces) == len(finned.faces)
+    assert not any("simplified" in r for r in f_obj.repairs)
     # nothing to remove: the mesh itself, and no note
     box = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
     same, note = simplify_mesh(box)
     assert same is box and note is None
+
+
+@pytest.mark.parametrize("name", ["alarmclock", "gamecontroller"])
+def test_a_simplification_that_loses_a_part_of_the_mesh_is_not_used(
+    name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # manifold3d's simplification of these GRAB meshes moves a spike's tip 3.8 mm (the alarm
+    # clock) or drops a 100 mm^2 body (the game controller): the check of every vertex and face
+    # centroid against the result refuses it, and the mesh loads as it is
+    path = need_data("grab_objects") / f"{name}.stl"
+    monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 1_000)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SimplifiedWarning)
+        obj = load_object(path, units="m")
+    monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 10**9)
+    as_given = load_object(path, units="m")
+    assert np.array_equal(obj.mesh.faces, as_given.mesh.faces)
+    assert not any(r.startswith("simplified") for r in obj.repairs)
 
 
 # ---------------------------------------------------------------------------------------------

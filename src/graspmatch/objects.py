@@ -288,6 +288,8 @@ def _simplified(
     if M.status() != manifold3d.Error.NoError:
         return None
     S = M.simplify(tolerance_m)
+    if S.genus() != M.genus():  # a thin part pinched off or a handle cut: another shape
+        return None
     out = S.to_mesh64() if hasattr(S, "to_mesh64") else S.to_mesh()
     # copies: a view would keep the mesh object alive until exit (nanobind reports it leaked)
     V2 = np.array(out.vert_properties, dtype=np.float64)[:, :3].copy()
@@ -302,6 +304,21 @@ def _simplified(
         return None
     small = trimesh.Trimesh(vertices=V2, faces=F2, process=False)
     small.remove_unreferenced_vertices()
+    # manifold3d keeps the result's points within the tolerance of the input; the other way it
+    # can drop a small part or move a spike's tip (a 100 mm^2 body of the GRAB game controller,
+    # 3.8 mm on the alarm clock, 0.11-0.31 mm on 7 YCB scans at 16k faces): every vertex of the
+    # mesh, and every face's centroid, must lie within it of the result
+    import igl
+
+    Vs = np.ascontiguousarray(small.vertices, dtype=np.float64)
+    Fs = np.ascontiguousarray(small.faces, dtype=np.int64)
+    tree = igl.AABB()
+    tree.init(Vs, Fs)
+    surface = F[:n_surface]
+    probe = np.concatenate([V[np.unique(surface)], V[surface].mean(axis=1)])
+    d2, _, _ = tree.squared_distance(Vs, Fs, np.ascontiguousarray(probe))
+    if float(np.sqrt(np.max(d2))) > tolerance_m + 1e-9:
+        return None
     return small
 
 
@@ -349,10 +366,59 @@ def _simplified_either(m: trimesh.Trimesh, tolerance_m: float) -> trimesh.Trimes
     small = _simplified(V, F, tolerance_m)
     if small is not None:
         return small
-    capped = _hole_caps(V, F)
-    if capped is None:
-        return None
-    return _simplified(capped[0], capped[1], tolerance_m, surface_faces=len(F))
+    for VV, FF in ((V, F), _unpinched(V, F)):  # as it is, then with its pinched vertices split
+        if FF is None:
+            break
+        capped = _hole_caps(VV, FF)
+        if capped is None:
+            small = _simplified(VV, FF, tolerance_m)  # closed once unpinched
+        else:
+            small = _simplified(capped[0], capped[1], tolerance_m, surface_faces=len(FF))
+        if small is not None:
+            return small
+    return None
+
+
+def _unpinched(V: FloatArray, F: IntArray) -> tuple[FloatArray, IntArray | None]:
+    """(V, F) with every pinched vertex (one whose faces form two or more fans: two holes, or two
+    parts, meeting at a point) split into one copy per fan, so that manifold3d can take the mesh;
+    ``(V, None)`` when it has an edge of three faces or no pinched vertex."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    F = np.asarray(F, dtype=np.int64)
+    nf = len(F)
+    # the corners (face, k) of the three edges (k, k+1); a corner's id is k * nf + face
+    a = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
+    b = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
+    face = np.tile(np.arange(nf), 3)
+    ka = np.repeat(np.arange(3), nf)
+    kb = (ka + 1) % 3
+    n = int(F.max()) + 1
+    key = np.minimum(a, b) * n + np.maximum(a, b)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    _, start, cnt = np.unique(ks, return_index=True, return_counts=True)
+    if (cnt > 2).any():
+        return V, None
+    pair = start[cnt == 2]
+    e1, e2 = order[pair], order[pair + 1]  # the two half-edges of each interior edge
+    # the two faces' corners at each end of a shared edge are one fan's: join them (e2 runs the
+    # other way when the winding is consistent, the same way when not)
+    same = a[e2] == a[e1]
+    at_a = np.where(same, ka[e2], kb[e2])
+    at_b = np.where(same, kb[e2], ka[e2])
+    rows = np.concatenate([ka[e1] * nf + face[e1], kb[e1] * nf + face[e1]])
+    cols = np.concatenate([at_a * nf + face[e2], at_b * nf + face[e2]])
+    g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * nf, 3 * nf))
+    n_fans, fan = connected_components(g, directed=False)
+    vertex_of = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])  # corner id k * nf + f -> its vertex
+    if n_fans == len(np.unique(vertex_of)):
+        return V, None
+    # one vertex per fan, at its vertex's position, numbered in the order of the fans
+    pos = np.zeros(n_fans, dtype=np.int64)
+    pos[fan] = vertex_of
+    return np.asarray(V, dtype=np.float64)[pos], fan.reshape(3, nf).T.copy()
 
 
 def _simplified_note(n_before: int, n_after: int, tolerance_m: float) -> str:
