@@ -82,8 +82,11 @@ TYPICAL_SIZE_M = 0.10
 #: A closed mesh with more faces is simplified at load (module docstring, step 5; ours) ...
 SIMPLIFY_ABOVE_FACES = 100_000
 #: ... within this distance of its surface [m] (0.1 mm: a tenth of a YCB scan's accuracy, a
-#: hundredth of the contact tolerance).
+#: hundredth of the contact tolerance), asked of manifold3d ...
 SIMPLIFY_TOLERANCE_M = 1.0e-4
+#: ... and checked at every vertex and face centroid of the mesh, with this bound [m]: manifold3d
+#: keeps to its tolerance only approximately (0.111-0.124 mm seen where 0.1 mm was asked).
+SIMPLIFY_CHECK_M = 1.5e-4
 
 Units = Literal["auto", "m", "cm", "mm"]
 
@@ -306,8 +309,8 @@ def _simplified(
     small.remove_unreferenced_vertices()
     # manifold3d keeps the result's points within the tolerance of the input; the other way it
     # can drop a small part or move a spike's tip (a 100 mm^2 body of the GRAB game controller,
-    # 3.8 mm on the alarm clock, 0.11-0.31 mm on 7 YCB scans at 16k faces): every vertex of the
-    # mesh, and every face's centroid, must lie within it of the result
+    # 3.8 mm on the alarm clock, 0.21-0.31 mm on 3 YCB scans at 16k faces): every vertex of the
+    # mesh, and every face's centroid, must lie within SIMPLIFY_CHECK_M of the result
     import igl
 
     Vs = np.ascontiguousarray(small.vertices, dtype=np.float64)
@@ -317,7 +320,7 @@ def _simplified(
     surface = F[:n_surface]
     probe = np.concatenate([V[np.unique(surface)], V[surface].mean(axis=1)])
     d2, _, _ = tree.squared_distance(Vs, Fs, np.ascontiguousarray(probe))
-    if float(np.sqrt(np.max(d2))) > tolerance_m + 1e-9:
+    if float(np.sqrt(np.max(d2))) > tolerance_m * (SIMPLIFY_CHECK_M / SIMPLIFY_TOLERANCE_M):
         return None
     return small
 
@@ -435,10 +438,12 @@ def _repair(V: FloatArray, F: IntArray, simplify_m: float | None = None) -> tupl
     oriented = False
     if simplify_m is not None:
         small = _simplified_either(m, simplify_m)
-        if small is None:  # not yet consistently wound, perhaps after the repair
-            done += _orient(m)
+        if small is None:  # not yet consistently wound, perhaps: again after the repair
+            fixed = _orient(m)
+            done += fixed
             oriented = True
-            small = _simplified_either(m, simplify_m)
+            if fixed:
+                small = _simplified_either(m, simplify_m)
         if small is not None:
             small_done = _orient(small)
             closed = bool(m.is_watertight)
