@@ -29,8 +29,10 @@ is concatenated into one mesh with its node transforms applied) and runs these s
    simplified within :data:`SIMPLIFY_TOLERANCE_M` of its surface (:func:`simplify_mesh`;
    manifold3d's edge collapses, which keep the mesh closed and every point of the result within
    the tolerance of the original; an open mesh has its holes capped for it, the caps kept apart
-   by their face id and dropped after it, so it stays open with the same rims), reported in
-   ``repairs`` and by a :class:`SimplifiedWarning` (ours).  Every per-object structure (the
+   by their face id and dropped after it, so it stays open with the same rims; a vertex where
+   two holes meet is split first), reported in ``repairs`` and by a :class:`SimplifiedWarning`
+   (ours).  The result is checked: every vertex and face centroid of the mesh within
+   :data:`SIMPLIFY_CHECK_M` of it and the genus unchanged, else the mesh is used as it is.  Every per-object structure (the
    distance tree, the winding-number hierarchy, the distance grid, mass properties) costs time
    in proportion to the faces, and libigl's closest-point query slows down 3-9x per point from
    16k to 262k faces (its tree no longer fits the caches); a 1M-face mug took 15.9 s for
