@@ -104,8 +104,10 @@ def main() -> None:
                     rows[way]["cached"].append(run(way, mesh, out, cache, args.mode))
             n_in = len(trimesh.load(mesh, process=False).faces)
             kind = "open at its base, " if args.open else ""
-            print(f"\n{args.scan}, Loop subdivision x{level}, {kind}{n_in:,} faces; {args.mode} mode; "
-                  f"medians of {args.repeats}: the first run (an empty cache), then one with it filled")
+            print(
+                f"\n{args.scan}, Loop subdivision x{level}, {kind}{n_in:,} faces; {args.mode} mode; "
+                f"medians of {args.repeats}: the first run (an empty cache), then one with it filled"
+            )
             print(f"{'':26s} {'simplified':>12s} {'as given':>12s} {'ratio':>7s}")
             for when in ("first", "cached"):
                 for k, what in ((0, "wall s"), (1, "peak MB")):

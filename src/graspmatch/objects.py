@@ -32,15 +32,15 @@ is concatenated into one mesh with its node transforms applied) and runs these s
    by their face id and dropped after it, so it stays open with the same rims; a vertex where
    two holes meet is split first), reported in ``repairs`` and by a :class:`SimplifiedWarning`
    (ours).  The result is checked: every vertex and face centroid of the mesh within
-   :data:`SIMPLIFY_CHECK_M` of it and the genus unchanged, else the mesh is used as it is.  Every per-object structure (the
-   distance tree, the winding-number hierarchy, the distance grid, mass properties) costs time
-   in proportion to the faces, and libigl's closest-point query slows down 3-9x per point from
-   16k to 262k faces (its tree no longer fits the caches); a 1M-face mug took 15.9 s for
-   ``graspmatch synthesize`` against 4.4 s for the same shape at 16k faces.  The rule depends on
-   the mesh alone, so loading the same file again (``graspmatch quality``, ``batch``) gives the
-   same object.  Meshes of at most that many faces (every scan of ``../shared/data``) are
-   unchanged, and so are larger ones manifold3d cannot take (an edge of three faces, two holes
-   meeting at a vertex).
+   :data:`SIMPLIFY_CHECK_M` of it and the genus unchanged, else the mesh is used as it is.
+   Every per-object structure (the distance tree, the winding-number hierarchy, the distance
+   grid, mass properties) costs time in proportion to the faces, and libigl's closest-point
+   query slows down 3-9x per point from 16k to 262k faces (its tree no longer fits the caches);
+   a 1M-face mug took 15.9 s for ``graspmatch synthesize`` against 4.4 s for the same shape at
+   16k faces.  The rule depends on the mesh alone, so loading the same file again (``graspmatch
+   quality``, ``batch``) gives the same object.  Meshes of at most that many faces (every scan of
+   ``../shared/data``) are unchanged, and so are larger ones manifold3d cannot take (an edge of
+   three faces) or whose result the check refuses.
 
 Signed distance (:meth:`GraspObject.signed_distance`) is exact: the closest point comes from a
 libigl AABB tree built once per object; the sign comes from the angle-weighted pseudonormal test
