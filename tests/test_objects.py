@@ -477,14 +477,13 @@ def test_an_open_mesh_above_the_limit_keeps_its_holes_and_meshes_within_it_are_u
     assert same is box and note is None
 
 
-@pytest.mark.parametrize("name", ["alarmclock", "gamecontroller"])
 def test_a_simplification_that_loses_a_part_of_the_mesh_is_not_used(
-    name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # manifold3d's simplification of these GRAB meshes moves a spike's tip 3.8 mm (the alarm
-    # clock) or drops a 100 mm^2 body (the game controller): the check of every vertex and face
-    # centroid against the result refuses it, and the mesh loads as it is
-    path = need_data("grab_objects") / f"{name}.stl"
+    # manifold3d's simplification of the GRAB game controller drops a 100 mm^2 body at 0.1 mm and
+    # at 0.05 mm: the check of every vertex and face centroid against the result refuses both,
+    # and the mesh loads as it is
+    path = need_data("grab_objects") / "gamecontroller.stl"
     monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 1_000)
     with warnings.catch_warnings():
@@ -494,6 +493,23 @@ def test_a_simplification_that_loses_a_part_of_the_mesh_is_not_used(
     as_given = load_object(path, units="m")
     assert np.array_equal(obj.mesh.faces, as_given.mesh.faces)
     assert not any(r.startswith("simplified") for r in obj.repairs)
+
+
+def test_half_the_tolerance_is_tried_when_the_check_refuses_the_first(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the GRAB alarm clock at 0.1 mm: a spike's tip moves 3.8 mm, refused; at 0.05 mm it stays
+    # within the check's 0.15 mm
+    path = need_data("grab_objects") / "alarmclock.stl"
+    monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 1_000)
+    with pytest.warns(SimplifiedWarning, match="within 0.05 mm"):
+        obj = load_object(path, units="m")
+    monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 10**9)
+    as_given = load_object(path, units="m")
+    assert len(obj.mesh.faces) < len(as_given.mesh.faces)
+    assert _surface_distance(obj.mesh, as_given.mesh.vertices).max() <= objects_module.SIMPLIFY_CHECK_M
+    assert _surface_distance(as_given.mesh, obj.mesh.triangles_center).max() <= SIMPLIFY_TOLERANCE_M
 
 
 # ---------------------------------------------------------------------------------------------

@@ -262,16 +262,19 @@ def simplify_mesh(
 
 
 def _simplified(
-    V: FloatArray, F: IntArray, tolerance_m: float, surface_faces: int | None = None
+    V: FloatArray, F: IntArray, tolerance_m: float, surface_faces: int | None = None, check_m: float | None = None
 ) -> trimesh.Trimesh | None:
     """manifold3d's simplification of (V, F) within ``tolerance_m``; None when (V, F) is not a
     closed, consistently wound manifold or nothing could be removed.  ``surface_faces``: only the
     first that many faces are the mesh, the others caps closing its holes (:func:`_hole_caps`),
     given their own face id so that no collapse merges a cap with the surface (the holes' rims
     are kept, simplified along themselves within the tolerance); the caps are dropped from the
-    result."""
+    result.  ``check_m``: the bound of the check below (default: :data:`SIMPLIFY_CHECK_M` scaled
+    to ``tolerance_m``)."""
     import manifold3d
 
+    if check_m is None:
+        check_m = tolerance_m * (SIMPLIFY_CHECK_M / SIMPLIFY_TOLERANCE_M)
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     n_surface = len(F) if surface_faces is None else int(surface_faces)
@@ -322,7 +325,7 @@ def _simplified(
     surface = F[:n_surface]
     probe = np.concatenate([V[np.unique(surface)], V[surface].mean(axis=1)])
     d2, _, _ = tree.squared_distance(Vs, Fs, np.ascontiguousarray(probe))
-    if float(np.sqrt(np.max(d2))) > tolerance_m * (SIMPLIFY_CHECK_M / SIMPLIFY_TOLERANCE_M):
+    if float(np.sqrt(np.max(d2))) > check_m:
         return None
     return small
 
@@ -364,11 +367,11 @@ def _hole_caps(V: FloatArray, F: IntArray) -> tuple[FloatArray, IntArray] | None
     return np.concatenate(Vc), np.concatenate(Fc)
 
 
-def _simplified_either(m: trimesh.Trimesh, tolerance_m: float) -> trimesh.Trimesh | None:
+def _simplified_either(m: trimesh.Trimesh, tolerance_m: float, check_m: float | None = None) -> trimesh.Trimesh | None:
     """:func:`_simplified` of a closed mesh, or of an open one with its holes capped (then the
     result is open with the same holes)."""
     V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
-    small = _simplified(V, F, tolerance_m)
+    small = _simplified(V, F, tolerance_m, check_m=check_m)
     if small is not None:
         return small
     for VV, FF in ((V, F), _unpinched(V, F)):  # as it is, then with its pinched vertices split
@@ -376,9 +379,9 @@ def _simplified_either(m: trimesh.Trimesh, tolerance_m: float) -> trimesh.Trimes
             break
         capped = _hole_caps(VV, FF)
         if capped is None:
-            small = _simplified(VV, FF, tolerance_m)  # closed once unpinched
+            small = _simplified(VV, FF, tolerance_m, check_m=check_m)  # closed once unpinched
         else:
-            small = _simplified(capped[0], capped[1], tolerance_m, surface_faces=len(FF))
+            small = _simplified(capped[0], capped[1], tolerance_m, surface_faces=len(FF), check_m=check_m)
         if small is not None:
             return small
     return None
@@ -438,21 +441,24 @@ def _repair(V: FloatArray, F: IntArray, simplify_m: float | None = None) -> tupl
     if len(m.faces) == 0:
         return m, tuple(done)
     oriented = False
-    if simplify_m is not None:
-        small = _simplified_either(m, simplify_m)
-        if small is None:  # not yet consistently wound, perhaps: again after the repair
+    check_m = None if simplify_m is None else simplify_m * (SIMPLIFY_CHECK_M / SIMPLIFY_TOLERANCE_M)
+    # half the tolerance, with the same check, where the first is refused: on the shared meshes
+    # (the limit lowered) 4 more of the 18 refused then pass (a spike's tip moved less far)
+    for tol in () if simplify_m is None else (simplify_m, simplify_m / 2):
+        small = _simplified_either(m, tol, check_m)
+        if small is None and not oriented:  # not yet consistently wound, perhaps: again after the repair
             fixed = _orient(m)
             done += fixed
             oriented = True
             if fixed:
-                small = _simplified_either(m, simplify_m)
+                small = _simplified_either(m, tol, check_m)
         if small is not None:
             small_done = _orient(small)
             closed = bool(m.is_watertight)
             same = bool(small.is_watertight) == closed and (small.volume > 0.0 or not closed)
             # the same area to 1 % (a cap that took surface with it would show)
             if same and abs(small.area - m.area) <= 0.01 * m.area:
-                return small, (*done, _simplified_note(len(m.faces), len(small.faces), simplify_m), *small_done)
+                return small, (*done, _simplified_note(len(m.faces), len(small.faces), tol), *small_done)
     if not oriented:
         done += _orient(m)
     return m, tuple(done)
