@@ -32,7 +32,8 @@ is concatenated into one mesh with its node transforms applied) and runs these s
    by their face id and dropped after it, so it stays open with the same rims; a vertex where
    two holes meet is split first), reported in ``repairs`` and by a :class:`SimplifiedWarning`
    (ours).  The result is checked: every vertex and face centroid of the mesh within
-   :data:`SIMPLIFY_CHECK_M` of it and the genus unchanged, else the mesh is used as it is.
+   :data:`SIMPLIFY_CHECK_M` of it and the genus unchanged; else half the tolerance is tried, and
+   then the mesh is used as it is.
    Every per-object structure (the distance tree, the winding-number hierarchy, the distance
    grid, mass properties) costs time in proportion to the faces, and libigl's closest-point
    query slows down 3-9x per point from 16k to 262k faces (its tree no longer fits the caches);
