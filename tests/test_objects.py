@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -477,20 +478,27 @@ def test_an_open_mesh_above_the_limit_keeps_its_holes_and_meshes_within_it_are_u
     assert same is box and note is None
 
 
+def _loaded_with_a_low_limit(name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> tuple[Any, list[str], Any]:
+    """A GRAB mesh loaded with the simplification's limit lowered to 1,000 faces, the
+    SimplifiedWarnings that gave, and the mesh loaded as given."""
+    path = need_data("grab_objects") / f"{name}.stl"
+    monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 1_000)
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always", SimplifiedWarning)
+        obj = load_object(path, units="m")
+    monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 10**9)
+    notes = [str(w.message) for w in said if issubclass(w.category, SimplifiedWarning)]
+    return obj, notes, load_object(path, units="m")
+
+
 def test_a_simplification_that_loses_a_part_of_the_mesh_is_not_used(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     # manifold3d's simplification of the GRAB game controller drops a 100 mm^2 body at 0.1 mm and
-    # at 0.05 mm: the check of every vertex and face centroid against the result refuses both,
-    # and the mesh loads as it is
-    path = need_data("grab_objects") / "gamecontroller.stl"
-    monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 1_000)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", SimplifiedWarning)
-        obj = load_object(path, units="m")
-    monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 10**9)
-    as_given = load_object(path, units="m")
+    # at 0.05 mm: the genus changes, the checks refuse both, and the mesh loads as it is
+    obj, said, as_given = _loaded_with_a_low_limit("gamecontroller", tmp_path, monkeypatch)
+    assert said == []
     assert np.array_equal(obj.mesh.faces, as_given.mesh.faces)
     assert not any(r.startswith("simplified") for r in obj.repairs)
 
@@ -498,15 +506,10 @@ def test_a_simplification_that_loses_a_part_of_the_mesh_is_not_used(
 def test_half_the_tolerance_is_tried_when_the_check_refuses_the_first(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # the GRAB alarm clock at 0.1 mm: a spike's tip moves 3.8 mm, refused; at 0.05 mm it stays
-    # within the check's 0.15 mm
-    path = need_data("grab_objects") / "alarmclock.stl"
-    monkeypatch.setenv("GRASPMATCH_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 1_000)
-    with pytest.warns(SimplifiedWarning, match="within 0.05 mm"):
-        obj = load_object(path, units="m")
-    monkeypatch.setattr(objects_module, "SIMPLIFY_ABOVE_FACES", 10**9)
-    as_given = load_object(path, units="m")
+    # the GRAB alarm clock at 0.1 mm: the genus changes (and a spike's tip moves 3.8 mm), refused;
+    # at 0.05 mm every vertex and centroid stays within 0.026 mm, inside the check's 0.15 mm
+    obj, said, as_given = _loaded_with_a_low_limit("alarmclock", tmp_path, monkeypatch)
+    assert len(said) == 1 and "within 0.05 mm" in said[0]
     assert len(obj.mesh.faces) < len(as_given.mesh.faces)
     assert _surface_distance(obj.mesh, as_given.mesh.vertices).max() <= objects_module.SIMPLIFY_CHECK_M
     assert _surface_distance(as_given.mesh, obj.mesh.triangles_center).max() <= SIMPLIFY_TOLERANCE_M

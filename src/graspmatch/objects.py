@@ -331,14 +331,22 @@ def _simplified(
     return small
 
 
+def _half_edges(F: IntArray) -> tuple[IntArray, IntArray]:
+    """The half-edges (3f, 2) of faces (f, 3), edge k of every face (corner k to k + 1) then edge
+    k + 1 (half-edge ``k * f + face``), directed as in their faces, and each one's undirected
+    edge as one integer (3f,)."""
+    F = np.asarray(F, dtype=np.int64)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    n = int(F.max()) + 1
+    return E, np.minimum(E[:, 0], E[:, 1]) * n + np.maximum(E[:, 0], E[:, 1])
+
+
 def _hole_caps(V: FloatArray, F: IntArray) -> tuple[FloatArray, IntArray] | None:
     """(V, F) with each hole closed by a fan of triangles from its rim to the rim's centroid
     (the rim's vertices and the fans appended); None when the mesh has no hole, an edge of more
     than two faces, or a rim that is not a simple loop (two holes meeting at a vertex)."""
-    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    n = int(F.max()) + 1
-    es = np.sort(E, axis=1)
-    _, inv, cnt = np.unique(es[:, 0] * n + es[:, 1], return_inverse=True, return_counts=True)
+    E, key = _half_edges(F)
+    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
     if (cnt > 2).any():
         return None
     rim = E[cnt[inv.ravel()] == 1]  # directed as in their faces
@@ -370,46 +378,44 @@ def _hole_caps(V: FloatArray, F: IntArray) -> tuple[FloatArray, IntArray] | None
 
 def _simplified_either(m: trimesh.Trimesh, tolerance_m: float, check_m: float | None = None) -> trimesh.Trimesh | None:
     """:func:`_simplified` of a closed mesh, or of an open one with its holes capped (then the
-    result is open with the same holes)."""
+    result is open with the same holes); again with its pinched vertices split
+    (:func:`_unpinched`) when that is refused."""
     V, F = np.asarray(m.vertices), np.asarray(m.faces, dtype=np.int64)
-    small = _simplified(V, F, tolerance_m, check_m=check_m)
-    if small is not None:
-        return small
-    for VV, FF in ((V, F), _unpinched(V, F)):  # as it is, then with its pinched vertices split
-        if FF is None:
-            break
-        capped = _hole_caps(VV, FF)
-        if capped is None:
-            small = _simplified(VV, FF, tolerance_m, check_m=check_m)  # closed once unpinched
-        else:
-            small = _simplified(capped[0], capped[1], tolerance_m, surface_faces=len(FF), check_m=check_m)
-        if small is not None:
-            return small
-    return None
+    small = _simplified_closed_or_capped(V, F, bool(m.is_watertight), tolerance_m, check_m)
+    if small is None and (split := _unpinched(V, F)) is not None:
+        small = _simplified_closed_or_capped(*split, None, tolerance_m, check_m)
+    return small
 
 
-def _unpinched(V: FloatArray, F: IntArray) -> tuple[FloatArray, IntArray | None]:
+def _simplified_closed_or_capped(
+    V: FloatArray, F: IntArray, closed: bool | None, tolerance_m: float, check_m: float | None
+) -> trimesh.Trimesh | None:
+    """:func:`_simplified` of (V, F) as it is when ``closed``, else with its holes capped
+    (``closed`` None: capped when it has holes)."""
+    capped = None if closed else _hole_caps(V, F)
+    if capped is None:
+        return _simplified(V, F, tolerance_m, check_m=check_m) if closed is not False else None
+    return _simplified(capped[0], capped[1], tolerance_m, surface_faces=len(F), check_m=check_m)
+
+
+def _unpinched(V: FloatArray, F: IntArray) -> tuple[FloatArray, IntArray] | None:
     """(V, F) with every pinched vertex (one whose faces form two or more fans: two holes, or two
     parts, meeting at a point) split into one copy per fan, so that manifold3d can take the mesh;
-    ``(V, None)`` when it has an edge of three faces or no pinched vertex."""
+    None when it has an edge of three faces or no pinched vertex."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
     F = np.asarray(F, dtype=np.int64)
     nf = len(F)
-    # the corners (face, k) of the three edges (k, k+1); a corner's id is k * nf + face
-    a = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
-    b = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
+    E, key = _half_edges(F)  # half-edge k * nf + face runs from corner k of its face to corner k + 1
+    a = E[:, 0]  # the vertex at corner k * nf + face
     face = np.tile(np.arange(nf), 3)
     ka = np.repeat(np.arange(3), nf)
     kb = (ka + 1) % 3
-    n = int(F.max()) + 1
-    key = np.minimum(a, b) * n + np.maximum(a, b)
     order = np.argsort(key, kind="stable")
-    ks = key[order]
-    _, start, cnt = np.unique(ks, return_index=True, return_counts=True)
+    _, start, cnt = np.unique(key[order], return_index=True, return_counts=True)
     if (cnt > 2).any():
-        return V, None
+        return None
     pair = start[cnt == 2]
     e1, e2 = order[pair], order[pair + 1]  # the two half-edges of each interior edge
     # the two faces' corners at each end of a shared edge are one fan's: join them (e2 runs the
@@ -421,12 +427,11 @@ def _unpinched(V: FloatArray, F: IntArray) -> tuple[FloatArray, IntArray | None]
     cols = np.concatenate([at_a * nf + face[e2], at_b * nf + face[e2]])
     g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * nf, 3 * nf))
     n_fans, fan = connected_components(g, directed=False)
-    vertex_of = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])  # corner id k * nf + f -> its vertex
-    if n_fans == len(np.unique(vertex_of)):
-        return V, None
+    if n_fans == len(np.unique(a)):
+        return None
     # one vertex per fan, at its vertex's position, numbered in the order of the fans
     pos = np.zeros(n_fans, dtype=np.int64)
-    pos[fan] = vertex_of
+    pos[fan] = a
     return np.asarray(V, dtype=np.float64)[pos], fan.reshape(3, nf).T.copy()
 
 
