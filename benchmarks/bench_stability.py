@@ -16,6 +16,7 @@ issue names:
 
     python benchmarks/bench_stability.py [--seeds 10] [--mode fast] [--jobs 2] [--scans a,b,...]
     python benchmarks/bench_stability.py --jitter 1e-7 [--seed 0] ...
+    python benchmarks/bench_stability.py --query-seed 0 ...
     python benchmarks/bench_stability.py --simulate ...
     python benchmarks/bench_stability.py --database ycb-affordance --leave-out --simulate ...
 
@@ -33,6 +34,15 @@ left out of it first, as the leave-one-object-out evaluation does
 (another CPU, another BLAS build): every run uses the one seed ``--seed``, and run ``k`` moves each
 vertex of the scan by ``M`` metres in a random direction (drawn with ``k``; run 0 leaves the scan as
 it is).  The same three figures are printed over the runs.
+
+``--query-seed S`` samples the query object's oriented points and pair features with the seed ``S`` in
+every run (the E^w matching and the points triangle matching aligns to), so that the runs differ
+only by the later random steps (alignment, clustering, the prescreen's draws): which of the two
+the spread comes from.
+
+Each run's row also gives its best grasp's turn against gravity (``turn``: the angle the fast
+mode's ranking orders by, :func:`graspmatch.ranking.record_up_angle`, in degrees): a seed whose
+rank 1 is much stronger than the others' is often one that found no grasp near the record's turn.
 
 Scans run in parallel worker processes (``--jobs``); the figures do not depend on it.
 """
@@ -149,14 +159,17 @@ def run_one(
     jitter: float = 0.0,
     draw: int = 0,
     simulate: bool = False,
+    query_seed: int | None = None,
 ) -> dict[str, Any]:
     """One synthesis (``jobs`` worker processes of its own); the figures the table needs (best Q 0
     and pose None when nothing holds).  ``jitter > 0``: of the scan moved by
-    :func:`jittered` (``draw``), reported under ``seed`` = ``draw``."""
+    :func:`jittered` (``draw``), reported under ``seed`` = ``draw``.  ``query_seed``: the query's
+    points and features sampled with this seed (module docstring)."""
     from graspmatch.errors import NoGraspError
     from graspmatch.pipeline import synthesize
 
     warnings.simplefilter("ignore")
+    fixed_query_sampling(query_seed)
     t0 = time.perf_counter()
     c0 = time.process_time()
     src: Any = str(DATA / "ycb" / f"{scan}.ply") if jitter <= 0.0 else jittered(scan, jitter, draw)
@@ -172,6 +185,7 @@ def run_one(
             "Q_top": 0.0,
             "pose": None,
             "T": None,
+            "turn": None,
             "candidates": [c["pose"] for c in cands if not c.get("extra")],
             "alignments": {c["pose"]: c["alignments"] for c in cands},
             "wall": time.perf_counter() - t0,
@@ -180,6 +194,7 @@ def run_one(
         }
     best = _plain(r.grasps[0]) if r.grasps else None
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0  # synthesis only
+    turn = turn_deg(r.grasps[0], database_for(scan, seed)) if r.grasps else None
     physics = simulated(r) if simulate and r.grasps else {}
     return {
         "scan": scan,
@@ -188,12 +203,52 @@ def run_one(
         "Q_top": max((float(_plain(g)["quality"]["Q"]) for g in r.grasps), default=0.0),
         "pose": best["pose"] if best else None,
         "T": np.asarray(best["T_object_hand"]) if best else None,
+        "turn": turn,
         "candidates": [c["pose"] for c in r.candidates if not c["extra"]],
         "alignments": {c["pose"]: c["alignments"] for c in r.candidates},
         "wall": wall,
         "cpu": cpu,
         **physics,
     }
+
+
+_QUERY_FEATURES: Any = None  # pipeline.query_features as shipped, before fixed_query_sampling
+
+
+def fixed_query_sampling(query_seed: int | None) -> None:
+    """In this (worker) process, sample every query object with ``query_seed`` instead of the run's
+    seed (None: the run's own seed, as shipped)."""
+    import dataclasses
+
+    import graspmatch.pipeline as pipeline
+
+    global _QUERY_FEATURES
+    if _QUERY_FEATURES is None:
+        _QUERY_FEATURES = pipeline.query_features
+    shipped = _QUERY_FEATURES
+    if query_seed is None:
+        pipeline.query_features = shipped
+        return
+
+    def query_features(obj: Any, region: Any = None, params: Any = None) -> Any:
+        return shipped(obj, region, dataclasses.replace(params, seed=int(query_seed)))
+
+    pipeline.query_features = query_features
+
+
+def turn_deg(g: Any, database: Any) -> float | None:
+    """The grasp's turn against gravity against its record's [deg] (module docstring); None when
+    its pose is not a record of ``database`` (a scaled or relaxed copy keeps its name)."""
+    from graspmatch.database.store import load_database
+    from graspmatch.ranking import record_up_angle
+
+    db = load_database() if isinstance(database, str) else database
+    records = {rec.name: rec for rec in db.records}
+    d = _plain(g)
+    rec = records.get(d["pose"])
+    if rec is None:
+        return None
+    return math.degrees(record_up_angle(np.asarray(d["T_object_hand"]), d["object"]["up"], rec))
 
 
 def _plain(g: Any) -> dict[str, Any]:
@@ -263,6 +318,7 @@ def main() -> None:
     ap.add_argument("--simulate", action="store_true", help="also simulate each run's rank-1 and largest-Q grasps")
     ap.add_argument("--database", default="builtin", help="the database: builtin, a folder or a named one")
     ap.add_argument("--leave-out", action="store_true", help="leave each scan's own records out of --database")
+    ap.add_argument("--query-seed", type=int, default=None, help="sample every run's query object with this seed")
     args = ap.parse_args()
     if args.jitter < 0.0:
         raise SystemExit(f"--jitter must be at least 0, got {args.jitter}")
@@ -289,11 +345,16 @@ def main() -> None:
         inner = 1 if args.jobs > 1 else 0  # one synthesis per core (the figures do not depend on it)
         if args.jitter > 0.0:
             futs = [
-                ex.submit(run_one, s, args.seed, args.mode, args.poses, inner, args.jitter, k, args.simulate)
+                ex.submit(
+                    run_one, s, args.seed, args.mode, args.poses, inner, args.jitter, k, args.simulate, args.query_seed
+                )
                 for s, k in jobs
             ]
         else:
-            futs = [ex.submit(run_one, s, k, args.mode, args.poses, inner, 0.0, 0, args.simulate) for s, k in jobs]
+            futs = [
+                ex.submit(run_one, s, k, args.mode, args.poses, inner, 0.0, 0, args.simulate, args.query_seed)
+                for s, k in jobs
+            ]
         for f in futs:  # one line per run as it completes (in order), for long runs
             r = f.result()
             results.append(r)
@@ -304,6 +365,8 @@ def main() -> None:
         if args.jitter > 0.0
         else f"seeds 0..{args.seeds - 1}"
     )
+    if args.query_seed is not None:
+        runs_are += f", every query sampled with seed {args.query_seed}"
     print(
         f"mode {args.mode}, {runs_are}, {len(scans)} scans, {wall:.0f} s wall "
         f"({args.jobs} jobs), median per run {np.median([r['wall'] for r in results]):.2f} s wall, "
@@ -313,10 +376,11 @@ def main() -> None:
     for s in scans:
         runs = sorted((r for r in results if r["scan"] == s), key=lambda r: r["seed"])
         print(f"\n## {s}")
-        print(f"{label:>4}  {'best Q':>8}  {'best pose':14s} candidate poses (valid alignments)")
+        print(f"{label:>4}  {'best Q':>8}  {'turn':>5}  {'best pose':14s} candidate poses (valid alignments)")
         for r in runs:
             al = ", ".join(f"{p} {r['alignments'].get(p, 0)}" for p in r["candidates"])
-            print(f"{r['seed']:>4}  {r['Q']:8.2f}  {r['pose']!s:14s} {al}")
+            turn = f"{r['turn']:5.1f}" if r.get("turn") is not None else "    -"
+            print(f"{r['seed']:>4}  {r['Q']:8.2f}  {turn}  {r['pose']!s:14s} {al}")
         f = figures(runs)
         summary.append((s, f))
         print(
