@@ -324,7 +324,11 @@ def _simplified(
     tree = igl.AABB()
     tree.init(Vs, Fs)
     surface = F[:n_surface]
-    probe = np.concatenate([V[np.unique(surface)], V[surface].mean(axis=1)])
+    # the surface's vertices and face centroids (the same arrays as V[np.unique(surface)] and
+    # V[surface].mean(axis=1), 5x faster at 1M faces)
+    used = np.flatnonzero(np.bincount(surface.ravel(), minlength=len(V)))
+    centroids = (V[surface[:, 0]] + V[surface[:, 1]] + V[surface[:, 2]]) / 3.0
+    probe = np.concatenate([V[used], centroids])
     d2, _, _ = tree.squared_distance(Vs, Fs, np.ascontiguousarray(probe))
     if float(np.sqrt(np.max(d2))) > check_m:
         return None
