@@ -40,6 +40,10 @@ every run (the E^w matching and the points triangle matching aligns to), so that
 only by the later random steps (alignment, clustering, the prescreen's draws): which of the two
 the spread comes from.
 
+``--set FIELD=VALUE`` (repeatable) runs every synthesis with that field of
+:class:`graspmatch.params.Params` changed (after the mode's preset; the value read as a Python
+literal), to measure a setting against the shipped one in the same hour.
+
 Each run's row also gives its best grasp's turn against gravity (``turn``: the angle the fast
 mode's ranking orders by, :func:`graspmatch.ranking.record_up_angle`, in degrees): a seed whose
 rank 1 is much stronger than the others' is often one that found no grasp near the record's turn.
@@ -236,6 +240,34 @@ def fixed_query_sampling(query_seed: int | None) -> None:
     pipeline.query_features = query_features
 
 
+def apply_settings(settings: list[str]) -> dict[str, Any]:
+    """``--set FIELD=VALUE`` items as a dict, and every synthesis of this process (and of the workers
+    it forks) made with them: ``Params.preset`` applies them over its own changes."""
+    import ast
+    import dataclasses
+
+    from graspmatch.params import Params
+
+    names = {f.name for f in dataclasses.fields(Params)}
+    out: dict[str, Any] = {}
+    for item in settings:
+        name, sep, text = item.partition("=")
+        if not sep or name not in names:
+            raise SystemExit(f"--set wants FIELD=VALUE with a field of graspmatch.params.Params, not {item!r}")
+        try:
+            out[name] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            out[name] = text
+    if out:
+        shipped = Params.preset.__func__  # type: ignore[attr-defined]
+
+        def preset(cls: type[Params], mode: str, **changes: Any) -> Params:
+            return shipped(cls, mode, **{**changes, **out})
+
+        Params.preset = classmethod(preset)  # type: ignore[method-assign,assignment]
+    return out
+
+
 def turn_deg(g: Any, database: Any) -> float | None:
     """The grasp's turn against gravity against its record's [deg] (module docstring); None when
     its pose is not a record of ``database`` (a scaled or relaxed copy keeps its name)."""
@@ -319,7 +351,9 @@ def main() -> None:
     ap.add_argument("--database", default="builtin", help="the database: builtin, a folder or a named one")
     ap.add_argument("--leave-out", action="store_true", help="leave each scan's own records out of --database")
     ap.add_argument("--query-seed", type=int, default=None, help="sample every run's query object with this seed")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", help="a Params field changed")
     args = ap.parse_args()
+    settings = apply_settings(args.set)
     if args.jitter < 0.0:
         raise SystemExit(f"--jitter must be at least 0, got {args.jitter}")
     label = "draw" if args.jitter > 0.0 else "seed"
@@ -367,6 +401,8 @@ def main() -> None:
     )
     if args.query_seed is not None:
         runs_are += f", every query sampled with seed {args.query_seed}"
+    if settings:
+        runs_are += ", " + ", ".join(f"{k}={v!r}" for k, v in settings.items())
     print(
         f"mode {args.mode}, {runs_are}, {len(scans)} scans, {wall:.0f} s wall "
         f"({args.jobs} jobs), median per run {np.median([r['wall'] for r in results]):.2f} s wall, "
