@@ -17,6 +17,7 @@ from graspmatch.objects import (
     SIMPLIFY_ABOVE_FACES,
     SIMPLIFY_TOLERANCE_M,
     UP_AXES,
+    LongObjectWarning,
     SimplifiedWarning,
     UnitsWarning,
     _unique_oriented_faces,
@@ -24,6 +25,7 @@ from graspmatch.objects import (
     load_object,
     object_from_mesh,
     outward_directions,
+    principal_extents,
     rotation_world_object,
     simplify_mesh,
 )
@@ -115,6 +117,40 @@ def test_two_metre_object(tmp_path: Path) -> None:
     with pytest.raises(MeshError) as e:
         load_object(p, units="m")
     check_error(e, p, "200 cm", "hand scale", "--units cm")
+
+
+def rod_mesh(length: float, radius: float = 0.0125, diagonal: bool = False) -> trimesh.Trimesh:
+    m = trimesh.creation.cylinder(radius=radius, height=length, sections=32)
+    if diagonal:  # lying diagonally in its file: its bounding box is no guide to its width
+        m.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 4, [1.0, 1.0, 0.0]))
+    return m
+
+
+@pytest.mark.parametrize("diagonal", [False, True])
+def test_a_long_object_is_taken_with_a_warning(tmp_path: Path, diagonal: bool) -> None:
+    p = write_mesh(rod_mesh(1.2, diagonal=diagonal), tmp_path / "broom.stl")
+    with pytest.warns(LongObjectWarning, match=r"broom\.stl: a long object \(120 cm long, 2\.5 cm across\)"):
+        obj = load_object(p, units="m")
+    assert obj.watertight and obj.units == "m"
+    np.testing.assert_allclose(principal_extents(obj.mesh.vertices), [1.2, 0.025, 0.025], atol=2e-4)
+    with warnings.catch_warnings():  # within hand scale: no such warning
+        warnings.simplefilter("error")
+        load_object(write_mesh(rod_mesh(0.5, diagonal=diagonal), tmp_path / "rod.stl"), units="m")
+
+
+@pytest.mark.parametrize(
+    ("mesh", "words"),
+    [
+        (rod_mesh(3.0), ("300 cm", "hand scale", "up to 250 cm")),  # too long
+        (trimesh.creation.box(extents=(1.0, 0.8, 0.01)), ("100 cm", "at most 60 cm across")),  # too wide
+        (trimesh.creation.box(extents=(1.5, 0.6, 0.6)), ("150 cm", "2.16 m^2 of surface")),  # too much surface
+    ],
+)
+def test_objects_beyond_hand_scale_and_not_long_are_refused(tmp_path: Path, mesh: Any, words: tuple[str, ...]) -> None:
+    p = write_mesh(mesh, tmp_path / "big.stl")
+    with pytest.raises(MeshError) as e:
+        load_object(p, units="m")
+    check_error(e, p, *words)
 
 
 def test_one_millimetre_object(tmp_path: Path) -> None:

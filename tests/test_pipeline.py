@@ -192,6 +192,31 @@ def test_a_flat_card_gets_a_sheets_mass_and_says_so():
     assert r.object["mass_kg"] == 0.01 and not any("sheet" in w for w in r.warnings)
 
 
+def test_a_long_object_lying_diagonally_gets_a_sound_grasp():
+    """A 1 m broom handle (2.5 cm across) lying diagonally in its file: beyond hand scale, taken
+    as a long object and grasped somewhere along it.  Its 40 side triangles are as long as the rod
+    (the distance grid cuts them into pieces: 28 s for a 50 cm rod before, 413 s for a 1 m one)."""
+    import trimesh
+
+    from graspmatch.objects import LongObjectWarning
+    from graspmatch.params import Params
+
+    m = trimesh.creation.cylinder(radius=0.0125, height=1.0, sections=40)
+    R = trimesh.transformations.rotation_matrix(np.pi / 4, [0.0, 1.0, 0.0])
+    m.apply_transform(R)
+    with pytest.warns(LongObjectWarning, match="100 cm long, 2.5 cm across"):
+        r = synthesize(m, units="m", seed=0)
+    assert r.grasps, r.warnings
+    best = r.grasps[0]
+    assert is_sound(best, [c.name for c in best.contacts]) and best.quality.Q > 0.0
+    # the achieved contacts lie on the rod (within the contact tolerance of it), wherever along it
+    P = np.array([c.position for c in best.contacts if c.achieved])
+    axis = R[:3, 2]  # the cylinder's axis, z before the turn
+    tol = Params().contact_achieved_m + 1e-9
+    assert np.all(np.linalg.norm(np.cross(P, axis), axis=1) <= 0.0125 + tol)
+    assert np.all(np.abs(P @ axis) <= 0.5 + tol)
+
+
 def test_fast_mode_finds_at_least_as_many_alignments_as_paper():
     fast = synthesize("builtin:mouthwash_bottle", poses=3, mode="fast")
     paper = synthesize("builtin:mouthwash_bottle", poses=3, mode="paper", top=None)

@@ -22,7 +22,11 @@ is concatenated into one mesh with its node transforms applied) and runs these s
    volume is negative).  Duplicate faces are removed orientation-aware: a face and its reverse
    cancel (the zero-volume "fin" left when merging the two ends of a zero-length edge, found in
    16 of the YCB scans), so closed scans stay closed.  Holes are never filled;
-4. checks: largest extent within hand scale (else a ``MeshError`` suggesting ``--units``), and,
+4. checks: largest extent within hand scale (else a ``MeshError`` suggesting ``--units``), or a
+   *long object* (ours; explicit units only, since ``"auto"`` reads every file in hand scale):
+   up to :data:`LONG_OBJECT_MAX_M` (2.5 m) long, at most 60 cm across (its second principal
+   extent, :func:`principal_extents`) and with no more surface than a 60 cm cube, taken with a
+   :class:`LongObjectWarning` (a broom or a bat is grasped at a part of it); and,
    with ``require_closed=True``, a closed (watertight) surface (else a ``MeshError`` giving the
    number of boundary and non-manifold edges);
 5. a mesh of more than :data:`SIMPLIFY_ABOVE_FACES` faces (a high-resolution scan) is
@@ -80,6 +84,13 @@ UNIT_SCALES: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 #: Up axes accepted by ``up=``.
 #: Hand scale: the largest bounding-box extent of a graspable object, metres (1 cm to 60 cm).
 HAND_SCALE_M = (0.01, 0.60)
+#: A long object (ours): one longer than hand scale, up to this [m], is taken when it is at most
+#: ``HAND_SCALE_M[1]`` across (its second-largest principal extent) and has no more surface than
+#: :data:`LONG_OBJECT_MAX_AREA_M2`: a broom, a bat, a pole, a guitar (its neck), held at a part of it.
+LONG_OBJECT_MAX_M = 2.5
+#: ... the surface of the largest hand-scale object, a 60 cm cube [m^2]: a long object costs the
+#: synthesis (sampled by area) no more than an object within hand scale can.
+LONG_OBJECT_MAX_AREA_M2 = 6.0 * HAND_SCALE_M[1] ** 2
 #: Size of a typical hand-held object, m; ``units="auto"`` picks the unit nearest to it in ratio.
 TYPICAL_SIZE_M = 0.10
 #: A closed mesh with more faces is simplified at load (module docstring, step 5; ours) ...
@@ -102,6 +113,10 @@ class SimplifiedWarning(UserWarning):
     """Emitted when a high-resolution mesh was simplified at load (module docstring, step 5)."""
 
 
+class LongObjectWarning(UserWarning):
+    """Emitted when a long object (longer than hand scale, :data:`LONG_OBJECT_MAX_M`) is taken."""
+
+
 # --------------------------------------------------------------------------------------------
 # units and up axis
 # --------------------------------------------------------------------------------------------
@@ -112,6 +127,28 @@ def _check_units(units: str) -> str:
     if u != "auto" and u not in UNIT_SCALES:
         raise OptionError(f"units {units!r} is not one of auto, m, cm, mm")
     return u
+
+
+def principal_extents(vertices: Any) -> np.ndarray:
+    """(3,) extents [m] of the vertices along their principal axes, largest first: an object's
+    length, width and thickness whatever its orientation in the file."""
+    V = np.asarray(vertices, dtype=np.float64)
+    C = V - V.mean(axis=0)
+    _, axes = np.linalg.eigh(C.T @ C)
+    return np.sort(np.ptp(C @ axes, axis=0))[::-1]
+
+
+def _long_object(mesh: trimesh.Trimesh) -> tuple[float, float] | None:
+    """(length, width) [m] of a long object (:data:`LONG_OBJECT_MAX_M`), or None when ``mesh``
+    is not one."""
+    length, width, _ = principal_extents(mesh.vertices)
+    if (
+        float(mesh.extents.max()) <= LONG_OBJECT_MAX_M
+        and width <= HAND_SCALE_M[1]
+        and float(mesh.area) <= LONG_OBJECT_MAX_AREA_M2
+    ):
+        return float(length), float(width)
+    return None
 
 
 def guess_units(largest_extent: float) -> str | None:
@@ -822,7 +859,16 @@ def _build(
     if len(repaired.faces) == 0:
         raise MeshError(where, "has no non-degenerate triangles")
     extent = float(repaired.extents.max())
-    if not HAND_SCALE_M[0] <= extent <= HAND_SCALE_M[1]:
+    long = _long_object(repaired) if extent > HAND_SCALE_M[1] else None
+    if long is not None:
+        warnings.warn(
+            f"{where}: a long object ({long[0] * 100:.3g} cm long, {long[1] * 100:.3g} cm across), "
+            "beyond hand scale (60 cm): grasps are synthesised anywhere along it; a --region of the "
+            "part to hold chooses where",
+            LongObjectWarning,
+            stacklevel=3,
+        )
+    elif not HAND_SCALE_M[0] <= extent <= HAND_SCALE_M[1]:
         fits = [
             f"--units {v} gives {raw_extent * s * 100:.3g} cm"
             for v, s in UNIT_SCALES.items()
@@ -830,6 +876,10 @@ def _build(
         ]
         hint = ("; if the file is in other units: " + ", ".join(fits)) if fits else (
             "; no unit (m, cm, mm) makes it hand-sized")
+        if extent > HAND_SCALE_M[1]:
+            hint += (f" (a long object, up to {LONG_OBJECT_MAX_M * 100:.3g} cm, is taken when it is at "
+                     f"most {HAND_SCALE_M[1] * 100:.3g} cm across and has at most "
+                     f"{LONG_OBJECT_MAX_AREA_M2:.3g} m^2 of surface)")
         raise MeshError(where, f"largest extent {extent * 100:.3g} cm (read as {_UNIT_NAMES[u]}) "
                         f"is outside hand scale (1 cm to 60 cm){hint}")
     watertight = bool(repaired.is_watertight)

@@ -3,8 +3,9 @@ a few array operations, for the animation's penetration and clearance checks.
 
 Grid
 ----
-A regular grid of spacing ``h`` (:data:`GRID_SPACING_M`) over the object's bounding box, padded
-by the band and two cells.  Every node within :attr:`DistanceGrid.band` of the surface holds the
+A regular grid of spacing ``h`` (:data:`GRID_SPACING_M`; coarser where the bounding box would
+need more than :data:`MAX_GRID_NODES` nodes) over the object's bounding box, padded by the band
+and two cells.  Every node within :attr:`DistanceGrid.band` of the surface holds the
 object's exact signed distance (:meth:`graspmatch.objects.GraspObject.signed_distance`); those
 nodes are found from the triangles themselves (a node that close lies in some triangle's bounding
 box grown by the band and within the band of its plane), so only the narrow band is ever queried.
@@ -54,6 +55,14 @@ GRID_SPACING_M = 2.0e-3
 #: The exactly queried band reaches this far beyond eps [m] (ours): a point more than the band
 #: from the surface gets a lower bound of at least this much, so it is cleared without a query.
 BAND_MARGIN_M = 0.25e-3
+#: Most nodes of a grid (ours): a larger bounding box gets a coarser spacing, so that the grid's
+#: arrays stay within a few hundred MB (16M nodes: 2 mm over 50 x 50 x 64 cm; a 1 m rod lying
+#: diagonally in its file, 72 x 72 x 50 cm, gets 2.6 mm).
+MAX_GRID_NODES = 16_000_000
+#: Triangles with a longer edge are cut into pieces no longer than this many grid spacings before
+#: their band nodes are enumerated (ours): a long thin triangle lying diagonally (a CAD cylinder's
+#: side) has a bounding box of millions of nodes, nearly all far from it.
+BAND_PIECE_SPACINGS = 8.0
 #: Support directions of the far-field k-DOP bound, and of its coarse form (ours).
 N_KDOP_DIRECTIONS = 128
 N_KDOP_DIRECTIONS_COARSE = 32
@@ -86,14 +95,21 @@ class DistanceGrid:
 
         self.obj = obj
         mesh = obj.mesh
-        h = float(spacing)
-        self.h = h
-        self.eps = h * np.sqrt(3.0) / 2.0
-        self.band = self.eps + BAND_MARGIN_M
-        self.pad = self.band + 2.0 * h
         lo_b, hi_b = np.asarray(mesh.bounds[0], dtype=float), np.asarray(mesh.bounds[1], dtype=float)
-        self.lo = lo_b - self.pad
-        self.shape = (np.ceil((hi_b + self.pad - self.lo) / h).astype(np.int64) + 1).astype(np.int64)
+        #: the spacing asked for (``h`` is coarser when the box would need more than MAX_GRID_NODES)
+        self.spacing = float(spacing)
+        h = self.spacing
+        while True:
+            self.h = h
+            self.eps = h * np.sqrt(3.0) / 2.0
+            self.band = self.eps + BAND_MARGIN_M
+            self.pad = self.band + 2.0 * h
+            self.lo = lo_b - self.pad
+            self.shape = (np.ceil((hi_b + self.pad - self.lo) / h).astype(np.int64) + 1).astype(np.int64)
+            n = float(np.prod(self.shape.astype(float)))
+            if n <= MAX_GRID_NODES:
+                break
+            h *= max(1.01, (n / MAX_GRID_NODES) ** (1.0 / 3.0))
         self.hi = self.lo + h * (self.shape - 1)
         self.exact = bool(getattr(obj, "watertight", False))
         n_nodes = int(np.prod(self.shape))
@@ -110,14 +126,17 @@ class DistanceGrid:
         far3 = far.reshape(tuple(self.shape))
         labels, n_regions = ndimage.label(far3)
         faces = (labels[0], labels[-1], labels[:, 0], labels[:, -1], labels[:, :, 0], labels[:, :, -1])
-        border = np.unique(np.concatenate([f.ravel() for f in faces]))
+        border = set(np.unique(np.concatenate([f.ravel() for f in faces])).tolist())
         inside = np.zeros(n_nodes, dtype=bool)
         flat_labels = labels.ravel()
+        # each region's nodes in increasing order, from one sort (not a scan of the grid per region)
+        by_region = np.argsort(flat_labels, kind="stable")
+        region_start = np.searchsorted(flat_labels[by_region], np.arange(n_regions + 2))
         rng = np.random.default_rng(0)
         for r in range(1, n_regions + 1):
             if r in border:
                 continue
-            members = np.flatnonzero(flat_labels == r)
+            members = by_region[region_start[r] : region_start[r + 1]]
             probe = members if len(members) <= 16 else rng.choice(members, 16, replace=False)
             P = self.lo + h * np.column_stack(np.unravel_index(probe, tuple(self.shape)))
             s = obj.signed_distance(P).distance
@@ -153,6 +172,7 @@ class DistanceGrid:
         """Flat indices (sorted) of the nodes within ``band`` of some triangle's plane and of its
         box grown by ``band`` (a superset of the nodes within ``band`` of the surface)."""
         h, b = self.h, self.band
+        tri, normals = _pieces(tri, normals, BAND_PIECE_SPACINGS * h)
         i0 = np.clip(np.ceil((tri.min(axis=1) - b - self.lo) / h).astype(np.int64), 0, self.shape - 1)
         i1 = np.clip(np.floor((tri.max(axis=1) + b - self.lo) / h).astype(np.int64), 0, self.shape - 1)
         n = np.maximum(i1 - i0 + 1, 0)
@@ -369,6 +389,26 @@ class DistanceGrid:
             np.minimum.at(best, sets[idx], d)
 
 
+def _pieces(tri: FloatArray, normals: FloatArray, longest: float) -> tuple[FloatArray, FloatArray]:
+    """Triangles (n, 3, 3) cut at the middle of their longest edge until no edge is longer than
+    ``longest``, each piece with its triangle's normal (the same surface and planes; the triangles
+    short enough already first, in their order)."""
+    done_t, done_n = [], []
+    while len(tri):
+        L = np.linalg.norm(tri[:, [1, 2, 0]] - tri, axis=2)  # edge k: vertex k to vertex k + 1
+        k = L.argmax(axis=1)
+        cut = L[np.arange(len(tri)), k] > longest
+        done_t.append(tri[~cut])
+        done_n.append(normals[~cut])
+        t, k = tri[cut], k[cut]
+        i = np.arange(len(t))
+        a, b, c = t[i, k], t[i, (k + 1) % 3], t[i, (k + 2) % 3]
+        m = 0.5 * (a + b)
+        tri = np.concatenate([np.stack([a, m, c], axis=1), np.stack([m, b, c], axis=1)])
+        normals = np.concatenate([normals[cut], normals[cut]])
+    return np.concatenate(done_t), np.concatenate(done_n)
+
+
 _GRIDS: weakref.WeakKeyDictionary[Any, DistanceGrid] = weakref.WeakKeyDictionary()
 
 
@@ -394,13 +434,13 @@ def install_grid(obj: Any, state: dict[str, Any]) -> DistanceGrid:
 def cached_distance_grid(obj: Any, spacing: float = GRID_SPACING_M) -> DistanceGrid | None:
     """The object's grid if it is built already, else None."""
     g = _GRIDS.get(obj)
-    return g if g is not None and g.h == spacing else None
+    return g if g is not None and g.spacing == spacing else None
 
 
 def distance_grid(obj: Any, spacing: float = GRID_SPACING_M) -> DistanceGrid:
     """The object's grid, built on first use and kept while the object lives."""
     g = _GRIDS.get(obj)
-    if g is None or g.h != spacing:
+    if g is None or g.spacing != spacing:
         g = DistanceGrid(obj, spacing)
         _GRIDS[obj] = g
     return g
