@@ -21,6 +21,7 @@ from graspmatch.objects import (
     SimplifiedWarning,
     UnitsWarning,
     _unique_oriented_faces,
+    crossing_faces,
     guess_units,
     load_object,
     object_from_mesh,
@@ -610,3 +611,62 @@ def test_outward_direction_is_continuous_across_an_edge_where_the_closest_face_i
     on = np.array([[0.05, 0.05, 0.0]]) + GRADIENT_MIN_M / 10  # on the edge: the closest face's normal
     s_on = obj.signed_distance(on)
     assert np.allclose(outward_directions(on, s_on.distance, s_on.closest, s_on.normal), s_on.normal)
+
+
+# ---------------------------------------------------------------------------------------------
+# closed meshes that cross themselves
+# ---------------------------------------------------------------------------------------------
+
+
+def overlapping_boxes() -> trimesh.Trimesh:
+    """Two closed 6 cm boxes overlapping by half, in one mesh: closed, consistently wound, but the
+    first box's +x face lies inside the second."""
+    a = trimesh.creation.box(extents=(0.06, 0.06, 0.06))
+    b = trimesh.creation.box(extents=(0.06, 0.06, 0.06))
+    b.apply_translation((0.03, 0.0, 0.0))
+    return trimesh.util.concatenate([a, b])
+
+
+def test_a_mesh_that_crosses_itself_takes_the_winding_numbers_sign_near_the_crossing() -> None:
+    obj = object_from_mesh(overlapping_boxes(), name="two boxes", units="m")
+    assert obj.watertight and len(obj.crossing_faces) > 0
+    # the buried faces are the first box's +x face (x = 0.03) and the second's -x face (x = 0)
+    centres = obj.mesh.triangles_center[obj.crossing_faces]
+    assert np.all(np.isclose(centres[:, 0], 0.03) | np.isclose(centres[:, 0], 0.0))
+    # inside the second box, 5 mm beyond the first box's +x face: the closest face is that buried
+    # face, whose normal points at the point (the pseudonormal test says outside)
+    P = np.array([[0.035, 0.0, 0.0], [0.045, 0.01, -0.01], [0.10, 0.0, 0.0], [-0.05, 0.0, 0.0]])
+    d = obj.signed_distance(P).distance
+    pn = obj.signed_distance(P, sign="pseudonormal").distance
+    w = obj.signed_distance(P, sign="winding").distance
+    assert pn[0] > 0.0  # the pseudonormal test alone is wrong there
+    np.testing.assert_allclose(d, w, atol=0.0)
+    np.testing.assert_allclose(d[:2], [-0.005, -0.015], atol=1e-12)
+    assert d[2] > 0.0 and d[3] > 0.0
+
+
+def test_a_mesh_that_does_not_cross_itself_has_no_crossing_faces() -> None:
+    ball = object_from_mesh(trimesh.creation.icosphere(subdivisions=3, radius=0.04), name="ball", units="m")
+    assert len(ball.crossing_faces) == 0 and len(crossing_faces(ball.mesh)) == 0
+    P = np.random.default_rng(0).uniform(-0.06, 0.06, size=(2000, 3))
+    pn = ball.signed_distance(P, sign="pseudonormal").distance
+    np.testing.assert_array_equal(ball.signed_distance(P).distance, pn)
+
+
+@pytest.mark.parametrize("name", ["gamecontroller", "scissors", "train"])
+def test_grab_meshes_that_cross_themselves_get_the_winding_numbers_sign(name: str) -> None:
+    """Closed GRAB meshes that cross themselves: the pseudonormal test disagreed with the winding
+    number at up to 62 of 40,000 points (the game controller, up to 25 mm deep); near their crossing
+    faces the sign is now the winding number's."""
+    obj = load_object(need_data("grab_objects") / f"{name}.stl", units="m")
+    assert obj.watertight and len(obj.crossing_faces) > 0
+    rng = np.random.default_rng(7)
+    lo, hi = obj.mesh.bounds
+    surface, _ = trimesh.sample.sample_surface(obj.mesh, 20_000, seed=5)
+    near = surface + rng.normal(scale=0.003, size=(20_000, 3))
+    P = np.vstack([rng.uniform(lo - 0.01, hi + 0.01, size=(20_000, 3)), near])
+    w = obj.signed_distance(P, sign="winding").distance
+    auto = obj.signed_distance(P).distance
+    pn = obj.signed_distance(P, sign="pseudonormal").distance
+    wrong_auto = int((np.sign(auto) != np.sign(w)).sum())
+    assert wrong_auto <= 2 and wrong_auto < int((np.sign(pn) != np.sign(w)).sum())

@@ -51,9 +51,11 @@ Signed distance (:meth:`GraspObject.signed_distance`) is exact: the closest poin
 libigl AABB tree built once per object; the sign comes from the angle-weighted pseudonormal test
 (Baerentzen & Aanaes 2005) on closed meshes, evaluated for all points at once in numpy, and from
 libigl's fast generalised winding number on open meshes (robust to holes, about 15 ms more per
-call on 16k faces).  Measured on the 16k-face YCB mustard bottle (one core), 3000 points per
-call: 4 ms on the surface, 6 ms within 2 mm, 13 ms within 1 cm, 24 ms within 5 cm (the tree
-search dominates; the sign test adds about 1 ms).
+call on 16k faces).  On a closed mesh that crosses itself the pseudonormal test can be wrong
+near the faces that lie inside it or face into it (:func:`crossing_faces`, found at repair): a
+point whose closest face touches one takes the winding number's sign.  Measured on the 16k-face
+YCB mustard bottle (one core), 3000 points per call: 4 ms on the surface, 6 ms within 2 mm, 13 ms
+within 1 cm, 24 ms within 5 cm (the tree search dominates; the sign test adds about 1 ms).
 """
 
 from __future__ import annotations
@@ -265,6 +267,13 @@ def repair_mesh(mesh: trimesh.Trimesh, simplify: bool = False) -> tuple[trimesh.
     1M-face scan they took 4.6 s of a 14 s first load), unless the cleaned mesh is not yet
     consistently wound.  The result is cached by the mesh's arrays (:mod:`graspmatch.diskcache`).
     """
+    m, done, _ = _repaired(mesh, simplify)
+    return m, done
+
+
+def _repaired(mesh: trimesh.Trimesh, simplify: bool = False) -> tuple[trimesh.Trimesh, tuple[str, ...], IntArray]:
+    """:func:`repair_mesh`, and the repaired mesh's :func:`crossing_faces` when it is closed
+    (else none), cached together."""
     from graspmatch import diskcache
 
     V = np.asarray(mesh.vertices, dtype=np.float64)
@@ -274,11 +283,40 @@ def repair_mesh(mesh: trimesh.Trimesh, simplify: bool = False) -> tuple[trimesh.
 
     def build() -> dict[str, np.ndarray]:
         m, done = _repair(V, F, tol)
-        return {"vertices": np.asarray(m.vertices), "faces": np.asarray(m.faces), "repairs": np.array(done, dtype=str)}
+        crossing = crossing_faces(m) if len(m.faces) and m.is_watertight else np.zeros(0, dtype=np.int64)
+        return {
+            "vertices": np.asarray(m.vertices),
+            "faces": np.asarray(m.faces),
+            "repairs": np.array(done, dtype=str),
+            "crossing": crossing,
+        }
 
-    out = diskcache.cached("mesh-repair", key, build, names=("vertices", "faces", "repairs"))
+    out = diskcache.cached("mesh-repair", key, build, names=("vertices", "faces", "repairs", "crossing"))
     m = trimesh.Trimesh(vertices=out["vertices"], faces=out["faces"], process=False)
-    return m, tuple(str(x) for x in out["repairs"])
+    return m, tuple(str(x) for x in out["repairs"]), np.asarray(out["crossing"], dtype=np.int64)
+
+
+#: How far beyond either side of a face's centroid :func:`crossing_faces` looks [m].
+CROSSING_PROBE_M = 1e-5
+
+
+def crossing_faces(m: trimesh.Trimesh) -> IntArray:
+    """Indices of the faces of a closed mesh that lie inside it or face into it: the winding
+    number just beyond their centroid's outer side above 1/2, or just beyond its inner side below
+    1/2.  A closed mesh that does not cross itself has none.  Near such faces the pseudonormal
+    test's sign can be wrong (the closest face lies inside the solid, or its back is empty space):
+    on 5 of the 108 closed meshes of ``../shared/data`` it disagreed with the winding number at up
+    to 62 of 40,000 points, up to 25 mm from the surface (GRAB game controller).  Most scans have
+    a few (micron-sized folds: the YCB soup can 2 faces of 0.0003-0.004 mm^2)."""
+    import igl
+
+    fwn = igl.FastWindingNumberBVH()
+    fwn.init(np.ascontiguousarray(m.vertices, dtype=np.float64), np.ascontiguousarray(m.faces, dtype=np.int64))
+    C = np.asarray(m.triangles_center, dtype=np.float64)
+    N = np.asarray(m.face_normals, dtype=np.float64)
+    w_out = np.asarray(fwn.winding_number(np.ascontiguousarray(C + CROSSING_PROBE_M * N)))
+    w_in = np.asarray(fwn.winding_number(np.ascontiguousarray(C - CROSSING_PROBE_M * N)))
+    return np.flatnonzero((w_out > 0.5) | (w_in < 0.5)).astype(np.int64)
 
 
 def simplify_mesh(
@@ -651,13 +689,20 @@ def outward_directions(
 class _DistanceField:
     """AABB tree and pseudonormals of one mesh, built once (see :class:`GraspObject`)."""
 
-    def __init__(self, mesh: trimesh.Trimesh, closed: bool) -> None:
+    def __init__(self, mesh: trimesh.Trimesh, closed: bool, crossing: IntArray | None = None) -> None:
         import igl
 
         self.V = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
         self.F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
         self.closed = closed
         self._fwn: Any = None  # igl.FastWindingNumberBVH, built on first use (winding_number)
+        #: faces that share a vertex with a crossing face (GraspObject.crossing_faces), or None
+        self.near_crossing: np.ndarray | None = None
+        if closed and crossing is not None and len(crossing):
+            touched = np.zeros(len(self.V), dtype=bool)
+            touched[self.F[np.asarray(crossing, dtype=np.int64)].ravel()] = True
+            self.near_crossing = touched[self.F].any(axis=1)
+            self.winding_number(np.zeros((1, 3)))  # its hierarchy now, before any worker forks
         self.tree = igl.AABB()
         self.tree.init(self.V, self.F)
         fn = np.asarray(mesh.face_normals, dtype=np.float64)
@@ -704,6 +749,12 @@ class _DistanceField:
         method = sign if sign != "auto" else ("pseudonormal" if self.closed else "winding")
         if method == "pseudonormal":
             s = self._pseudonormal_sign(P, closest, face)
+            if sign == "auto" and self.near_crossing is not None:
+                # where the closest face touches a face lying inside the solid or facing into it,
+                # the pseudonormal test can be wrong: the winding number's sign there
+                near = np.flatnonzero(self.near_crossing[face])
+                if len(near):
+                    s[near] = np.where(self.winding_number(np.ascontiguousarray(P[near])) > 0.5, -1.0, 1.0)
         elif method == "winding":
             w = self.winding_number(P)
             s = np.where(w > 0.5, -1.0, 1.0)
@@ -757,6 +808,9 @@ class GraspObject:
     R_world_object: FloatArray
     repairs: tuple[str, ...] = ()
     watertight: bool = False
+    #: Faces of a closed mesh that lie inside it or face into it (:func:`crossing_faces`): the
+    #: signed distance of a point whose closest face touches one takes the winding number's sign.
+    crossing_faces: IntArray | None = None
 
     @cached_property
     def area_m2(self) -> float:
@@ -783,15 +837,16 @@ class GraspObject:
 
     @cached_property
     def _distance_field(self) -> _DistanceField:
-        return _DistanceField(self.mesh, self.watertight)
+        return _DistanceField(self.mesh, self.watertight, self.crossing_faces)
 
     def signed_distance(
         self, p_object: FloatArray | Sequence[Sequence[float]], sign: str = "auto"
     ) -> SignedDistance:
         """Exact signed distance of points (n, 3) [m, object frame] to the surface.
 
-        ``sign``: "auto" (pseudonormal test on closed meshes, winding number on open ones),
-        "pseudonormal" or "winding".
+        ``sign``: "auto" (pseudonormal test on closed meshes, but the winding number near their
+        :attr:`crossing_faces`; winding number on open ones), "pseudonormal" (everywhere) or
+        "winding".
         """
         P = np.ascontiguousarray(np.asarray(p_object, dtype=np.float64).reshape(-1, 3))
         if not np.isfinite(P).all():
@@ -855,7 +910,7 @@ def _build(
     scale = UNIT_SCALES[u]
     scaled = trimesh.Trimesh(vertices=np.asarray(mesh.vertices, dtype=np.float64) * scale,
                              faces=np.asarray(mesh.faces, dtype=np.int64), process=False)
-    repaired, repairs = repair_mesh(scaled, simplify=len(scaled.faces) > SIMPLIFY_ABOVE_FACES)
+    repaired, repairs, crossing = _repaired(scaled, simplify=len(scaled.faces) > SIMPLIFY_ABOVE_FACES)
     if len(repaired.faces) == 0:
         raise MeshError(where, "has no non-degenerate triangles")
     extent = float(repaired.extents.max())
@@ -901,6 +956,7 @@ def _build(
         R_world_object=rotation_world_object(up_axis),
         repairs=repairs,
         watertight=watertight,
+        crossing_faces=crossing,
     )
 
 
