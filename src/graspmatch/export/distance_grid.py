@@ -169,8 +169,10 @@ class DistanceGrid:
             self._kdop.append((N.T.copy(), (V @ N.T).max(axis=0)))
 
     def _band_candidates(self, tri: FloatArray, normals: FloatArray) -> np.ndarray:
-        """Flat indices (sorted) of the nodes within ``band`` of some triangle's plane and of its
-        box grown by ``band`` (a superset of the nodes within ``band`` of the surface)."""
+        """Flat indices (sorted) of the nodes within ``band`` of some triangle's plane and of the
+        box, grown by ``band``, of one of its pieces (:func:`_pieces`, edges of at most
+        :data:`BAND_PIECE_SPACINGS` spacings): a superset of the nodes within ``band`` of the
+        surface."""
         h, b = self.h, self.band
         tri, normals = _pieces(tri, normals, BAND_PIECE_SPACINGS * h)
         i0 = np.clip(np.ceil((tri.min(axis=1) - b - self.lo) / h).astype(np.int64), 0, self.shape - 1)
