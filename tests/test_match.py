@@ -81,6 +81,30 @@ def test_scores_equal_brute_force(db, mode):
     np.testing.assert_allclose(np.linalg.norm(scaled(a) - scaled(b), axis=1), feature_dist(a, b), rtol=1e-12)
 
 
+@pytest.mark.parametrize("mode", ["paper", "fast"])
+def test_a_long_object_keeps_its_long_pairs_out_of_the_tree_and_the_same_scores(db, mode):
+    """On an object longer than NEAR_FEATURE_M the features' tree holds only the shorter pairs,
+    and the scores are the same numbers as with one tree over every pair; a hand feature whose
+    neighbours could be long pairs (here: made 29 cm long) gets them from the second tree."""
+    from graspmatch.match import NEAR_FEATURE_M, QueryFeatures, _feature_tree, nearest_distances
+
+    params = Params.preset(mode)
+    obj = object_from_mesh(trimesh.creation.cylinder(radius=0.02, height=0.5, sections=24), name="rod")
+    q = query_features(obj, None, params)
+    long_ = q.features.values[:, 0] > NEAR_FEATURE_M
+    assert q.near_m == NEAR_FEATURE_M and 0.05 < long_.mean() < 0.5
+    assert q.tree.n == int((~long_).sum())
+    every = QueryFeatures(q.points, q.features, _feature_tree(q.features.scaled(params.alpha_m_per_rad)), q.surface)
+    for a, b in zip(match_scores(db, q, params), match_scores(db, every, params), strict=True):
+        assert (a.pose, a.E, a.Ew) == (b.pose, b.E, b.Ew)
+    assert "far_tree" not in q.__dict__  # no hand feature of the database needed the long pairs
+    k = int(params.match_neighbours or 1)
+    x = scaled(db.pose_features(params)[0].values, params.alpha_m_per_rad)
+    x[:, 0] += 0.29 - x[:, 0].max()  # the longest 29 cm: next to the longest pairs of the tree
+    np.testing.assert_array_equal(nearest_distances(q, x, k), nearest_distances(every.tree, x, k))
+    assert q.__dict__["far_tree"].n == int(long_.sum())
+
+
 def test_scores_sorted_and_complete(db):
     q = load_query("builtin:spray_bottle")
     scores = match_scores(db, query_features(q.object, q.region))

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
+from typing import cast
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -37,6 +39,13 @@ from graspmatch.objects import GraspObject
 from graspmatch.params import Params
 from graspmatch.sampling import OrientedPoints, sample_oriented_points
 
+#: The features' KD-tree holds the pairs no longer than this [m] (ours): a hand's pair features
+#: are all shorter (the built-in database's longest: 15.5 cm), so on a large object the longer
+#: pairs are seldom a hand feature's neighbours; :meth:`QueryFeatures.nearest` asks a second
+#: tree for them wherever they could be (lossless).  A 60 x 40 x 40 cm box: 26 % of its 12.8M
+#: pairs are this short, and its tree took 1.6 s to build against 5.4 s for all of them.
+NEAR_FEATURE_M = 0.3
+
 
 @dataclass(frozen=True)
 class QueryFeatures:
@@ -44,9 +53,46 @@ class QueryFeatures:
 
     points: OrientedPoints
     features: FeatureSet
+    #: KD-tree over the scaled features (:meth:`FeatureSet.scaled`) no longer than ``near_m``
     tree: cKDTree
     #: the whole object's oriented points (``points`` is the region's part of them)
     surface: OrientedPoints
+    #: the longest feature distance ``tree`` holds [m] (inf: every feature)
+    near_m: float = math.inf
+    #: alpha [m/rad] of the trees' scaled features
+    alpha_m_per_rad: float = Params().alpha_m_per_rad
+
+    @cached_property
+    def far_tree(self) -> cKDTree | None:
+        """KD-tree over the scaled features longer than ``near_m`` (None if there are none),
+        built when first needed."""
+        far = self.features.values[:, 0] > self.near_m
+        return _feature_tree(self.features.scaled(self.alpha_m_per_rad)[far]) if far.any() else None
+
+    def nearest(self, x: np.ndarray, k: int = 1) -> np.ndarray:
+        """(n, k) distances (Dist, Eq. 2) of scaled hand features ``x`` (n, 3) to their ``k``
+        nearest object features, ascending (inf where there are fewer than ``k``): the same as
+        one tree over every feature.  A feature longer than ``near_m`` is farther than
+        ``near_m - d`` from a hand feature of length ``d``, so it can be among the ``k``
+        nearest only where the near tree's k-th lies beyond that; only those rows ask the far
+        tree, and the two lists are merged."""
+        x = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+        d, _ = self.tree.query(x, k=int(k))
+        d = np.asarray(d, dtype=np.float64).reshape(len(x), int(k))
+        if self.near_m == math.inf:
+            return d
+        # margin 1e-9 m for the rounding of the trees' distances
+        open_ = np.flatnonzero(~(d[:, -1] + x[:, 0] < self.near_m - 1e-9))
+        if len(open_) and self.far_tree is not None:
+            e, _ = cast(cKDTree, self.far_tree).query(x[open_], k=int(k))
+            e = np.asarray(e, dtype=np.float64).reshape(len(open_), int(k))
+            d[open_] = np.sort(np.concatenate([d[open_], e], axis=1), axis=1)[:, : int(k)]
+        return d
+
+
+def _feature_tree(X: np.ndarray) -> cKDTree:
+    # an unbalanced, non-compact tree builds ~2x faster and queries as fast (measured, 557k features)
+    return cKDTree(X, balanced_tree=False, compact_nodes=False)
 
 
 @dataclass(frozen=True)
@@ -66,9 +112,11 @@ def query_features(obj: GraspObject, region=None, params: Params = Params()) -> 
     surface = sample_oriented_points(obj, params.points_per_m2, seed=params.seed)
     pts = restrict_points(obj, surface, region)
     feats = object_features(pts, density_per_m2=params.features_per_m2, seed=params.seed + 1)
-    # an unbalanced, non-compact tree builds ~2x faster and queries as fast (measured, 557k features)
-    tree = cKDTree(feats.scaled(params.alpha_m_per_rad), balanced_tree=False, compact_nodes=False)
-    return QueryFeatures(pts, feats, tree, surface)
+    alpha = params.alpha_m_per_rad
+    near = feats.values[:, 0] <= NEAR_FEATURE_M
+    if near.all():
+        return QueryFeatures(pts, feats, _feature_tree(feats.scaled(alpha)), surface, math.inf, alpha)
+    return QueryFeatures(pts, feats, _feature_tree(scaled(feats.values[near], alpha)), surface, NEAR_FEATURE_M, alpha)
 
 
 def neighbour_scale(k: int, dim: int = 3) -> float:
@@ -78,13 +126,16 @@ def neighbour_scale(k: int, dim: int = 3) -> float:
     return g[0] / (sum(g) / k)
 
 
-def nearest_distances(tree: cKDTree, x: np.ndarray, k: int = 1) -> np.ndarray:
-    """Each row's distance to the nearest tree point (k = 1, Eq. 1) or the rescaled mean of its
-    k nearest (module docstring)."""
+def nearest_distances(tree: cKDTree | QueryFeatures, x: np.ndarray, k: int = 1) -> np.ndarray:
+    """Each row's distance to the nearest object feature (k = 1, Eq. 1) or the rescaled mean of
+    its k nearest (module docstring); ``tree``: a KD-tree over scaled features, or a query's."""
+    if isinstance(tree, QueryFeatures):
+        d = tree.nearest(x, max(int(k), 1))
+    else:
+        d, _ = tree.query(x, k=max(int(k), 1))
+        d = np.asarray(d, dtype=np.float64).reshape(len(x), -1)
     if k <= 1:
-        d, _ = tree.query(x, k=1)
-        return np.asarray(d, dtype=np.float64)
-    d, _ = tree.query(x, k=int(k))
+        return d[:, 0]
     d = np.where(np.isfinite(d), d, np.nan)  # fewer than k object features: the ones there are
     return np.nanmean(d, axis=1) * neighbour_scale(int(k))
 
@@ -94,7 +145,7 @@ def match_scores(db: Database, query: QueryFeatures, params: Params = Params()) 
     out = []
     k = int(params.match_neighbours or 1)
     for rec, pf in zip(db.records, db.pose_features(params), strict=True):
-        d = nearest_distances(query.tree, scaled(pf.values, params.alpha_m_per_rad), k)
+        d = nearest_distances(query, scaled(pf.values, params.alpha_m_per_rad), k)
         E = float(d.mean())
         wsum = float(pf.weights.sum())
         Ew = float((pf.weights * d).sum() / wsum) if wsum > 0 else E
