@@ -377,7 +377,7 @@ def _pierce_skeleton_cached(hand: HandModel, spacing: float) -> PierceSkeleton:
         rad_l.append(float(r[k]))
     D = np.linalg.norm(c[:, None] - c[None], axis=2)
     for k in range(len(c)):
-        for j in np.argsort(D[k])[1:5]:
+        for j in np.argsort(D[k], kind="stable")[1:5]:  # ties in index order, on any CPU
             edges.append((min(k, int(j)), max(k, int(j))))
     # the digits: consecutive axis points of each segment; a child's first point is its
     # parent's last (the joint), so each digit's chain runs knuckle to fingertip

@@ -153,7 +153,7 @@ def find_contacts(
 
 def _too_few_message(obj: GraspObject, hand: HandModel, found: FoundContacts, distance_m: float) -> str:
     d = found.all_distances
-    order = np.argsort(np.abs(d))[:6]
+    order = np.argsort(np.abs(d), kind="stable")[:6]
     near = ", ".join(f"{hand.contact_names[i]} {d[i] * 1000:+.1f} mm" for i in order)
     return (
         f"found {len(found.ids)} potential contact point(s) within {distance_m * 1000:.3g} mm of "
