@@ -86,9 +86,9 @@ def _numbers(x: Any, path: str = "") -> list[tuple[str, Any]]:
 def compare(ref: dict[str, Any], other: dict[str, Any]) -> dict[str, Any]:
     """The figures of the module docstring for one scan and configuration."""
     if "error" in ref or "error" in other:
-        same = ref.get("error") == other.get("error")
-        note = other.get("error") or ref.get("error")
-        return {"identical": False, "max_rel": None, "ranked_rel": None, "same_ranking": same, "q_ratio": None,
+        same = ref.get("error") == other.get("error")  # both found no grasp, say, with the same message
+        note = ("both: " if same else "") + str(other.get("error") or ref.get("error"))[:80]
+        return {"identical": same, "max_rel": None, "ranked_rel": None, "same_ranking": same, "q_ratio": None,
                 "note": note}  # fmt: skip
     a, b = _numbers(ref), _numbers(other)
     same_shape = [p for p, _ in a] == [p for p, _ in b]
