@@ -728,7 +728,9 @@ class _DistanceField:
         d12 = np.einsum("ij,ij->i", e1, e2)
         d22 = np.einsum("ij,ij->i", e2, e2)
         den = d11 * d22 - d12 * d12
-        self._bary = (a, e1, e2, d11, d12, d22, np.where(den > 0.0, den, 1.0))
+        # one row per face (a gather of one row per query instead of eight): a, e1, e2 (3 each),
+        # d11, d12, d22, the determinant, the face normal (3)
+        self._face_rows = np.column_stack([a, e1, e2, d11, d12, d22, np.where(den > 0.0, den, 1.0), fn])
 
     def winding_number(self, P: FloatArray) -> FloatArray:
         """igl's fast winding number of points (n, 3), its hierarchy built on first use and kept
@@ -763,7 +765,9 @@ class _DistanceField:
         return SignedDistance(distance=s * dist, closest=closest, normal=self.FN[face], face=face)
 
     def _pseudonormal_sign(self, P: FloatArray, C: FloatArray, face: IntArray) -> FloatArray:
-        a, e1, e2, d11, d12, d22, den = (x[face] for x in self._bary)
+        rows = self._face_rows[face]
+        a, e1, e2 = rows[:, 0:3], rows[:, 3:6], rows[:, 6:9]
+        d11, d12, d22, den = rows[:, 9], rows[:, 10], rows[:, 11], rows[:, 12]
         q = C - a
         q1 = np.einsum("ij,ij->i", q, e1)
         q2 = np.einsum("ij,ij->i", q, e2)
@@ -772,7 +776,7 @@ class _DistanceField:
         b0 = 1.0 - b1 - b2  # barycentric coordinates of C: (b0, b1, b2)
         tol = 1e-7
         z0, z1, z2 = b0 <= tol, b1 <= tol, b2 <= tol
-        n = self.FN[face]  # a gathered copy
+        n = rows[:, 13:16].copy()  # the closest faces' normals (changed below at edges and vertices)
         if not (z0 | z1 | z2).any():  # every closest point inside its face: the usual case
             return np.where(np.einsum("ij,ij->i", P - C, n) < 0.0, -1.0, 1.0)
         zero = np.stack([z0, z1, z2], axis=1)
