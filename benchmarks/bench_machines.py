@@ -35,17 +35,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
-SCANS = (
-    "004_sugar_box",
-    "005_tomato_soup_can",
-    "006_mustard_bottle",
-    "010_potted_meat_can",
-    "013_apple",
-    "025_mug",
-    "054_softball",
-    "055_baseball",
-)
+from bench_stability import DATA, SCANS  # the stability benchmark's 8 YCB scans (run from benchmarks/)
+
 #: Magnitude below which a difference counts as absolute (module docstring).
 TINY = 1.0
 #: (name, environment) of the emulated machines; the native run is the reference.

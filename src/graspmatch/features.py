@@ -70,7 +70,8 @@ def _angles(n: FloatArray, u: FloatArray) -> FloatArray:
 
 
 #: Pairs computed at a time by :func:`pair_features` (the same values; its temporaries then stay
-#: small: 12.8M pairs of a 60 cm box took 14.7 s at once, 5.3 s in chunks of 2^20).
+#: small: 12.8M random pairs of 1.28M points, a 60 cm box's counts, took 10.2 s at once and 5.3 s
+#: in chunks of 2^20 in one run).
 PAIR_CHUNK = 1 << 20
 
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import cast
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -83,8 +82,9 @@ class QueryFeatures:
             return d
         # margin 1e-9 m for the rounding of the trees' distances
         open_ = np.flatnonzero(~(d[:, -1] + x[:, 0] < self.near_m - 1e-9))
-        if len(open_) and self.far_tree is not None:
-            e, _ = cast(cKDTree, self.far_tree).query(x[open_], k=int(k))
+        far = self.far_tree if len(open_) else None  # built only when a row needs it
+        if far is not None:
+            e, _ = far.query(x[open_], k=int(k))
             e = np.asarray(e, dtype=np.float64).reshape(len(open_), int(k))
             d[open_] = np.sort(np.concatenate([d[open_], e], axis=1), axis=1)[:, : int(k)]
         return d
@@ -114,9 +114,9 @@ def query_features(obj: GraspObject, region=None, params: Params = Params()) -> 
     feats = object_features(pts, density_per_m2=params.features_per_m2, seed=params.seed + 1)
     alpha = params.alpha_m_per_rad
     near = feats.values[:, 0] <= NEAR_FEATURE_M
-    if near.all():
-        return QueryFeatures(pts, feats, _feature_tree(feats.scaled(alpha)), surface, math.inf, alpha)
-    return QueryFeatures(pts, feats, _feature_tree(scaled(feats.values[near], alpha)), surface, NEAR_FEATURE_M, alpha)
+    every = bool(near.all())  # an object within 30 cm: one tree, as the paper's
+    X = scaled(feats.values if every else feats.values[near], alpha)
+    return QueryFeatures(pts, feats, _feature_tree(X), surface, math.inf if every else NEAR_FEATURE_M, alpha)
 
 
 def neighbour_scale(k: int, dim: int = 3) -> float:
